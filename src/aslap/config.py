@@ -1,0 +1,189 @@
+"""Configuration as data: frozen dataclasses with defaults and validation.
+
+Every value a command-line option can set lives here, so a run is fully described by
+its resolved configuration (written into every output with :func:`to_dict`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from aslap.errors import InputError
+
+OBJECTIVES = ("total", "epistemic")
+PROPAGATIONS = ("quadrature", "monte-carlo")
+STARTS = ("center", "random")
+CONDITIONS = ("correlation", "independent")
+
+
+def _positive_int(name: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(f"{name} must be a positive integer, got {value!r}")
+
+
+def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
+    if value not in valid:
+        raise InputError(f"unknown {name} {value!r}; valid: {', '.join(valid)}")
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Where the world comes from and how it is discretised.
+
+    Parameters
+    ----------
+    data : str
+        ``"synthetic"`` (built-in scenario), ``"lac-hertel"`` (the cached Lac Hertel
+        survey) or a path to a CSV survey.
+    observables : tuple of str or None
+        Columns measured by the robots, one sensor type each (S of them). ``None`` takes
+        the scenario's default.
+    latent : str or None
+        Column of the latent field φ. ``None`` takes the scenario's default.
+    grid : (rows, cols) or None
+        Grid over the survey's bounding box. Exclusive with ``cell_size``.
+    cell_size : float or None
+        Square cell side in metres. With neither ``grid`` nor ``cell_size`` the longest
+        side of the bounding box gets :attr:`default_cells_long_side` cells.
+    seed : int
+        Seed of the synthetic scenario and of everything random downstream.
+    lat_column, lon_column : str or None
+        Latitude/longitude columns of a CSV survey; detected when ``None``.
+    """
+
+    data: str = "synthetic"
+    observables: tuple[str, ...] | None = None
+    latent: str | None = None
+    grid: tuple[int, int] | None = None
+    cell_size: float | None = None
+    seed: int = 0
+    lat_column: str | None = None
+    lon_column: str | None = None
+    default_cells_long_side: int = 25
+
+    def __post_init__(self) -> None:
+        if self.grid is not None and self.cell_size is not None:
+            raise InputError("give either --grid or --cell-size, not both")
+        if self.grid is not None:
+            if len(self.grid) != 2:
+                raise InputError(f"--grid must be ROWSxCOLS, got {self.grid!r}")
+            for v in self.grid:
+                _positive_int("--grid rows and columns", v)
+            if self.grid[0] * self.grid[1] < 2:
+                raise InputError("--grid must have at least 2 cells")
+        if self.cell_size is not None and not (self.cell_size > 0):
+            raise InputError(
+                f"--cell-size must be a positive number of metres, got {self.cell_size}"
+            )
+        if self.observables is not None:
+            if len(self.observables) < 1:
+                raise InputError("--observables needs at least one column")
+            if len(set(self.observables)) != len(self.observables):
+                raise InputError(
+                    f"--observables lists a column twice: {','.join(self.observables)}"
+                )
+            if self.latent is not None and self.latent in self.observables:
+                raise InputError(f"the latent column {self.latent!r} is also an observable")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise InputError(f"--seed must be a non-negative integer, got {self.seed!r}")
+        _positive_int("default_cells_long_side", self.default_cells_long_side)
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """One mission of the team (the paper's Algorithm 1).
+
+    Parameters
+    ----------
+    horizon : int
+        T, the number of moves after the first measurement (steps 0..T are scored).
+    robots_per_sensor : int
+        N_s, robots carrying each sensor type; N = S · N_s.
+    correlation : bool
+        Use the correlation models h_s (Algorithm 1, line 11): condition ``correlation``;
+        without: condition ``independent``.
+    objective : str
+        What the planner scores at candidate cells: ``"total"`` latent variance (the
+        paper's text) or ``"epistemic"`` (only the part of it that measuring reduces).
+    propagation : str
+        How Ẑ's uncertainty is pushed through g: ``"quadrature"`` (Gauss–Hermite,
+        deterministic, the default) or ``"monte-carlo"`` (the paper's sampling).
+    quadrature_points : int
+        Gauss–Hermite nodes per observable dimension.
+    mc_samples : int
+        Monte Carlo samples per cell when ``propagation="monte-carlo"``.
+    sensor_noise : bool
+        Add Gaussian noise with the fitted sensor-noise variance to every reading.
+    refine : bool
+        Update h_s online from co-located readings (Algorithm 1, line 9).
+    """
+
+    horizon: int = 150
+    robots_per_sensor: int = 1
+    correlation: bool = True
+    objective: str = "total"
+    propagation: str = "quadrature"
+    quadrature_points: int = 5
+    mc_samples: int = 64
+    sensor_noise: bool = True
+    refine: bool = True
+
+    def __post_init__(self) -> None:
+        _positive_int("--horizon", self.horizon)
+        _positive_int("--robots-per-sensor", self.robots_per_sensor)
+        _choice("objective", self.objective, OBJECTIVES)
+        _choice("propagation", self.propagation, PROPAGATIONS)
+        _positive_int("quadrature_points", self.quadrature_points)
+        _positive_int("mc_samples", self.mc_samples)
+
+    @property
+    def condition(self) -> str:
+        return "correlation" if self.correlation else "independent"
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """Many missions from random starts, each under every condition."""
+
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    trials: int = 200
+    conditions: tuple[str, ...] = CONDITIONS
+    workers: int = 0
+
+    def __post_init__(self) -> None:
+        _positive_int("--trials", self.trials)
+        if not self.conditions:
+            raise InputError("an experiment needs at least one condition")
+        for c in self.conditions:
+            _choice("condition", c, CONDITIONS)
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 0:
+            raise InputError(
+                f"--workers must be 0 (all cores) or a positive integer, got {self.workers!r}"
+            )
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    """A JSON-ready dictionary of a (nested) configuration dataclass."""
+    out = dataclasses.asdict(config)
+
+    def fix(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: fix(x) for k, x in v.items()}
+        if isinstance(v, tuple | list):
+            return [fix(x) for x in v]
+        return v
+
+    return fix(out)
+
+
+def parse_grid(text: str) -> tuple[int, int]:
+    """Parse ``"ROWSxCOLS"`` into a pair of ints, with a clear error."""
+    parts = text.lower().split("x")
+    try:
+        rows, cols = (int(p) for p in parts)
+    except ValueError:
+        raise InputError(f"--grid must look like ROWSxCOLS (e.g. 20x30), got {text!r}") from None
+    return rows, cols
