@@ -1,0 +1,174 @@
+"""Exact GP posterior over a fixed set of prediction points, updated one observation at a
+time by appending a row to the Cholesky factor.
+
+Why by hand: every library GP (scikit-learn, GPyTorch, tinygp) refits or re-factorises
+from scratch when data is added, O(m³) per step. On the mission's hot path observations
+arrive one by one and the prediction points (the grid cells) never change, so keeping
+
+    L   lower Cholesky factor of K_XX + diag(noise)          (m, m)
+    V   = L⁻¹ K_X*  (the whitened cross-covariance)           (m, n)
+    w   = L⁻¹ (y - μ₀)                                        (m,)
+
+makes each new observation a rank-one change: one triangular solve (O(m²)) and one
+O(m·n) product, after which the posterior mean μ* = μ₀ + Vᵀw and variance
+σ*² = k** - colsum(V²) each change by one new row of V (Rasmussen & Williams, Alg. 2.1,
+written incrementally).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import solve_triangular
+
+from aslap.errors import NumericalError
+from aslap.gp.kernels import RBF
+
+Array = NDArray[np.float64]
+
+# Smallest admissible pivot d² relative to the prior variance. Below it the new
+# observation adds no information the factor can represent (an exact duplicate of a
+# noise-free observation); the noise is raised by escalating jitter instead.
+_PIVOT_FLOOR = 1e-12
+_JITTERS = (1e-10, 1e-8, 1e-6)
+
+
+class IncrementalGP:
+    """Posterior of one scalar field at fixed points, conditioned incrementally.
+
+    Parameters
+    ----------
+    kernel : RBF
+        Covariance of the field (fixed: "known" spatial kernel).
+    points : ndarray of shape (n, d)
+        Prediction points, e.g. the centres of the n water cells.
+    prior_mean : float
+        Constant prior mean μ₀.
+    capacity : int
+        Initial number of observation slots; grows by doubling.
+    """
+
+    def __init__(self, kernel: RBF, points: Array, prior_mean: float = 0.0, capacity: int = 64):
+        points = np.asarray(points, dtype=np.float64)
+        if points.ndim != 2:
+            raise ValueError(f"points must have shape (n, d), got {points.shape}")
+        self.kernel = kernel
+        self.points = points
+        self.prior_mean = float(prior_mean)
+        n, d = points.shape
+        cap = max(int(capacity), 1)
+        self._L = np.zeros((cap, cap))
+        self._V = np.zeros((cap, n))
+        self._w = np.zeros(cap)
+        self._X = np.zeros((cap, d))
+        self._y = np.zeros(cap)
+        self._noise = np.zeros(cap)
+        self._m = 0
+        self.mean = np.full(n, self.prior_mean)
+        self.var = kernel.diag(points).astype(np.float64)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def n_observations(self) -> int:
+        return self._m
+
+    @property
+    def observations(self) -> tuple[Array, Array, Array]:
+        """(X of shape (m, d), y of shape (m,), noise variances of shape (m,)), copies."""
+        m = self._m
+        return self._X[:m].copy(), self._y[:m].copy(), self._noise[:m].copy()
+
+    def copy(self) -> IncrementalGP:
+        """An independent copy: conditioning it leaves this one untouched."""
+        new = object.__new__(IncrementalGP)
+        new.kernel, new.points, new.prior_mean = self.kernel, self.points, self.prior_mean
+        for name in ("_L", "_V", "_w", "_X", "_y", "_noise", "mean", "var"):
+            setattr(new, name, getattr(self, name).copy())
+        new._m = self._m
+        return new
+
+    def condition(self, x: Array, y: float, noise: float) -> IncrementalGP:
+        """A new posterior with one more observation; this one is unchanged."""
+        new = self.copy()
+        new.add(x, y, noise)
+        return new
+
+    def _grow(self) -> None:
+        cap = self._L.shape[0]
+        new = 2 * cap
+        L = np.zeros((new, new))
+        L[:cap, :cap] = self._L
+        self._L = L
+        for name in ("_V", "_X"):
+            old = getattr(self, name)
+            arr = np.zeros((new, old.shape[1]))
+            arr[:cap] = old
+            setattr(self, name, arr)
+        for name in ("_w", "_y", "_noise"):
+            old = getattr(self, name)
+            arr = np.zeros(new)
+            arr[:cap] = old
+            setattr(self, name, arr)
+
+    # ------------------------------------------------------------------ update
+    def add(self, x: Array, y: float, noise: float, k_star: Array | None = None) -> None:
+        """Condition on one observation ``y = f(x) + ε``, ``ε ~ N(0, noise)``, in place.
+
+        Parameters
+        ----------
+        x : ndarray of shape (d,)
+            Where the observation was taken.
+        y : float
+            Observed value.
+        noise : float
+            Variance of this observation's noise (≥ 0): the sensor's for a reading, the
+            correlation model's predicted variance for a pseudo-observation.
+        k_star : ndarray of shape (n,), optional
+            k(x, points) if the caller has it cached (observations at grid cells).
+        """
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        if not (np.isfinite(y) and np.isfinite(noise) and noise >= 0):
+            raise NumericalError(
+                f"observation must be finite with noise ≥ 0, got y={y}, noise={noise}"
+            )
+        if self._m == self._L.shape[0]:
+            self._grow()
+        m = self._m
+        kxx = float(self.kernel.diag(x[None, :])[0])
+        if k_star is None:
+            k_star = self.kernel(x[None, :], self.points)[0]
+        if m:
+            k_xX = self.kernel(x[None, :], self._X[:m])[0]
+            # Alg 2.1 line 2, one new row of L: L⁻¹ k(X, x).
+            row = solve_triangular(self._L[:m, :m], k_xX, lower=True, check_finite=False)
+            d2 = kxx + noise - row @ row
+        else:
+            row = np.zeros(0)
+            d2 = kxx + noise
+        if d2 <= _PIVOT_FLOOR * kxx:
+            for jitter in _JITTERS:
+                d2 = kxx + noise + jitter * kxx - row @ row
+                if d2 > _PIVOT_FLOOR * kxx:
+                    noise = noise + jitter * kxx
+                    break
+            else:
+                raise NumericalError(
+                    f"covariance is not positive definite at observation {m} (x={x.tolist()}) "
+                    f"even with jitter {_JITTERS[-1]:g}·prior variance"
+                )
+        d = np.sqrt(d2)
+        self._L[m, :m] = row
+        self._L[m, m] = d
+        v = (k_star - row @ self._V[:m]) / d
+        wm = (y - self.prior_mean - row @ self._w[:m]) / d
+        self._V[m] = v
+        self._w[m] = wm
+        self._X[m] = x
+        self._y[m] = y
+        self._noise[m] = noise
+        self._m = m + 1
+        # μ* = μ₀ + Vᵀw and σ*² = k** − Σ V²: each gains one term.
+        self.mean += v * wm
+        self.var -= v * v
+        # Round-off can push a fully explained variance a hair below zero.
+        np.maximum(self.var, 0.0, out=self.var)

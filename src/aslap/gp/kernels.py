@@ -1,0 +1,56 @@
+"""Stationary covariance kernels, vectorised once.
+
+A kernel maps two point sets to their covariance matrix. Only the squared exponential is
+needed by the paper; the class keeps its hyperparameters explicit so a fitted
+scikit-learn kernel can be turned into one (see :mod:`aslap.gp.fit`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RBF:
+    """Squared-exponential kernel ``k(a, b) = amplitude · exp(-|a - b|² / (2 ℓ²))``.
+
+    Parameters
+    ----------
+    amplitude : float
+        Prior variance σ_f² (units of the field squared).
+    length_scale : float or ndarray of shape (d,)
+        ℓ, one per input dimension (ARD) or a scalar shared by all.
+    """
+
+    amplitude: float
+    length_scale: float | tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        ls = np.atleast_1d(np.asarray(self.length_scale, dtype=np.float64))
+        if not (self.amplitude > 0 and np.isfinite(self.amplitude)):
+            raise ValueError(f"kernel amplitude must be positive and finite, got {self.amplitude}")
+        if not np.all((ls > 0) & np.isfinite(ls)):
+            raise ValueError(f"kernel length scales must be positive and finite, got {ls}")
+
+    def _scaled(self, x: Array) -> Array:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 1:
+            x = x[None, :]
+        return x / np.asarray(self.length_scale, dtype=np.float64)
+
+    def __call__(self, a: Array, b: Array) -> Array:
+        """Covariance matrix of shape (len(a), len(b)) for points of shape (·, d)."""
+        sa, sb = self._scaled(a), self._scaled(b)
+        # |a-b|² = |a|² + |b|² - 2 a·b, clipped: round-off can make it slightly negative.
+        d2 = (sa * sa).sum(1)[:, None] + (sb * sb).sum(1)[None, :] - 2.0 * sa @ sb.T
+        np.maximum(d2, 0.0, out=d2)
+        return self.amplitude * np.exp(-0.5 * d2)
+
+    def diag(self, a: Array) -> Array:
+        """Prior variances k(a_i, a_i), shape (len(a),)."""
+        return np.full(self._scaled(a).shape[0], self.amplitude)

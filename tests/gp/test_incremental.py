@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from aslap.gp.incremental import IncrementalGP
+from aslap.gp.kernels import RBF
+
+
+def dense_posterior(kernel, X, y, noise, Xs, mu0):
+    """Direct solve of R&W Eq. 2.22–2.24 with heteroscedastic noise (independent oracle)."""
+    K = kernel(X, X) + np.diag(noise)
+    Ks = kernel(X, Xs)
+    mean = mu0 + Ks.T @ np.linalg.solve(K, y - mu0)
+    cov = kernel(Xs, Xs) - Ks.T @ np.linalg.solve(K, Ks)
+    return mean, np.diag(cov)
+
+
+def test_rbf_closed_form():
+    k = RBF(2.0, 3.0)
+    a, b = np.array([[0.0, 0.0]]), np.array([[3.0, 4.0]])
+    assert k(a, b)[0, 0] == pytest.approx(2.0 * np.exp(-25.0 / 18.0), rel=1e-14)
+    ard = RBF(1.0, (1.0, 2.0))
+    assert ard(a, b)[0, 0] == pytest.approx(np.exp(-0.5 * (9.0 + 4.0)), rel=1e-14)
+
+
+def test_incremental_matches_dense_solve():
+    rng = np.random.default_rng(0)
+    kernel = RBF(0.7, 1.3)
+    Xs = rng.uniform(0, 5, size=(60, 2))
+    X = rng.uniform(0, 5, size=(150, 2))  # exceeds the initial capacity: growth path
+    y = rng.normal(size=150)
+    noise = rng.uniform(1e-4, 0.3, size=150)  # heteroscedastic, as for pseudo-observations
+    gp = IncrementalGP(kernel, Xs, prior_mean=0.4, capacity=8)
+    for i in range(150):
+        gp.add(X[i], y[i], noise[i])
+        if i in (0, 7, 8, 63, 149):
+            mean, var = dense_posterior(kernel, X[: i + 1], y[: i + 1], noise[: i + 1], Xs, 0.4)
+            np.testing.assert_allclose(gp.mean, mean, atol=1e-9, rtol=0)
+            np.testing.assert_allclose(gp.var, var, atol=1e-9, rtol=0)
+
+
+def test_noise_free_observation_leaves_no_variance():
+    kernel = RBF(1.0, 2.0)
+    Xs = np.array([[0.0, 0.0], [1.0, 0.0], [10.0, 10.0]])
+    gp = IncrementalGP(kernel, Xs)
+    gp.add(Xs[0], 3.0, 0.0)
+    assert gp.var[0] == pytest.approx(0.0, abs=1e-8)
+    assert gp.mean[0] == pytest.approx(3.0, abs=1e-8)
+    # Closed form one cell away: σ² = 1 - k², μ = k·3 with k = exp(-1/8).
+    k = np.exp(-1 / 8)
+    assert gp.var[1] == pytest.approx(1 - k**2, rel=1e-10)
+    assert gp.mean[1] == pytest.approx(3 * k, rel=1e-10)
+    assert gp.var[2] == pytest.approx(1.0, rel=1e-10)
+
+
+def test_duplicate_noise_free_observation_is_absorbed_by_jitter():
+    gp = IncrementalGP(RBF(1.0, 1.0), np.zeros((1, 2)))
+    gp.add(np.zeros(2), 1.0, 0.0)
+    gp.add(np.zeros(2), 1.0, 0.0)  # singular without jitter
+    assert gp.mean[0] == pytest.approx(1.0, abs=1e-6)
+    assert np.isfinite(gp.var).all()
+
+
+def test_condition_returns_new_belief_and_leaves_original():
+    gp = IncrementalGP(RBF(1.0, 1.0), np.array([[0.0, 0.0], [2.0, 0.0]]))
+    before = gp.mean.copy(), gp.var.copy()
+    new = gp.condition(np.array([0.0, 0.0]), 2.0, 0.01)
+    np.testing.assert_array_equal(gp.mean, before[0])
+    np.testing.assert_array_equal(gp.var, before[1])
+    assert gp.n_observations == 0 and new.n_observations == 1
+    assert new.var[0] < before[1][0]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    pts=st.lists(st.tuples(st.integers(0, 4), st.integers(0, 4)), min_size=1, max_size=25),
+    noise=st.floats(0.0, 0.5),
+)
+def test_posterior_variance_between_zero_and_prior(pts, noise):
+    """Random observation sets on a coarse lattice, so duplicates are common."""
+    kernel = RBF(1.5, 1.0)
+    Xs = np.stack(np.meshgrid(np.arange(5.0), np.arange(5.0)), -1).reshape(-1, 2)
+    gp = IncrementalGP(kernel, Xs, capacity=4)
+    rng = np.random.default_rng(len(pts))
+    for p in pts:
+        gp.add(np.array(p, dtype=float), float(rng.normal()), noise)
+    assert (gp.var >= 0).all()
+    assert (gp.var <= 1.5 + 1e-12).all()
+    if noise > 1e-3:  # well conditioned: the incremental factor reproduces the dense one
+        X, y, nz = gp.observations
+        mean, var = dense_posterior(kernel, X, y, nz, Xs, 0.0)
+        np.testing.assert_allclose(gp.mean, mean, atol=1e-8)
+        np.testing.assert_allclose(gp.var, var, atol=1e-8)
