@@ -1,0 +1,149 @@
+"""h_s: from one sensor's reading, the value and variance of the other fields there.
+
+As in the paper (Sec. IV-C): bin the historical values of field s, compute the mean and
+standard deviation of every other field s' per bin, and GP-regress both on the bin
+centres. A reading z_s then becomes, for each s', a pseudo-observation of s' at the same
+spot with the predicted mean and the predicted variance as its own noise.
+
+``refine`` (Algorithm 1, line 9) adds co-located pairs seen during a mission to the bin
+statistics and re-solves the two small GPs with their offline-fitted kernels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.linalg import cho_factor, cho_solve
+
+from aslap.gp.fit import SpatialModel, fit_gp
+
+Array = NDArray[np.float64]
+
+_MIN_COUNT = 5  # a bin with fewer samples gives no usable standard deviation
+_STD_FLOOR = 1e-3  # normalised units; a predicted spread never drops below this
+
+
+@dataclass(frozen=True)
+class _BinRegression:
+    """Dense GP regression of one statistic on bin centres (a few dozen points)."""
+
+    model: SpatialModel
+    x: Array
+    alpha: Array
+
+    @classmethod
+    def solve(cls, model: SpatialModel, x: Array, y: Array) -> _BinRegression:
+        K = model.kernel(x[:, None], x[:, None])
+        K[np.diag_indices_from(K)] += model.noise
+        return cls(model, x, cho_solve(cho_factor(K, lower=True), y - model.mean))
+
+    def __call__(self, z: Array) -> Array:
+        return self.model.mean + self.model.kernel(z[:, None], self.x[:, None]) @ self.alpha
+
+
+class CorrelationModel:
+    """h_s for one source sensor s: reading z_s → mean and variance of each target s'.
+
+    Parameters
+    ----------
+    bins : int
+        Equal-width bins over the source's historical range.
+    """
+
+    def __init__(self, bins: int = 20):
+        self.bins = bins
+
+    def fit(self, Z: Array, source: int, rng: np.random.Generator) -> CorrelationModel:
+        """Learn h_source from normalised co-located history ``Z`` of shape (m, S)."""
+        Z = np.asarray(Z, dtype=np.float64)
+        if Z.ndim != 2 or Z.shape[1] < 2:
+            raise ValueError(f"h_s needs co-located history of shape (m, S ≥ 2), got {Z.shape}")
+        S = Z.shape[1]
+        self.source_ = source
+        self.targets_ = tuple(s for s in range(S) if s != source)
+        z = Z[:, source]
+        self.edges_ = np.linspace(z.min(), z.max(), self.bins + 1)
+        self.centres_ = 0.5 * (self.edges_[1:] + self.edges_[:-1])
+        b = self._bin(z)
+        T = Z[:, self.targets_]
+        ones = np.ones(len(z))
+        self.count_ = np.stack([np.bincount(b, ones, self.bins) for _ in self.targets_], 1)
+        self.sum_ = np.stack([np.bincount(b, T[:, j], self.bins) for j in range(T.shape[1])], 1)
+        self.sumsq_ = np.stack(
+            [np.bincount(b, T[:, j] ** 2, self.bins) for j in range(T.shape[1])], 1
+        )
+        mean, std, keep = self._stats()
+        width = float(self.edges_[1] - self.edges_[0])
+        bounds = (width, 10.0 * (self.edges_[-1] - self.edges_[0]))
+        if (keep.sum(axis=0) < 3).any():
+            raise ValueError(
+                f"h_{source}: fewer than 3 bins hold {_MIN_COUNT} samples; the history is too "
+                "small to learn a correlation model"
+            )
+
+        def fit(stat: Array, j: int) -> SpatialModel:
+            x = self.centres_[keep[:, j], None]
+            return fit_gp(x, stat[keep[:, j], j], rng, length_scale=5 * width, length_bounds=bounds)
+
+        self.mean_models_ = tuple(fit(mean, j) for j in range(len(self.targets_)))
+        self.std_models_ = tuple(fit(std, j) for j in range(len(self.targets_)))
+        self._solve()
+        return self
+
+    def _bin(self, z: Array) -> NDArray[np.int64]:
+        # Readings beyond the historical range fall into the edge bins.
+        return np.clip(np.searchsorted(self.edges_, z, side="right") - 1, 0, self.bins - 1)
+
+    def _stats(self) -> tuple[Array, Array, NDArray[np.bool_]]:
+        n = self.count_
+        keep = n >= _MIN_COUNT
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = self.sum_ / n
+            var = np.maximum(self.sumsq_ / n - mean**2, 0.0) * n / np.maximum(n - 1, 1)
+        return mean, np.sqrt(var), keep
+
+    def _solve(self) -> None:
+        mean, std, keep = self._stats()
+
+        def solve(models: tuple[SpatialModel, ...], stat: Array) -> tuple[_BinRegression, ...]:
+            return tuple(
+                _BinRegression.solve(m, self.centres_[keep[:, j]], stat[keep[:, j], j])
+                for j, m in enumerate(models)
+            )
+
+        self.mean_reg_ = solve(self.mean_models_, mean)
+        self.std_reg_ = solve(self.std_models_, std)
+        self.std_floor_ = max(_STD_FLOOR, 0.25 * float(std[keep].min()))
+
+    def predict(self, z: Array) -> tuple[Array, Array]:
+        """For source readings z of shape (k,): means and variances of the targets,
+        each of shape (k, S-1), in the order of :attr:`targets_`."""
+        z = np.atleast_1d(np.asarray(z, dtype=np.float64))
+        mean = np.stack([r(z) for r in self.mean_reg_], axis=1)
+        std = np.stack([r(z) for r in self.std_reg_], axis=1)
+        return mean, np.maximum(std, self.std_floor_) ** 2
+
+    def refine(self, pairs: list[tuple[float, int, float]]) -> CorrelationModel:
+        """A copy updated with co-located readings (Algorithm 1, line 9).
+
+        Parameters
+        ----------
+        pairs : list of (z_source, target_field, z_target)
+            Readings of the source and of a target field taken in the same cell.
+        """
+        new = object.__new__(CorrelationModel)
+        new.__dict__.update(self.__dict__)
+        new.count_ = self.count_.copy()
+        new.sum_ = self.sum_.copy()
+        new.sumsq_ = self.sumsq_.copy()
+        col = {t: j for j, t in enumerate(self.targets_)}
+        for zs, target, zt in pairs:
+            b = int(new._bin(np.array([zs]))[0])
+            j = col[target]
+            new.count_[b, j] += 1.0
+            new.sum_[b, j] += zt
+            new.sumsq_[b, j] += zt * zt
+        new._solve()
+        return new

@@ -1,0 +1,103 @@
+"""Pushing the observable belief Ẑ through g to get the latent belief φ̂.
+
+At a cell, Ẑ(x) ~ N(μ, diag σ²) (one independent GP per observable field) and g gives,
+for an exact input z, a Gaussian with mean m_g(z) and variance v_g(z) (aleatoric plus
+g's own model uncertainty). By the law of total variance
+
+    E[φ̂]   = E[m_g(Z)]
+    Var[φ̂] = E[v_g(Z)] + Var[m_g(Z)]
+              ╰ g's part ╯ ╰ epistemic: the part measuring Ẑ reduces ╯
+
+The paper estimates both by sampling Z (:func:`monte_carlo`); :func:`gauss_hermite`
+computes the same expectations by tensor-product Gauss–Hermite quadrature, which is
+deterministic and exact for polynomial g up to degree 2q-1 in each input.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from itertools import product
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+Predict = Callable[[Array], tuple[Array, Array]]
+
+
+@dataclass(frozen=True)
+class LatentMoments:
+    """φ̂ at n cells.
+
+    Attributes
+    ----------
+    mean : ndarray of shape (n,)
+    var : ndarray of shape (n,)
+        Total variance E[v_g] + Var[m_g].
+    epistemic : ndarray of shape (n,)
+        Var[m_g(Z)] alone: the variance that measuring the observables can remove.
+    """
+
+    mean: Array
+    var: Array
+    epistemic: Array
+
+
+def _check(mean: Array, var: Array) -> tuple[Array, Array]:
+    mean = np.asarray(mean, dtype=np.float64)
+    var = np.asarray(var, dtype=np.float64)
+    if mean.ndim != 2 or mean.shape != var.shape:
+        raise ValueError(
+            f"mean and var must both have shape (n, S), got {mean.shape} and {var.shape}"
+        )
+    return mean, np.maximum(var, 0.0)
+
+
+def quadrature_rule(S: int, points: int) -> tuple[Array, Array]:
+    """Standard-normal tensor-product nodes (q^S, S) and weights (q^S,) summing to 1."""
+    t, w = np.polynomial.hermite_e.hermegauss(points)
+    w = w / w.sum()
+    nodes = np.array(list(product(t, repeat=S)), dtype=np.float64).reshape(-1, S)
+    weights = np.array([np.prod(c) for c in product(w, repeat=S)], dtype=np.float64)
+    return nodes, weights
+
+
+def gauss_hermite(mean: Array, var: Array, predict: Predict, points: int = 5) -> LatentMoments:
+    """φ̂ by Gauss–Hermite quadrature with ``points`` nodes per observable.
+
+    Parameters
+    ----------
+    mean, var : ndarray of shape (n, S)
+        Ẑ's per-field posterior means and variances at n cells.
+    predict : callable
+        g: inputs of shape (k, S) → (mean (k,), variance (k,)).
+    """
+    mean, var = _check(mean, var)
+    n, S = mean.shape
+    nodes, weights = quadrature_rule(S, points)
+    z = mean[:, None, :] + np.sqrt(var)[:, None, :] * nodes[None, :, :]  # (n, q^S, S)
+    m, v = predict(z.reshape(-1, S))
+    m, v = m.reshape(n, -1), v.reshape(n, -1)
+    mu = m @ weights
+    # Centred second moment: E[m²] - E[m]² would cancel catastrophically.
+    epi = ((m - mu[:, None]) ** 2) @ weights
+    return LatentMoments(mu, v @ weights + epi, epi)
+
+
+def monte_carlo(
+    mean: Array, var: Array, predict: Predict, samples: int, rng: np.random.Generator
+) -> LatentMoments:
+    """φ̂ by sampling Ẑ (the paper's method): ``samples`` draws per cell.
+
+    The epistemic part is the (unbiased, ddof=1) sample variance of g's means.
+    """
+    mean, var = _check(mean, var)
+    n, S = mean.shape
+    if samples < 2:
+        raise ValueError("monte_carlo needs at least 2 samples per cell")
+    z = mean[:, None, :] + np.sqrt(var)[:, None, :] * rng.standard_normal((n, samples, S))
+    m, v = predict(z.reshape(-1, S))
+    m, v = m.reshape(n, samples), v.reshape(n, samples)
+    epi = m.var(axis=1, ddof=1)
+    return LatentMoments(m.mean(axis=1), v.mean(axis=1) + epi, epi)

@@ -1,0 +1,54 @@
+import numpy as np
+import pytest
+
+from aslap.models.latent_map import LatentMap
+from aslap.models.propagation import gauss_hermite, monte_carlo
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    rng = np.random.default_rng(0)
+    Z = rng.uniform(0, 1, size=(1500, 2))
+    f = 0.5 * np.sin(3 * Z[:, 0]) + 0.4 * Z[:, 1] ** 2
+    phi = f + rng.normal(0, 0.05, size=len(Z))
+    return LatentMap(max_points=400).fit(Z, phi, np.random.default_rng(1))
+
+
+def test_recovers_known_relation_and_aleatoric_noise(fitted):
+    rng = np.random.default_rng(2)
+    Z = rng.uniform(0.1, 0.9, size=(500, 2))
+    m, v = fitted.predict(Z)
+    truth = 0.5 * np.sin(3 * Z[:, 0]) + 0.4 * Z[:, 1] ** 2
+    assert np.sqrt(np.mean((m - truth) ** 2)) < 0.015
+    assert fitted.noise == pytest.approx(0.05**2, rel=0.25)
+    # Inside the data, g's variance is the aleatoric noise plus a little model variance.
+    assert np.all(v >= fitted.noise) and np.median(v) < 1.5 * fitted.noise
+    # Far outside the data g reverts to its prior: much more variance.
+    _, v_far = fitted.predict(np.array([[3.0, 3.0]]))
+    assert v_far[0] > 5 * fitted.noise
+
+
+def test_lattice_agrees_with_exact_prediction(fitted):
+    rng = np.random.default_rng(3)
+    Z = rng.uniform(-0.4, 1.4, size=(2000, 2))
+    m, v = fitted.predict(Z)
+    mf, vf = fitted.predict_fast(Z)
+    assert np.max(np.abs(mf - m)) < 2e-3
+    assert np.max(np.abs(vf - v)) < 2e-4
+
+
+def test_latent_belief_mc_and_quadrature_agree_through_g(fitted):
+    rng = np.random.default_rng(4)
+    mu = rng.uniform(0.2, 0.8, size=(30, 2))
+    var = rng.uniform(1e-3, 2e-2, size=(30, 2))
+    quad = gauss_hermite(mu, var, fitted.predict, points=7)
+    K = 3000
+    mc = monte_carlo(mu, var, fitted.predict, K, np.random.default_rng(5))
+    se = np.sqrt(quad.epistemic / K)
+    assert (np.abs(mc.mean - quad.mean) <= 4 * se + 1e-9).all()
+    np.testing.assert_allclose(mc.var, quad.var, rtol=0.15)
+
+
+def test_input_dimension_is_checked(fitted):
+    with pytest.raises(ValueError, match=r"shape \(k, 2\)"):
+        fitted.predict(np.zeros((4, 3)))
