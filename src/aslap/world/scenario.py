@@ -1,0 +1,131 @@
+"""Build a :class:`World` from a scenario configuration: survey → grid, truth, models.
+
+Data flow (DESIGN.md): the survey is normalised with one min–max scaler per quantity;
+its track's concave hull is the water; a GP regression of each quantity on the survey,
+predicted at the water cells' centres, is the ground truth; the same history trains the
+spatial kernels of the observables, g, and h_s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.config import ScenarioConfig
+from aslap.data.fetch import DATASETS, cached_path
+from aslap.data.survey import Survey, load_survey
+from aslap.data.synthetic import synthetic_survey
+from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp
+from aslap.models.correlation import CorrelationModel
+from aslap.models.latent_map import LatentMap
+from aslap.world.grid import Grid, make_grid, survey_region
+from aslap.world.scaler import MinMaxScaler
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class World:
+    """Everything a mission needs, in normalised units.
+
+    Attributes
+    ----------
+    survey : Survey
+        The (physical-unit) history the world was built from.
+    grid : Grid
+        n water cells.
+    scalers : dict of str to MinMaxScaler
+        One per quantity (observables and latent).
+    truth : ndarray of shape (n, S)
+        Normalised observable fields at the cell centres (gt_0 … gt_{S-1}).
+    latent_truth : ndarray of shape (n,)
+        Normalised latent field at the cell centres (the paper's gt_2).
+    spatial : tuple of SpatialModel
+        The "known" spatial prior of each observable (kernel in metres, sensor noise,
+        prior mean), fitted offline.
+    latent_map : LatentMap
+        g.
+    correlations : tuple of CorrelationModel
+        h_s per sensor type s (empty when S = 1).
+    """
+
+    survey: Survey
+    grid: Grid
+    scalers: dict[str, MinMaxScaler]
+    truth: Array
+    latent_truth: Array
+    spatial: tuple[SpatialModel, ...]
+    latent_spatial: SpatialModel
+    latent_map: LatentMap
+    correlations: tuple[CorrelationModel, ...]
+
+    @property
+    def observables(self) -> tuple[str, ...]:
+        return self.survey.observables
+
+    @property
+    def latent(self) -> str:
+        return self.survey.latent
+
+    @property
+    def n_sensors(self) -> int:
+        """S, the number of sensor types (observable fields)."""
+        return len(self.survey.observables)
+
+    def oracle_floor(self) -> float:
+        """MSE of g's mean applied to the true observables at every cell: the error no
+        sampling can remove (g is not the truth's generating process)."""
+        m, _ = self.latent_map.predict(self.truth)
+        return float(np.mean((m - self.latent_truth) ** 2))
+
+
+def load_scenario_survey(cfg: ScenarioConfig) -> Survey:
+    """The survey a scenario names: synthetic, a cached dataset, or a CSV path."""
+    if cfg.data == "synthetic":
+        return synthetic_survey(cfg.seed, cfg.observables, cfg.latent)
+    path = cached_path(cfg.data) if cfg.data in DATASETS else Path(cfg.data)
+    return load_survey(
+        path, cfg.observables, cfg.latent, lat_column=cfg.lat_column, lon_column=cfg.lon_column
+    )
+
+
+def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
+    """Grid, ground truth and learned models for a scenario (seeded by ``cfg.seed``)."""
+    survey = survey if survey is not None else load_scenario_survey(cfg)
+    rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xA51A]))
+    names = [*survey.observables, survey.latent]
+    scalers = {k: MinMaxScaler.fit(survey.column(k)) for k in names}
+    norm = {k: scalers[k].transform(survey.column(k)) for k in names}
+
+    region = survey_region(survey.xy)
+    grid = make_grid(region, cfg.grid, cfg.cell_size, cfg.default_cells_long_side)
+    # Centre coordinates for numerical conditioning of the kernels (metres stay metres).
+    xy = survey.xy
+    extent = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
+    spatial = {
+        k: fit_gp(
+            xy, norm[k], rng, length_scale=extent / 5, length_bounds=(extent / 200, 5 * extent)
+        )
+        for k in names
+    }
+    truth_all = {k: dense_posterior_mean(spatial[k], xy, norm[k], grid.centres) for k in names}
+    truth = np.stack([truth_all[k] for k in survey.observables], axis=1)
+
+    Z = np.stack([norm[k] for k in survey.observables], axis=1)
+    g = LatentMap().fit(Z, norm[survey.latent], rng)
+    S = Z.shape[1]
+    h = tuple(CorrelationModel().fit(Z, s, rng) for s in range(S)) if S > 1 else ()
+    return World(
+        survey=survey,
+        grid=grid,
+        scalers=scalers,
+        truth=truth,
+        latent_truth=truth_all[survey.latent],
+        spatial=tuple(spatial[k] for k in survey.observables),
+        latent_spatial=spatial[survey.latent],
+        latent_map=g,
+        correlations=h,
+    )

@@ -1,0 +1,33 @@
+"""Shared fixtures: a built synthetic world, and the Lac Hertel survey from ../shared."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from aslap.config import ScenarioConfig
+from aslap.world.scenario import build_world
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_LAC_HERTEL = (
+    REPO.parent / "shared" / "data" / "lac-hertel" / "water_quality_measurments.csv"
+)
+
+
+@pytest.fixture(scope="session")
+def synthetic_world():
+    return build_world(ScenarioConfig(data="synthetic", seed=3, grid=(14, 16)))
+
+
+@pytest.fixture(scope="session")
+def lac_hertel_csv() -> Path:
+    """The Lac Hertel survey: ``$ASLAP_LAC_HERTEL_CSV`` or ``../shared``. Missing in CI is
+    a failure (CI must test the real-data path); elsewhere the test is skipped."""
+    path = Path(os.environ.get("ASLAP_LAC_HERTEL_CSV", DEFAULT_LAC_HERTEL))
+    if not path.is_file():
+        if os.environ.get("CI"):
+            pytest.fail(f"Lac Hertel survey not found at {path} (set ASLAP_LAC_HERTEL_CSV)")
+        pytest.skip(f"Lac Hertel survey not found at {path}")
+    return path
