@@ -1,0 +1,40 @@
+"""Planners: choose every robot's next cell from per-cell scores (search, not scoring)."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.world.grid import Grid
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+class Planner(Protocol):
+    def choose(self, scores: Array, positions: IntArray, grid: Grid) -> IntArray:
+        """Next cells of shape (N,) for robots at ``positions`` (N,), given scores (n,)."""
+        ...
+
+
+class MyopicPlanner:
+    """The paper's planner (Sec. IV-B): each robot moves to the one of its 8 neighbour
+    cells inside the water with the largest score.
+
+    All robots of a step choose from the same belief. Ties go to the first neighbour in
+    the fixed order of :data:`aslap.world.grid.OFFSETS` (N, NE, E, …). A robot with no
+    water neighbour stays where it is.
+    """
+
+    def choose(self, scores: Array, positions: IntArray, grid: Grid) -> IntArray:
+        scores = np.asarray(scores, dtype=np.float64)
+        if scores.shape != (grid.n_cells,):
+            raise ValueError(f"scores must have shape ({grid.n_cells},), got {scores.shape}")
+        cand = grid.neighbours[np.asarray(positions, dtype=np.int64)]  # (N, 8)
+        valid = cand >= 0
+        s = np.where(valid, scores[np.where(valid, cand, 0)], -np.inf)
+        best = np.argmax(s, axis=1)  # first maximum: deterministic ties
+        nxt = cand[np.arange(len(cand)), best]
+        return np.where(valid.any(axis=1), nxt, positions).astype(np.int64)

@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from aslap.models.propagation import LatentMoments
+from aslap.planning.objectives import EpistemicVariance, TotalVariance, make_objective
+from aslap.planning.planners import MyopicPlanner
+from aslap.world.grid import OFFSETS, Grid
+
+
+def random_grid(seed, rows=9, cols=11, p_water=0.7):
+    rng = np.random.default_rng(seed)
+    water = rng.uniform(size=(rows, cols)) < p_water
+    water[0, 0] = water[0, 1] = True
+    return Grid((0.0, 0.0), (1.0, 1.0), (rows, cols), water)
+
+
+def brute_force_move(grid, scores, cell):
+    """Independent oracle: enumerate the 8 (row, col) offsets by hand."""
+    r, c = grid.rowcol[cell]
+    best, best_score = cell, -np.inf
+    for dr, dc in OFFSETS:
+        rr, cc = r + dr, c + dc
+        if 0 <= rr < grid.shape[0] and 0 <= cc < grid.shape[1] and grid.water[rr, cc]:
+            k = grid.index[rr, cc]
+            if scores[k] > best_score:
+                best, best_score = k, scores[k]
+    return best
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_move_is_exact_argmax_over_valid_neighbours(seed):
+    grid = random_grid(seed)
+    rng = np.random.default_rng(100 + seed)
+    scores = rng.uniform(size=grid.n_cells)
+    positions = np.arange(grid.n_cells)
+    moves = MyopicPlanner().choose(scores, positions, grid)
+    expected = [brute_force_move(grid, scores, p) for p in positions]
+    np.testing.assert_array_equal(moves, expected)
+    # Never leaves the water: every move is a water cell adjacent to (or equal to) the start.
+    rc_from, rc_to = grid.rowcol[positions], grid.rowcol[moves]
+    assert np.abs(rc_from - rc_to).max() <= 1
+    assert grid.water[rc_to[:, 0], rc_to[:, 1]].all()
+
+
+def test_ties_go_to_first_neighbour_in_fixed_order():
+    grid = Grid((0.0, 0.0), (1.0, 1.0), (3, 3), np.ones((3, 3), bool))
+    centre = grid.index[1, 1]
+    move = MyopicPlanner().choose(np.zeros(9), np.array([centre]), grid)
+    assert tuple(grid.rowcol[move[0]]) == (2, 1)  # N first
+
+
+def test_isolated_robot_stays():
+    water = np.zeros((3, 3), bool)
+    water[0, 0] = water[2, 2] = True
+    grid = Grid((0.0, 0.0), (1.0, 1.0), (3, 3), water)
+    np.testing.assert_array_equal(
+        MyopicPlanner().choose(np.ones(2), np.array([0, 1]), grid), [0, 1]
+    )
+
+
+def test_objectives_pick_their_variance():
+    lat = LatentMoments(np.zeros(3), np.array([3.0, 2.0, 1.0]), np.array([0.1, 0.5, 0.2]))
+    np.testing.assert_array_equal(TotalVariance()(lat), [3.0, 2.0, 1.0])
+    np.testing.assert_array_equal(EpistemicVariance()(lat), [0.1, 0.5, 0.2])
+    with pytest.raises(ValueError, match="valid: total, epistemic"):
+        make_objective("entropy")
