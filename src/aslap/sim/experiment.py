@@ -1,0 +1,149 @@
+"""Experiments: many missions from random starts, under each condition.
+
+Trial k draws its robots' start cells and its sensor-noise stream from the experiment's
+seed and k alone, so both conditions of a trial start from the same cells with the
+same noise (a paired comparison), and results do not depend on how trials are spread
+over worker processes.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import joblib
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+from tqdm.auto import tqdm
+
+from aslap.config import ExperimentConfig, MissionConfig, to_dict
+from aslap.sim.mission import run_mission, team_sensors
+from aslap.world.scenario import World
+
+IntArray = NDArray[np.int64]
+
+_STARTS_KEY = 0x57A7
+_NOISE_KEY = 0x7E57
+
+
+def trial_starts(n_cells: int, n_robots: int, trials: int, seed: int) -> IntArray:
+    """Start cells of shape (trials, N), uniform over the water cells."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, _STARTS_KEY]))
+    return rng.integers(0, n_cells, size=(trials, n_robots)).astype(np.int64)
+
+
+def trial_rng(seed: int, trial: int) -> np.random.Generator:
+    """The noise stream of one trial (shared by its conditions)."""
+    return np.random.default_rng(np.random.SeedSequence([seed, _NOISE_KEY, trial]))
+
+
+@dataclass(frozen=True)
+class ExperimentResult:
+    """Tidy results and their summary.
+
+    Attributes
+    ----------
+    mse : pandas.DataFrame
+        Columns ``condition, trial, step, mse``; one row per step 0..T of each mission.
+    distinct_cells : pandas.DataFrame
+        Columns ``condition, trial, distinct_cells`` (cells visited by the whole team).
+    summary : dict
+        Per condition the arrays ``median``, ``q25``, ``q75`` over steps, plus
+        ``oracle_floor``, ``config`` and ``runtime_s``.
+    """
+
+    mse: pd.DataFrame
+    distinct_cells: pd.DataFrame
+    summary: dict[str, Any]
+
+
+def _run_trials(
+    world: World,
+    mission: MissionConfig,
+    conditions: tuple[str, ...],
+    trials: list[int],
+    starts: IntArray,
+    seed: int,
+) -> list[tuple[str, int, np.ndarray, int]]:
+    out = []
+    # One BLAS thread per worker: the processes are the parallelism.
+    with threadpool_limits(1):
+        for k in trials:
+            for cond in conditions:
+                cfg = MissionConfig(**{**to_dict(mission), "correlation": cond == "correlation"})
+                res = run_mission(world, cfg, starts[k], trial_rng(seed, k))
+                out.append((cond, k, res.mse, len(np.unique(res.paths))))
+    return out
+
+
+def summarise(mse: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
+    """Median and 25/75 % quantiles of the MSE over trials, per condition and step."""
+    out = {}
+    for cond, df in mse.groupby("condition", sort=False):
+        q = df.groupby("step")["mse"].quantile([0.25, 0.5, 0.75]).unstack()
+        out[str(cond)] = {
+            "median": q[0.5].tolist(),
+            "q25": q[0.25].tolist(),
+            "q75": q[0.75].tolist(),
+        }
+    return out
+
+
+def run_experiment(
+    world: World, config: ExperimentConfig, progress: bool = False
+) -> ExperimentResult:
+    """Run ``config.trials`` missions per condition and summarise them."""
+    t0 = time.perf_counter()
+    mission = config.mission
+    seed = config.scenario.seed
+    N = len(team_sensors(world.n_sensors, mission.robots_per_sensor))
+    starts = trial_starts(world.grid.n_cells, N, config.trials, seed)
+    workers = config.workers or joblib.cpu_count()
+    workers = max(1, min(workers, config.trials))
+    chunks = [
+        c.tolist() for c in np.array_split(np.arange(config.trials), max(workers * 4, 1)) if len(c)
+    ]
+    jobs = (
+        joblib.delayed(_run_trials)(world, mission, config.conditions, c, starts, seed)
+        for c in chunks
+    )
+    rows: list[tuple[str, int, np.ndarray, int]] = []
+    bar = tqdm(total=config.trials * len(config.conditions), unit="mission", disable=not progress)
+    with bar:
+        if workers == 1:
+            results = (j[0](*j[1], **j[2]) for j in jobs)
+        else:
+            results = joblib.Parallel(n_jobs=workers, return_as="generator")(jobs)
+        for part in results:
+            rows.extend(part)
+            bar.update(len(part))
+    order = {c: i for i, c in enumerate(config.conditions)}
+    rows.sort(key=lambda r: (order[r[0]], r[1]))
+    T = mission.horizon
+    mse = pd.DataFrame(
+        {
+            "condition": np.repeat([r[0] for r in rows], T + 1),
+            "trial": np.repeat([r[1] for r in rows], T + 1).astype(np.int64),
+            "step": np.tile(np.arange(T + 1), len(rows)),
+            "mse": np.concatenate([r[2] for r in rows]),
+        }
+    )
+    distinct = pd.DataFrame(
+        {
+            "condition": [r[0] for r in rows],
+            "trial": [r[1] for r in rows],
+            "distinct_cells": [r[3] for r in rows],
+        }
+    )
+    summary: dict[str, Any] = dict(summarise(mse))
+    for cond in config.conditions:
+        summary[cond]["distinct_cells_median"] = float(
+            distinct.loc[distinct.condition == cond, "distinct_cells"].median()
+        )
+    summary["oracle_floor"] = world.oracle_floor()
+    summary["config"] = to_dict(config)
+    summary["runtime_s"] = time.perf_counter() - t0
+    return ExperimentResult(mse, distinct, summary)

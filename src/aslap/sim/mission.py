@@ -1,0 +1,160 @@
+"""One mission of a heterogeneous team: the paper's Algorithm 1.
+
+    1  initialise φ̂, Ẑ
+    2  measure Z(x_0)
+    3  Ẑ ← update(Z(x_0))                 4  φ̂ ← g(Ẑ)
+    5  for t = 1..T:
+    6    for each robot r (sensor s):
+    7      x_t ← argmax of the objective over r's neighbour cells
+    8      z_t = sense(s, x_t)
+    9      h_s ← refine(x_t, z_t)        (co-located readings of other sensors)
+   11    Ẑ(x_t) = h_s(z_t) for every robot   (condition "correlation" only)
+   12    Ẑ ← update(Z(x_t))                13  φ̂ ← g(Ẑ)
+
+Every robot of a step chooses from the belief of the previous step (line 7 for all
+robots, then lines 8–13), as the paper's myopic planner does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.belief import TeamBelief
+from aslap.config import MissionConfig
+from aslap.errors import NumericalError
+from aslap.models.correlation import CorrelationModel
+from aslap.models.propagation import LatentMoments
+from aslap.planning.objectives import make_objective
+from aslap.planning.planners import MyopicPlanner, Planner
+from aslap.world.scenario import World
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def team_sensors(n_sensors: int, robots_per_sensor: int) -> IntArray:
+    """Sensor type of each robot, shape (N,) with N = S · N_s: robots 0..N_s-1 carry
+    sensor 0, the next N_s sensor 1, and so on."""
+    return np.repeat(np.arange(n_sensors, dtype=np.int64), robots_per_sensor)
+
+
+@dataclass(frozen=True)
+class MissionResult:
+    """What one mission did and how well φ̂ matched the truth.
+
+    Attributes
+    ----------
+    sensors : ndarray of shape (N,)
+        Sensor type of each robot.
+    paths : ndarray of shape (T+1, N)
+        Water-cell index of every robot at steps 0..T.
+    readings : ndarray of shape (T+1, N)
+        Each robot's (noisy, normalised) reading at each step.
+    mse : ndarray of shape (T+1,)
+        MSE of φ̂'s mean against the latent truth over all water cells, steps 0..T.
+    latent : LatentMoments
+        φ̂ at the end of the mission.
+    condition : str
+        ``"correlation"`` or ``"independent"``.
+    """
+
+    sensors: IntArray
+    paths: IntArray
+    readings: Array
+    mse: Array
+    latent: LatentMoments
+    condition: str
+
+
+def _mse(world: World, latent: LatentMoments) -> float:
+    return float(np.mean((latent.mean - world.latent_truth) ** 2))
+
+
+def run_mission(
+    world: World,
+    config: MissionConfig,
+    starts: IntArray,
+    rng: np.random.Generator,
+    planner: Planner | None = None,
+) -> MissionResult:
+    """Run Algorithm 1 from the given start cells.
+
+    Parameters
+    ----------
+    starts : ndarray of shape (N,)
+        Start water cell of each robot, N = S · ``config.robots_per_sensor``.
+    rng : numpy.random.Generator
+        Draws sensor noise (and Monte Carlo samples, if used).
+    planner : Planner, optional
+        Defaults to the paper's :class:`MyopicPlanner`.
+    """
+    S = world.n_sensors
+    sensors = team_sensors(S, config.robots_per_sensor)
+    starts = np.asarray(starts, dtype=np.int64)
+    if starts.shape != sensors.shape:
+        raise ValueError(
+            f"starts must have shape ({len(sensors)},) (S·N_s robots), got {starts.shape}"
+        )
+    n = world.grid.n_cells
+    if (starts < 0).any() or (starts >= n).any():
+        raise ValueError(f"start cells must be water-cell indices in 0..{n - 1}")
+    planner = planner if planner is not None else MyopicPlanner()
+    objective = make_objective(config.objective)
+    use_h = config.correlation and S > 1
+    h: list[CorrelationModel] = list(world.correlations)
+    noise = np.array([m.noise for m in world.spatial])
+    noise_sd = np.sqrt(noise) if config.sensor_noise else np.zeros(S)
+
+    belief = TeamBelief(world, config.propagation, config.quadrature_points, config.mc_samples)
+    T = config.horizon
+    paths = np.empty((T + 1, len(sensors)), dtype=np.int64)
+    readings = np.empty((T + 1, len(sensors)))
+    mse = np.empty(T + 1)
+    seen: list[dict[int, float]] = [{} for _ in range(S)]  # real readings per field, by cell
+
+    def sense(pos: IntArray) -> Array:
+        z = world.truth[pos, sensors] + noise_sd[sensors] * rng.standard_normal(len(pos))
+        return z
+
+    # Lines 2–4: first measurements, Ẑ and φ̂.
+    pos = starts.copy()
+    z = sense(pos)
+    for r, s in enumerate(sensors):
+        belief.observe(s, pos[r], z[r], noise[s])
+        seen[s][int(pos[r])] = z[r]
+    latent = belief.latent(rng)
+    paths[0], readings[0], mse[0] = pos, z, _mse(world, latent)
+
+    for t in range(1, T + 1):
+        # Line 7 for every robot, from the same belief.
+        pos = planner.choose(objective(latent), pos, world.grid)
+        z = sense(pos)  # line 8
+        pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
+        for r, s in enumerate(sensors):
+            c = int(pos[r])
+            if config.refine and use_h:
+                # Line 9: co-located readings of other sensors (this or earlier steps).
+                for s2 in range(S):
+                    if s2 != s and c in seen[s2]:
+                        pairs[s].append((z[r], s2, seen[s2][c]))
+                        pairs[s2].append((seen[s2][c], s, z[r]))
+            seen[s][c] = z[r]
+        for s in range(S):
+            if pairs[s]:
+                h[s] = h[s].refine(pairs[s])
+        if use_h:
+            # Line 11: pseudo-observations of the other fields from each reading.
+            for r, s in enumerate(sensors):
+                mean, var = h[s].predict(z[r : r + 1])
+                for j, s2 in enumerate(h[s].targets_):
+                    belief.observe(s2, pos[r], mean[0, j], var[0, j])
+        for r, s in enumerate(sensors):  # line 12
+            belief.observe(s, pos[r], z[r], noise[s])
+        latent = belief.latent(rng)  # line 13
+        paths[t], readings[t], mse[t] = pos, z, _mse(world, latent)
+        if not np.isfinite(mse[t]):
+            raise NumericalError(f"non-finite MSE at step {t}")
+    return MissionResult(sensors, paths, readings, mse, latent, config.condition)

@@ -1,0 +1,120 @@
+import numpy as np
+import pytest
+
+from aslap.belief import TeamBelief
+from aslap.config import MissionConfig
+from aslap.models.propagation import gauss_hermite
+from aslap.sim.mission import run_mission, team_sensors
+
+
+def starts_for(world, N, seed=0):
+    return np.random.default_rng(seed).integers(0, world.grid.n_cells, N)
+
+
+def test_seeded_mission_is_reproducible(synthetic_world):
+    cfg = MissionConfig(horizon=20)
+    st = starts_for(synthetic_world, 2)
+    a = run_mission(synthetic_world, cfg, st, np.random.default_rng(5))
+    b = run_mission(synthetic_world, cfg, st, np.random.default_rng(5))
+    np.testing.assert_array_equal(a.paths, b.paths)
+    np.testing.assert_array_equal(a.mse, b.mse)
+    c = run_mission(synthetic_world, cfg, st, np.random.default_rng(6))
+    assert not np.array_equal(a.readings, c.readings)
+
+
+def test_paths_move_to_water_neighbours(synthetic_world):
+    cfg = MissionConfig(horizon=30, robots_per_sensor=2)
+    res = run_mission(
+        synthetic_world, cfg, starts_for(synthetic_world, 4), np.random.default_rng(0)
+    )
+    g = synthetic_world.grid
+    assert res.paths.shape == (31, 4)
+    for t in range(1, 31):
+        for r in range(4):
+            assert res.paths[t, r] in g.neighbours[res.paths[t - 1, r]]
+
+
+def test_final_belief_equals_dense_solve_of_all_readings(synthetic_world):
+    """No refit on the hot path, yet the incremental belief is the exact GP posterior of
+    every reading, and φ̂ is g pushed through it."""
+    w = synthetic_world
+    cfg = MissionConfig(horizon=25, correlation=False)
+    res = run_mission(w, cfg, starts_for(w, 2, 3), np.random.default_rng(1))
+    X = w.grid.centres
+    for s, model in enumerate(w.spatial):
+        cells = res.paths[:, res.sensors == s].ravel()
+        y = res.readings[:, res.sensors == s].ravel()
+        K = model.kernel(X[cells], X[cells]) + model.noise * np.eye(len(cells))
+        Ks = model.kernel(X[cells], X)
+        mean = model.mean + Ks.T @ np.linalg.solve(K, y - model.mean)
+        var = model.kernel.amplitude - np.einsum("ij,ij->j", Ks, np.linalg.solve(K, Ks))
+        belief = TeamBelief(w)
+        for c, v in zip(cells, y, strict=True):
+            belief.observe(s, c, v, model.noise)
+        np.testing.assert_allclose(belief.fields[s].mean, mean, atol=1e-9)
+        np.testing.assert_allclose(belief.fields[s].var, np.maximum(var, 0), atol=1e-9)
+    # φ̂ from the exact g (not its lattice) agrees with the mission's to lattice accuracy.
+    b = TeamBelief(w)
+    for t in range(26):
+        for r, s in enumerate(res.sensors):
+            b.observe(s, res.paths[t, r], res.readings[t, r], w.spatial[s].noise)
+    exact = gauss_hermite(b.mean, b.var, w.latent_map.predict, 5)
+    np.testing.assert_allclose(res.latent.mean, exact.mean, atol=3e-3)
+    assert res.mse[-1] == pytest.approx(np.mean((exact.mean - w.latent_truth) ** 2), rel=0.05)
+
+
+def test_correlation_adds_pseudo_observations(synthetic_world, monkeypatch):
+    """Condition correlation: each reading of sensor s conditions every other field too."""
+    counts = {}
+    orig = TeamBelief.observe
+
+    def spy(self, field, cell, value, noise):
+        counts[field] = counts.get(field, 0) + 1
+        return orig(self, field, cell, value, noise)
+
+    monkeypatch.setattr(TeamBelief, "observe", spy)
+    T, k = 10, 2
+    w = synthetic_world
+    run_mission(
+        w, MissionConfig(horizon=T, robots_per_sensor=k), starts_for(w, 4), np.random.default_rng(0)
+    )
+    # Real: k robots × (T+1) steps; pseudo: the other sensor's k robots × T steps.
+    assert counts == {0: k * (T + 1) + k * T, 1: k * (T + 1) + k * T}
+    counts.clear()
+    run_mission(
+        w,
+        MissionConfig(horizon=T, robots_per_sensor=k, correlation=False),
+        starts_for(w, 4),
+        np.random.default_rng(0),
+    )
+    assert counts == {0: k * (T + 1), 1: k * (T + 1)}
+
+
+def test_mission_never_refits_a_gp(synthetic_world, monkeypatch):
+    from sklearn.gaussian_process import GaussianProcessRegressor
+
+    def boom(*a, **k):
+        raise AssertionError("a GP was fitted from scratch during a mission")
+
+    monkeypatch.setattr(GaussianProcessRegressor, "fit", boom)
+    run_mission(
+        synthetic_world,
+        MissionConfig(horizon=15),
+        starts_for(synthetic_world, 2),
+        np.random.default_rng(0),
+    )
+
+
+def test_team_sensors_and_start_validation(synthetic_world):
+    np.testing.assert_array_equal(team_sensors(3, 2), [0, 0, 1, 1, 2, 2])
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        run_mission(
+            synthetic_world, MissionConfig(horizon=2), np.array([0, 1, 2]), np.random.default_rng(0)
+        )
+    with pytest.raises(ValueError, match="water-cell indices"):
+        run_mission(
+            synthetic_world,
+            MissionConfig(horizon=2),
+            np.array([0, 10**6]),
+            np.random.default_rng(0),
+        )
