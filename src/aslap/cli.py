@@ -1,0 +1,283 @@
+"""The ``aslap`` command line: parse options, build configuration, call the library,
+report. No modelling logic lives here."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import click
+
+from aslap import __version__
+from aslap.config import (
+    OBJECTIVES,
+    PROPAGATIONS,
+    STARTS,
+    ExperimentConfig,
+    MissionConfig,
+    ScenarioConfig,
+    parse_grid,
+    to_dict,
+)
+from aslap.errors import InputError, NumericalError
+
+
+def scenario_options(f):
+    """Options shared by every command that builds a world and a team."""
+    opts = [
+        click.option(
+            "--data",
+            default="synthetic",
+            show_default=True,
+            help="synthetic | lac-hertel | PATH to a survey CSV.",
+        ),
+        click.option(
+            "--observables",
+            default=None,
+            help="Comma-separated sensor columns, one sensor type each.",
+        ),
+        click.option("--latent", default=None, help="The latent column."),
+        click.option(
+            "--grid",
+            "grid",
+            default=None,
+            metavar="ROWSxCOLS",
+            help="Grid over the survey's bounding box.",
+        ),
+        click.option(
+            "--cell-size",
+            type=float,
+            default=None,
+            metavar="METRES",
+            help="Square cells of this side (default: 25 cells on the long side).",
+        ),
+        click.option("--robots-per-sensor", type=int, default=1, show_default=True),
+        click.option(
+            "--horizon", type=int, default=150, show_default=True, help="T, moves per robot."
+        ),
+        click.option("--seed", type=int, default=0, show_default=True),
+        click.option(
+            "--objective",
+            type=click.Choice(OBJECTIVES),
+            default="total",
+            show_default=True,
+            help="Latent variance the planner maximises: total, or epistemic only.",
+        ),
+        click.option(
+            "--propagation",
+            type=click.Choice(PROPAGATIONS),
+            default="quadrature",
+            show_default=True,
+            help="How Ẑ's uncertainty is pushed through g.",
+        ),
+        click.option("--lat-column", default=None, help="Latitude column (detected if omitted)."),
+        click.option("--lon-column", default=None, help="Longitude column (detected if omitted)."),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+def _split(text: str | None) -> tuple[str, ...] | None:
+    if text is None:
+        return None
+    names = tuple(p.strip() for p in text.split(",") if p.strip())
+    if not names:
+        raise InputError("--observables needs at least one column name")
+    return names
+
+
+def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, MissionConfig]:
+    scenario = ScenarioConfig(
+        data=kw["data"],
+        observables=_split(kw["observables"]),
+        latent=kw["latent"],
+        grid=parse_grid(kw["grid"]) if kw["grid"] else None,
+        cell_size=kw["cell_size"],
+        seed=kw["seed"],
+        lat_column=kw["lat_column"],
+        lon_column=kw["lon_column"],
+    )
+    m = MissionConfig(
+        horizon=kw["horizon"],
+        robots_per_sensor=kw["robots_per_sensor"],
+        objective=kw["objective"],
+        propagation=kw["propagation"],
+        **mission,
+    )
+    return scenario, m
+
+
+def _world(scenario: ScenarioConfig):
+    from aslap.world.scenario import build_world
+
+    world = build_world(scenario)
+    for reason, count in world.survey.dropped.items():
+        click.echo(f"note: dropped {count} row(s) of {world.survey.source}: {reason}", err=True)
+    return world
+
+
+def _world_info(world) -> dict[str, Any]:
+    g = world.grid
+    return {
+        "source": world.survey.source,
+        "crs": world.survey.crs,
+        "samples": world.survey.n_samples,
+        "dropped_rows": world.survey.dropped,
+        "observables": list(world.observables),
+        "latent": world.latent,
+        "grid": {
+            "shape": list(g.shape),
+            "cell_m": list(g.cell),
+            "origin_m": list(g.origin),
+            "water_cells": g.n_cells,
+        },
+        "units": {k: {"low": s.low, "high": s.high} for k, s in world.scalers.items()},
+    }
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="aslap")
+def cli() -> None:
+    """Adaptive sampling of latent phenomena with heterogeneous robot teams (ASLaP-HR)."""
+
+
+@cli.command()
+@scenario_options
+@click.option(
+    "--start",
+    type=click.Choice(STARTS),
+    default="center",
+    show_default=True,
+    help="Every robot starts at the central cell, or at seeded random cells.",
+)
+@click.option("--no-correlation", is_flag=True, help="Omit h_s (condition independent).")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
+def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
+    """One mission: writes OUT/mission.json and OUT/mission.png."""
+    import numpy as np
+
+    from aslap.eval.plots import plot_mission
+    from aslap.io import atomic_write, prepare_out_dir, write_json
+    from aslap.sim.experiment import trial_rng, trial_starts
+    from aslap.sim.mission import run_mission, team_sensors
+
+    scenario, mission = _configs(kw, correlation=not no_correlation)
+    prepare_out_dir(out)
+    world = _world(scenario)
+    N = len(team_sensors(world.n_sensors, mission.robots_per_sensor))
+    if start == "center":
+        starts = np.full(N, world.grid.center_cell(), dtype=np.int64)
+    else:
+        starts = trial_starts(world.grid.n_cells, N, 1, scenario.seed)[0]
+    result = run_mission(world, mission, starts, trial_rng(scenario.seed, 0))
+    g = world.grid
+    robots = [
+        {
+            "robot": r,
+            "sensor": world.observables[s],
+            "cells": result.paths[:, r].tolist(),
+            "rowcol": g.rowcol[result.paths[:, r]].tolist(),
+            "xy_m": g.centres[result.paths[:, r]].tolist(),
+        }
+        for r, s in enumerate(result.sensors)
+    ]
+    doc = {
+        "aslap_version": __version__,
+        "config": {"scenario": to_dict(scenario), "mission": to_dict(mission), "start": start},
+        "world": _world_info(world),
+        "condition": result.condition,
+        "oracle_floor": world.oracle_floor(),
+        "robots": robots,
+        "mse": result.mse.tolist(),
+    }
+    title = (
+        f"{result.condition}, T={mission.horizon}, {', '.join(world.observables)} → {world.latent}"
+    )
+    atomic_write(out / "mission.png", lambda p: plot_mission(world, result, p, title))
+    write_json(out / "mission.json", doc)
+    click.echo(
+        f"{result.condition}: MSE {result.mse[0]:.5f} at step 0 → {result.mse[-1]:.5f} at step "
+        f"{mission.horizon} (oracle floor {doc['oracle_floor']:.5f}); wrote {out}/mission.json, "
+        f"{out}/mission.png"
+    )
+
+
+@cli.command()
+@scenario_options
+@click.option("--trials", type=int, default=200, show_default=True, help="Random-start trials.")
+@click.option("--workers", type=int, default=0, show_default=True, help="Processes (0: all cores).")
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
+def experiment(trials: int, workers: int, out: Path, **kw: Any) -> None:
+    """Both conditions over many trials: writes OUT/mse.csv, OUT/summary.json, OUT/mse.png."""
+    from aslap.eval.plots import plot_mse
+    from aslap.io import atomic_write, prepare_out_dir, write_json
+    from aslap.sim.experiment import run_experiment
+
+    scenario, mission = _configs(kw)
+    config = ExperimentConfig(scenario=scenario, mission=mission, trials=trials, workers=workers)
+    prepare_out_dir(out)
+    world = _world(scenario)
+    result = run_experiment(world, config, progress=sys.stderr.isatty())
+    summary = {"aslap_version": __version__, **result.summary, "world": _world_info(world)}
+    title = f"{', '.join(world.observables)} → {world.latent}, {trials} trials"
+    atomic_write(out / "mse.csv", lambda p: result.mse.to_csv(p, index=False, float_format="%.10g"))
+    atomic_write(out / "mse.png", lambda p: plot_mse(summary, p, title))
+    write_json(out / "summary.json", summary)
+    T = mission.horizon
+    steps = [s for s in (0, 10, 25, 50, 100, 150) if s <= T]
+    click.echo(f"median MSE at steps {steps} (oracle floor {summary['oracle_floor']:.5f}):")
+    for cond in config.conditions:
+        med = summary[cond]["median"]
+        click.echo(f"  {cond:12s} " + "  ".join(f"{med[s]:.5f}" for s in steps))
+    click.echo(
+        f"{2 * trials} missions in {summary['runtime_s']:.1f} s; wrote {out}/mse.csv, "
+        f"{out}/summary.json, {out}/mse.png"
+    )
+
+
+@cli.group()
+def data() -> None:
+    """Public datasets (downloaded into a user cache, never shipped)."""
+
+
+@data.command("fetch")
+@click.argument("name")
+@click.option("--url", default=None, help="A mirror serving the same file (hash still checked).")
+@click.option("--force", is_flag=True, help="Download again even if cached.")
+def data_fetch(name: str, url: str | None, force: bool) -> None:
+    """Download dataset NAME (lac-hertel) into the cache and verify its SHA-256."""
+    from aslap.data.fetch import fetch
+
+    path = fetch(name, url=url, force=force)
+    click.echo(f"{name}: {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: every failure becomes one ``error:`` line and an exit status."""
+    try:
+        rv = cli.main(args=argv, prog_name="aslap", standalone_mode=False)
+    except click.exceptions.Exit as exc:
+        return exc.exit_code
+    except click.exceptions.Abort:
+        click.echo("error: aborted", err=True)
+        return 130
+    except click.ClickException as exc:
+        msg = " ".join(exc.format_message().split())
+        click.echo(f"error: {msg}", err=True)
+        return 2
+    except InputError as exc:
+        click.echo(f"error: {exc}", err=True)
+        return 2
+    except NumericalError as exc:
+        click.echo(f"error: numerical failure: {exc}", err=True)
+        return 1
+    except KeyboardInterrupt:
+        click.echo("error: interrupted", err=True)
+        return 130
+    return rv if isinstance(rv, int) else 0
+
+
+def console_main() -> None:
+    sys.exit(main())

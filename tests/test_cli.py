@@ -1,0 +1,231 @@
+"""The command line end to end, into temporary folders."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from aslap.cli import main
+
+FAST = ["--grid", "12x14", "--horizon", "6"]
+
+
+def run(argv, capsys):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def snapshot(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_simulate_writes_mission(tmp_path, capsys):
+    code, out, err = run(["simulate", *FAST, "--seed", "2", "--out", tmp_path / "m"], capsys)
+    assert code == 0, err
+    doc = json.loads((tmp_path / "m" / "mission.json").read_text())
+    assert doc["config"]["mission"]["horizon"] == 6
+    assert doc["config"]["scenario"]["grid"] == [12, 14]
+    assert doc["condition"] == "correlation"
+    assert len(doc["mse"]) == 7
+    assert [r["sensor"] for r in doc["robots"]] == ["z1", "z2"]
+    for r in doc["robots"]:
+        assert len(r["cells"]) == len(r["xy_m"]) == 7
+        assert len(set(map(tuple, r["xy_m"][:1]))) == 1
+    assert doc["world"]["crs"].startswith("local")
+    assert (tmp_path / "m" / "mission.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "wrote" in out
+
+
+def test_simulate_random_start_independent_three_sensors(tmp_path, capsys):
+    code, _, err = run(
+        [
+            "simulate",
+            *FAST,
+            "--observables",
+            "z1,z2,z3",
+            "--latent",
+            "phi",
+            "--robots-per-sensor",
+            "2",
+            "--start",
+            "random",
+            "--no-correlation",
+            "--out",
+            tmp_path,
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    doc = json.loads((tmp_path / "mission.json").read_text())
+    assert doc["condition"] == "independent"
+    assert [r["sensor"] for r in doc["robots"]] == ["z1", "z1", "z2", "z2", "z3", "z3"]
+
+
+def test_experiment_contract(tmp_path, capsys):
+    out_dir = tmp_path / "exp"
+    code, out, err = run(
+        [
+            "experiment",
+            *FAST,
+            "--trials",
+            "3",
+            "--workers",
+            "1",
+            "--latent",
+            "z3",
+            "--out",
+            out_dir,
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    with open(out_dir / "mse.csv", newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ["condition", "trial", "step", "mse"]
+    assert len(rows) == 1 + 2 * 3 * 7
+    assert {r[0] for r in rows[1:]} == {"correlation", "independent"}
+    assert sorted({int(r[2]) for r in rows[1:]}) == list(range(7))
+    summary = json.loads((out_dir / "summary.json").read_text())
+    for cond in ("correlation", "independent"):
+        assert {"median", "q25", "q75"} <= set(summary[cond])
+        assert len(summary[cond]["median"]) == 7
+    assert summary["oracle_floor"] > 0 and summary["runtime_s"] > 0
+    assert summary["config"]["trials"] == 3
+    assert summary["world"]["latent"] == "z3"
+    assert (out_dir / "mse.png").stat().st_size > 1000
+    assert "median MSE" in out
+
+
+BAD = [
+    (["simulate", "--horizon", "0"], "--horizon"),
+    (["simulate", "--horizon", "-3"], "--horizon"),
+    (["simulate", "--robots-per-sensor", "0"], "--robots-per-sensor"),
+    (["experiment", "--trials", "0"], "--trials"),
+    (["simulate", "--grid", "axb"], "ROWSxCOLS"),
+    (["simulate", "--grid", "1x1"], "--grid"),
+    (["simulate", "--grid", "3x3", "--cell-size", "10"], "not both"),
+    (["simulate", "--cell-size", "-1"], "--cell-size"),
+    (["simulate", "--observables", "z1,nope"], "columns are: z1"),
+    (["simulate", "--latent", "z1"], "latent must not be an observable"),
+    (["simulate", "--observables", "z1,z2", "--latent", "z2"], "also an observable"),
+    (["simulate", "--objective", "entropy"], "entropy"),
+    (["simulate", "--data", "/nonexistent/survey.csv"], "no such file"),
+    (["simulate", "--bogus"], "--bogus"),
+]
+
+
+@pytest.mark.parametrize(("argv", "needle"), BAD, ids=[" ".join(a) for a, _ in BAD])
+def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys, argv, needle):
+    code, _, err = run([*argv, "--out", tmp_path / "o"], capsys)
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:"), err
+    assert needle in lines[0]
+
+
+def test_failing_command_leaves_earlier_results_untouched(tmp_path, capsys):
+    out_dir = tmp_path / "exp"
+    assert (
+        run(["experiment", *FAST, "--trials", "2", "--workers", "1", "--out", out_dir], capsys)[0]
+        == 0
+    )
+    before = snapshot(out_dir)
+    for argv in (
+        ["experiment", "--trials", "0"],
+        ["experiment", "--observables", "z9"],
+        ["simulate", "--cell-size", "100000"],
+    ):
+        code, _, _ = run([*argv, "--out", out_dir], capsys)
+        assert code == 2
+        assert snapshot(out_dir) == before
+
+
+def test_out_that_is_a_file(tmp_path, capsys):
+    f = tmp_path / "file.txt"
+    f.write_text("keep me")
+    code, _, err = run(["simulate", *FAST, "--out", f], capsys)
+    assert code == 2 and "not a folder" in err
+    assert f.read_text() == "keep me"
+
+
+def test_console_script_prints_no_traceback(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "aslap", "simulate", "--horizon", "0", "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert proc.returncode == 2
+    assert proc.stderr.strip().startswith("error:") and "Traceback" not in proc.stderr
+
+
+def test_lac_hertel_csv_end_to_end(tmp_path, capsys, lac_hertel_csv):
+    code, out, err = run(
+        ["simulate", "--data", lac_hertel_csv, "--horizon", "10", "--out", tmp_path], capsys
+    )
+    assert code == 0, err
+    doc = json.loads((tmp_path / "mission.json").read_text())
+    w = doc["world"]
+    assert (
+        w["crs"] == "EPSG:32618" and w["observables"] == ["temp_c", "ph"] and w["latent"] == "orp"
+    )
+    assert w["samples"] == 4514
+    # 25 cells on the long (≈250 m) side: ≈10 m cells.
+    assert 9.0 < w["grid"]["cell_m"][0] < 11.0
+    assert doc["mse"][-1] < doc["mse"][0]
+
+
+def test_data_fetch_then_use_cache(tmp_path, capsys, monkeypatch, lac_hertel_csv):
+    import http.server
+    import threading
+    from functools import partial
+
+    root = tmp_path / "www"
+    root.mkdir()
+    (root / "lh.csv").write_bytes(lac_hertel_csv.read_bytes())
+    handler = partial(http.server.SimpleHTTPRequestHandler, directory=str(root))
+    handler.log_message = lambda *a, **k: None
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    monkeypatch.setenv("ASLAP_CACHE_DIR", str(tmp_path / "cache"))
+    try:
+        code, _, err = run(["simulate", "--data", "lac-hertel", "--out", tmp_path / "o"], capsys)
+        assert code == 2 and "aslap data fetch lac-hertel" in err
+        url = f"http://127.0.0.1:{httpd.server_address[1]}/lh.csv"
+        code, out, err = run(["data", "fetch", "lac-hertel", "--url", url], capsys)
+        assert code == 0, err
+    finally:
+        httpd.shutdown()
+        httpd.server_close()
+    code, _, err = run(
+        [
+            "experiment",
+            "--data",
+            "lac-hertel",
+            "--grid",
+            "8x10",
+            "--horizon",
+            "3",
+            "--trials",
+            "2",
+            "--workers",
+            "1",
+            "--observables",
+            "temp_c,spcond_u",
+            "--latent",
+            "odo_m",
+            "--out",
+            tmp_path / "e",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    summary = json.loads((tmp_path / "e" / "summary.json").read_text())
+    assert summary["world"]["observables"] == ["temp_c", "spcond_u"]
