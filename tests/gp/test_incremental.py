@@ -92,3 +92,11 @@ def test_posterior_variance_between_zero_and_prior(pts, noise):
         mean, var = dense_posterior(kernel, X, y, nz, Xs, 0.0)
         np.testing.assert_allclose(gp.mean, mean, atol=1e-8)
         np.testing.assert_allclose(gp.var, var, atol=1e-8)
+
+
+def test_kernel_is_exact_far_from_the_origin():
+    """UTM coordinates (~5e6 m) must not lose the metre-scale distances to round-off."""
+    k = RBF(1.0, 10.0)
+    a = np.array([[644200.0, 5045000.0]])
+    b = a + np.array([[0.0, 1e-3], [3.0, 4.0]])
+    np.testing.assert_allclose(k(a, b)[0], np.exp(-0.5 * np.array([1e-6, 25.0]) / 100.0), rtol=1e-13)

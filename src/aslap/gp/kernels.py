@@ -37,15 +37,19 @@ class RBF:
         if not np.all((ls > 0) & np.isfinite(ls)):
             raise ValueError(f"kernel length scales must be positive and finite, got {ls}")
 
-    def _scaled(self, x: Array) -> Array:
+    def _scaled(self, x: Array, shift: Array | float = 0.0) -> Array:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 1:
             x = x[None, :]
-        return x / np.asarray(self.length_scale, dtype=np.float64)
+        return (x - shift) / np.asarray(self.length_scale, dtype=np.float64)
 
     def __call__(self, a: Array, b: Array) -> Array:
         """Covariance matrix of shape (len(a), len(b)) for points of shape (·, d)."""
-        sa, sb = self._scaled(a), self._scaled(b)
+        b = np.asarray(b, dtype=np.float64)
+        # Distances are translation invariant; centring on b's mean keeps |a|², |b|² of the
+        # order of the extent (UTM northings are ~5e6 m), avoiding cancellation below.
+        shift = b.reshape(-1, b.shape[-1]).mean(axis=0)
+        sa, sb = self._scaled(a, shift), self._scaled(b, shift)
         # |a-b|² = |a|² + |b|² - 2 a·b, clipped: round-off can make it slightly negative.
         d2 = (sa * sa).sum(1)[:, None] + (sb * sb).sum(1)[None, :] - 2.0 * sa @ sb.T
         np.maximum(d2, 0.0, out=d2)

@@ -8,6 +8,7 @@ over worker processes.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -73,7 +74,7 @@ def _run_trials(
     with threadpool_limits(1):
         for k in trials:
             for cond in conditions:
-                cfg = MissionConfig(**{**to_dict(mission), "correlation": cond == "correlation"})
+                cfg = dataclasses.replace(mission, correlation=cond == "correlation")
                 res = run_mission(world, cfg, starts[k], trial_rng(seed, k))
                 out.append((cond, k, res.mse, len(np.unique(res.paths))))
     return out

@@ -46,6 +46,8 @@ class World:
     spatial : tuple of SpatialModel
         The "known" spatial prior of each observable (kernel in metres, sensor noise,
         prior mean), fitted offline.
+    latent_spatial : SpatialModel
+        The latent's spatial fit, used only to interpolate its ground truth.
     latent_map : LatentMap
         g.
     correlations : tuple of CorrelationModel
@@ -102,7 +104,6 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
 
     region = survey_region(survey.xy)
     grid = make_grid(region, cfg.grid, cfg.cell_size, cfg.default_cells_long_side)
-    # Centre coordinates for numerical conditioning of the kernels (metres stay metres).
     xy = survey.xy
     extent = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
     spatial = {
