@@ -99,4 +99,6 @@ def test_kernel_is_exact_far_from_the_origin():
     k = RBF(1.0, 10.0)
     a = np.array([[644200.0, 5045000.0]])
     b = a + np.array([[0.0, 1e-3], [3.0, 4.0]])
-    np.testing.assert_allclose(k(a, b)[0], np.exp(-0.5 * np.array([1e-6, 25.0]) / 100.0), rtol=1e-13)
+    np.testing.assert_allclose(
+        k(a, b)[0], np.exp(-0.5 * np.array([1e-6, 25.0]) / 100.0), rtol=1e-13
+    )
