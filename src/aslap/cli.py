@@ -14,6 +14,7 @@ from aslap.config import (
     OBJECTIVES,
     PROPAGATIONS,
     STARTS,
+    TEAM_UPDATES,
     ExperimentConfig,
     MissionConfig,
     ScenarioConfig,
@@ -71,6 +72,13 @@ def scenario_options(f):
             show_default=True,
             help="How Ẑ's uncertainty is pushed through g.",
         ),
+        click.option(
+            "--team-update",
+            type=click.Choice(TEAM_UPDATES),
+            default="simultaneous",
+            show_default=True,
+            help="Robots choose from one shared belief per step, or one after another.",
+        ),
         click.option("--lat-column", default=None, help="Latitude column (detected if omitted)."),
         click.option("--lon-column", default=None, help="Longitude column (detected if omitted)."),
     ]
@@ -104,6 +112,7 @@ def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, Missio
         robots_per_sensor=kw["robots_per_sensor"],
         objective=kw["objective"],
         propagation=kw["propagation"],
+        team_update=kw["team_update"],
         **mission,
     )
     return scenario, m

@@ -15,6 +15,7 @@ from aslap.errors import InputError
 OBJECTIVES = ("total", "epistemic")
 PROPAGATIONS = ("quadrature", "monte-carlo")
 STARTS = ("center", "random")
+TEAM_UPDATES = ("simultaneous", "sequential")
 CONDITIONS = ("correlation", "independent")
 
 
@@ -118,6 +119,10 @@ class MissionConfig:
         Add Gaussian noise with the fitted sensor-noise variance to every reading.
     refine : bool
         Update h_s online from co-located readings (Algorithm 1, line 9).
+    team_update : str
+        ``"simultaneous"``: all robots choose from the same belief, then all readings
+        are added (Algorithm 1 as written). ``"sequential"``: robots choose one after
+        another, each after the belief has taken the readings of those before it.
     """
 
     horizon: int = 150
@@ -129,12 +134,14 @@ class MissionConfig:
     mc_samples: int = 64
     sensor_noise: bool = True
     refine: bool = True
+    team_update: str = "simultaneous"
 
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
         _positive_int("--robots-per-sensor", self.robots_per_sensor)
         _choice("objective", self.objective, OBJECTIVES)
         _choice("propagation", self.propagation, PROPAGATIONS)
+        _choice("team update", self.team_update, TEAM_UPDATES)
         _positive_int("quadrature_points", self.quadrature_points)
         _positive_int("mc_samples", self.mc_samples)
 

@@ -118,3 +118,20 @@ def test_team_sensors_and_start_validation(synthetic_world):
             np.array([0, 10**6]),
             np.random.default_rng(0),
         )
+
+
+def test_team_update_lockstep_versus_sequential(synthetic_world):
+    """From one shared start cell, robots that choose from the same belief can never part
+    (identical candidates, identical scores); choosing one after another, the second robot
+    sees the first's reading, and the team spreads out."""
+    w = synthetic_world
+    start = np.full(2, w.grid.center_cell())
+    same = run_mission(w, MissionConfig(horizon=20), start, np.random.default_rng(0))
+    np.testing.assert_array_equal(same.paths[:, 0], same.paths[:, 1])
+    seq = MissionConfig(horizon=20, team_update="sequential")
+    apart = run_mission(w, seq, start, np.random.default_rng(0))
+    assert (apart.paths[:, 0] != apart.paths[:, 1]).sum() > 10
+    g = w.grid
+    for t in range(1, 21):
+        for r in range(2):
+            assert apart.paths[t, r] in g.neighbours[apart.paths[t - 1, r]]

@@ -11,8 +11,10 @@
    11    Ẑ(x_t) = h_s(z_t) for every robot   (condition "correlation" only)
    12    Ẑ ← update(Z(x_t))                13  φ̂ ← g(Ẑ)
 
-Every robot of a step chooses from the belief of the previous step (line 7 for all
-robots, then lines 8–13), as the paper's myopic planner does.
+By default every robot of a step chooses from the belief of the previous step (line 7
+for all robots, then lines 8–13), as the pseudocode reads. ``team_update="sequential"``
+runs lines 7–13 robot by robot instead, so each robot's choice already accounts for the
+readings (and h_s pseudo-observations) of the robots that moved before it in the step.
 """
 
 from __future__ import annotations
@@ -115,45 +117,52 @@ def run_mission(
     mse = np.empty(T + 1)
     seen: list[dict[int, float]] = [{} for _ in range(S)]  # real readings per field, by cell
 
-    def sense(pos: IntArray) -> Array:
-        z = world.truth[pos, sensors] + noise_sd[sensors] * rng.standard_normal(len(pos))
-        return z
+    def sense(cells: IntArray, kinds: IntArray) -> Array:
+        return world.truth[cells, kinds] + noise_sd[kinds] * rng.standard_normal(len(cells))
 
     # Lines 2–4: first measurements, Ẑ and φ̂.
     pos = starts.copy()
-    z = sense(pos)
+    z = sense(pos, sensors)
     for r, s in enumerate(sensors):
         belief.observe(s, pos[r], z[r], noise[s])
         seen[s][int(pos[r])] = z[r]
     latent = belief.latent(rng)
     paths[0], readings[0], mse[0] = pos, z, _mse(world, latent)
 
+    # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
+    # after another, each seeing the readings of those before it in the step.
+    if config.team_update == "sequential":
+        groups = [np.array([r]) for r in range(len(sensors))]
+    else:
+        groups = [np.arange(len(sensors))]
+    z = np.empty(len(sensors))
     for t in range(1, T + 1):
-        # Line 7 for every robot, from the same belief.
-        pos = planner.choose(objective(latent), pos, world.grid)
-        z = sense(pos)  # line 8
-        pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
-        for r, s in enumerate(sensors):
-            c = int(pos[r])
-            if config.refine and use_h:
-                # Line 9: co-located readings of other sensors (this or earlier steps).
-                for s2 in range(S):
-                    if s2 != s and c in seen[s2]:
-                        pairs[s].append((z[r], s2, seen[s2][c]))
-                        pairs[s2].append((seen[s2][c], s, z[r]))
-            seen[s][c] = z[r]
-        for s in range(S):
-            if pairs[s]:
-                h[s] = h[s].refine(pairs[s])
-        if use_h:
-            # Line 11: pseudo-observations of the other fields from each reading.
-            for r, s in enumerate(sensors):
-                mean, var = h[s].predict(z[r : r + 1])
-                for j, s2 in enumerate(h[s].targets_):
-                    belief.observe(s2, pos[r], mean[0, j], var[0, j])
-        for r, s in enumerate(sensors):  # line 12
-            belief.observe(s, pos[r], z[r], noise[s])
-        latent = belief.latent(rng)  # line 13
+        for group in groups:
+            # Line 7 for every robot of the group, from the same belief.
+            pos[group] = planner.choose(objective(latent), pos[group], world.grid)
+            z[group] = sense(pos[group], sensors[group])  # line 8
+            pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
+            for r in group:
+                s, c = int(sensors[r]), int(pos[r])
+                if config.refine and use_h:
+                    # Line 9: co-located readings of other sensors (this or earlier steps).
+                    for s2 in range(S):
+                        if s2 != s and c in seen[s2]:
+                            pairs[s].append((z[r], s2, seen[s2][c]))
+                            pairs[s2].append((seen[s2][c], s, z[r]))
+                seen[s][c] = z[r]
+            for s in range(S):
+                if pairs[s]:
+                    h[s] = h[s].refine(pairs[s])
+            for r in group:
+                s = int(sensors[r])
+                if use_h:
+                    # Line 11: pseudo-observations of the other fields from the reading.
+                    mean, var = h[s].predict(z[r : r + 1])
+                    for j, s2 in enumerate(h[s].targets_):
+                        belief.observe(s2, pos[r], mean[0, j], var[0, j])
+                belief.observe(s, pos[r], z[r], noise[s])  # line 12
+            latent = belief.latent(rng)  # line 13
         paths[t], readings[t], mse[t] = pos, z, _mse(world, latent)
         if not np.isfinite(mse[t]):
             raise NumericalError(f"non-finite MSE at step {t}")
