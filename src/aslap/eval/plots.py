@@ -50,18 +50,19 @@ def plot_mission(world: World, result: MissionResult, path: Path, title: str = "
             continue
         for r, s in enumerate(result.sensors):
             xy = grid.centres[result.paths[:, r]]
-            # Later steps darker: opacity grows from 0.2 at step 0 to 1 at step T.
-            alpha = np.linspace(0.2, 1.0, T + 1)
-            colour = _COLOURS[r % len(_COLOURS)]
-            ax.plot(xy[:, 0], xy[:, 1], "-", color=colour, lw=0.7, alpha=0.5)
+            # Later steps darker: the robot's colour mixed with white, 70 % white at step 0.
+            rgb = np.array(matplotlib.colors.to_rgb(_COLOURS[r % len(_COLOURS)]))
+            f = np.linspace(0.3, 1.0, T + 1)[:, None]
+            shades = (1 - f) + f * rgb
+            ax.plot(xy[:, 0], xy[:, 1], "-", color=rgb, lw=1.0, alpha=0.7)
             ax.scatter(
                 xy[:, 0],
                 xy[:, 1],
-                color=colour,
-                alpha=alpha,
-                s=18,
+                c=shades,
+                s=20,
                 marker=_MARKERS[s % len(_MARKERS)],
-                edgecolors="none",
+                edgecolors="k",
+                linewidths=0.3,
                 label=f"robot {r} ({world.observables[s]})",
             )
     axes[1].legend(loc="upper right", fontsize=7)
