@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import http.server
 import os
+import threading
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -31,3 +34,17 @@ def lac_hertel_csv() -> Path:
             pytest.fail(f"Lac Hertel survey not found at {path} (set ASLAP_LAC_HERTEL_CSV)")
         pytest.skip(f"Lac Hertel survey not found at {path}")
     return path
+
+
+@pytest.fixture
+def http_root(tmp_path):
+    """A loopback HTTP server over a temporary folder: (folder, base URL)."""
+    root = tmp_path / "www"
+    root.mkdir()
+    handler = partial(http.server.SimpleHTTPRequestHandler, directory=str(root))
+    handler.log_message = lambda *a, **k: None
+    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    threading.Thread(target=httpd.serve_forever, daemon=True).start()
+    yield root, f"http://127.0.0.1:{httpd.server_address[1]}"
+    httpd.shutdown()
+    httpd.server_close()

@@ -182,28 +182,15 @@ def test_lac_hertel_csv_end_to_end(tmp_path, capsys, lac_hertel_csv):
     assert doc["mse"][-1] < doc["mse"][0]
 
 
-def test_data_fetch_then_use_cache(tmp_path, capsys, monkeypatch, lac_hertel_csv):
-    import http.server
-    import threading
-    from functools import partial
-
-    root = tmp_path / "www"
-    root.mkdir()
+def test_data_fetch_then_use_cache(tmp_path, capsys, monkeypatch, lac_hertel_csv, http_root):
+    root, base = http_root
     (root / "lh.csv").write_bytes(lac_hertel_csv.read_bytes())
-    handler = partial(http.server.SimpleHTTPRequestHandler, directory=str(root))
-    handler.log_message = lambda *a, **k: None
-    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    threading.Thread(target=httpd.serve_forever, daemon=True).start()
     monkeypatch.setenv("ASLAP_CACHE_DIR", str(tmp_path / "cache"))
-    try:
-        code, _, err = run(["simulate", "--data", "lac-hertel", "--out", tmp_path / "o"], capsys)
-        assert code == 2 and "aslap data fetch lac-hertel" in err
-        url = f"http://127.0.0.1:{httpd.server_address[1]}/lh.csv"
-        code, out, err = run(["data", "fetch", "lac-hertel", "--url", url], capsys)
-        assert code == 0, err
-    finally:
-        httpd.shutdown()
-        httpd.server_close()
+    code, _, err = run(["simulate", "--data", "lac-hertel", "--out", tmp_path / "o"], capsys)
+    assert code == 2 and "aslap data fetch lac-hertel" in err
+    code, out, err = run(["data", "fetch", "lac-hertel", "--url", f"{base}/lh.csv"], capsys)
+    assert code == 0, err
+    (root / "lh.csv").unlink()  # from here on only the cache can serve it
     code, _, err = run(
         [
             "experiment",

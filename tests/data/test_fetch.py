@@ -1,28 +1,11 @@
 """Downloads, served from a loopback HTTP server: nothing here touches the internet."""
 
 import hashlib
-import http.server
-import threading
-from functools import partial
 
 import pytest
 
 from aslap.data import fetch as fetch_mod
 from aslap.errors import InputError
-
-
-@pytest.fixture
-def server(tmp_path):
-    root = tmp_path / "www"
-    root.mkdir()
-    handler = partial(http.server.SimpleHTTPRequestHandler, directory=str(root))
-    handler.log_message = lambda *a, **k: None
-    httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
-    t = threading.Thread(target=httpd.serve_forever, daemon=True)
-    t.start()
-    yield root, f"http://127.0.0.1:{httpd.server_address[1]}"
-    httpd.shutdown()
-    httpd.server_close()
 
 
 @pytest.fixture
@@ -32,8 +15,8 @@ def cache(tmp_path, monkeypatch):
     return d
 
 
-def test_fetch_verifies_and_caches(server, cache, lac_hertel_csv):
-    root, base = server
+def test_fetch_verifies_and_caches(http_root, cache, lac_hertel_csv):
+    root, base = http_root
     (root / "lh.csv").write_bytes(lac_hertel_csv.read_bytes())
     path = fetch_mod.fetch("lac-hertel", url=f"{base}/lh.csv")
     assert path == cache / "lac-hertel" / "water_quality_measurments.csv"
@@ -44,8 +27,8 @@ def test_fetch_verifies_and_caches(server, cache, lac_hertel_csv):
     assert fetch_mod.fetch("lac-hertel", url=f"{base}/lh.csv") == path
 
 
-def test_fetch_rejects_wrong_hash_and_keeps_nothing(server, cache):
-    root, base = server
+def test_fetch_rejects_wrong_hash_and_keeps_nothing(http_root, cache):
+    root, base = http_root
     (root / "bad.csv").write_text("a,b\n1,2\n")
     with pytest.raises(InputError, match="SHA-256"):
         fetch_mod.fetch("lac-hertel", url=f"{base}/bad.csv")
@@ -53,8 +36,8 @@ def test_fetch_rejects_wrong_hash_and_keeps_nothing(server, cache):
     assert not folder.exists() or not any(folder.iterdir())
 
 
-def test_unreachable_url_is_a_clear_error(server, cache):
-    _, base = server
+def test_unreachable_url_is_a_clear_error(http_root, cache):
+    _, base = http_root
     with pytest.raises(InputError, match="cannot download lac-hertel"):
         fetch_mod.fetch("lac-hertel", url=f"{base}/missing.csv")
 
