@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from aslap.errors import NumericalError
 from aslap.gp.incremental import IncrementalGP
-from aslap.models.propagation import LatentMoments, gauss_hermite, monte_carlo
+from aslap.models.propagation import LatentMoments, monte_carlo
 from aslap.world.scenario import World
 
 Array = NDArray[np.float64]
@@ -54,9 +54,7 @@ class TeamBelief:
 
     def observe(self, field: int, cell: int, value: float, noise: float) -> None:
         """Condition field ``field`` of Ẑ on ``value`` at water cell ``cell``, in place."""
-        gp = self.fields[field]
-        centre = self.world.grid.centres[cell]
-        gp.add(centre, value, noise)
+        self.fields[field].add_at(cell, value, noise)
 
     @property
     def mean(self) -> Array:
@@ -72,7 +70,7 @@ class TeamBelief:
         """φ̂ at every cell. ``rng`` is required for Monte Carlo propagation."""
         g = self.world.latent_map
         if self.propagation == "quadrature":
-            out = gauss_hermite(self.mean, self.var, g.predict_fast, self.quadrature_points)
+            out = g.moments(self.mean, self.var, self.quadrature_points)
         else:
             if rng is None:
                 raise ValueError("Monte Carlo propagation needs a numpy.random.Generator")

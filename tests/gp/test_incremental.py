@@ -102,3 +102,37 @@ def test_kernel_is_exact_far_from_the_origin():
     np.testing.assert_allclose(
         k(a, b)[0], np.exp(-0.5 * np.array([1e-6, 25.0]) / 100.0), rtol=1e-13
     )
+
+
+def test_add_at_prediction_points_matches_dense_solve_and_add():
+    """The solve-free update at a prediction point, mixed with general updates, is the
+    same exact posterior."""
+    rng = np.random.default_rng(4)
+    kernel = RBF(0.5, 2.0)
+    Xs = rng.uniform(0, 10, size=(80, 2))
+    gp = IncrementalGP(kernel, Xs, prior_mean=-0.2, capacity=4)
+    X, y, nz = [], [], []
+    for i in range(200):
+        noise = float(rng.uniform(1e-4, 0.1))
+        value = float(rng.normal())
+        if i % 3:
+            j = int(rng.integers(80))  # revisits are frequent: 200 draws over 80 points
+            gp.add_at(j, value, noise)
+            X.append(Xs[j])
+        else:
+            x = rng.uniform(0, 10, size=2)
+            gp.add(x, value, noise)
+            X.append(x)
+        y.append(value)
+        nz.append(noise)
+    mean, var = dense_posterior(kernel, np.array(X), np.array(y), np.array(nz), Xs, -0.2)
+    np.testing.assert_allclose(gp.mean, mean, atol=1e-9, rtol=0)
+    np.testing.assert_allclose(gp.var, var, atol=1e-9, rtol=0)
+
+
+def test_add_at_noise_free_duplicate_uses_jitter():
+    gp = IncrementalGP(RBF(1.0, 1.0), np.array([[0.0, 0.0], [1.0, 1.0]]))
+    gp.add_at(0, 2.0, 0.0)
+    gp.add_at(0, 2.0, 0.0)
+    assert gp.mean[0] == pytest.approx(2.0, abs=1e-6)
+    assert gp.var[0] == pytest.approx(0.0, abs=1e-8)

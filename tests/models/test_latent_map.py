@@ -52,3 +52,45 @@ def test_latent_belief_mc_and_quadrature_agree_through_g(fitted):
 def test_input_dimension_is_checked(fitted):
     with pytest.raises(ValueError, match=r"shape \(k, 2\)"):
         fitted.predict(np.zeros((4, 3)))
+
+
+@pytest.mark.parametrize("S", [1, 2, 3])
+def test_lattice_matches_scipy_and_is_exact_for_multilinear_functions(S):
+    from scipy.interpolate import RegularGridInterpolator
+
+    from aslap.models.lattice import Lattice
+
+    rng = np.random.default_rng(S)
+    size = 7
+    axes = [np.linspace(-1, 2, size)] * S
+    values = rng.normal(size=(size,) * S + (2,))
+    lattice = Lattice(values, np.full(S, -1.0), np.full(S, 2.0))
+    Z = rng.uniform(-1, 2, size=(300, S))
+    ref = RegularGridInterpolator(axes, values)(Z)
+    np.testing.assert_allclose(lattice(Z).T, ref, atol=1e-12)
+    # A product of affine functions is reproduced exactly, even between nodes.
+    mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    f = lambda x: np.prod(1.0 + 0.5 * x, axis=-1)  # noqa: E731
+    exact = Lattice(f(mesh)[..., None], np.full(S, -1.0), np.full(S, 2.0))
+    np.testing.assert_allclose(exact(Z)[0], f(Z), atol=1e-12)
+    # Inputs beyond the lattice are clamped to its edge.
+    edge = exact(np.full((1, S), 5.0))[0, 0]
+    np.testing.assert_allclose(edge, np.prod(1.0 + 0.5 * np.full(S, 2.0)), atol=1e-12)
+
+
+@pytest.mark.parametrize("ratio", [0.05, 0.4, 0.8, 1.5, 3.0])
+def test_deterministic_moments_agree_with_monte_carlo_at_any_spread(fitted, ratio):
+    """Ẑ's standard deviation from a twentieth of g's length scale to three times it
+    (a field at its prior), including cells where only one field is uncertain."""
+    rng = np.random.default_rng(int(ratio * 100))
+    ls = np.asarray(fitted.model_.kernel.length_scale)
+    mu = rng.uniform(0.2, 0.8, size=(24, 2))
+    var = np.tile((ratio * ls) ** 2, (24, 1))
+    var[:8, 1] = (0.05 * ls[1]) ** 2  # mixed: the second field well measured
+    K = 100_000
+    mc = monte_carlo(mu, var, fitted.predict_fast, K, np.random.default_rng(6))
+    out = fitted.moments(mu, var)
+    se = np.sqrt(mc.epistemic / K)
+    assert (np.abs(out.mean - mc.mean) <= 5 * se + 2e-4).all()
+    np.testing.assert_allclose(out.var, mc.var, rtol=0.03)
+    np.testing.assert_allclose(out.epistemic, mc.epistemic, rtol=0.1, atol=2e-5)

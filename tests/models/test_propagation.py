@@ -70,3 +70,30 @@ def test_zero_variance_collapses_to_g(belief):
 def test_shape_mismatch_is_rejected():
     with pytest.raises(ValueError, match=r"shape \(n, S\)"):
         gauss_hermite(np.zeros((3, 2)), np.zeros((3, 1)), linear_g(np.ones(2), 0, 0))
+
+
+def test_hat_expectations_are_exact_for_linear_interpolants():
+    from aslap.models.propagation import hat_expectations
+
+    nodes = np.linspace(-2.0, 5.0, 141)
+    mu = np.array([0.3, 0.5, 1.1])
+    sd = np.array([0.01, 0.2, 0.4])  # supports well inside the lattice
+    U = hat_expectations(mu, sd, nodes)
+    np.testing.assert_allclose(U.sum(axis=1), 1.0, atol=1e-12)
+    # The interpolant of an affine function is itself: E = a·μ + b.
+    np.testing.assert_allclose(U @ (2.0 * nodes - 1.0), 2.0 * mu - 1.0, rtol=0, atol=1e-10)
+    # A kinked function: E[|Z - 0.5|] for Z ~ N(μ, σ²) in closed form (node on the kink).
+    from scipy.stats import norm
+
+    d = (mu - 0.5) / sd
+    folded = sd * np.sqrt(2 / np.pi) * np.exp(-(d**2) / 2) + (mu - 0.5) * (1 - 2 * norm.cdf(-d))
+    np.testing.assert_allclose(U @ np.abs(nodes - 0.5), folded, rtol=0, atol=1e-10)
+
+
+def test_clamped_ends_hold_the_edge_value():
+    from aslap.models.propagation import hat_expectations
+
+    nodes = np.linspace(0.0, 1.0, 11)
+    U = hat_expectations(np.array([-5.0, 6.0]), np.array([0.3, 0.3]), nodes)
+    np.testing.assert_allclose(U[0, 0], 1.0, atol=1e-12)
+    np.testing.assert_allclose(U[1, -1], 1.0, atol=1e-12)

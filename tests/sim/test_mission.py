@@ -3,7 +3,7 @@ import pytest
 
 from aslap.belief import TeamBelief
 from aslap.config import MissionConfig
-from aslap.models.propagation import gauss_hermite
+from aslap.models.propagation import monte_carlo
 from aslap.sim.mission import run_mission, team_sensors
 
 
@@ -53,14 +53,17 @@ def test_final_belief_equals_dense_solve_of_all_readings(synthetic_world):
             belief.observe(s, c, v, model.noise)
         np.testing.assert_allclose(belief.fields[s].mean, mean, atol=1e-9)
         np.testing.assert_allclose(belief.fields[s].var, np.maximum(var, 0), atol=1e-9)
-    # φ̂ from the exact g (not its lattice) agrees with the mission's to lattice accuracy.
+    # φ̂ is g pushed through that belief: against a large Monte Carlo sample through g.
     b = TeamBelief(w)
     for t in range(26):
         for r, s in enumerate(res.sensors):
             b.observe(s, res.paths[t, r], res.readings[t, r], w.spatial[s].noise)
-    exact = gauss_hermite(b.mean, b.var, w.latent_map.predict, 5)
-    np.testing.assert_allclose(res.latent.mean, exact.mean, atol=3e-3)
-    assert res.mse[-1] == pytest.approx(np.mean((exact.mean - w.latent_truth) ** 2), rel=0.05)
+    K = 20000
+    mc = monte_carlo(b.mean, b.var, w.latent_map.predict_fast, K, np.random.default_rng(9))
+    se = np.sqrt(mc.epistemic / K)
+    assert (np.abs(res.latent.mean - mc.mean) <= 5 * se + 1e-3).all()
+    np.testing.assert_allclose(res.latent.var, mc.var, rtol=0.05)
+    assert res.mse[-1] == pytest.approx(np.mean((mc.mean - w.latent_truth) ** 2), rel=0.02)
 
 
 def test_correlation_adds_pseudo_observations(synthetic_world, monkeypatch):

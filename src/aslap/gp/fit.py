@@ -87,12 +87,37 @@ def fit_gp(
     return SpatialModel(RBF(amp, ls_out), float(k.k2.noise_level), mean)
 
 
-def dense_posterior_mean(model: SpatialModel, X: Array, y: Array, Xs: Array) -> Array:
+def dense_posterior_mean(
+    model: SpatialModel, X: Array, y: Array, Xs: Array, noise: Array | None = None
+) -> Array:
     """Posterior mean at ``Xs`` (shape (k, d)) given all of ``X`` (m, d), ``y`` (m,).
 
     A direct Cholesky solve (R&W Alg. 2.1, lines 2–4); used for ground truth.
+    ``noise`` (m,) gives each observation its own noise variance (default: the
+    model's).
     """
     K = model.kernel(X, X)
-    K[np.diag_indices_from(K)] += model.noise
+    K[np.diag_indices_from(K)] += model.noise if noise is None else noise
     alpha = cho_solve(cho_factor(K, lower=True), np.asarray(y) - model.mean)
     return model.mean + model.kernel(Xs, X) @ alpha
+
+
+def pool_samples(X: Array, Y: Array, size: float) -> tuple[Array, Array, Array]:
+    """Pool samples falling in the same ``size``-metre square.
+
+    Returns the mean position (k, d), the mean value of every column of ``Y`` (k, c) and
+    the number of samples pooled (k,). Observations with independent noise σ² at one
+    place are, for a GP, exactly one observation of their mean with noise σ²/count;
+    pooling within a square much smaller than the kernel's length scale is that identity
+    up to the (size/ℓ)² smoothness of the field inside the square. It makes the ground
+    truth's dense solve O(k³) instead of O(m³) for densely logged tracks.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64).reshape(len(X), -1)
+    keys = np.floor((X - X.min(axis=0)) / size).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    k = len(counts)
+    pos = np.stack([np.bincount(inverse, X[:, j], k) for j in range(X.shape[1])], 1)
+    val = np.stack([np.bincount(inverse, Y[:, j], k) for j in range(Y.shape[1])], 1)
+    return pos / counts[:, None], val / counts[:, None], counts.astype(np.float64)

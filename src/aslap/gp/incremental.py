@@ -65,7 +65,9 @@ class IncrementalGP:
         self._noise = np.zeros(cap)
         self._m = 0
         self.mean = np.full(n, self.prior_mean)
-        self.var = kernel.diag(points).astype(np.float64)
+        self._prior_var = kernel.diag(points).astype(np.float64)
+        self.var = self._prior_var.copy()
+        self._rows: dict[int, Array] = {}  # cached kernel rows k(points[j], points)
 
     # ------------------------------------------------------------------ state
     @property
@@ -82,6 +84,7 @@ class IncrementalGP:
         """An independent copy: conditioning it leaves this one untouched."""
         new = object.__new__(IncrementalGP)
         new.kernel, new.points, new.prior_mean = self.kernel, self.points, self.prior_mean
+        new._prior_var, new._rows = self._prior_var, self._rows  # read-only, shared
         for name in ("_L", "_V", "_w", "_X", "_y", "_noise", "mean", "var"):
             setattr(new, name, getattr(self, name).copy())
         new._m = self._m
@@ -111,32 +114,23 @@ class IncrementalGP:
             setattr(self, name, arr)
 
     # ------------------------------------------------------------------ update
-    def add(self, x: Array, y: float, noise: float, k_star: Array | None = None) -> None:
+    def add(self, x: Array, y: float, noise: float) -> None:
         """Condition on one observation ``y = f(x) + ε``, ``ε ~ N(0, noise)``, in place.
 
         Parameters
         ----------
         x : ndarray of shape (d,)
-            Where the observation was taken.
+            Where the observation was taken (anywhere).
         y : float
             Observed value.
         noise : float
             Variance of this observation's noise (≥ 0): the sensor's for a reading, the
             correlation model's predicted variance for a pseudo-observation.
-        k_star : ndarray of shape (n,), optional
-            k(x, points) if the caller has it cached (observations at grid cells).
         """
         x = np.asarray(x, dtype=np.float64).reshape(-1)
-        if not (np.isfinite(y) and np.isfinite(noise) and noise >= 0):
-            raise NumericalError(
-                f"observation must be finite with noise ≥ 0, got y={y}, noise={noise}"
-            )
-        if self._m == self._L.shape[0]:
-            self._grow()
         m = self._m
         kxx = float(self.kernel.diag(x[None, :])[0])
-        if k_star is None:
-            k_star = self.kernel(x[None, :], self.points)[0]
+        k_star = self.kernel(x[None, :], self.points)[0]
         if m:
             k_xX = self.kernel(x[None, :], self._X[:m])[0]
             # Alg 2.1 line 2, one new row of L: L⁻¹ k(X, x).
@@ -145,15 +139,45 @@ class IncrementalGP:
         else:
             row = np.zeros(0)
             d2 = kxx + noise
+        self._append(x, y, noise, row, d2, kxx, k_star)
+
+    def add_at(self, j: int, y: float, noise: float) -> None:
+        """Like :meth:`add`, for an observation at prediction point ``points[j]``.
+
+        No triangular solve is needed: the new row of L is L⁻¹ k(X, x_j), which is
+        column j of V, and the new pivot d² = k(x_j, x_j) + noise − |V[:, j]|² is the
+        posterior variance at j plus the noise. The kernel row k(x_j, ·) is cached per
+        point. Cost: one O(m·n) product.
+        """
+        m = self._m
+        kxx = float(self._prior_var[j])
+        row = self._V[:m, j].copy()
+        d2 = float(self.var[j]) + noise
+        k_star = self._rows.get(j)
+        if k_star is None:
+            k_star = self.kernel(self.points[j : j + 1], self.points)[0]
+            self._rows[j] = k_star
+        self._append(self.points[j], y, noise, row, d2, kxx, k_star)
+
+    def _append(
+        self, x: Array, y: float, noise: float, row: Array, d2: float, kxx: float, k_star: Array
+    ) -> None:
+        if not (np.isfinite(y) and np.isfinite(noise) and noise >= 0):
+            raise NumericalError(
+                f"observation must be finite with noise ≥ 0, got y={y}, noise={noise}"
+            )
+        if self._m == self._L.shape[0]:
+            self._grow()
+        m = self._m
         if d2 <= _PIVOT_FLOOR * kxx:
             for jitter in _JITTERS:
-                d2 = kxx + noise + jitter * kxx - row @ row
-                if d2 > _PIVOT_FLOOR * kxx:
+                if d2 + jitter * kxx > _PIVOT_FLOOR * kxx:
+                    d2 += jitter * kxx
                     noise = noise + jitter * kxx
                     break
             else:
                 raise NumericalError(
-                    f"covariance is not positive definite at observation {m} (x={x.tolist()}) "
+                    f"covariance is not positive definite at observation {m} (x={list(x)}) "
                     f"even with jitter {_JITTERS[-1]:g}·prior variance"
                 )
         d = np.sqrt(d2)

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.interpolate import RegularGridInterpolator
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from aslap.gp.fit import SpatialModel, fit_gp
+from aslap.models.lattice import Lattice
+from aslap.models.propagation import LatentMoments, gauss_hermite, tabulated_moments
 
 Array = NDArray[np.float64]
 
@@ -74,14 +75,15 @@ class LatentMap:
         self.high_ = Z.max(axis=0) + _MARGIN * span
         self.table_ = None
         if self.tabulate and S in _LATTICE:
-            axes = [
-                np.linspace(lo, hi, _LATTICE[S])
-                for lo, hi in zip(self.low_, self.high_, strict=True)
-            ]
+            size = _LATTICE[S]
+            axes = [np.linspace(lo, hi, size) for lo, hi in zip(self.low_, self.high_, strict=True)]
             mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, S)
             m, v = self.predict(mesh)
-            values = np.stack([m, v], axis=-1).reshape(*[len(a) for a in axes], 2)
-            self.table_ = RegularGridInterpolator(axes, values, method="linear")
+            values = np.stack([m, v], axis=-1).reshape((size,) * S + (2,))
+            self.table_ = Lattice(values, self.low_, self.high_)
+            self.axes_ = axes
+            self.table_mean_ = values[..., 0].copy()
+            self.table_var_ = values[..., 1].copy()
         return self
 
     @property
@@ -113,6 +115,28 @@ class LatentMap:
         """
         if self.table_ is None:
             return self.predict(Z)
-        Z = np.clip(np.asarray(Z, dtype=np.float64), self.low_, self.high_)
-        out = self.table_(Z)
-        return out[:, 0], np.maximum(out[:, 1], self.model_.noise)
+        mean, var = self.table_(Z)
+        return mean, np.maximum(var, self.model_.noise)
+
+    def moments(self, mean: Array, var: Array, points: int = 5) -> LatentMoments:
+        """φ̂ from Ẑ's per-field means and variances (n, S), deterministically.
+
+        With a lattice: :func:`~aslap.models.propagation.tabulated_moments` (exact
+        expectations of the interpolant where Ẑ is wide, Gauss–Hermite where it is
+        narrow). Without: Gauss–Hermite through the exact g.
+        """
+        if self.table_ is None:
+            return gauss_hermite(mean, var, self.predict, points)
+        out = tabulated_moments(
+            mean,
+            var,
+            self.predict_fast,
+            self.axes_,
+            self.table_mean_,
+            self.table_var_,
+            np.broadcast_to(self.model_.kernel.length_scale, (self.n_inputs_,)),
+            points,
+        )
+        # v_g never falls below the aleatoric noise (clamped like predict_fast).
+        floor = self.model_.noise + out.epistemic
+        return LatentMoments(out.mean, np.maximum(out.var, floor), out.epistemic)

@@ -17,10 +17,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import lru_cache
 from itertools import product
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.special import ndtr
 
 Array = NDArray[np.float64]
 Predict = Callable[[Array], tuple[Array, Array]]
@@ -54,12 +56,18 @@ def _check(mean: Array, var: Array) -> tuple[Array, Array]:
     return mean, np.maximum(var, 0.0)
 
 
+@lru_cache(maxsize=32)
 def quadrature_rule(S: int, points: int) -> tuple[Array, Array]:
-    """Standard-normal tensor-product nodes (q^S, S) and weights (q^S,) summing to 1."""
+    """Standard-normal tensor-product nodes (q^S, S) and weights (q^S,) summing to 1.
+
+    Cached (read-only arrays): the rule is the same at every step of a mission.
+    """
     t, w = np.polynomial.hermite_e.hermegauss(points)
     w = w / w.sum()
     nodes = np.array(list(product(t, repeat=S)), dtype=np.float64).reshape(-1, S)
     weights = np.array([np.prod(c) for c in product(w, repeat=S)], dtype=np.float64)
+    nodes.flags.writeable = False
+    weights.flags.writeable = False
     return nodes, weights
 
 
@@ -76,8 +84,14 @@ def gauss_hermite(mean: Array, var: Array, predict: Predict, points: int = 5) ->
     mean, var = _check(mean, var)
     n, S = mean.shape
     nodes, weights = quadrature_rule(S, points)
-    z = mean[:, None, :] + np.sqrt(var)[:, None, :] * nodes[None, :, :]  # (n, q^S, S)
-    m, v = predict(z.reshape(-1, S))
+    sd = np.sqrt(var)
+    # Inputs (n·q^S, S) built column by column: a Fortran-ordered array, whose contiguous
+    # columns are what the tabulated g works on fastest.
+    z = np.empty((S, n, len(weights)))
+    for s in range(S):
+        np.multiply(sd[:, s, None], nodes[None, :, s], out=z[s])
+        z[s] += mean[:, s, None]
+    m, v = predict(z.reshape(S, -1).T)
     m, v = m.reshape(n, -1), v.reshape(n, -1)
     mu = m @ weights
     # Centred second moment: E[m²] - E[m]² would cancel catastrophically.
@@ -101,3 +115,113 @@ def monte_carlo(
     m, v = m.reshape(n, samples), v.reshape(n, samples)
     epi = m.var(axis=1, ddof=1)
     return LatentMoments(m.mean(axis=1), v.mean(axis=1) + epi, epi)
+
+
+def hat_expectations(mu: Array, sd: Array, nodes: Array) -> Array:
+    """E[h_i(Z)], Z ~ N(μ, σ²), for the hat functions of linear interpolation on
+    ``nodes`` (L,), regularly spaced, the interpolant held constant beyond the ends.
+
+    With R(a) = E[(Z − a)₊] = (μ − a) Φ((μ − a)/σ) + σ φ((μ − a)/σ), every hat is a
+    second difference of R, so the expectation of the piecewise-linear interpolant of
+    any tabulated function is exact: Σ_i f_i E[h_i(Z)].
+
+    Returns
+    -------
+    ndarray of shape (n, L), rows summing to 1.
+    """
+    h = float(nodes[1] - nodes[0])
+    d = (mu[:, None] - nodes[None, :]) / sd[:, None]
+    R = (mu[:, None] - nodes[None, :]) * ndtr(d) + sd[:, None] * np.exp(-0.5 * d * d) / np.sqrt(
+        2 * np.pi
+    )
+    U = np.empty_like(R)
+    U[:, 1:-1] = (R[:, :-2] - 2.0 * R[:, 1:-1] + R[:, 2:]) / h
+    # End hats: 1 below the first node falling to 0 at the second (and mirrored).
+    U[:, 0] = 1.0 - (R[:, 0] - R[:, 1]) / h
+    U[:, -1] = (R[:, -2] - R[:, -1]) / h
+    return np.maximum(U, 0.0)
+
+
+def interpolation_weights(z: Array, nodes: Array) -> Array:
+    """Hat-function values h_i(z) for points ``z`` (n, q): shape (n, q, L)."""
+    L = len(nodes)
+    h = float(nodes[1] - nodes[0])
+    u = np.clip((z - nodes[0]) / h, 0.0, L - 1.0)
+    i = np.minimum(u.astype(np.int64), L - 2)
+    t = u - i
+    W = np.zeros((*z.shape, L))
+    np.put_along_axis(W, i[..., None], (1.0 - t)[..., None], axis=-1)
+    np.put_along_axis(W, i[..., None] + 1, t[..., None], axis=-1)
+    return W
+
+
+def _contract(tables: Array, U: list[Array]) -> Array:
+    """Σ_{i,j,…} tables[i, j, …, c] U_1[n, i] U_2[n, j] … for every n and channel c.
+
+    ``tables`` has shape (L,)*S + (c,); returns shape (n, c). One matrix product does
+    the first axis for every channel at once.
+    """
+    L, c = tables.shape[0], tables.shape[-1]
+    n = len(U[0])
+    R = U[0] @ tables.reshape(L, -1)  # (n, L^(S-1)·c), remaining axes in C order
+    for Us in reversed(U[1:]):  # the innermost remaining lattice axis next
+        R = np.einsum("nakc,nk->nac", R.reshape(n, -1, L, c), Us).reshape(n, -1)
+    return R.reshape(n, c)
+
+
+def tabulated_moments(
+    mean: Array,
+    var: Array,
+    predict: Predict,
+    nodes: list[Array],
+    table_mean: Array,
+    table_var: Array,
+    length_scale: Array,
+    points: int = 5,
+    wide: float = 0.25,
+) -> LatentMoments:
+    """φ̂ for a g tabulated on a lattice (node values ``table_*`` of shape (L,)*S over
+    the axes ``nodes``; ``predict`` its interpolant), accurate at any belief variance.
+
+    Gauss–Hermite with ``points`` nodes per field converges slowly once Ẑ's standard
+    deviation is a sizeable part of g's length scale, or its nodes reach the lattice's
+    clamped edge (at Lac Hertel's prior, 5 nodes miss a quarter of the latent variance).
+    Cells whose every σ_s ≤ ``wide``·ℓ_s, with μ_s ± 3σ_s inside the lattice, use it
+    (through the lattice interpolant); for the other cells the expectation of the
+    interpolant is taken exactly, per field, with :func:`hat_expectations` (Gauss–Hermite
+    interpolation weights in the fields that are narrow there), as a tensor contraction
+    with the tables of m_g, m_g² and v_g. E[m_g²] from squared node values is biased
+    by at most (h·|∇m_g|)²/4 for lattice spacing h, about 1 % of Var[m_g] at
+    σ = ``wide``·ℓ on Lac Hertel's lattice (checked against Monte Carlo by the tests).
+    """
+    mean, var = _check(mean, var)
+    n, S = mean.shape
+    sd = np.sqrt(var)
+    ls = np.asarray(length_scale, dtype=np.float64)
+    low = np.array([a[0] for a in nodes])
+    high = np.array([a[-1] for a in nodes])
+    is_wide = (sd > wide * ls) | (mean - 3 * sd < low) | (mean + 3 * sd > high)  # (n, S)
+    rows = is_wide.any(axis=1)
+    out_mean, out_var, out_epi = np.empty(n), np.empty(n), np.empty(n)
+
+    narrow = ~rows
+    if narrow.any():
+        res = gauss_hermite(mean[narrow], var[narrow], predict, points)
+        out_mean[narrow], out_var[narrow], out_epi[narrow] = res.mean, res.var, res.epistemic
+    if rows.any():
+        t, w = np.polynomial.hermite_e.hermegauss(points)
+        w = w / w.sum()
+        U = []
+        for s in range(S):
+            mu_s, sd_s, wide_s = mean[rows, s], sd[rows, s], is_wide[rows, s]
+            Us = np.empty((len(mu_s), len(nodes[s])))
+            if wide_s.any():
+                Us[wide_s] = hat_expectations(mu_s[wide_s], sd_s[wide_s], nodes[s])
+            if (~wide_s).any():
+                z = mu_s[~wide_s, None] + sd_s[~wide_s, None] * t[None, :]
+                Us[~wide_s] = np.einsum("nql,q->nl", interpolation_weights(z, nodes[s]), w)
+            U.append(Us)
+        m1, m2, ev = _contract(np.stack([table_mean, table_mean**2, table_var], -1), U).T
+        epi = np.maximum(m2 - m1 * m1, 0.0)
+        out_mean[rows], out_var[rows], out_epi[rows] = m1, ev + epi, epi
+    return LatentMoments(out_mean, out_var, out_epi)

@@ -18,7 +18,7 @@ from aslap.config import ScenarioConfig
 from aslap.data.fetch import DATASETS, cached_path
 from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import synthetic_survey
-from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp
+from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.models.correlation import CorrelationModel
 from aslap.models.latent_map import LatentMap
 from aslap.world.grid import Grid, make_grid, survey_region
@@ -112,7 +112,15 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
         )
         for k in names
     }
-    truth_all = {k: dense_posterior_mean(spatial[k], xy, norm[k], grid.centres) for k in names}
+    # Ground truth from every sample, pooled in squares of 1/32 of each field's length
+    # scale (pool_samples: exact for co-located samples, (size/ℓ)² otherwise).
+    truth_all = {}
+    for k in names:
+        model = spatial[k]
+        pos, val, counts = pool_samples(xy, norm[k], float(model.kernel.length_scale) / 32)
+        truth_all[k] = dense_posterior_mean(
+            model, pos, val[:, 0], grid.centres, model.noise / counts
+        )
     truth = np.stack([truth_all[k] for k in survey.observables], axis=1)
 
     Z = np.stack([norm[k] for k in survey.observables], axis=1)
