@@ -70,6 +70,7 @@ class LatentMap:
         self.chol_ = cho_factor(K, lower=True)
         self.alpha_ = cho_solve(self.chol_, phi - self.model_.mean)
         self.X_ = Z
+        self.y_ = phi
         self.n_inputs_ = S
         self.low_ = Z.min(axis=0) - _MARGIN * span
         self.high_ = Z.max(axis=0) + _MARGIN * span

@@ -19,6 +19,7 @@ readings (and h_s pseudo-observations) of the robots that moved before it in the
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,11 @@ class MissionResult:
         φ̂ at the end of the mission.
     condition : str
         ``"correlation"`` or ``"independent"``.
+    step_seconds : ndarray of shape (T,)
+        Wall time of each team decision (moves, readings, belief update, φ̂).
+    observations : tuple of (X, y, noise) per field
+        Everything each field's GP was conditioned on, in order (readings and h_s
+        pseudo-observations): positions (m, 2), values (m,), noise variances (m,).
     """
 
     sensors: IntArray
@@ -69,6 +75,8 @@ class MissionResult:
     mse: Array
     latent: LatentMoments
     condition: str
+    step_seconds: Array
+    observations: tuple[tuple[Array, Array, Array], ...]
 
 
 def _mse(world: World, latent: LatentMoments) -> float:
@@ -136,7 +144,9 @@ def run_mission(
     else:
         groups = [np.arange(len(sensors))]
     z = np.empty(len(sensors))
+    step_seconds = np.empty(T)
     for t in range(1, T + 1):
+        tic = time.perf_counter()
         for group in groups:
             # Line 7 for every robot of the group, from the same belief.
             pos[group] = planner.choose(objective(latent), pos[group], world.grid)
@@ -163,7 +173,11 @@ def run_mission(
                         belief.observe(s2, pos[r], mean[0, j], var[0, j])
                 belief.observe(s, pos[r], z[r], noise[s])  # line 12
             latent = belief.latent(rng)  # line 13
+        step_seconds[t - 1] = time.perf_counter() - tic
         paths[t], readings[t], mse[t] = pos, z, _mse(world, latent)
         if not np.isfinite(mse[t]):
             raise NumericalError(f"non-finite MSE at step {t}")
-    return MissionResult(sensors, paths, readings, mse, latent, config.condition)
+    observations = tuple(f.observations for f in belief.fields)
+    return MissionResult(
+        sensors, paths, readings, mse, latent, config.condition, step_seconds, observations
+    )
