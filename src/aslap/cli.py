@@ -70,7 +70,7 @@ def scenario_options(f):
             type=click.Choice(PROPAGATIONS),
             default="quadrature",
             show_default=True,
-            help="How Ẑ's uncertainty is pushed through g.",
+            help="Push Ẑ's uncertainty through g deterministically, or by sampling (paper).",
         ),
         click.option(
             "--team-update",

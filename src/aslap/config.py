@@ -109,8 +109,9 @@ class MissionConfig:
         What the planner scores at candidate cells: ``"total"`` latent variance (the
         paper's text) or ``"epistemic"`` (only the part of it that measuring reduces).
     propagation : str
-        How Ẑ's uncertainty is pushed through g: ``"quadrature"`` (Gauss–Hermite,
-        deterministic, the default) or ``"monte-carlo"`` (the paper's sampling).
+        How Ẑ's uncertainty is pushed through g: ``"quadrature"`` (deterministic, the
+        default: Gauss–Hermite where Ẑ is narrow, the exact expectation of g's lattice
+        interpolant where it is wide) or ``"monte-carlo"`` (the paper's sampling).
     quadrature_points : int
         Gauss–Hermite nodes per observable dimension.
     mc_samples : int
