@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from aslap.belief import TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import NumericalError
+from aslap.eval.metrics import mse as mse_of
 from aslap.models.correlation import CorrelationModel
 from aslap.models.propagation import LatentMoments
 from aslap.planning.objectives import make_objective
@@ -77,10 +78,6 @@ class MissionResult:
     condition: str
     step_seconds: Array
     observations: tuple[tuple[Array, Array, Array], ...]
-
-
-def _mse(world: World, latent: LatentMoments) -> float:
-    return float(np.mean((latent.mean - world.latent_truth) ** 2))
 
 
 def run_mission(
@@ -135,7 +132,7 @@ def run_mission(
         belief.observe(s, pos[r], z[r], noise[s])
         seen[s][int(pos[r])] = z[r]
     latent = belief.latent(rng)
-    paths[0], readings[0], mse[0] = pos, z, _mse(world, latent)
+    paths[0], readings[0], mse[0] = pos, z, mse_of(world.latent_truth, latent.mean)
 
     # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
     # after another, each seeing the readings of those before it in the step.
@@ -174,7 +171,7 @@ def run_mission(
                 belief.observe(s, pos[r], z[r], noise[s])  # line 12
             latent = belief.latent(rng)  # line 13
         step_seconds[t - 1] = time.perf_counter() - tic
-        paths[t], readings[t], mse[t] = pos, z, _mse(world, latent)
+        paths[t], readings[t], mse[t] = pos, z, mse_of(world.latent_truth, latent.mean)
         if not np.isfinite(mse[t]):
             raise NumericalError(f"non-finite MSE at step {t}")
     observations = tuple(f.observations for f in belief.fields)

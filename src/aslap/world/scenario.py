@@ -18,6 +18,7 @@ from aslap.config import ScenarioConfig
 from aslap.data.fetch import DATASETS, cached_path
 from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import synthetic_survey
+from aslap.eval.metrics import mse
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.models.correlation import CorrelationModel
 from aslap.models.latent_map import LatentMap
@@ -81,7 +82,7 @@ class World:
         """MSE of g's mean applied to the true observables at every cell: the error no
         sampling can remove (g is not the truth's generating process)."""
         m, _ = self.latent_map.predict(self.truth)
-        return float(np.mean((m - self.latent_truth) ** 2))
+        return mse(self.latent_truth, m)
 
 
 def load_scenario_survey(cfg: ScenarioConfig) -> Survey:
