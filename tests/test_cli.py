@@ -216,3 +216,11 @@ def test_data_fetch_then_use_cache(tmp_path, capsys, monkeypatch, lac_hertel_csv
     assert code == 0, err
     summary = json.loads((tmp_path / "e" / "summary.json").read_text())
     assert summary["world"]["observables"] == ["temp_c", "spcond_u"]
+
+
+def test_four_observables_need_monte_carlo(tmp_path, capsys):
+    code, _, err = run(
+        ["simulate", *FAST, "--observables", "z1,z2,z3,z4", "--out", tmp_path], capsys
+    )
+    assert code == 2 and "at most 3 observables" in err and "monte-carlo" in err
+    assert not any(tmp_path.iterdir())

@@ -21,7 +21,7 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from aslap.config import ExperimentConfig, MissionConfig, to_dict
-from aslap.sim.mission import run_mission, team_sensors
+from aslap.sim.mission import check_supported, run_mission, team_sensors
 from aslap.world.scenario import World
 
 IntArray = NDArray[np.int64]
@@ -99,6 +99,7 @@ def run_experiment(
     """Run ``config.trials`` missions per condition and summarise them."""
     t0 = time.perf_counter()
     mission = config.mission
+    check_supported(world, mission)
     seed = config.scenario.seed
     N = len(team_sensors(world.n_sensors, mission.robots_per_sensor))
     starts = trial_starts(world.grid.n_cells, N, config.trials, seed)

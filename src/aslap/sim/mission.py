@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from aslap.belief import TeamBelief
 from aslap.config import MissionConfig
-from aslap.errors import NumericalError
+from aslap.errors import InputError, NumericalError
 from aslap.eval.metrics import mse as mse_of
 from aslap.models.correlation import CorrelationModel
 from aslap.models.propagation import LatentMoments
@@ -37,6 +37,16 @@ from aslap.world.scenario import World
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+
+def check_supported(world: World, config: MissionConfig) -> None:
+    """Refuse, with a clear message, settings this engine cannot run in useful time."""
+    if config.propagation == "quadrature" and world.latent_map.table_ is None:
+        raise InputError(
+            f"--propagation quadrature supports at most 3 observables (g is tabulated for "
+            f"S ≤ 3), got {world.n_sensors}: {', '.join(world.observables)}; choose fewer "
+            "observables or --propagation monte-carlo (slow)"
+        )
 
 
 def team_sensors(n_sensors: int, robots_per_sensor: int) -> IntArray:
@@ -98,6 +108,7 @@ def run_mission(
     planner : Planner, optional
         Defaults to the paper's :class:`MyopicPlanner`.
     """
+    check_supported(world, config)
     S = world.n_sensors
     sensors = team_sensors(S, config.robots_per_sensor)
     starts = np.asarray(starts, dtype=np.int64)
