@@ -83,8 +83,8 @@ class LatentMap:
             values = np.stack([m, v], axis=-1).reshape((size,) * S + (2,))
             self.table_ = Lattice(values, self.low_, self.high_)
             self.axes_ = axes
-            self.table_mean_ = values[..., 0].copy()
-            self.table_var_ = values[..., 1].copy()
+            # m_g, m_g², v_g at the nodes, for the exact expectations of wide cells.
+            self.moment_tables_ = np.stack([m, m * m, v], axis=-1).reshape((size,) * S + (3,))
         return self
 
     @property
@@ -133,8 +133,7 @@ class LatentMap:
             var,
             self.predict_fast,
             self.axes_,
-            self.table_mean_,
-            self.table_var_,
+            self.moment_tables_,
             np.broadcast_to(self.model_.kernel.length_scale, (self.n_inputs_,)),
             points,
         )

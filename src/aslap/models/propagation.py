@@ -174,14 +174,15 @@ def tabulated_moments(
     var: Array,
     predict: Predict,
     nodes: list[Array],
-    table_mean: Array,
-    table_var: Array,
+    tables: Array,
     length_scale: Array,
     points: int = 5,
     wide: float = 0.25,
 ) -> LatentMoments:
-    """φ̂ for a g tabulated on a lattice (node values ``table_*`` of shape (L,)*S over
-    the axes ``nodes``; ``predict`` its interpolant), accurate at any belief variance.
+    """φ̂ for a g tabulated on a lattice, accurate at any belief variance.
+
+    ``tables`` holds m_g, m_g² and v_g at the nodes, shape (L_1, …, L_S, 3), over the
+    axes ``nodes``; ``predict`` is the interpolant of m_g and v_g.
 
     Gauss–Hermite with ``points`` nodes per field converges slowly once Ẑ's standard
     deviation is a sizeable part of g's length scale, or its nodes reach the lattice's
@@ -209,8 +210,8 @@ def tabulated_moments(
         res = gauss_hermite(mean[narrow], var[narrow], predict, points)
         out_mean[narrow], out_var[narrow], out_epi[narrow] = res.mean, res.var, res.epistemic
     if rows.any():
-        t, w = np.polynomial.hermite_e.hermegauss(points)
-        w = w / w.sum()
+        t, w = quadrature_rule(1, points)
+        t = t[:, 0]
         U = []
         for s in range(S):
             mu_s, sd_s, wide_s = mean[rows, s], sd[rows, s], is_wide[rows, s]
@@ -221,7 +222,7 @@ def tabulated_moments(
                 z = mu_s[~wide_s, None] + sd_s[~wide_s, None] * t[None, :]
                 Us[~wide_s] = np.einsum("nql,q->nl", interpolation_weights(z, nodes[s]), w)
             U.append(Us)
-        m1, m2, ev = _contract(np.stack([table_mean, table_mean**2, table_var], -1), U).T
+        m1, m2, ev = _contract(tables, U).T
         epi = np.maximum(m2 - m1 * m1, 0.0)
         out_mean[rows], out_var[rows], out_epi[rows] = m1, ev + epi, epi
     return LatentMoments(out_mean, out_var, out_epi)
