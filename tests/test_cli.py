@@ -37,7 +37,8 @@ def test_simulate_writes_mission(tmp_path, capsys):
     assert [r["sensor"] for r in doc["robots"]] == ["z1", "z2"]
     for r in doc["robots"]:
         assert len(r["cells"]) == len(r["xy_m"]) == 7
-        assert len(set(map(tuple, r["xy_m"][:1]))) == 1
+    # --start center (the default): every robot starts on the same cell.
+    assert len({tuple(r["xy_m"][0]) for r in doc["robots"]}) == 1
     assert doc["world"]["crs"].startswith("local")
     assert (tmp_path / "m" / "mission.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "wrote" in out
