@@ -111,7 +111,7 @@ def run_baseline_mission(world: World, config: MissionConfig, starts, rng, sampl
                 h[s] = h[s].refine(pairs[s])
         for r, s in enumerate(sensors):
             if use_h:
-                m, v = h[s].predict_exact(z[r : r + 1])
+                m, v = h[s].predict(z[r : r + 1])
                 for j, s2 in enumerate(h[s].targets_):
                     belief.observe(s2, pos[r], m[0, j], v[0, j])
             belief.observe(s, pos[r], z[r], noise[s])

@@ -9,10 +9,11 @@ from numpy.typing import NDArray
 
 from aslap.errors import NumericalError
 from aslap.gp.incremental import IncrementalGP
-from aslap.models.propagation import LatentMoments, monte_carlo
+from aslap.models.propagation import LatentBelief, LatentMoments, monte_carlo
 from aslap.world.scenario import World
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 
 class TeamBelief:
@@ -42,7 +43,8 @@ class TeamBelief:
         self.mc_samples = mc_samples
         centres = world.grid.centres
         self.fields = [
-            IncrementalGP(m.kernel, centres, m.mean, capacity=128) for m in world.spatial
+            IncrementalGP(m.kernel, centres, m.mean, capacity=128, row_cache=world.kernel_rows[s])
+            for s, m in enumerate(world.spatial)
         ]
 
     def copy(self) -> TeamBelief:
@@ -66,8 +68,16 @@ class TeamBelief:
         """Ẑ's posterior variances, shape (n, S)."""
         return np.stack([f.var for f in self.fields], axis=1)
 
-    def latent(self, rng: np.random.Generator | None = None) -> LatentMoments:
-        """φ̂ at every cell. ``rng`` is required for Monte Carlo propagation."""
+    def observe_many(self, field: int, cells: IntArray, values: Array, noise: Array) -> None:
+        """Condition field ``field`` on several readings at once (one block update)."""
+        self.fields[field].add_many_at(cells, values, noise)
+
+    def latent(self, rng: np.random.Generator | None = None) -> LatentBelief:
+        """φ̂ at every cell. ``rng`` is required for Monte Carlo propagation.
+
+        The deterministic propagation returns a lazy view: its values are computed where
+        they are read (every cell's mean, the planner's candidates' variances).
+        """
         g = self.world.latent_map
         if self.propagation == "quadrature":
             out = g.moments(self.mean, self.var, self.quadrature_points)
@@ -75,6 +85,8 @@ class TeamBelief:
             if rng is None:
                 raise ValueError("Monte Carlo propagation needs a numpy.random.Generator")
             out = monte_carlo(self.mean, self.var, g.predict_fast, self.mc_samples, rng)
-        if not (np.isfinite(out.mean).all() and np.isfinite(out.var).all()):
+        if isinstance(out, LatentMoments) and not (
+            np.isfinite(out.mean).all() and np.isfinite(out.var).all()
+        ):
             raise NumericalError("the latent belief has non-finite values")
         return out

@@ -3,6 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from aslap.errors import NumericalError
 from aslap.gp.incremental import IncrementalGP
 from aslap.gp.kernels import RBF
 
@@ -136,3 +137,47 @@ def test_add_at_noise_free_duplicate_uses_jitter():
     gp.add_at(0, 2.0, 0.0)
     assert gp.mean[0] == pytest.approx(2.0, abs=1e-6)
     assert gp.var[0] == pytest.approx(0.0, abs=1e-8)
+
+
+@pytest.mark.parametrize("k", [2, 3, 12])  # hand-factorised blocks and the LAPACK path
+def test_block_update_matches_dense_solve_and_one_by_one(k):
+    """add_many_at: the same posterior as a direct solve and as k single updates,
+    including repeated cells in one block (two robots in the same cell)."""
+    rng = np.random.default_rng(k)
+    kernel = RBF(0.5, 0.8)
+    pts = rng.uniform(0, 4, size=(50, 2))
+    block = IncrementalGP(kernel, pts, prior_mean=0.2)
+    single = IncrementalGP(kernel, pts, prior_mean=0.2)
+    cells, ys, noises = [], [], []
+    for _ in range(4):
+        c = rng.integers(0, 50, size=k)
+        c[-1] = c[0]  # a repeated cell inside the block
+        y = rng.normal(size=k)
+        nz = rng.uniform(1e-4, 0.05, size=k)
+        block.add_many_at(c, y, nz)
+        for j in range(k):
+            single.add_at(int(c[j]), float(y[j]), float(nz[j]))
+        cells += c.tolist()
+        ys += y.tolist()
+        noises += nz.tolist()
+    mean, var = dense_posterior(kernel, pts[cells], np.array(ys), np.array(noises), pts, 0.2)
+    np.testing.assert_allclose(block.mean, mean, atol=1e-9)
+    np.testing.assert_allclose(block.var, var, atol=1e-9)
+    np.testing.assert_allclose(block.mean, single.mean, atol=1e-10)
+    np.testing.assert_allclose(block.var, single.var, atol=1e-10)
+    assert block.n_observations == 4 * k
+
+
+def test_block_update_jitters_an_exact_duplicate_of_a_noise_free_reading():
+    kernel = RBF(1.0, 1.0)
+    pts = np.array([[0.0, 0.0], [1.0, 0.0]])
+    gp = IncrementalGP(kernel, pts)
+    gp.add_many_at(np.array([0, 0]), np.array([0.5, 0.5]), np.array([0.0, 0.0]))
+    assert np.isfinite(gp.mean).all() and gp.var[0] < 1e-6
+    assert gp.mean[0] == pytest.approx(0.5, abs=1e-6)
+
+
+def test_block_update_rejects_non_finite_readings():
+    gp = IncrementalGP(RBF(1.0, 1.0), np.zeros((3, 2)))
+    with pytest.raises(NumericalError, match="finite"):
+        gp.add_many_at(np.array([0, 1]), np.array([np.nan, 0.0]), np.array([0.1, 0.1]))

@@ -48,12 +48,3 @@ def test_refine_moves_toward_new_colocated_readings(linear_history):
 def test_needs_two_fields():
     with pytest.raises(ValueError, match="S ≥ 2"):
         CorrelationModel().fit(np.zeros((10, 1)), 0, np.random.default_rng(0))
-
-
-def test_tabulated_prediction_matches_direct_solve(linear_history):
-    h = CorrelationModel(bins=20).fit(linear_history, 1, np.random.default_rng(3))
-    z = np.random.default_rng(4).uniform(-0.3, 1.3, 500)
-    m, v = h.predict(z)
-    me, ve = h.predict_exact(z)
-    np.testing.assert_allclose(m, me, atol=1e-5)
-    np.testing.assert_allclose(v, ve, rtol=1e-3)

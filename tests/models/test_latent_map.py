@@ -94,3 +94,20 @@ def test_deterministic_moments_agree_with_monte_carlo_at_any_spread(fitted, rati
     assert (np.abs(out.mean - mc.mean) <= 5 * se + 2e-4).all()
     np.testing.assert_allclose(out.var, mc.var, rtol=0.03)
     np.testing.assert_allclose(out.epistemic, mc.epistemic, rtol=0.1, atol=2e-5)
+
+
+def test_lazy_latent_at_cells_matches_every_cell(fitted):
+    """TabulatedLatent: variances at a few cells (the planner's candidates) equal the same
+    cells of the full computation, before and after the mean was located."""
+    rng = np.random.default_rng(11)
+    mu = rng.uniform(0, 1, size=(300, 2))
+    var = rng.uniform(0, 0.05, size=(300, 2))
+    cells = np.array([3, 7, 7, 250, 0])
+    first = fitted.moments(mu, var).at(cells)  # nothing located yet
+    full = fitted.moments(mu, var)
+    _ = full.mean  # locates every cell
+    later = full.at(cells)
+    for part in ("mean", "var", "epistemic"):
+        np.testing.assert_allclose(getattr(first, part), getattr(full, part)[cells], atol=1e-14)
+        np.testing.assert_allclose(getattr(later, part), getattr(full, part)[cells], atol=1e-14)
+    assert (full.var >= fitted.noise + full.epistemic - 1e-15).all()

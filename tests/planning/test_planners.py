@@ -64,3 +64,21 @@ def test_objectives_pick_their_variance():
     np.testing.assert_array_equal(EpistemicVariance()(lat), [0.1, 0.5, 0.2])
     with pytest.raises(ValueError, match="valid: total, epistemic"):
         make_objective("entropy")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_scores_as_a_function_of_candidates_choose_the_same(seed):
+    grid = random_grid(seed)
+    scores = np.random.default_rng(seed).uniform(size=grid.n_cells)
+    positions = np.arange(grid.n_cells)
+    asked = []
+
+    def score(cells):
+        asked.append(np.asarray(cells))
+        return scores[cells]
+
+    np.testing.assert_array_equal(
+        MyopicPlanner().choose(score, positions, grid),
+        MyopicPlanner().choose(scores, positions, grid),
+    )
+    assert all((a >= 0).all() for a in asked)  # only real (water) candidates are scored

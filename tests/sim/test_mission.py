@@ -69,13 +69,13 @@ def test_final_belief_equals_dense_solve_of_all_readings(synthetic_world):
 def test_correlation_adds_pseudo_observations(synthetic_world, monkeypatch):
     """Condition correlation: each reading of sensor s conditions every other field too."""
     counts = {}
-    orig = TeamBelief.observe
+    orig = TeamBelief.observe_many
 
-    def spy(self, field, cell, value, noise):
-        counts[field] = counts.get(field, 0) + 1
-        return orig(self, field, cell, value, noise)
+    def spy(self, field, cells, values, noise):
+        counts[field] = counts.get(field, 0) + len(cells)
+        return orig(self, field, cells, values, noise)
 
-    monkeypatch.setattr(TeamBelief, "observe", spy)
+    monkeypatch.setattr(TeamBelief, "observe_many", spy)
     T, k = 10, 2
     w = synthetic_world
     run_mission(

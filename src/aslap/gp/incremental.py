@@ -31,6 +31,7 @@ Array = NDArray[np.float64]
 # noise-free observation); the noise is raised by escalating jitter instead.
 _PIVOT_FLOOR = 1e-12
 _JITTERS = (1e-10, 1e-8, 1e-6)
+_SMALL = 8  # blocks up to this size are factorised and solved by hand
 
 
 class IncrementalGP:
@@ -46,9 +47,20 @@ class IncrementalGP:
         Constant prior mean μ₀.
     capacity : int
         Initial number of observation slots; grows by doubling.
+    row_cache : dict, optional
+        Kernel rows k(points[j], points) by j, filled on first use; pass the same dict to
+        every GP over the same kernel and points (e.g. all missions on one grid) so each
+        row is computed once.
     """
 
-    def __init__(self, kernel: RBF, points: Array, prior_mean: float = 0.0, capacity: int = 64):
+    def __init__(
+        self,
+        kernel: RBF,
+        points: Array,
+        prior_mean: float = 0.0,
+        capacity: int = 64,
+        row_cache: dict[int, Array] | None = None,
+    ):
         points = np.asarray(points, dtype=np.float64)
         if points.ndim != 2:
             raise ValueError(f"points must have shape (n, d), got {points.shape}")
@@ -67,7 +79,7 @@ class IncrementalGP:
         self.mean = np.full(n, self.prior_mean)
         self._prior_var = kernel.diag(points).astype(np.float64)
         self.var = self._prior_var.copy()
-        self._rows: dict[int, Array] = {}  # cached kernel rows k(points[j], points)
+        self._rows = {} if row_cache is None else row_cache
 
     # ------------------------------------------------------------------ state
     @property
@@ -153,11 +165,72 @@ class IncrementalGP:
         kxx = float(self._prior_var[j])
         row = self._V[:m, j].copy()
         d2 = float(self.var[j]) + noise
+        self._append(self.points[j], y, noise, row, d2, kxx, self._row(j))
+
+    def add_many_at(self, cells: NDArray[np.int64], y: Array, noise: Array) -> None:
+        """Condition on k observations at prediction points ``points[cells]`` at once.
+
+        The same posterior as k calls of :meth:`add_at`, as one block update: the k new
+        rows of L are [V[:, cells]ᵀ, L₂₂] with L₂₂ the Cholesky factor of the posterior
+        covariance at the cells plus their noise, and the k new rows of V are
+        L₂₂⁻¹ (K(cells, ·) − V[:, cells]ᵀ V), one (k × m)(m × n) product, so V is read once
+        per batch instead of once per observation.
+        """
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1)
+        y = np.asarray(y, dtype=np.float64).reshape(-1)
+        noise = np.asarray(noise, dtype=np.float64).reshape(-1)
+        k = len(cells)
+        if k == 1:
+            self.add_at(int(cells[0]), float(y[0]), float(noise[0]))
+            return
+        if not (len(y) == k and len(noise) == k):
+            raise ValueError("cells, y and noise must have the same length")
+        if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
+            raise NumericalError(
+                f"observations must be finite with noise ≥ 0, got y={y}, noise={noise}"
+            )
+        while self._m + k > self._L.shape[0]:
+            self._grow()
+        m = self._m
+        Kc = np.stack([self._row(int(j)) for j in cells])  # (k, n)
+        Vc = self._V[:m, cells]  # (m, k)
+        A = Kc[:, cells] - Vc.T @ Vc  # posterior covariance at the cells
+        kxx = self._prior_var[cells]
+        L22, noise = _cholesky_with_jitter(A, noise, kxx, m, self.points[cells])
+        r = y - self.prior_mean - Vc.T @ self._w[:m]
+        B = Kc
+        B -= Vc.T @ self._V[:m]  # (k, n): posterior cross-covariances
+        # Forward substitution, row by row (k is the team's size: a few rows, where a
+        # library triangular solve's call overhead would dominate).
+        Vnew = self._V[m : m + k]
+        wnew = self._w[m : m + k]
+        if k > _SMALL:
+            Vnew[:] = solve_triangular(L22, B, lower=True, check_finite=False)
+            wnew[:] = solve_triangular(L22, r, lower=True, check_finite=False)
+        for i in range(k if k <= _SMALL else 0):
+            if i:
+                Vnew[i] = (B[i] - L22[i, :i] @ Vnew[:i]) / L22[i, i]
+                wnew[i] = (r[i] - L22[i, :i] @ wnew[:i]) / L22[i, i]
+            else:
+                Vnew[0] = B[0] / L22[0, 0]
+                wnew[0] = r[0] / L22[0, 0]
+        self._L[m : m + k, :m] = Vc.T
+        self._L[m : m + k, m : m + k] = L22
+        self._X[m : m + k] = self.points[cells]
+        self._y[m : m + k] = y
+        self._noise[m : m + k] = noise
+        self._m = m + k
+        self.mean += wnew @ Vnew
+        self.var -= np.einsum("kn,kn->n", Vnew, Vnew)
+        np.maximum(self.var, 0.0, out=self.var)
+
+    def _row(self, j: int) -> Array:
+        """k(points[j], points), cached."""
         k_star = self._rows.get(j)
         if k_star is None:
             k_star = self.kernel(self.points[j : j + 1], self.points)[0]
             self._rows[j] = k_star
-        self._append(self.points[j], y, noise, row, d2, kxx, k_star)
+        return k_star
 
     def _append(
         self, x: Array, y: float, noise: float, row: Array, d2: float, kxx: float, k_star: Array
@@ -196,3 +269,45 @@ class IncrementalGP:
         self.var -= v * v
         # Round-off can push a fully explained variance a hair below zero.
         np.maximum(self.var, 0.0, out=self.var)
+
+
+def _cholesky_with_jitter(
+    A: Array, noise: Array, kxx: Array, m: int, x: Array
+) -> tuple[Array, Array]:
+    """Lower Cholesky factor of A + diag(noise), raising the noise by escalating jitter
+    (relative to the prior variances ``kxx``) while a pivot falls below the floor.
+
+    By hand (k is a few observations): the same arithmetic as LAPACK's, without its
+    call overhead, and with the pivot test the single-observation update applies.
+    """
+    k = len(A)
+    for jitter in (0.0, *_JITTERS):
+        noisy = noise + jitter * kxx
+        if k > _SMALL:
+            try:
+                L = np.linalg.cholesky(A + np.diag(noisy))
+            except np.linalg.LinAlgError:
+                continue
+            if (np.diag(L) ** 2 > _PIVOT_FLOOR * kxx).all():
+                return L, noisy
+            continue
+        L = np.zeros((k, k))
+        ok = True
+        for i in range(k):
+            for j in range(i + 1):
+                v = A[i, j] + (noisy[i] if i == j else 0.0) - L[i, :j] @ L[j, :j]
+                if i == j:
+                    if v <= _PIVOT_FLOOR * kxx[i]:
+                        ok = False
+                        break
+                    L[i, i] = np.sqrt(v)
+                else:
+                    L[i, j] = v / L[j, j]
+            if not ok:
+                break
+        if ok:
+            return L, noisy
+    raise NumericalError(
+        f"covariance is not positive definite at observations {m}..{m + k - 1} "
+        f"(x={x.tolist()}) even with jitter {_JITTERS[-1]:g}·prior variance"
+    )

@@ -15,16 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import cho_factor, cho_solve
 
 from aslap.gp.fit import SpatialModel, fit_gp
-from aslap.models.lattice import Lattice
 
 Array = NDArray[np.float64]
 
 _MIN_COUNT = 5  # a bin with fewer samples gives no usable standard deviation
 _STD_FLOOR = 1e-3  # normalised units; a predicted spread never drops below this
-_TABLE = 2001  # lattice nodes for the hot path's predictions, over twice the bin range
 
 
 @dataclass(frozen=True)
@@ -39,10 +36,16 @@ class _BinRegression:
     def solve(cls, model: SpatialModel, x: Array, y: Array) -> _BinRegression:
         K = model.kernel(x[:, None], x[:, None])
         K[np.diag_indices_from(K)] += model.noise
-        return cls(model, x, cho_solve(cho_factor(K, lower=True), y - model.mean))
+        # A few dozen bins, solved at every refine: numpy's direct solve has the least
+        # call overhead (K is well conditioned by the fitted noise).
+        return cls(model, x, np.linalg.solve(K, y - model.mean))
 
     def __call__(self, z: Array) -> Array:
-        return self.model.mean + self.model.kernel(z[:, None], self.x[:, None]) @ self.alpha
+        # The 1-D squared exponential written out: a few readings per call, where the
+        # general kernel's bookkeeping would cost more than the arithmetic.
+        k = self.model.kernel
+        d = (z[:, None] - self.x[None, :]) * (1.0 / float(k.length_scale))
+        return self.model.mean + (k.amplitude * np.exp(-0.5 * d * d)) @ self.alpha
 
 
 class CorrelationModel:
@@ -118,28 +121,19 @@ class CorrelationModel:
         self.mean_reg_ = solve(self.mean_models_, mean)
         self.std_reg_ = solve(self.std_models_, std)
         self.std_floor_ = max(_STD_FLOOR, 0.25 * float(std[keep].min()))
-        # Tabulate for the hot path: one reading per robot per step would otherwise cost
-        # two small GP predictions per target.
-        span = self.edges_[-1] - self.edges_[0]
-        lo, hi = self.edges_[0] - span / 2, self.edges_[-1] + span / 2
-        m, v = self.predict_exact(np.linspace(lo, hi, _TABLE))
-        self.table_ = Lattice(np.concatenate([m, v], axis=1), [lo], [hi])
-
-    def predict_exact(self, z: Array) -> tuple[Array, Array]:
-        """For source readings z of shape (k,): means and variances of the targets,
-        each of shape (k, S-1), in the order of :attr:`targets_` (direct GP solve)."""
-        z = np.atleast_1d(np.asarray(z, dtype=np.float64))
-        mean = np.stack([r(z) for r in self.mean_reg_], axis=1)
-        std = np.stack([r(z) for r in self.std_reg_], axis=1)
-        return mean, np.maximum(std, self.std_floor_) ** 2
 
     def predict(self, z: Array) -> tuple[Array, Array]:
-        """Like :meth:`predict_exact`, interpolated from a 2001-node table reaching half
-        the historical range beyond it on each side (readings further out are clamped)."""
+        """For source readings z of shape (k,): means and variances of the targets,
+        each of shape (k, S-1), in the order of :attr:`targets_` (direct GP solve on the
+        bin centres: a few dozen points, cheaper than any table at one reading a call)."""
         z = np.atleast_1d(np.asarray(z, dtype=np.float64))
-        out = self.table_(z[:, None])
         k = len(self.targets_)
-        return out[:k].T, out[k:].T
+        mean, std = np.empty((len(z), k)), np.empty((len(z), k))
+        for j in range(k):
+            mean[:, j] = self.mean_reg_[j](z)
+            std[:, j] = self.std_reg_[j](z)
+        np.maximum(std, self.std_floor_, out=std)
+        return mean, std * std
 
     def refine(self, pairs: list[tuple[float, int, float]]) -> CorrelationModel:
         """A copy updated with co-located readings (Algorithm 1, line 9).

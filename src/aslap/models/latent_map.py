@@ -18,14 +18,20 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
+from aslap.errors import NumericalError
 from aslap.gp.fit import SpatialModel, fit_gp
+from aslap.models.gaussian_tables import GaussianTables, Located
 from aslap.models.lattice import Lattice
-from aslap.models.propagation import LatentMoments, gauss_hermite, tabulated_moments
+from aslap.models.propagation import LatentBelief, LatentMoments, _check, gauss_hermite
 
 Array = NDArray[np.float64]
 
-# Lattice nodes per input dimension for S = 1, 2, 3; larger S is predicted exactly.
+# Lattice nodes per input dimension for S = 1, 2, 3; larger S is predicted exactly. The
+# fine lattice (g's mean and its square, whose interpolation error matters most) has
+# _REFINE times as many intervals.
 _LATTICE = {1: 801, 2: 161, 3: 41}
+_REFINE = 4
+_TUCKER_TOL = 1e-7  # largest error of the compressed tables on the lattice
 _MARGIN = 0.5  # lattice reaches this fraction of the data range beyond it on each side
 _CHUNK = 8192
 
@@ -46,8 +52,15 @@ class LatentMap:
         self.max_points = max_points
         self.tabulate = tabulate
 
-    def fit(self, Z: Array, phi: Array, rng: np.random.Generator) -> LatentMap:
-        """Fit on normalised observables ``Z`` (m, S) and latent values ``phi`` (m,)."""
+    def fit(
+        self, Z: Array, phi: Array, rng: np.random.Generator, input_sd: Array | None = None
+    ) -> LatentMap:
+        """Fit on normalised observables ``Z`` (m, S) and latent values ``phi`` (m,).
+
+        ``input_sd`` (S,): the largest standard deviation Ẑ will have per field (its
+        prior's), the extent of the propagation tables in σ; default: the lattice's
+        width. Larger ones are still handled, by a slower direct computation.
+        """
         Z = np.asarray(Z, dtype=np.float64)
         phi = np.asarray(phi, dtype=np.float64)
         if Z.ndim != 2 or len(Z) != len(phi):
@@ -83,9 +96,41 @@ class LatentMap:
             values = np.stack([m, v], axis=-1).reshape((size,) * S + (2,))
             self.table_ = Lattice(values, self.low_, self.high_)
             self.axes_ = axes
-            # m_g, m_g², v_g at the nodes, for the exact expectations of wide cells.
-            self.moment_tables_ = np.stack([m, m * m, v], axis=-1).reshape((size,) * S + (3,))
+            fine = (size - 1) * _REFINE + 1
+            fine_axes = [
+                np.linspace(lo, hi, fine) for lo, hi in zip(self.low_, self.high_, strict=True)
+            ]
+            # Centred on g's prior mean c: E[m] = c + E[m − c] and
+            # Var[m] = E[(m − c)²] − E[m − c]², with less cancellation than E[m²] − E[m]².
+            centred = self._separable_mean(fine_axes) - self.model_.mean
+            self.expectations_ = GaussianTables(
+                fine_axes,
+                [
+                    (centred, 1, _TUCKER_TOL),
+                    (centred * centred, 1, _TUCKER_TOL),
+                    (v.reshape((size,) * S), _REFINE, _TUCKER_TOL),
+                ],
+                (self.high_ - self.low_) if input_sd is None else input_sd,
+            )
         return self
+
+    def _separable_mean(self, axes: list[Array]) -> Array:
+        """m_g on the lattice ``axes`` without evaluating it node by node.
+
+        The kernel is a product over inputs, so m_g(z) = μ₀ + a Σ_i α_i Π_s k_s(z_s, x_is):
+        a sum of M outer products of per-axis kernel columns, one matrix product per axis.
+        """
+        k = self.model_.kernel
+        ls = np.broadcast_to(np.asarray(k.length_scale, dtype=np.float64), (self.n_inputs_,))
+        cols = [
+            np.exp(-0.5 * ((a[:, None] - self.X_[None, :, s]) / ls[s]) ** 2)
+            for s, a in enumerate(axes)
+        ]
+        prod = cols[0] * (k.amplitude * self.alpha_)  # (L_1, M): Khatri–Rao, grown per axis
+        for C in cols[1:-1]:
+            prod = (prod[:, None, :] * C[None, :, :]).reshape(-1, len(self.X_))
+        out = prod @ cols[-1].T if len(cols) > 1 else prod.sum(axis=1)
+        return self.model_.mean + out.reshape(tuple(len(a) for a in axes))
 
     @property
     def noise(self) -> float:
@@ -119,24 +164,74 @@ class LatentMap:
         mean, var = self.table_(Z)
         return mean, np.maximum(var, self.model_.noise)
 
-    def moments(self, mean: Array, var: Array, points: int = 5) -> LatentMoments:
+    def moments(self, mean: Array, var: Array, points: int = 5) -> LatentBelief:
         """φ̂ from Ẑ's per-field means and variances (n, S), deterministically.
 
-        With a lattice: :func:`~aslap.models.propagation.tabulated_moments` (exact
-        expectations of the interpolant where Ẑ is wide, Gauss–Hermite where it is
-        narrow). Without: Gauss–Hermite through the exact g.
+        With a lattice: a :class:`TabulatedLatent`, exact Gaussian expectations of the
+        lattice interpolant read from :class:`~aslap.models.gaussian_tables.GaussianTables`
+        and computed only where they are asked for. Without: Gauss–Hermite through the
+        exact g with ``points`` nodes per field.
         """
         if self.table_ is None:
             return gauss_hermite(mean, var, self.predict, points)
-        out = tabulated_moments(
-            mean,
-            var,
-            self.predict_fast,
-            self.axes_,
-            self.moment_tables_,
-            np.broadcast_to(self.model_.kernel.length_scale, (self.n_inputs_,)),
-            points,
-        )
+        mean, var = _check(mean, var)
+        return TabulatedLatent(self, np.ascontiguousarray(mean.T), np.sqrt(var.T))
+
+
+class TabulatedLatent:
+    """φ̂ of a tabulated g at every cell, evaluated lazily.
+
+    The mean at every cell costs one table (the mission's MSE reads it at every step);
+    the variance needs two more, so :meth:`at` computes it only at the cells asked for
+    (the planner's candidates), and :attr:`var` / :attr:`epistemic` at every cell on
+    first access.
+    """
+
+    def __init__(self, g: LatentMap, mean: Array, sd: Array):
+        """``mean`` and ``sd`` are Ẑ's, shape (S, n)."""
+        self._g, self._zmean, self._zsd = g, mean, sd
+        self._mean: Array | None = None
+        self._full: LatentMoments | None = None
+        self._where: Located | None = None
+
+    def _located(self) -> Located:
+        if self._where is None:
+            self._where = self._g.expectations_.locate(self._zmean, self._zsd)
+        return self._where
+
+    @property
+    def mean(self) -> Array:
+        if self._mean is None:
+            self._mean = self._g.model_.mean + self._g.expectations_.expect(0, self._located())
+            if not np.isfinite(self._mean).all():
+                raise NumericalError("the latent belief has non-finite values")
+        return self._mean
+
+    def at(self, cells: NDArray[np.int64]) -> LatentMoments:
+        E = self._g.expectations_
+        cells = np.asarray(cells, dtype=np.int64)
+        if self._where is not None:  # every cell already located (for the mean)
+            where = self._where.take(cells)
+        else:
+            where = E.locate(self._zmean[:, cells], self._zsd[:, cells])
+        m1, m2, ev = (E.expect(c, where) for c in range(3))
+        epi = np.maximum(m2 - m1 * m1, 0.0)
         # v_g never falls below the aleatoric noise (clamped like predict_fast).
-        floor = self.model_.noise + out.epistemic
-        return LatentMoments(out.mean, np.maximum(out.var, floor), out.epistemic)
+        var = np.maximum(ev, self._g.noise) + epi
+        out = LatentMoments(self._g.model_.mean + m1, var, epi)
+        if not (np.isfinite(out.mean).all() and np.isfinite(out.var).all()):
+            raise NumericalError("the latent belief has non-finite values")
+        return out
+
+    def _all(self) -> LatentMoments:
+        if self._full is None:
+            self._full = self.at(np.arange(self._zmean.shape[1]))
+        return self._full
+
+    @property
+    def var(self) -> Array:
+        return self._all().var
+
+    @property
+    def epistemic(self) -> Array:
+        return self._all().epistemic

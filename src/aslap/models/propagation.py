@@ -10,7 +10,9 @@ g's own model uncertainty). By the law of total variance
 
 The paper estimates both by sampling Z (:func:`monte_carlo`); :func:`gauss_hermite`
 computes the same expectations by tensor-product Gauss–Hermite quadrature, which is
-deterministic and exact for polynomial g up to degree 2q-1 in each input.
+deterministic and exact for polynomial g up to degree 2q-1 in each input. For a g
+tabulated on a lattice the expectations are exact sums of one-dimensional ones
+(:func:`hat_expectations`), which :mod:`aslap.models.gaussian_tables` precomputes.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from itertools import product
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,6 +47,25 @@ class LatentMoments:
     mean: Array
     var: Array
     epistemic: Array
+
+    def at(self, cells: NDArray[np.int64]) -> LatentMoments:
+        """φ̂ at the given cells only."""
+        return LatentMoments(self.mean[cells], self.var[cells], self.epistemic[cells])
+
+
+class LatentBelief(Protocol):
+    """φ̂ at every cell, possibly computed only where it is read."""
+
+    @property
+    def mean(self) -> Array: ...
+
+    @property
+    def var(self) -> Array: ...
+
+    @property
+    def epistemic(self) -> Array: ...
+
+    def at(self, cells: NDArray[np.int64]) -> LatentMoments: ...
 
 
 def _check(mean: Array, var: Array) -> tuple[Array, Array]:
@@ -140,89 +162,3 @@ def hat_expectations(mu: Array, sd: Array, nodes: Array) -> Array:
     U[:, 0] = 1.0 - (R[:, 0] - R[:, 1]) / h
     U[:, -1] = (R[:, -2] - R[:, -1]) / h
     return np.maximum(U, 0.0)
-
-
-def interpolation_weights(z: Array, nodes: Array) -> Array:
-    """Hat-function values h_i(z) for points ``z`` (n, q): shape (n, q, L)."""
-    L = len(nodes)
-    h = float(nodes[1] - nodes[0])
-    u = np.clip((z - nodes[0]) / h, 0.0, L - 1.0)
-    i = np.minimum(u.astype(np.int64), L - 2)
-    t = u - i
-    W = np.zeros((*z.shape, L))
-    np.put_along_axis(W, i[..., None], (1.0 - t)[..., None], axis=-1)
-    np.put_along_axis(W, i[..., None] + 1, t[..., None], axis=-1)
-    return W
-
-
-def _contract(tables: Array, U: list[Array]) -> Array:
-    """Σ_{i,j,…} tables[i, j, …, c] U_1[n, i] U_2[n, j] … for every n and channel c.
-
-    ``tables`` has shape (L,)*S + (c,); returns shape (n, c). One matrix product does
-    the first axis for every channel at once.
-    """
-    L, c = tables.shape[0], tables.shape[-1]
-    n = len(U[0])
-    R = U[0] @ tables.reshape(L, -1)  # (n, L^(S-1)·c), remaining axes in C order
-    for Us in reversed(U[1:]):  # the innermost remaining lattice axis next
-        R = np.einsum("nakc,nk->nac", R.reshape(n, -1, L, c), Us).reshape(n, -1)
-    return R.reshape(n, c)
-
-
-def tabulated_moments(
-    mean: Array,
-    var: Array,
-    predict: Predict,
-    nodes: list[Array],
-    tables: Array,
-    length_scale: Array,
-    points: int = 5,
-    wide: float = 0.25,
-) -> LatentMoments:
-    """φ̂ for a g tabulated on a lattice, accurate at any belief variance.
-
-    ``tables`` holds m_g, m_g² and v_g at the nodes, shape (L_1, …, L_S, 3), over the
-    axes ``nodes``; ``predict`` is the interpolant of m_g and v_g.
-
-    Gauss–Hermite with ``points`` nodes per field converges slowly once Ẑ's standard
-    deviation is a sizeable part of g's length scale, or its nodes reach the lattice's
-    clamped edge (at Lac Hertel's prior, 5 nodes miss a quarter of the latent variance).
-    Cells whose every σ_s ≤ ``wide``·ℓ_s, with μ_s ± 3σ_s inside the lattice, use it
-    (through the lattice interpolant); for the other cells the expectation of the
-    interpolant is taken exactly, per field, with :func:`hat_expectations` (Gauss–Hermite
-    interpolation weights in the fields that are narrow there), as a tensor contraction
-    with the tables of m_g, m_g² and v_g. E[m_g²] from squared node values is biased
-    by at most (h·|∇m_g|)²/4 for lattice spacing h, about 1 % of Var[m_g] at
-    σ = ``wide``·ℓ on Lac Hertel's lattice (checked against Monte Carlo by the tests).
-    """
-    mean, var = _check(mean, var)
-    n, S = mean.shape
-    sd = np.sqrt(var)
-    ls = np.asarray(length_scale, dtype=np.float64)
-    low = np.array([a[0] for a in nodes])
-    high = np.array([a[-1] for a in nodes])
-    is_wide = (sd > wide * ls) | (mean - 3 * sd < low) | (mean + 3 * sd > high)  # (n, S)
-    rows = is_wide.any(axis=1)
-    out_mean, out_var, out_epi = np.empty(n), np.empty(n), np.empty(n)
-
-    narrow = ~rows
-    if narrow.any():
-        res = gauss_hermite(mean[narrow], var[narrow], predict, points)
-        out_mean[narrow], out_var[narrow], out_epi[narrow] = res.mean, res.var, res.epistemic
-    if rows.any():
-        t, w = quadrature_rule(1, points)
-        t = t[:, 0]
-        U = []
-        for s in range(S):
-            mu_s, sd_s, wide_s = mean[rows, s], sd[rows, s], is_wide[rows, s]
-            Us = np.empty((len(mu_s), len(nodes[s])))
-            if wide_s.any():
-                Us[wide_s] = hat_expectations(mu_s[wide_s], sd_s[wide_s], nodes[s])
-            if (~wide_s).any():
-                z = mu_s[~wide_s, None] + sd_s[~wide_s, None] * t[None, :]
-                Us[~wide_s] = np.einsum("nql,q->nl", interpolation_weights(z, nodes[s]), w)
-            U.append(Us)
-        m1, m2, ev = _contract(tables, U).T
-        epi = np.maximum(m2 - m1 * m1, 0.0)
-        out_mean[rows], out_var[rows], out_epi[rows] = m1, ev + epi, epi
-    return LatentMoments(out_mean, out_var, out_epi)

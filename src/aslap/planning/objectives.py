@@ -15,31 +15,32 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aslap.errors import InputError
-from aslap.models.propagation import LatentMoments
+from aslap.models.propagation import LatentBelief
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 
 class Objective(Protocol):
     name: str
 
-    def __call__(self, latent: LatentMoments) -> Array:
-        """Scores of shape (n,), one per water cell."""
+    def __call__(self, latent: LatentBelief, cells: IntArray | None = None) -> Array:
+        """Scores at ``cells`` (any shape), or of shape (n,) for every water cell."""
         ...
 
 
 class TotalVariance:
     name = "total"
 
-    def __call__(self, latent: LatentMoments) -> Array:
-        return latent.var
+    def __call__(self, latent: LatentBelief, cells: IntArray | None = None) -> Array:
+        return latent.var if cells is None else latent.at(cells).var
 
 
 class EpistemicVariance:
     name = "epistemic"
 
-    def __call__(self, latent: LatentMoments) -> Array:
-        return latent.epistemic
+    def __call__(self, latent: LatentBelief, cells: IntArray | None = None) -> Array:
+        return latent.epistemic if cells is None else latent.at(cells).epistemic
 
 
 OBJECTIVES: dict[str, type] = {"total": TotalVariance, "epistemic": EpistemicVariance}

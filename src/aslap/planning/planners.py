@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -13,9 +14,16 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
+Scores = Array | Callable[[IntArray], Array]
+
+
 class Planner(Protocol):
-    def choose(self, scores: Array, positions: IntArray, grid: Grid) -> IntArray:
-        """Next cells of shape (N,) for robots at ``positions`` (N,), given scores (n,)."""
+    def choose(self, scores: Scores, positions: IntArray, grid: Grid) -> IntArray:
+        """Next cells of shape (N,) for robots at ``positions`` (N,).
+
+        ``scores`` is either every cell's score, shape (n,), or a function giving the
+        scores of the cells it is passed (so only the candidates are evaluated).
+        """
         ...
 
 
@@ -28,13 +36,18 @@ class MyopicPlanner:
     water neighbour stays where it is.
     """
 
-    def choose(self, scores: Array, positions: IntArray, grid: Grid) -> IntArray:
-        scores = np.asarray(scores, dtype=np.float64)
-        if scores.shape != (grid.n_cells,):
-            raise ValueError(f"scores must have shape ({grid.n_cells},), got {scores.shape}")
+    def choose(self, scores: Scores, positions: IntArray, grid: Grid) -> IntArray:
         cand = grid.neighbours[np.asarray(positions, dtype=np.int64)]  # (N, 8)
         valid = cand >= 0
-        s = np.where(valid, scores[np.where(valid, cand, 0)], -np.inf)
+        if callable(scores):
+            values = np.asarray(scores(cand[valid]), dtype=np.float64)
+        else:
+            scores = np.asarray(scores, dtype=np.float64)
+            if scores.shape != (grid.n_cells,):
+                raise ValueError(f"scores must have shape ({grid.n_cells},), got {scores.shape}")
+            values = scores[cand[valid]]
+        s = np.full(cand.shape, -np.inf)
+        s[valid] = values
         best = np.argmax(s, axis=1)  # first maximum: deterministic ties
         nxt = cand[np.arange(len(cand)), best]
         return np.where(valid.any(axis=1), nxt, positions).astype(np.int64)

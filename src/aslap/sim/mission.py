@@ -30,7 +30,7 @@ from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
 from aslap.eval.metrics import mse as mse_of
 from aslap.models.correlation import CorrelationModel
-from aslap.models.propagation import LatentMoments
+from aslap.models.propagation import LatentBelief
 from aslap.planning.objectives import make_objective
 from aslap.planning.planners import MyopicPlanner, Planner
 from aslap.world.scenario import World
@@ -69,7 +69,7 @@ class MissionResult:
         Each robot's (noisy, normalised) reading at each step.
     mse : ndarray of shape (T+1,)
         MSE of φ̂'s mean against the latent truth over all water cells, steps 0..T.
-    latent : LatentMoments
+    latent : LatentBelief
         φ̂ at the end of the mission.
     condition : str
         ``"correlation"`` or ``"independent"``.
@@ -84,7 +84,7 @@ class MissionResult:
     paths: IntArray
     readings: Array
     mse: Array
-    latent: LatentMoments
+    latent: LatentBelief
     condition: str
     step_seconds: Array
     observations: tuple[tuple[Array, Array, Array], ...]
@@ -139,9 +139,11 @@ def run_mission(
     # Lines 2–4: first measurements, Ẑ and φ̂.
     pos = starts.copy()
     z = sense(pos, sensors)
-    for r, s in enumerate(sensors):
-        belief.observe(s, pos[r], z[r], noise[s])
-        seen[s][int(pos[r])] = z[r]
+    for s in range(S):
+        mine = np.flatnonzero(sensors == s)
+        belief.observe_many(s, pos[mine], z[mine], np.full(len(mine), noise[s]))
+        for r in mine:
+            seen[s][int(pos[r])] = z[r]
     latent = belief.latent(rng)
     paths[0], readings[0], mse[0] = pos, z, mse_of(world.latent_truth, latent.mean)
 
@@ -156,8 +158,12 @@ def run_mission(
     for t in range(1, T + 1):
         tic = time.perf_counter()
         for group in groups:
-            # Line 7 for every robot of the group, from the same belief.
-            pos[group] = planner.choose(objective(latent), pos[group], world.grid)
+            # Line 7 for every robot of the group, from the same belief; the objective is
+            # evaluated at the candidate cells only.
+            current = latent
+            pos[group] = planner.choose(
+                lambda cells, lat=current: objective(lat, cells), pos[group], world.grid
+            )
             z[group] = sense(pos[group], sensors[group])  # line 8
             pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
             for r in group:
@@ -172,14 +178,29 @@ def run_mission(
             for s in range(S):
                 if pairs[s]:
                     h[s] = h[s].refine(pairs[s])
-            for r in group:
-                s = int(sensors[r])
+            # Lines 11–12, gathered per field and applied as one block update each.
+            cells: list[list[int]] = [[] for _ in range(S)]
+            values: list[list[float]] = [[] for _ in range(S)]
+            noises: list[list[float]] = [[] for _ in range(S)]
+            for s in range(S):
+                mine = group[sensors[group] == s]
+                if not len(mine):
+                    continue
                 if use_h:
-                    # Line 11: pseudo-observations of the other fields from the reading.
-                    mean, var = h[s].predict(z[r : r + 1])
+                    # Line 11: pseudo-observations of the other fields from the readings.
+                    mean, var = h[s].predict(z[mine])
                     for j, s2 in enumerate(h[s].targets_):
-                        belief.observe(s2, pos[r], mean[0, j], var[0, j])
-                belief.observe(s, pos[r], z[r], noise[s])  # line 12
+                        cells[s2].extend(pos[mine].tolist())
+                        values[s2].extend(mean[:, j].tolist())
+                        noises[s2].extend(var[:, j].tolist())
+                cells[s].extend(pos[mine].tolist())  # line 12
+                values[s].extend(z[mine].tolist())
+                noises[s].extend([noise[s]] * len(mine))
+            for s in range(S):
+                if cells[s]:
+                    belief.observe_many(
+                        s, np.array(cells[s]), np.array(values[s]), np.array(noises[s])
+                    )
             latent = belief.latent(rng)  # line 13
         step_seconds[t - 1] = time.perf_counter() - tic
         paths[t], readings[t], mse[t] = pos, z, mse_of(world.latent_truth, latent.mean)

@@ -8,7 +8,7 @@ spatial kernels of the observables, g, and h_s.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +53,8 @@ class World:
         g.
     correlations : tuple of CorrelationModel
         h_s per sensor type s (empty when S = 1).
+    kernel_rows : tuple of dict
+        Cache of each field's kernel rows between cell centres (filled during missions).
     """
 
     survey: Survey
@@ -64,6 +66,14 @@ class World:
     latent_spatial: SpatialModel
     latent_map: LatentMap
     correlations: tuple[CorrelationModel, ...]
+    kernel_rows: tuple[dict[int, Array], ...] = field(
+        default=(), init=False, repr=False, compare=False
+    )
+
+    def __post_init__(self) -> None:
+        # Per field, the spatial kernel's rows between cell centres, filled by the
+        # missions' GPs on first use and shared by every mission on this world.
+        object.__setattr__(self, "kernel_rows", tuple({} for _ in self.spatial))
 
     @property
     def observables(self) -> tuple[str, ...]:
@@ -125,7 +135,8 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
     truth = np.stack([truth_all[k] for k in survey.observables], axis=1)
 
     Z = np.stack([norm[k] for k in survey.observables], axis=1)
-    g = LatentMap().fit(Z, norm[survey.latent], rng)
+    prior_sd = np.sqrt([spatial[k].kernel.amplitude for k in survey.observables])
+    g = LatentMap().fit(Z, norm[survey.latent], rng, input_sd=prior_sd)
     S = Z.shape[1]
     h = tuple(CorrelationModel().fit(Z, s, rng) for s in range(S)) if S > 1 else ()
     return World(

@@ -1,0 +1,341 @@
+"""Gaussian expectations of lattice-tabulated functions, looked up instead of computed.
+
+The hot path needs, at every cell and every step, E[f(Z)] for a few functions f of the S
+observables (g's mean, its square, its variance) with Z ~ N(μ, diag σ²) independent per
+field. For f the multilinear interpolant of values on a lattice these expectations are
+exact sums of per-field one-dimensional expectations (the interpolant is a sum of
+products of one-dimensional hat functions), but computing them per cell costs L normal
+CDFs per field and an L^S contraction. Instead:
+
+1. Each table is compressed once by a truncated higher-order SVD (Tucker form,
+   f ≈ core ×₁ U₁ ×₂ U₂ …, ranks chosen so the largest error on the lattice is below
+   ``tol``): f(z) ≈ Σ_a core[a₁…a_S] Π_s ū_{s,a_s}(z_s), with ū the piecewise-linear
+   interpolant of a factor column.
+2. E[ū(Z_s)] for one column is a function of (μ, σ) only. It is tabulated once per
+   field, exactly (the expectation of a piecewise-linear function under a Gaussian is a
+   sum of ramps R(d) = d Φ(d/σ) + σ φ(d/σ), a Toeplitz product on a regular lattice),
+   on the lattice's own μ nodes × geometrically spaced σ nodes.
+3. At a step, each cell reads its (μ, σ) cell of that table: linear in μ (exact at σ = 0,
+   where the interpolant is linear between nodes), Catmull–Rom cubic in log σ; then one
+   small contraction with the core per function.
+
+No library does this for us (it is specific to a fixed g and Gaussian inputs), hence by
+hand. The errors of each stage are measured by the tests against the direct
+expectations (:func:`aslap.models.propagation.hat_expectations`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import fftconvolve
+from scipy.special import ndtr
+
+from aslap.models.propagation import hat_expectations
+
+Array = NDArray[np.float64]
+
+_SQRT_2PI = np.sqrt(2.0 * np.pi)
+
+
+def hosvd(values: Array, tol: float) -> tuple[Array, list[Array]]:
+    """Truncated higher-order SVD: core (r_1, …, r_S) and factors U_s (L_s, r_s).
+
+    Ranks are the smallest (per mode, by singular-value tail) for which the largest
+    absolute error of the reconstruction on the lattice is at most ``tol``.
+    """
+    values = np.asarray(values, dtype=np.float64)
+    S = values.ndim
+    bases = []
+    for s in range(S):
+        unfolded = np.moveaxis(values, s, 0).reshape(values.shape[s], -1)
+        # Left singular vectors from the (L × L) Gram matrix: cheap for long unfoldings.
+        ev, vec = np.linalg.eigh(unfolded @ unfolded.T)
+        order = np.argsort(ev)[::-1]
+        sv = np.sqrt(np.maximum(ev[order], 0.0))
+        bases.append((sv, vec[:, order]))
+    # Loosest Frobenius tail first; tighten until the max error is within tol.
+    scale = float(np.abs(values).max()) or 1.0
+    tail_tol = scale * np.sqrt(values.size)
+    while True:
+        factors: list[Array] = []
+        for sv, vec in bases:
+            tail = np.sqrt(np.cumsum((sv**2)[::-1]))[::-1]  # tail[r] = ‖σ_r..‖
+            r = int(np.searchsorted(-tail, -tail_tol))  # first r with tail[r] ≤ tol
+            factors.append(vec[:, : max(r, 1)])
+        core = values
+        for s, U in enumerate(factors):
+            core = np.moveaxis(np.tensordot(U.T, np.moveaxis(core, s, 0), axes=1), 0, s)
+        approx = core
+        for s, U in enumerate(factors):
+            approx = np.moveaxis(np.tensordot(U, np.moveaxis(approx, s, 0), axes=1), 0, s)
+        full = all(U.shape[1] == U.shape[0] for U in factors)
+        if float(np.abs(approx - values).max()) <= tol or full:
+            return core, factors
+        tail_tol /= 2.0
+
+
+def ramp_coefficients(u: Array, step: float) -> tuple[Array, Array]:
+    """Write the interpolant of node values ``u`` (L, c), constant beyond the ends, as
+    ū(z) = u₀ + Σ_k c_k (z − t_k)₊; returns (u₀ (c,), c (L, c))."""
+    c = np.empty_like(u)
+    c[0] = (u[1] - u[0]) / step
+    c[1:-1] = (u[2:] - 2.0 * u[1:-1] + u[:-2]) / step
+    c[-1] = -(u[-1] - u[-2]) / step
+    return u[0].copy(), c
+
+
+def ramp(d: Array, sd: float) -> Array:
+    """R(d) = E[(d + σ ε)₊] for ε ~ N(0, 1)."""
+    if sd == 0.0:
+        return np.maximum(d, 0.0)
+    x = d / sd
+    return d * ndtr(x) + sd * np.exp(-0.5 * x * x) / _SQRT_2PI
+
+
+class Located(NamedTuple):
+    """Where cells read the tables (:meth:`GaussianTables.locate`).
+
+    ``base`` (S, n, 2): first row of the two 4-row windows; ``weights`` (S·n, 1, 8);
+    ``direct``: None, or (mask (S, n), means, standard deviations) of the cells beyond
+    the tabulated σ.
+    """
+
+    base: Array
+    weights: Array
+    direct: tuple[Array, Array, Array] | None
+
+    def take(self, cells: NDArray[np.int64]) -> Located:
+        """The same for a subset of the cells."""
+        S, n, _ = self.base.shape
+        weights = self.weights.reshape(S, n, 1, 8)[:, cells].reshape(-1, 1, 8)
+        direct = None
+        if self.direct is not None:
+            mask, mean, sd = self.direct
+            if mask[:, cells].any():
+                direct = (mask[:, cells], mean[:, cells], sd[:, cells])
+        return Located(self.base[:, cells], weights, direct)
+
+
+class GaussianTables:
+    """E[f_c(Z)] at many (μ, σ) for functions f_c tabulated on lattices.
+
+    Parameters
+    ----------
+    axes : list of ndarray
+        The finest lattice's nodes on each of the S axes (regularly spaced, the same
+        number on every axis); also the μ nodes of the lookup tables. Means beyond them
+        are read at the end nodes.
+    tables : list of (values, q, tol)
+        Function c's values on the sub-lattice taking every q-th node of ``axes`` on
+        every axis, shape ((len(axis) − 1)/q + 1,)*S, and the largest Tucker error
+        allowed on it (units of the function).
+    sd_max : ndarray of shape (S,)
+        Largest standard deviation per field tabulated (e.g. the field's prior); cells
+        with a larger one are computed directly (:func:`hat_expectations`), slowly.
+    log_step : float
+        Spacing of the σ nodes in log σ.
+    """
+
+    def __init__(
+        self,
+        axes: list[Array],
+        tables: list[tuple[Array, int, float]],
+        sd_max: Array,
+        log_step: float = 0.1,
+    ):
+        S = len(axes)
+        L = len(axes[0])
+        if any(len(a) != L for a in axes) or L < 3:
+            raise ValueError("GaussianTables needs the same number (≥ 3) of nodes per axis")
+        self.n_inputs = S
+        self.n_nodes = L
+        self.low = np.array([a[0] for a in axes], dtype=np.float64)
+        self.step = np.array([a[1] - a[0] for a in axes], dtype=np.float64)
+        sd_max = np.broadcast_to(np.asarray(sd_max, dtype=np.float64), (S,))
+        # σ nodes lo·exp(log_step·(k − 1)), k = 0 … K−1: from one below lo (the cubic's
+        # left neighbour) to two beyond sd_max. Below lo, σ is read as lo: the
+        # interpolant's expectation then differs from its σ = 0 value by at most
+        # 0.4·lo·(largest slope change at a node), lo being a quarter of a lattice step.
+        self.sd_lo = self.step / 4.0
+        self.log_step = float(log_step)
+        self.n_sd = np.array(
+            [
+                int(np.ceil(np.log(max(sd_max[s], self.sd_lo[s]) / self.sd_lo[s]) / log_step)) + 3
+                for s in range(S)
+            ],
+            dtype=np.int64,
+        )
+        # Field s's rows start at offset[s]; row offset[s] + i·K_s + k holds μ node i,
+        # σ node k. A lookup reads two windows of 4 rows: σ nodes j−1 … j+2 at μ nodes i
+        # and i+1.
+        self._offset = np.concatenate([[0], np.cumsum(L * self.n_sd)[:-1]]).astype(np.int64)
+        col = (S, 1)  # per-field constants, broadcast over a field's row of cells
+        self._mu_scale = (1.0 / self.step).reshape(col)
+        self._mu_shift = (-self.low / self.step).reshape(col)
+        self._sd_lo_col = self.sd_lo.reshape(col)
+        self._sd_shift = (1.0 - np.log(self.sd_lo) / self.log_step).reshape(col)
+        self._x_max = (self.n_sd - 2.0).reshape(col)
+        self._j_max = (self.n_sd - 3).reshape(col)
+        self._n_sd_col = self.n_sd.reshape(col)
+        self._offset_col = (self._offset - 1).reshape(col)
+        col = (S, 1)  # per-field constants, broadcast over a field's row of cells
+        self._mu_scale = (1.0 / self.step).reshape(col)
+        self._mu_shift = (-self.low / self.step).reshape(col)
+        self._sd_lo_col = self.sd_lo.reshape(col)
+        self._sd_shift = (1.0 - np.log(self.sd_lo) / self.log_step).reshape(col)
+        self._x_max = (self.n_sd - 2.0).reshape(col)
+        self._j_max = (self.n_sd - 3).reshape(col)
+        self._n_sd_col = self.n_sd.reshape(col)
+        self._offset_col = (self._offset - 1).reshape(col)
+        self.cores: list[Array] = []
+        # tables_[c]: for every field, E[ū(Z_s)] for the factor columns of table c (rows
+        # as above, columns zero-padded to the largest rank of c over the fields).
+        self.tables_: list[Array] = []
+        # The factor columns themselves, for the direct path beyond sd_max.
+        self._factors: list[list[tuple[Array, Array]]] = []
+        for values, q, tol in tables:
+            core, factors = hosvd(values, tol)
+            r = max(U.shape[1] for U in factors)
+            padded = np.zeros((r,) * S)
+            padded[tuple(slice(0, k) for k in core.shape)] = core
+            self.cores.append(padded)
+            blocks = []
+            direct = []
+            for s, U in enumerate(factors):
+                F = self._tabulate(s, U, q)
+                blocks.append(np.pad(F, ((0, 0), (0, r - F.shape[1]))))
+                nodes = axes[s][::q]
+                direct.append((nodes, np.pad(U, ((0, 0), (0, r - U.shape[1])))))
+            self._factors.append(direct)
+            self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
+        self._windows = [_windows(T) for T in self.tables_]
+
+    def __getstate__(self) -> dict:
+        # The windows are views of the tables; pickle the tables once, rebuild the views.
+        state = self.__dict__.copy()
+        del state["_windows"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._windows = [_windows(T) for T in self.tables_]
+
+    @property
+    def ranks(self) -> list[tuple[int, ...]]:
+        """Tucker ranks of each table (padded to the largest over fields)."""
+        return [c.shape for c in self.cores]
+
+    def _tabulate(self, s: int, U: Array, q: int) -> Array:
+        L, K = self.n_nodes, int(self.n_sd[s])
+        sds = self.sd_lo[s] * np.exp(self.log_step * (np.arange(K) - 1.0))
+        d = np.arange(-(L - 1), L) * self.step[s]  # differences between fine nodes
+        u0, c = ramp_coefficients(U, q * self.step[s])
+        # F(t_i, σ) = u₀ + Σ_k c_k R(t_i − t_{qk}; σ): a convolution of the ramp with the
+        # coefficients placed every q fine nodes, done by FFT for all σ at once.
+        spikes = np.zeros((L, U.shape[1]))
+        spikes[::q] = c
+        R = np.stack([ramp(d, sd) for sd in sds])  # (K, 2L − 1)
+        full = fftconvolve(R[:, :, None], spikes[None, :, :], axes=1)  # (K, 3L − 2, r)
+        F = u0 + full[:, L - 1 : 2 * L - 1].transpose(1, 0, 2)  # (L, K, r)
+        return np.ascontiguousarray(F).reshape(L * K, -1)
+
+    def locate(self, mean: Array, sd: Array) -> Located:
+        """Where n cells read the tables, shared by every table.
+
+        ``mean`` and ``sd`` have shape (S, n) (one row per field). Returns the first row of
+        each 4-row σ window at μ nodes i and i + 1, shape (S, n, 2), and the 8 weights of
+        those rows, shape (S·n, 1, 8). Written for few numpy calls over contiguous arrays
+        (it runs at every step on every cell). Cells whose σ exceeds the tables are
+        flagged for the direct computation.
+        """
+        L = self.n_nodes
+        u = mean * self._mu_scale
+        u += self._mu_shift
+        np.clip(u, 0.0, L - 1.0, out=u)
+        i = u.astype(np.int64)
+        np.minimum(i, L - 2, out=i)
+        t = u - i
+        # x = 1 + log(σ / lo) / log_step, clamped to [1, K − 2]: σ nodes j − 1 … j + 2.
+        x = np.log(np.maximum(sd, self._sd_lo_col))
+        x *= 1.0 / self.log_step
+        x += self._sd_shift
+        beyond = x > self._x_max
+        np.clip(x, 1.0, self._x_max, out=x)
+        j = x.astype(np.int64)
+        np.minimum(j, self._j_max, out=j)
+        tau = x - j
+        base = np.empty(mean.shape + (2,), dtype=np.int64)
+        i *= self._n_sd_col
+        i += j
+        i += self._offset_col
+        base[..., 0] = i
+        base[..., 1] = i + self._n_sd_col
+        # Catmull–Rom weights of the 4 σ nodes (cubics in τ), times the linear weights
+        # (1 − t, t) of μ nodes i and i + 1.
+        c = 1.0 - tau
+        t2 = tau * tau
+        cr = np.empty((4,) + tau.shape)
+        np.multiply(tau * c, -0.5 * c, out=cr[0])
+        np.multiply(t2, 1.5 * tau - 2.5, out=cr[1])
+        cr[1] += 1.0
+        np.multiply(tau, 0.5 + tau * (2.0 - 1.5 * tau), out=cr[2])
+        np.multiply(t2, -0.5 * c, out=cr[3])
+        lin = np.stack([1.0 - t, t])  # (2, S, n)
+        weights = lin[:, None] * cr[None]  # (2, 4, S, n)
+        weights = np.ascontiguousarray(weights.transpose(2, 3, 0, 1))
+        direct = (beyond, mean, sd) if beyond.any() else None
+        return Located(base, weights.reshape(-1, 1, 8), direct)
+
+    def expect(self, c: int, where: Located) -> Array:
+        """E[f_c(Z)] at the located cells: shape (n,)."""
+        S, n, _ = where.base.shape
+        T = self._windows[c]
+        r = T.shape[2]
+        G = T[where.base.reshape(-1)].reshape(S * n, 8, r)  # fancy indexing keeps the view
+        F = np.matmul(where.weights, G).reshape(S, n, r)
+        if where.direct is not None:
+            beyond, mean, sd = where.direct
+            for s in range(S):
+                k = np.flatnonzero(beyond[s])
+                if len(k):
+                    nodes, U = self._factors[c][s]
+                    F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
+        core = self.cores[c]
+        R = F[0] @ core.reshape(r, -1)  # (n, r^(S-1))
+        for s in range(1, S):
+            R = np.einsum("nak,na->nk", R.reshape(n, r, -1), F[s])
+        return R[:, 0]
+
+    def __call__(self, mean: Array, sd: Array, which: tuple[int, ...] | None = None) -> Array:
+        """E[f_c(Z)] at n cells for the tables ``which`` (default all): shape (n, C).
+
+        ``mean`` and ``sd`` have shape (n, S).
+        """
+        which = tuple(range(len(self.cores))) if which is None else which
+        where = self.locate(np.ascontiguousarray(mean.T), np.ascontiguousarray(sd.T))
+        return np.stack([self.expect(c, where) for c in which], axis=1)
+
+
+# Catmull–Rom weights of nodes j−1 … j+2 at fraction τ: Σ_p _CR[p] τ^p.
+_CR = np.array(
+    [
+        [0.0, 1.0, 0.0, 0.0],
+        [-0.5, 0.0, 0.5, 0.0],
+        [1.0, -2.5, 2.0, -0.5],
+        [-0.5, 1.5, -1.5, 0.5],
+    ]
+)
+
+
+def _windows(T: Array) -> Array:
+    """Read-only view of 4 consecutive rows starting at every row: shape (rows − 3, 4, r)."""
+    rows, r = T.shape
+    return np.lib.stride_tricks.as_strided(
+        T,
+        shape=(rows - 3, 4, r),
+        strides=(T.strides[0], T.strides[0], T.strides[1]),
+        writeable=False,
+    )

@@ -1,0 +1,107 @@
+import numpy as np
+import pytest
+
+from aslap.models.gaussian_tables import GaussianTables, hosvd
+from aslap.models.propagation import hat_expectations
+
+
+def lattice(L=161, lo=-0.5, hi=1.5):
+    return np.linspace(lo, hi, L)
+
+
+def test_hosvd_recovers_an_exact_low_rank_tensor():
+    rng = np.random.default_rng(0)
+    U = [rng.normal(size=(30, 3)) for _ in range(3)]
+    core = rng.normal(size=(3, 3, 3))
+    T = np.einsum("abc,ia,jb,kc->ijk", core, *U)
+    c, factors = hosvd(T, 1e-10)
+    assert c.shape == (3, 3, 3)
+    approx = np.einsum("abc,ia,jb,kc->ijk", c, *factors)
+    assert np.abs(approx - T).max() <= 1e-10
+
+
+def test_hosvd_error_bound_holds_on_a_smooth_table():
+    x = lattice(81)
+    T = np.exp(-((x[:, None] - 0.3) ** 2) / 0.02 - (x[None, :] - 0.6) ** 2 / 0.05) + np.sin(
+        3 * x[:, None] * x[None, :]
+    )
+    for tol in (1e-4, 1e-7):
+        c, (U1, U2) = hosvd(T, tol)
+        assert np.abs(U1 @ c @ U2.T - T).max() <= tol
+        assert c.shape[0] < 81  # compressed
+
+
+def smooth(z1, z2):
+    return np.sin(3 * z1) * np.cos(2 * z2) + 0.5 * z1**2 * z2
+
+
+def direct(values, axes, mu, sd):
+    """Exact expectation of the lattice interpolant: Σ_ij f_ij E[h_i(Z1)] E[h_j(Z2)]."""
+    H = [hat_expectations(mu[:, s], sd[:, s], axes[s]) for s in range(2)]
+    return np.einsum("ni,ij,nj->n", H[0], values, H[1])
+
+
+@pytest.fixture(scope="module")
+def tables():
+    fine = [lattice(321), lattice(321)]
+    coarse = [a[::4] for a in fine]
+    f_fine = smooth(*np.meshgrid(*fine, indexing="ij"))
+    f_coarse = smooth(*np.meshgrid(*coarse, indexing="ij")) ** 2
+    E = GaussianTables(fine, [(f_fine, 1, 1e-9), (f_coarse, 4, 1e-9)], np.array([0.3, 0.5]))
+    return E, fine, coarse, f_fine, f_coarse
+
+
+def test_lookup_matches_direct_expectations(tables):
+    """From σ = 0 to the tabulated maximum, and beyond it (the direct path)."""
+    E, fine, coarse, f_fine, f_coarse = tables
+    rng = np.random.default_rng(1)
+    n = 2000
+    mu = rng.uniform(-0.4, 1.4, size=(n, 2))
+    sd = np.exp(rng.uniform(np.log(1e-4), np.log(0.5), size=(n, 2)))
+    sd[:50] = 0.0  # exactly observed
+    sd[50:100] = 2.0  # beyond sd_max in both fields: computed directly
+    out = E(mu, sd)
+    ref0 = direct(f_fine, fine, mu, np.maximum(sd, 1e-12))
+    ref1 = direct(f_coarse, coarse, mu, np.maximum(sd, 1e-12))
+    # Lookup error: linear in μ between fine nodes, h²/8 · (|f₁₁| + |f₂₂|) with
+    # |f₁₁| ≤ 9 + 1.5 and |f₂₂| ≤ 4 here, plus the cubic-in-log-σ part (≈ 1e-5).
+    h = fine[0][1] - fine[0][0]
+    bound = h**2 / 8 * (10.5 + 4.0) + 1e-5
+    assert np.abs(out[:, 0] - ref0).max() < bound
+    # On the coarse sub-lattice the interpolant has kinks between μ nodes: linear
+    # interpolation across a kink of slope change Δ errs by at most h·Δ/4 per axis.
+    hc = coarse[0][1] - coarse[0][0]
+    kink = sum(np.abs(np.diff(np.moveaxis(f_coarse, a, 0), 2, axis=0)).max() / hc for a in (0, 1))
+    assert np.abs(out[:, 1] - ref1).max() < h * kink / 4 + 1e-5
+    np.testing.assert_allclose(out[50:100], np.stack([ref0, ref1], 1)[50:100], atol=1e-8)
+
+
+def test_observed_exactly_is_within_the_smoothing_bound(tables):
+    """σ = 0 on a lattice node: σ is read as lo (a quarter of a lattice step), which
+    smooths every kink of the interpolant by at most 0.4·lo·(its slope change)."""
+    E, fine, _, f_fine, _ = tables
+    h = fine[0][1] - fine[0][0]
+    lo = h / 4
+    kinks = []
+    for axis in (0, 1):
+        f = np.moveaxis(f_fine, axis, 0)
+        kinks.append(max(np.abs(np.diff(f, 2, axis=0)).max() / h, np.abs(f[1] - f[0]).max() / h))
+    bound = 0.4 * lo * sum(kinks)
+    i, j = np.array([10, 200, 320]), np.array([5, 160, 0])
+    mu = np.stack([fine[0][i], fine[1][j]], 1)
+    out = E(mu, np.zeros_like(mu), which=(0,))
+    err = np.abs(out[:, 0] - f_fine[i, j])
+    assert (err <= bound).all()
+    assert err[1] < 1e-4  # an interior node: small kinks only
+
+
+def test_affine_function_closed_form():
+    """An affine f is its own interpolant: E[f(Z)] = f(μ) away from the lattice's ends."""
+    axes = [lattice(161), lattice(161)]
+    Z1, Z2 = np.meshgrid(*axes, indexing="ij")
+    E = GaussianTables(axes, [(0.3 + 2.0 * Z1 - 0.7 * Z2, 1, 1e-12)], np.array([0.2, 0.2]))
+    rng = np.random.default_rng(2)
+    mu = rng.uniform(0.2, 0.8, size=(500, 2))
+    sd = rng.uniform(0.0, 0.1, size=(500, 2))
+    out = E(mu, sd)[:, 0]
+    np.testing.assert_allclose(out, 0.3 + 2.0 * mu[:, 0] - 0.7 * mu[:, 1], atol=1e-9)
