@@ -63,16 +63,19 @@ def test_lookup_matches_direct_expectations(tables):
     out = E(mu, sd)
     ref0 = direct(f_fine, fine, mu, np.maximum(sd, 1e-12))
     ref1 = direct(f_coarse, coarse, mu, np.maximum(sd, 1e-12))
-    # Lookup error: linear in μ between fine nodes, h²/8 · (|f₁₁| + |f₂₂|) with
-    # |f₁₁| ≤ 9 + 1.5 and |f₂₂| ≤ 4 here, plus the cubic-in-log-σ part (≈ 1e-5).
+    # Lookup error, linear in μ between fine nodes: h²/8 · (|f₁₁| + |f₂₂|), with
+    # |f₁₁| ≤ 9 + 1.5 and |f₂₂| ≤ 4 here; linear in ln σ with step d: d²/8 · |∂²F/∂(ln σ)²|,
+    # where (heat equation) ∂F/∂ln σ = σ² F_μμ, so |∂²F/∂(ln σ)²| ≤ 2σ² |f⁽²⁾| + σ⁴ |f⁽⁴⁾|.
     h = fine[0][1] - fine[0][0]
-    bound = h**2 / 8 * (10.5 + 4.0) + 1e-5
+    d, smax = E.log_step, 0.5
+    curv2, curv4 = 10.5 + 4.0, 81.0 + 16.0 + 3.0
+    bound = h**2 / 8 * curv2 + d**2 / 8 * (2 * smax**2 * curv2 + smax**4 * curv4)
     assert np.abs(out[:, 0] - ref0).max() < bound
     # On the coarse sub-lattice the interpolant has kinks between μ nodes: linear
     # interpolation across a kink of slope change Δ errs by at most h·Δ/4 per axis.
     hc = coarse[0][1] - coarse[0][0]
     kink = sum(np.abs(np.diff(np.moveaxis(f_coarse, a, 0), 2, axis=0)).max() / hc for a in (0, 1))
-    assert np.abs(out[:, 1] - ref1).max() < h * kink / 4 + 1e-5
+    assert np.abs(out[:, 1] - ref1).max() < h * kink / 4 + 4 * bound  # f²: 4× the derivatives
     np.testing.assert_allclose(out[50:100], np.stack([ref0, ref1], 1)[50:100], atol=1e-8)
 
 
@@ -105,3 +108,19 @@ def test_affine_function_closed_form():
     sd = rng.uniform(0.0, 0.1, size=(500, 2))
     out = E(mu, sd)[:, 0]
     np.testing.assert_allclose(out, 0.3 + 2.0 * mu[:, 0] - 0.7 * mu[:, 1], atol=1e-9)
+
+
+def test_sigma_interpolation_is_second_order():
+    """On μ nodes only the σ interpolation errs; halving the log-σ step quarters it."""
+    axes = [lattice(161), lattice(161)]
+    f = smooth(*np.meshgrid(*axes, indexing="ij"))
+    rng = np.random.default_rng(5)
+    idx = rng.integers(20, 140, size=(400, 2))
+    mu = np.stack([axes[0][idx[:, 0]], axes[1][idx[:, 1]]], 1)
+    sd = np.exp(rng.uniform(np.log(0.02), np.log(0.3), size=(400, 2)))
+    ref = direct(f, axes, mu, sd)
+    err = []
+    for d in (0.2, 0.1):
+        E = GaussianTables(axes, [(f, 1, 1e-10)], np.array([0.3, 0.3]), log_step=d)
+        err.append(np.abs(E(mu, sd)[:, 0] - ref).max())
+    assert 3.0 < err[0] / err[1] < 5.0

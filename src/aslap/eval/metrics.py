@@ -17,3 +17,15 @@ def mse(truth: Array, estimate: Array) -> float:
             f"truth and estimate must both have shape (n,), got {truth.shape}, {estimate.shape}"
         )
     return float(np.mean((truth - estimate) ** 2))
+
+
+def mse_per_row(truth: Array, estimates: Array) -> Array:
+    """:func:`mse` of every row of ``estimates`` (k, n) against ``truth`` (n,): (k,)."""
+    truth = np.asarray(truth, dtype=np.float64)
+    estimates = np.asarray(estimates, dtype=np.float64)
+    if truth.ndim != 1 or estimates.ndim != 2 or estimates.shape[1] != truth.shape[0]:
+        raise ValueError(
+            f"estimates must have shape (k, {truth.shape[0]}) for truth of shape (n,), "
+            f"got {estimates.shape}"
+        )
+    return np.mean((estimates - truth) ** 2, axis=1)

@@ -12,10 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF as SkRBF
-from sklearn.gaussian_process.kernels import ConstantKernel, WhiteKernel
 
 from aslap.gp.kernels import RBF
 
@@ -65,6 +61,13 @@ def fit_gp(
     max_points : int
         At most this many samples enter the likelihood (O(m³) per iteration).
     """
+    # Imported here: scikit-learn is for offline fitting only, and mission workers, which
+    # never fit, then start without loading it.
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF as SkRBF
+    from sklearn.gaussian_process.kernels import ConstantKernel, WhiteKernel
+
     X = np.asarray(X, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     if len(y) > max_points:

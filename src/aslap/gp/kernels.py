@@ -51,9 +51,17 @@ class RBF:
         shift = b.reshape(-1, b.shape[-1]).mean(axis=0)
         sa, sb = self._scaled(a, shift), self._scaled(b, shift)
         # |a-b|² = |a|² + |b|² - 2 a·b, clipped: round-off can make it slightly negative.
-        d2 = (sa * sa).sum(1)[:, None] + (sb * sb).sum(1)[None, :] - 2.0 * sa @ sb.T
+        # In place: for the ground truth's thousands of points the passes over memory,
+        # not the arithmetic, are the cost.
+        d2 = sa @ sb.T
+        d2 *= -2.0
+        d2 += (sa * sa).sum(1)[:, None]
+        d2 += (sb * sb).sum(1)[None, :]
         np.maximum(d2, 0.0, out=d2)
-        return self.amplitude * np.exp(-0.5 * d2)
+        d2 *= -0.5
+        np.exp(d2, out=d2)
+        d2 *= self.amplitude
+        return d2
 
     def diag(self, a: Array) -> Array:
         """Prior variances k(a_i, a_i), shape (len(a),)."""

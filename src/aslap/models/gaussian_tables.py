@@ -15,9 +15,9 @@ CDFs per field and an L^S contraction. Instead:
    field, exactly (the expectation of a piecewise-linear function under a Gaussian is a
    sum of ramps R(d) = d Φ(d/σ) + σ φ(d/σ), a Toeplitz product on a regular lattice),
    on the lattice's own μ nodes × geometrically spaced σ nodes.
-3. At a step, each cell reads its (μ, σ) cell of that table: linear in μ (exact at σ = 0,
-   where the interpolant is linear between nodes), Catmull–Rom cubic in log σ; then one
-   small contraction with the core per function.
+3. At a step, each cell reads its (μ, σ) cell of that table, bilinearly: linear in μ
+   (exact at σ = 0, where the interpolant is linear between nodes) and in log σ (nodes
+   ``log_step`` apart); then one small contraction with the core per function.
 
 No library does this for us (it is specific to a fixed g and Gaussian inputs), hence by
 hand. The errors of each stage are measured by the tests against the direct
@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import fftconvolve
+from scipy import fft as sp_fft
 from scipy.special import ndtr
 
 from aslap.models.propagation import hat_expectations
@@ -98,9 +98,9 @@ def ramp(d: Array, sd: float) -> Array:
 class Located(NamedTuple):
     """Where cells read the tables (:meth:`GaussianTables.locate`).
 
-    ``base`` (S, n, 2): first row of the two 4-row windows; ``weights`` (S·n, 1, 8);
-    ``direct``: None, or (mask (S, n), means, standard deviations) of the cells beyond
-    the tabulated σ.
+    ``base`` (S, n, 2): first row of the two 2-row windows (σ nodes j, j + 1 at μ nodes
+    i and i + 1); ``weights`` (S·n, 1, 4), their bilinear weights; ``direct``: None, or
+    (mask (S, n), means, standard deviations) of the cells beyond the tabulated σ.
     """
 
     base: Array
@@ -110,7 +110,7 @@ class Located(NamedTuple):
     def take(self, cells: NDArray[np.int64]) -> Located:
         """The same for a subset of the cells."""
         S, n, _ = self.base.shape
-        weights = self.weights.reshape(S, n, 1, 8)[:, cells].reshape(-1, 1, 8)
+        weights = self.weights.reshape(S, n, 1, 4)[:, cells].reshape(-1, 1, 4)
         direct = None
         if self.direct is not None:
             mask, mean, sd = self.direct
@@ -144,7 +144,7 @@ class GaussianTables:
         axes: list[Array],
         tables: list[tuple[Array, int, float]],
         sd_max: Array,
-        log_step: float = 0.1,
+        log_step: float = 0.06,
     ):
         S = len(axes)
         L = len(axes[0])
@@ -155,41 +155,30 @@ class GaussianTables:
         self.low = np.array([a[0] for a in axes], dtype=np.float64)
         self.step = np.array([a[1] - a[0] for a in axes], dtype=np.float64)
         sd_max = np.broadcast_to(np.asarray(sd_max, dtype=np.float64), (S,))
-        # σ nodes lo·exp(log_step·(k − 1)), k = 0 … K−1: from one below lo (the cubic's
-        # left neighbour) to two beyond sd_max. Below lo, σ is read as lo: the
-        # interpolant's expectation then differs from its σ = 0 value by at most
-        # 0.4·lo·(largest slope change at a node), lo being a quarter of a lattice step.
-        self.sd_lo = self.step / 4.0
+        # σ nodes lo·exp(log_step·k), k = 0 … K−1, up to one beyond sd_max. Below lo, σ is
+        # read as lo: the interpolant's expectation then differs from its σ = 0 value by
+        # at most 0.4·lo·(largest slope change at a node), lo being half a lattice step.
+        self.sd_lo = self.step / 2.0
         self.log_step = float(log_step)
         self.n_sd = np.array(
             [
-                int(np.ceil(np.log(max(sd_max[s], self.sd_lo[s]) / self.sd_lo[s]) / log_step)) + 3
+                int(np.ceil(np.log(max(sd_max[s], self.sd_lo[s]) / self.sd_lo[s]) / log_step)) + 2
                 for s in range(S)
             ],
             dtype=np.int64,
         )
         # Field s's rows start at offset[s]; row offset[s] + i·K_s + k holds μ node i,
-        # σ node k. A lookup reads two windows of 4 rows: σ nodes j−1 … j+2 at μ nodes i
-        # and i+1.
+        # σ node k.
         self._offset = np.concatenate([[0], np.cumsum(L * self.n_sd)[:-1]]).astype(np.int64)
         col = (S, 1)  # per-field constants, broadcast over a field's row of cells
         self._mu_scale = (1.0 / self.step).reshape(col)
         self._mu_shift = (-self.low / self.step).reshape(col)
         self._sd_lo_col = self.sd_lo.reshape(col)
-        self._sd_shift = (1.0 - np.log(self.sd_lo) / self.log_step).reshape(col)
-        self._x_max = (self.n_sd - 2.0).reshape(col)
-        self._j_max = (self.n_sd - 3).reshape(col)
+        self._sd_shift = (-np.log(self.sd_lo) / self.log_step).reshape(col)
+        self._x_max = (self.n_sd - 1.0).reshape(col)
+        self._j_max = (self.n_sd - 2).reshape(col)
         self._n_sd_col = self.n_sd.reshape(col)
-        self._offset_col = (self._offset - 1).reshape(col)
-        col = (S, 1)  # per-field constants, broadcast over a field's row of cells
-        self._mu_scale = (1.0 / self.step).reshape(col)
-        self._mu_shift = (-self.low / self.step).reshape(col)
-        self._sd_lo_col = self.sd_lo.reshape(col)
-        self._sd_shift = (1.0 - np.log(self.sd_lo) / self.log_step).reshape(col)
-        self._x_max = (self.n_sd - 2.0).reshape(col)
-        self._j_max = (self.n_sd - 3).reshape(col)
-        self._n_sd_col = self.n_sd.reshape(col)
-        self._offset_col = (self._offset - 1).reshape(col)
+        self._offset_col = self._offset.reshape(col)
         self.cores: list[Array] = []
         # tables_[c]: for every field, E[ū(Z_s)] for the factor columns of table c (rows
         # as above, columns zero-padded to the largest rank of c over the fields).
@@ -202,13 +191,11 @@ class GaussianTables:
             padded = np.zeros((r,) * S)
             padded[tuple(slice(0, k) for k in core.shape)] = core
             self.cores.append(padded)
-            blocks = []
-            direct = []
+            blocks, direct = [], []
             for s, U in enumerate(factors):
                 F = self._tabulate(s, U, q)
                 blocks.append(np.pad(F, ((0, 0), (0, r - F.shape[1]))))
-                nodes = axes[s][::q]
-                direct.append((nodes, np.pad(U, ((0, 0), (0, r - U.shape[1])))))
+                direct.append((axes[s][::q], np.pad(U, ((0, 0), (0, r - U.shape[1])))))
             self._factors.append(direct)
             self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
         self._windows = [_windows(T) for T in self.tables_]
@@ -230,7 +217,7 @@ class GaussianTables:
 
     def _tabulate(self, s: int, U: Array, q: int) -> Array:
         L, K = self.n_nodes, int(self.n_sd[s])
-        sds = self.sd_lo[s] * np.exp(self.log_step * (np.arange(K) - 1.0))
+        sds = self.sd_lo[s] * np.exp(self.log_step * np.arange(K))
         d = np.arange(-(L - 1), L) * self.step[s]  # differences between fine nodes
         u0, c = ramp_coefficients(U, q * self.step[s])
         # F(t_i, σ) = u₀ + Σ_k c_k R(t_i − t_{qk}; σ): a convolution of the ramp with the
@@ -238,18 +225,21 @@ class GaussianTables:
         spikes = np.zeros((L, U.shape[1]))
         spikes[::q] = c
         R = np.stack([ramp(d, sd) for sd in sds])  # (K, 2L − 1)
-        full = fftconvolve(R[:, :, None], spikes[None, :, :], axes=1)  # (K, 3L − 2, r)
+        size = sp_fft.next_fast_len(3 * L - 2, real=True)
+        full = sp_fft.irfft(
+            sp_fft.rfft(R, size, axis=1)[:, :, None] * sp_fft.rfft(spikes, size, axis=0)[None],
+            size,
+            axis=1,
+        )  # (K, size, r): the linear convolution in its first 3L − 2 entries
         F = u0 + full[:, L - 1 : 2 * L - 1].transpose(1, 0, 2)  # (L, K, r)
         return np.ascontiguousarray(F).reshape(L * K, -1)
 
     def locate(self, mean: Array, sd: Array) -> Located:
         """Where n cells read the tables, shared by every table.
 
-        ``mean`` and ``sd`` have shape (S, n) (one row per field). Returns the first row of
-        each 4-row σ window at μ nodes i and i + 1, shape (S, n, 2), and the 8 weights of
-        those rows, shape (S·n, 1, 8). Written for few numpy calls over contiguous arrays
-        (it runs at every step on every cell). Cells whose σ exceeds the tables are
-        flagged for the direct computation.
+        ``mean`` and ``sd`` have shape (S, n) (one row per field). Written for few numpy
+        calls over contiguous arrays (it runs at every step on every cell). Cells whose σ
+        exceeds the tables are flagged for the direct computation.
         """
         L = self.n_nodes
         u = mean * self._mu_scale
@@ -258,12 +248,12 @@ class GaussianTables:
         i = u.astype(np.int64)
         np.minimum(i, L - 2, out=i)
         t = u - i
-        # x = 1 + log(σ / lo) / log_step, clamped to [1, K − 2]: σ nodes j − 1 … j + 2.
+        # x = log(σ / lo) / log_step, clamped to [0, K − 1]: σ nodes j and j + 1.
         x = np.log(np.maximum(sd, self._sd_lo_col))
         x *= 1.0 / self.log_step
         x += self._sd_shift
         beyond = x > self._x_max
-        np.clip(x, 1.0, self._x_max, out=x)
+        np.minimum(x, self._x_max, out=x)
         j = x.astype(np.int64)
         np.minimum(j, self._j_max, out=j)
         tau = x - j
@@ -272,29 +262,22 @@ class GaussianTables:
         i += j
         i += self._offset_col
         base[..., 0] = i
-        base[..., 1] = i + self._n_sd_col
-        # Catmull–Rom weights of the 4 σ nodes (cubics in τ), times the linear weights
-        # (1 − t, t) of μ nodes i and i + 1.
-        c = 1.0 - tau
-        t2 = tau * tau
-        cr = np.empty((4,) + tau.shape)
-        np.multiply(tau * c, -0.5 * c, out=cr[0])
-        np.multiply(t2, 1.5 * tau - 2.5, out=cr[1])
-        cr[1] += 1.0
-        np.multiply(tau, 0.5 + tau * (2.0 - 1.5 * tau), out=cr[2])
-        np.multiply(t2, -0.5 * c, out=cr[3])
-        lin = np.stack([1.0 - t, t])  # (2, S, n)
-        weights = lin[:, None] * cr[None]  # (2, 4, S, n)
-        weights = np.ascontiguousarray(weights.transpose(2, 3, 0, 1))
+        np.add(i, self._n_sd_col, out=base[..., 1])
+        # Bilinear weights: (1 − t, t) over μ nodes i, i + 1, (1 − τ, τ) over σ nodes j, j + 1.
+        weights = np.empty(mean.shape + (2, 2))
+        np.multiply(t, tau, out=weights[..., 1, 1])
+        np.subtract(t, weights[..., 1, 1], out=weights[..., 1, 0])
+        np.subtract(tau, weights[..., 1, 1], out=weights[..., 0, 1])
+        np.subtract(1.0 - t, weights[..., 0, 1], out=weights[..., 0, 0])
         direct = (beyond, mean, sd) if beyond.any() else None
-        return Located(base, weights.reshape(-1, 1, 8), direct)
+        return Located(base, weights.reshape(-1, 1, 4), direct)
 
     def expect(self, c: int, where: Located) -> Array:
         """E[f_c(Z)] at the located cells: shape (n,)."""
         S, n, _ = where.base.shape
         T = self._windows[c]
         r = T.shape[2]
-        G = T[where.base.reshape(-1)].reshape(S * n, 8, r)  # fancy indexing keeps the view
+        G = T[where.base.reshape(-1)].reshape(S * n, 4, r)  # fancy indexing keeps the view
         F = np.matmul(where.weights, G).reshape(S, n, r)
         if where.direct is not None:
             beyond, mean, sd = where.direct
@@ -319,23 +302,12 @@ class GaussianTables:
         return np.stack([self.expect(c, where) for c in which], axis=1)
 
 
-# Catmull–Rom weights of nodes j−1 … j+2 at fraction τ: Σ_p _CR[p] τ^p.
-_CR = np.array(
-    [
-        [0.0, 1.0, 0.0, 0.0],
-        [-0.5, 0.0, 0.5, 0.0],
-        [1.0, -2.5, 2.0, -0.5],
-        [-0.5, 1.5, -1.5, 0.5],
-    ]
-)
-
-
 def _windows(T: Array) -> Array:
-    """Read-only view of 4 consecutive rows starting at every row: shape (rows − 3, 4, r)."""
+    """Read-only view of 2 consecutive rows starting at every row: (rows − 1, 2, r)."""
     rows, r = T.shape
     return np.lib.stride_tricks.as_strided(
         T,
-        shape=(rows - 3, 4, r),
+        shape=(rows - 1, 2, r),
         strides=(T.strides[0], T.strides[0], T.strides[1]),
         writeable=False,
     )

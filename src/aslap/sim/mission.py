@@ -28,8 +28,9 @@ from numpy.typing import NDArray
 from aslap.belief import TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
-from aslap.eval.metrics import mse as mse_of
+from aslap.eval.metrics import mse_per_row
 from aslap.models.correlation import CorrelationModel
+from aslap.models.latent_map import latent_means
 from aslap.models.propagation import LatentBelief
 from aslap.planning.objectives import make_objective
 from aslap.planning.planners import MyopicPlanner, Planner
@@ -130,7 +131,6 @@ def run_mission(
     T = config.horizon
     paths = np.empty((T + 1, len(sensors)), dtype=np.int64)
     readings = np.empty((T + 1, len(sensors)))
-    mse = np.empty(T + 1)
     seen: list[dict[int, float]] = [{} for _ in range(S)]  # real readings per field, by cell
 
     def sense(cells: IntArray, kinds: IntArray) -> Array:
@@ -145,7 +145,10 @@ def run_mission(
         for r in mine:
             seen[s][int(pos[r])] = z[r]
     latent = belief.latent(rng)
-    paths[0], readings[0], mse[0] = pos, z, mse_of(world.latent_truth, latent.mean)
+    paths[0], readings[0] = pos, z
+    # φ̂ of every step, kept so its means (the MSE curve) are computed in one batch at the
+    # end: the decisions themselves only read variances at candidate cells.
+    latents = [latent]
 
     # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
     # after another, each seeing the readings of those before it in the step.
@@ -203,9 +206,12 @@ def run_mission(
                     )
             latent = belief.latent(rng)  # line 13
         step_seconds[t - 1] = time.perf_counter() - tic
-        paths[t], readings[t], mse[t] = pos, z, mse_of(world.latent_truth, latent.mean)
-        if not np.isfinite(mse[t]):
-            raise NumericalError(f"non-finite MSE at step {t}")
+        paths[t], readings[t] = pos, z
+        latents.append(latent)
+    mse = mse_per_row(world.latent_truth, latent_means(latents))
+    if not np.isfinite(mse).all():
+        step = int(np.flatnonzero(~np.isfinite(mse))[0])
+        raise NumericalError(f"the latent belief has non-finite values at step {step}")
     observations = tuple(f.observations for f in belief.fields)
     return MissionResult(
         sensors, paths, readings, mse, latent, config.condition, step_seconds, observations
