@@ -43,7 +43,7 @@ class TeamBelief:
         self.mc_samples = mc_samples
         centres = world.grid.centres
         self.fields = [
-            IncrementalGP(m.kernel, centres, m.mean, capacity=128, row_cache=world.kernel_rows[s])
+            IncrementalGP(m.kernel, centres, m.mean, capacity=128, kernel_rows=world.kernel_rows[s])
             for s, m in enumerate(world.spatial)
         ]
 

@@ -66,31 +66,33 @@ def test_final_belief_equals_dense_solve_of_all_readings(synthetic_world):
     assert res.mse[-1] == pytest.approx(np.mean((mc.mean - w.latent_truth) ** 2), rel=0.02)
 
 
-def test_correlation_adds_pseudo_observations(synthetic_world, monkeypatch):
-    """Condition correlation: each reading of sensor s conditions every other field too."""
-    counts = {}
-    orig = TeamBelief.observe_many
-
-    def spy(self, field, cells, values, noise):
-        counts[field] = counts.get(field, 0) + len(cells)
-        return orig(self, field, cells, values, noise)
-
-    monkeypatch.setattr(TeamBelief, "observe_many", spy)
+def test_correlation_adds_pseudo_observations(synthetic_world):
+    """Condition correlation: each reading of sensor s conditions every other field too,
+    at the reading robot's cell, with h_s's mean and variance."""
     T, k = 10, 2
     w = synthetic_world
-    run_mission(
+    res = run_mission(
         w, MissionConfig(horizon=T, robots_per_sensor=k), starts_for(w, 4), np.random.default_rng(0)
     )
     # Real: k robots × (T+1) steps; pseudo: the other sensor's k robots × T steps.
-    assert counts == {0: k * (T + 1) + k * T, 1: k * (T + 1) + k * T}
-    counts.clear()
-    run_mission(
+    for s in range(2):
+        X, y, noise = res.observations[s]
+        assert len(y) == k * (T + 1) + k * T
+        cells = {tuple(c) for c in np.round(X, 6)}
+        visited = {tuple(c) for c in np.round(w.grid.centres[res.paths.reshape(-1)], 6)}
+        assert cells <= visited
+        # Pseudo-observations carry h_s's predicted variance, not the sensor's noise.
+        assert (~np.isclose(noise, w.spatial[s].noise)).sum() == k * T
+    res = run_mission(
         w,
         MissionConfig(horizon=T, robots_per_sensor=k, correlation=False),
         starts_for(w, 4),
         np.random.default_rng(0),
     )
-    assert counts == {0: k * (T + 1), 1: k * (T + 1)}
+    for s in range(2):
+        X, y, noise = res.observations[s]
+        assert len(y) == k * (T + 1)
+        np.testing.assert_allclose(noise, w.spatial[s].noise)
 
 
 def test_mission_never_refits_a_gp(synthetic_world, monkeypatch):
@@ -138,3 +140,32 @@ def test_team_update_lockstep_versus_sequential(synthetic_world):
     for t in range(1, 21):
         for r in range(2):
             assert apart.paths[t, r] in g.neighbours[apart.paths[t - 1, r]]
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        MissionConfig(horizon=15),
+        MissionConfig(horizon=15, correlation=False),
+        MissionConfig(horizon=15, team_update="sequential", robots_per_sensor=2),
+        MissionConfig(horizon=8, propagation="monte-carlo", mc_samples=16),
+    ],
+    ids=["correlation", "independent", "sequential", "monte-carlo"],
+)
+def test_batched_missions_equal_missions_run_alone(synthetic_world, config):
+    """run_missions: every mission of a batch is the mission run alone (same moves, same
+    MSE curve), whichever missions it is batched with."""
+    from aslap.sim.mission import run_missions, team_sensors
+
+    w = synthetic_world
+    N = len(team_sensors(w.n_sensors, config.robots_per_sensor))
+    starts = np.random.default_rng(3).integers(0, w.grid.n_cells, size=(4, N))
+    alone = [run_mission(w, config, starts[b], np.random.default_rng(b)) for b in range(4)]
+    batch = run_missions(w, config, starts, [np.random.default_rng(b) for b in range(4)])
+    other = run_missions(w, config, starts[2:], [np.random.default_rng(b) for b in (2, 3)])
+    for b in range(4):
+        np.testing.assert_array_equal(batch[b].paths, alone[b].paths)
+        np.testing.assert_allclose(batch[b].mse, alone[b].mse, rtol=1e-12, atol=1e-15)
+    for b in (2, 3):
+        np.testing.assert_array_equal(other[b - 2].paths, alone[b].paths)
+        np.testing.assert_allclose(other[b - 2].mse, alone[b].mse, rtol=1e-12, atol=1e-15)

@@ -17,6 +17,8 @@ written incrementally).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
@@ -34,6 +36,43 @@ _JITTERS = (1e-10, 1e-8, 1e-6)
 _SMALL = 8  # blocks up to this size are factorised and solved by hand
 
 
+class KernelRows:
+    """Rows k(points[j], points) of one kernel between fixed points, computed once.
+
+    Up to ``full_below`` points the whole matrix is computed on first use (one
+    vectorised call; 455 cells: 1.6 MB); beyond, rows are computed and kept one by one.
+    Share one instance between every GP over the same kernel and points (e.g. all
+    missions on one grid).
+    """
+
+    def __init__(self, kernel: RBF, points: Array, full_below: int = 4096):
+        self.kernel = kernel
+        self.points = np.asarray(points, dtype=np.float64)
+        self.full_below = full_below
+        self._full: Array | None = None
+        self._rows: dict[int, Array] = {}
+
+    def __getstate__(self) -> dict:
+        # Caches are rebuilt where they are used (e.g. in each worker process).
+        state = self.__dict__.copy()
+        state["_full"], state["_rows"] = None, {}
+        return state
+
+    def rows(self, cells: NDArray[np.int64]) -> Array:
+        """k(points[cells], points), shape (len(cells), n)."""
+        if len(self.points) <= self.full_below:
+            if self._full is None:
+                self._full = self.kernel(self.points, self.points)
+            return self._full[cells]
+        out = np.empty((len(cells), len(self.points)))
+        for i, j in enumerate(np.asarray(cells).tolist()):
+            row = self._rows.get(j)
+            if row is None:
+                row = self._rows[j] = self.kernel(self.points[j : j + 1], self.points)[0]
+            out[i] = row
+        return out
+
+
 class IncrementalGP:
     """Posterior of one scalar field at fixed points, conditioned incrementally.
 
@@ -47,10 +86,9 @@ class IncrementalGP:
         Constant prior mean μ₀.
     capacity : int
         Initial number of observation slots; grows by doubling.
-    row_cache : dict, optional
-        Kernel rows k(points[j], points) by j, filled on first use; pass the same dict to
-        every GP over the same kernel and points (e.g. all missions on one grid) so each
-        row is computed once.
+    kernel_rows : KernelRows, optional
+        Kernel rows between the points, shared by every GP over the same kernel and
+        points (default: a private one).
     """
 
     def __init__(
@@ -59,7 +97,7 @@ class IncrementalGP:
         points: Array,
         prior_mean: float = 0.0,
         capacity: int = 64,
-        row_cache: dict[int, Array] | None = None,
+        kernel_rows: KernelRows | None = None,
     ):
         points = np.asarray(points, dtype=np.float64)
         if points.ndim != 2:
@@ -79,7 +117,7 @@ class IncrementalGP:
         self.mean = np.full(n, self.prior_mean)
         self._prior_var = kernel.diag(points).astype(np.float64)
         self.var = self._prior_var.copy()
-        self._rows = {} if row_cache is None else row_cache
+        self._rows = KernelRows(kernel, points) if kernel_rows is None else kernel_rows
 
     # ------------------------------------------------------------------ state
     @property
@@ -192,7 +230,7 @@ class IncrementalGP:
         while self._m + k > self._L.shape[0]:
             self._grow()
         m = self._m
-        Kc = np.stack([self._row(int(j)) for j in cells])  # (k, n)
+        Kc = self._rows.rows(cells)  # (k, n), a copy
         Vc = self._V[:m, cells]  # (m, k)
         A = Kc[:, cells] - Vc.T @ Vc  # posterior covariance at the cells
         kxx = self._prior_var[cells]
@@ -225,12 +263,8 @@ class IncrementalGP:
         np.maximum(self.var, 0.0, out=self.var)
 
     def _row(self, j: int) -> Array:
-        """k(points[j], points), cached."""
-        k_star = self._rows.get(j)
-        if k_star is None:
-            k_star = self.kernel(self.points[j : j + 1], self.points)[0]
-            self._rows[j] = k_star
-        return k_star
+        """k(points[j], points)."""
+        return self._rows.rows(np.array([j]))[0]
 
     def _append(
         self, x: Array, y: float, noise: float, row: Array, d2: float, kxx: float, k_star: Array
@@ -291,22 +325,25 @@ def _cholesky_with_jitter(
             if (np.diag(L) ** 2 > _PIVOT_FLOOR * kxx).all():
                 return L, noisy
             continue
-        L = np.zeros((k, k))
+        # Python floats: for a handful of entries faster than any array call.
+        a, nz, floor = A.tolist(), noisy.tolist(), (_PIVOT_FLOOR * kxx).tolist()
+        L = [[0.0] * k for _ in range(k)]
         ok = True
         for i in range(k):
             for j in range(i + 1):
-                v = A[i, j] + (noisy[i] if i == j else 0.0) - L[i, :j] @ L[j, :j]
+                v = a[i][j] - sum(L[i][p] * L[j][p] for p in range(j))
                 if i == j:
-                    if v <= _PIVOT_FLOOR * kxx[i]:
+                    v += nz[i]
+                    if v <= floor[i]:
                         ok = False
                         break
-                    L[i, i] = np.sqrt(v)
+                    L[i][i] = math.sqrt(v)
                 else:
-                    L[i, j] = v / L[j, j]
+                    L[i][j] = v / L[j][j]
             if not ok:
                 break
         if ok:
-            return L, noisy
+            return np.array(L), noisy
     raise NumericalError(
         f"covariance is not positive definite at observations {m}..{m + k - 1} "
         f"(x={x.tolist()}) even with jitter {_JITTERS[-1]:g}·prior variance"

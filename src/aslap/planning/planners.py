@@ -51,3 +51,19 @@ class MyopicPlanner:
         best = np.argmax(s, axis=1)  # first maximum: deterministic ties
         nxt = cand[np.arange(len(cand)), best]
         return np.where(valid.any(axis=1), nxt, positions).astype(np.int64)
+
+    def choose_batch(
+        self, score: Callable[[IntArray], Array], positions: IntArray, grid: Grid
+    ) -> IntArray:
+        """:meth:`choose` for B missions at once: ``positions`` (B, N); ``score`` maps
+        candidate cells (B, M) to their scores (B, M) in each mission's own belief."""
+        positions = np.asarray(positions, dtype=np.int64)
+        cand = grid.neighbours[positions]  # (B, N, 8)
+        valid = cand >= 0
+        safe = np.where(valid, cand, positions[..., None])  # any water cell, masked below
+        B = len(positions)
+        values = np.asarray(score(safe.reshape(B, -1)), dtype=np.float64).reshape(cand.shape)
+        values[~valid] = -np.inf
+        best = np.argmax(values, axis=2)  # first maximum: deterministic ties
+        nxt = np.take_along_axis(cand, best[..., None], axis=2)[..., 0]
+        return np.where(valid.any(axis=2), nxt, positions)

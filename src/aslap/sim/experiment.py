@@ -21,7 +21,7 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from aslap.config import ExperimentConfig, MissionConfig, to_dict
-from aslap.sim.mission import check_supported, run_mission, team_sensors
+from aslap.sim.mission import check_supported, run_missions, team_sensors
 from aslap.world.scenario import World
 
 IntArray = NDArray[np.int64]
@@ -70,12 +70,15 @@ def _run_trials(
     seed: int,
 ) -> list[tuple[str, int, np.ndarray, int]]:
     out = []
-    # One BLAS thread per worker: the processes are the parallelism.
+    # One BLAS thread per worker: the processes are the parallelism. The chunk's trials
+    # run as one batch per condition (lock-step missions, each with its own noise
+    # stream: the same results as one by one).
     with threadpool_limits(1):
-        for k in trials:
-            for cond in conditions:
-                cfg = dataclasses.replace(mission, correlation=cond == "correlation")
-                res = run_mission(world, cfg, starts[k], trial_rng(seed, k))
+        for cond in conditions:
+            cfg = dataclasses.replace(mission, correlation=cond == "correlation")
+            rngs = [trial_rng(seed, k) for k in trials]
+            results = run_missions(world, cfg, starts[trials], rngs)
+            for k, res in zip(trials, results, strict=True):
                 out.append((cond, k, res.mse, len(np.unique(res.paths))))
     return out
 

@@ -25,13 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from aslap.belief import TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
 from aslap.eval.metrics import mse_per_row
+from aslap.gp.batch import BatchGP
 from aslap.models.correlation import CorrelationModel
-from aslap.models.latent_map import latent_means
-from aslap.models.propagation import LatentBelief
+from aslap.models.latent_map import LatentMap, TabulatedLatent, latent_means
+from aslap.models.propagation import LatentBelief, LatentMoments, monte_carlo
 from aslap.planning.objectives import make_objective
 from aslap.planning.planners import MyopicPlanner, Planner
 from aslap.world.scenario import World
@@ -109,42 +109,139 @@ def run_mission(
     planner : Planner, optional
         Defaults to the paper's :class:`MyopicPlanner`.
     """
+    starts = np.asarray(starts, dtype=np.int64)
+    return run_missions(world, config, starts[None, :], [rng], planner)[0]
+
+
+class _BatchLatent:
+    """φ̂ of B missions at one step, read where needed (see :class:`TabulatedLatent`)."""
+
+    def __init__(self, g: LatentMap, zmean: Array, zsd: Array):
+        self.g, self.zmean, self.zsd = g, zmean, zsd  # (B, S, n)
+
+    def at(self, cells: IntArray) -> LatentMoments:
+        """φ̂ at cells (B, M) of each mission: arrays of shape (B, M)."""
+        B, M = cells.shape
+        idx = cells[:, None, :]
+        mu = np.take_along_axis(self.zmean, idx, axis=2).transpose(1, 0, 2).reshape(-1, B * M)
+        sd = np.take_along_axis(self.zsd, idx, axis=2).transpose(1, 0, 2).reshape(-1, B * M)
+        E = self.g.expectations_
+        where = E.locate(np.ascontiguousarray(mu), np.ascontiguousarray(sd))
+        m1, m2, ev = (E.expect(c, where).reshape(B, M) for c in range(3))
+        epi = np.maximum(m2 - m1 * m1, 0.0)
+        var = np.maximum(ev, self.g.noise) + epi
+        if not np.isfinite(var).all():
+            raise NumericalError("the latent belief has non-finite values")
+        return LatentMoments(self.g.model_.mean + m1, var, epi)
+
+    def mission(self, b: int) -> LatentBelief:
+        return TabulatedLatent(self.g, self.zmean[b], self.zsd[b])
+
+
+class _ListLatent:
+    """φ̂ of B missions given as one full belief each (Monte Carlo propagation)."""
+
+    def __init__(self, parts: list[LatentMoments]):
+        self.parts = parts
+
+    def at(self, cells: IntArray) -> LatentMoments:
+        rows = [p.at(c) for p, c in zip(self.parts, cells, strict=True)]
+        return LatentMoments(*(np.stack([getattr(r, f) for r in rows]) for f in _FIELDS))
+
+    def mission(self, b: int) -> LatentBelief:
+        return self.parts[b]
+
+
+_FIELDS = ("mean", "var", "epistemic")
+
+
+def run_missions(
+    world: World,
+    config: MissionConfig,
+    starts: IntArray,
+    rngs: list[np.random.Generator],
+    planner: Planner | None = None,
+) -> list[MissionResult]:
+    """Run Algorithm 1 for B independent missions at once (one per row of ``starts``).
+
+    Mission b draws its noise from ``rngs[b]`` exactly as it would alone, so its result
+    does not depend on which missions it is batched with. The missions advance in
+    lock-step so that every numpy call (belief updates, candidate scores, φ̂) covers all B
+    of them. ``step_seconds`` of each result is the batch's step wall time divided by B.
+
+    Parameters
+    ----------
+    starts : ndarray of shape (B, N)
+    rngs : list of B numpy.random.Generator
+    """
     check_supported(world, config)
     S = world.n_sensors
     sensors = team_sensors(S, config.robots_per_sensor)
+    N = len(sensors)
     starts = np.asarray(starts, dtype=np.int64)
-    if starts.shape != sensors.shape:
-        raise ValueError(
-            f"starts must have shape ({len(sensors)},) (S·N_s robots), got {starts.shape}"
-        )
+    if starts.ndim != 2 or starts.shape[1] != N:
+        raise ValueError(f"starts must have shape ({N},) (S·N_s robots), got {starts.shape[1:]}")
+    B = len(starts)
+    if len(rngs) != B:
+        raise ValueError(f"need one generator per mission: {B} missions, {len(rngs)} generators")
     n = world.grid.n_cells
     if (starts < 0).any() or (starts >= n).any():
         raise ValueError(f"start cells must be water-cell indices in 0..{n - 1}")
     planner = planner if planner is not None else MyopicPlanner()
     objective = make_objective(config.objective)
     use_h = config.correlation and S > 1
-    h: list[CorrelationModel] = list(world.correlations)
+    h = [list(world.correlations) for _ in range(B)]
     noise = np.array([m.noise for m in world.spatial])
     noise_sd = np.sqrt(noise) if config.sensor_noise else np.zeros(S)
-
-    belief = TeamBelief(world, config.propagation, config.quadrature_points, config.mc_samples)
     T = config.horizon
-    paths = np.empty((T + 1, len(sensors)), dtype=np.int64)
-    readings = np.empty((T + 1, len(sensors)))
-    seen: list[dict[int, float]] = [{} for _ in range(S)]  # real readings per field, by cell
+    g = world.latent_map
+    tabulated = config.propagation == "quadrature" and g.table_ is not None
 
-    def sense(cells: IntArray, kinds: IntArray) -> Array:
-        return world.truth[cells, kinds] + noise_sd[kinds] * rng.standard_normal(len(cells))
+    # Per field: which robots' readings (and, with h_s, pseudo-observations from which
+    # other robots) condition it at a step. Fixed for the mission, the same for every b.
+    def sources(group: IntArray) -> list[tuple[IntArray, IntArray]]:
+        out = []
+        for s in range(S):
+            own = group[sensors[group] == s]
+            other = group[sensors[group] != s] if use_h else group[:0]
+            out.append((own, other))
+        return out
+
+    per_step = sum(len(o) + len(p) for o, p in sources(np.arange(N)))
+    gps = [
+        BatchGP(world.kernel_rows[s], world.spatial[s].mean, B, N + T * per_step) for s in range(S)
+    ]
+    paths = np.empty((T + 1, B, N), dtype=np.int64)
+    readings = np.empty((T + 1, B, N))
+    seen: list[list[dict[int, float]]] = [[{} for _ in range(S)] for _ in range(B)]
+
+    def sense(b: int, cells: IntArray, kinds: IntArray) -> Array:
+        return world.truth[cells, kinds] + noise_sd[kinds] * rngs[b].standard_normal(len(cells))
+
+    def latent_now() -> _BatchLatent | _ListLatent:
+        zmean = np.stack([f.mean for f in gps], axis=1)  # (B, S, n)
+        zsd = np.sqrt(np.stack([f.var for f in gps], axis=1))
+        if tabulated:
+            return _BatchLatent(g, zmean, zsd)
+        parts = []
+        for b in range(B):
+            zm, zv = zmean[b].T, zsd[b].T ** 2
+            if config.propagation == "quadrature":
+                parts.append(g.moments(zm, zv, config.quadrature_points))
+            else:
+                parts.append(monte_carlo(zm, zv, g.predict_fast, config.mc_samples, rngs[b]))
+        return _ListLatent(parts)
 
     # Lines 2–4: first measurements, Ẑ and φ̂.
     pos = starts.copy()
-    z = sense(pos, sensors)
+    z = np.stack([sense(b, pos[b], sensors) for b in range(B)])
     for s in range(S):
         mine = np.flatnonzero(sensors == s)
-        belief.observe_many(s, pos[mine], z[mine], np.full(len(mine), noise[s]))
-        for r in mine:
-            seen[s][int(pos[r])] = z[r]
-    latent = belief.latent(rng)
+        gps[s].add(pos[:, mine], z[:, mine], np.full((B, len(mine)), noise[s]))
+    for b in range(B):
+        for r in range(N):
+            seen[b][sensors[r]][int(pos[b, r])] = z[b, r]
+    latent = latent_now()
     paths[0], readings[0] = pos, z
     # φ̂ of every step, kept so its means (the MSE curve) are computed in one batch at the
     # end: the decisions themselves only read variances at candidate cells.
@@ -153,66 +250,117 @@ def run_mission(
     # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
     # after another, each seeing the readings of those before it in the step.
     if config.team_update == "sequential":
-        groups = [np.array([r]) for r in range(len(sensors))]
+        groups = [np.array([r]) for r in range(N)]
     else:
-        groups = [np.arange(len(sensors))]
-    z = np.empty(len(sensors))
+        groups = [np.arange(N)]
+    plan = [(group, sources(group)) for group in groups]
     step_seconds = np.empty(T)
     for t in range(1, T + 1):
         tic = time.perf_counter()
-        for group in groups:
+        for group, src in plan:
             # Line 7 for every robot of the group, from the same belief; the objective is
             # evaluated at the candidate cells only.
             current = latent
-            pos[group] = planner.choose(
-                lambda cells, lat=current: objective(lat, cells), pos[group], world.grid
+            pos[:, group] = choose_batch(
+                planner, lambda cells, lat=current: objective(lat, cells), pos[:, group], world
             )
-            z[group] = sense(pos[group], sensors[group])  # line 8
-            pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
-            for r in group:
-                s, c = int(sensors[r]), int(pos[r])
-                if config.refine and use_h:
-                    # Line 9: co-located readings of other sensors (this or earlier steps).
-                    for s2 in range(S):
-                        if s2 != s and c in seen[s2]:
-                            pairs[s].append((z[r], s2, seen[s2][c]))
-                            pairs[s2].append((seen[s2][c], s, z[r]))
-                seen[s][c] = z[r]
-            for s in range(S):
-                if pairs[s]:
-                    h[s] = h[s].refine(pairs[s])
-            # Lines 11–12, gathered per field and applied as one block update each.
-            cells: list[list[int]] = [[] for _ in range(S)]
-            values: list[list[float]] = [[] for _ in range(S)]
-            noises: list[list[float]] = [[] for _ in range(S)]
-            for s in range(S):
-                mine = group[sensors[group] == s]
-                if not len(mine):
-                    continue
+            for b in range(B):
+                cells_b = pos[b, group]
+                z[b, group] = sense(b, cells_b, sensors[group])  # line 8
                 if use_h:
-                    # Line 11: pseudo-observations of the other fields from the readings.
-                    mean, var = h[s].predict(z[mine])
-                    for j, s2 in enumerate(h[s].targets_):
-                        cells[s2].extend(pos[mine].tolist())
-                        values[s2].extend(mean[:, j].tolist())
-                        noises[s2].extend(var[:, j].tolist())
-                cells[s].extend(pos[mine].tolist())  # line 12
-                values[s].extend(z[mine].tolist())
-                noises[s].extend([noise[s]] * len(mine))
-            for s in range(S):
-                if cells[s]:
-                    belief.observe_many(
-                        s, np.array(cells[s]), np.array(values[s]), np.array(noises[s])
-                    )
-            latent = belief.latent(rng)  # line 13
-        step_seconds[t - 1] = time.perf_counter() - tic
+                    pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
+                    seen_b = seen[b]
+                    for r, c in zip(group.tolist(), cells_b.tolist(), strict=True):
+                        s = int(sensors[r])
+                        if config.refine:
+                            # Line 9: co-located readings of other sensors (this or earlier
+                            # steps).
+                            for s2 in range(S):
+                                if s2 != s and c in seen_b[s2]:
+                                    pairs[s].append((z[b, r], s2, seen_b[s2][c]))
+                                    pairs[s2].append((seen_b[s2][c], s, z[b, r]))
+                        seen_b[s][c] = z[b, r]
+                    for s in range(S):
+                        if pairs[s]:
+                            h[b][s] = h[b][s].refine(pairs[s])
+            # Lines 11–12, one block update per field for all missions.
+            if use_h:
+                pseudo = [_pseudo(h, z, group, sensors, s, S) for s in range(S)]
+            for s, (own, other) in enumerate(src):
+                if not len(own) and not len(other):
+                    continue
+                cells = [pos[:, own]]
+                values = [z[:, own]]
+                noises = [np.full((B, len(own)), noise[s])]
+                if len(other):
+                    pm, pv = pseudo[s]
+                    cells.insert(0, pos[:, other])
+                    values.insert(0, pm)
+                    noises.insert(0, pv)
+                gps[s].add(
+                    np.concatenate(cells, axis=1),
+                    np.concatenate(values, axis=1),
+                    np.concatenate(noises, axis=1),
+                )
+            latent = latent_now()  # line 13
+        step_seconds[t - 1] = (time.perf_counter() - tic) / B
         paths[t], readings[t] = pos, z
         latents.append(latent)
-    mse = mse_per_row(world.latent_truth, latent_means(latents))
-    if not np.isfinite(mse).all():
-        step = int(np.flatnonzero(~np.isfinite(mse))[0])
-        raise NumericalError(f"the latent belief has non-finite values at step {step}")
-    observations = tuple(f.observations for f in belief.fields)
-    return MissionResult(
-        sensors, paths, readings, mse, latent, config.condition, step_seconds, observations
-    )
+
+    results = []
+    for b in range(B):
+        mission_latents = [lat.mission(b) for lat in latents]
+        mse = mse_per_row(world.latent_truth, latent_means(mission_latents))
+        if not np.isfinite(mse).all():
+            step = int(np.flatnonzero(~np.isfinite(mse))[0])
+            raise NumericalError(f"the latent belief has non-finite values at step {step}")
+        observations = tuple(f.observations(b) for f in gps)
+        results.append(
+            MissionResult(
+                sensors,
+                paths[:, b].copy(),
+                readings[:, b].copy(),
+                mse,
+                mission_latents[-1],
+                config.condition,
+                step_seconds.copy(),
+                observations,
+            )
+        )
+    return results
+
+
+def _pseudo(
+    h: list[list[CorrelationModel]], z: Array, group: IntArray, sensors: IntArray, s: int, S: int
+) -> tuple[Array, Array]:
+    """Line 11 for field s: h_{s'}(z) of every robot of the group with another sensor s',
+    for every mission: means and variances of shape (B, robots)."""
+    others = group[sensors[group] != s]
+    B = len(z)
+    mean, var = np.empty((B, len(others))), np.empty((B, len(others)))
+    for b in range(B):
+        for j, r in enumerate(others.tolist()):
+            model = h[b][int(sensors[r])]
+            m, v = model.predict(z[b, r : r + 1])
+            col = model.targets_.index(s)
+            mean[b, j], var[b, j] = m[0, col], v[0, col]
+    return mean, var
+
+
+def choose_batch(planner: Planner, score, positions: IntArray, world: World) -> IntArray:
+    """Every mission's moves: the planner's batched method if it has one, else one call
+    per mission. ``score`` takes candidate cells (B, M) and returns their scores."""
+    batched = getattr(planner, "choose_batch", None)
+    if batched is not None:
+        return batched(score, positions, world.grid)
+    out = np.empty_like(positions)
+    for b in range(len(positions)):
+
+        def one(cells, b=b):
+            cells = np.asarray(cells)
+            full = np.zeros((len(positions), cells.size), dtype=np.int64)
+            full[:] = cells.reshape(-1)
+            return score(full)[b].reshape(cells.shape)
+
+        out[b] = planner.choose(one, positions[b], world.grid)
+    return out

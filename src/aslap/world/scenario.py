@@ -20,6 +20,7 @@ from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import synthetic_survey
 from aslap.eval.metrics import mse
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
+from aslap.gp.incremental import KernelRows
 from aslap.models.correlation import CorrelationModel
 from aslap.models.latent_map import LatentMap
 from aslap.world.grid import Grid, make_grid, survey_region
@@ -53,8 +54,8 @@ class World:
         g.
     correlations : tuple of CorrelationModel
         h_s per sensor type s (empty when S = 1).
-    kernel_rows : tuple of dict
-        Cache of each field's kernel rows between cell centres (filled during missions).
+    kernel_rows : tuple of KernelRows
+        Each field's kernel between cell centres (computed on first use by missions).
     """
 
     survey: Survey
@@ -66,14 +67,13 @@ class World:
     latent_spatial: SpatialModel
     latent_map: LatentMap
     correlations: tuple[CorrelationModel, ...]
-    kernel_rows: tuple[dict[int, Array], ...] = field(
-        default=(), init=False, repr=False, compare=False
-    )
+    kernel_rows: tuple[KernelRows, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        # Per field, the spatial kernel's rows between cell centres, filled by the
+        # Per field, the spatial kernel's rows between cell centres, computed by the
         # missions' GPs on first use and shared by every mission on this world.
-        object.__setattr__(self, "kernel_rows", tuple({} for _ in self.spatial))
+        rows = tuple(KernelRows(m.kernel, self.grid.centres) for m in self.spatial)
+        object.__setattr__(self, "kernel_rows", rows)
 
     @property
     def observables(self) -> tuple[str, ...]:

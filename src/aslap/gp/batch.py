@@ -1,0 +1,121 @@
+"""B independent exact GPs over the same cells, conditioned in lock-step.
+
+An experiment runs many missions on one world; each step of each mission conditions every
+field on a few readings at cells. :class:`~aslap.gp.incremental.IncrementalGP` does that
+for one mission, but at a few hundred cells one update is a dozen small numpy calls whose
+overhead outweighs the arithmetic. Here the B missions' factors are stacked, so every
+call covers all B missions: the same mathematics (the whitened cross-covariance
+V = L⁻¹ K_X* grows by k rows per update; the new rows of L are V[:, cells]ᵀ and the
+Cholesky factor of the posterior covariance at the cells plus noise), without L itself,
+which an update at cells never needs.
+
+Written by hand because no library keeps per-batch incremental GP factors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.errors import NumericalError
+from aslap.gp.incremental import _PIVOT_FLOOR, KernelRows, _cholesky_with_jitter
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+class BatchGP:
+    """Posteriors of one field for B missions at the same n cells.
+
+    Parameters
+    ----------
+    kernel_rows : KernelRows
+        The field's kernel between the cells.
+    prior_mean : float
+    batch : int
+        B.
+    capacity : int
+        Observations each mission will hold at most (known from the horizon).
+    """
+
+    def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
+        self.rows = kernel_rows
+        self.prior_mean = float(prior_mean)
+        n = len(kernel_rows.points)
+        prior = kernel_rows.kernel.diag(kernel_rows.points).astype(np.float64)
+        self._prior_var = prior
+        self._V = np.zeros((batch, capacity, n))
+        self._w = np.zeros((batch, capacity))
+        self._cells = np.zeros((batch, capacity), dtype=np.int64)
+        self._y = np.zeros((batch, capacity))
+        self._noise = np.zeros((batch, capacity))
+        self._m = 0
+        self.mean = np.full((batch, n), self.prior_mean)
+        self.var = np.tile(prior, (batch, 1))
+
+    @property
+    def n_observations(self) -> int:
+        return self._m
+
+    def observations(self, b: int) -> tuple[Array, Array, Array]:
+        """Mission b's (positions (m, d), values (m,), noise variances (m,)), copies."""
+        m = self._m
+        cells = self._cells[b, :m]
+        return self.rows.points[cells].copy(), self._y[b, :m].copy(), self._noise[b, :m].copy()
+
+    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
+        """Condition mission b on readings y[b] (k,) at cells[b] with noise[b], every b.
+
+        All arrays have shape (B, k). Equivalent to k one-at-a-time updates per mission.
+        """
+        cells = np.asarray(cells, dtype=np.int64)
+        B, k = cells.shape
+        if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
+            raise NumericalError("observations must be finite with noise ≥ 0")
+        m = self._m
+        if m + k > self._V.shape[1]:
+            raise ValueError(f"capacity {self._V.shape[1]} exceeded")
+        Kc = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)  # (B, k, n)
+        V = self._V[:, :m]
+        Vc = np.take_along_axis(V, cells[:, None, :], axis=2)  # (B, m, k)
+        VcT = Vc.transpose(0, 2, 1)
+        A = np.take_along_axis(Kc, cells[:, None, :], axis=2) - VcT @ Vc  # (B, k, k)
+        kxx = self._prior_var[cells]  # (B, k)
+        L22, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
+        r = y - self.prior_mean - (VcT @ self._w[:, :m, None])[..., 0]  # (B, k)
+        R = Kc
+        R -= VcT @ V  # (B, k, n): posterior cross-covariances
+        # Forward substitution over the k rows (k is a team's size), all missions at once.
+        Vnew = self._V[:, m : m + k]
+        wnew = self._w[:, m : m + k]
+        for i in range(k):
+            if i:
+                R[:, i] -= np.einsum("bj,bjn->bn", L22[:, i, :i], Vnew[:, :i])
+                r[:, i] -= np.einsum("bj,bj->b", L22[:, i, :i], wnew[:, :i])
+            Vnew[:, i] = R[:, i] / L22[:, i, i, None]
+            wnew[:, i] = r[:, i] / L22[:, i, i]
+        self._cells[:, m : m + k] = cells
+        self._y[:, m : m + k] = y
+        self._noise[:, m : m + k] = noise
+        self._m = m + k
+        self.mean += np.einsum("bk,bkn->bn", wnew, Vnew)
+        self.var -= np.einsum("bkn,bkn->bn", Vnew, Vnew)
+        # Round-off can push a fully explained variance a hair below zero.
+        np.maximum(self.var, 0.0, out=self.var)
+
+    def _factor(self, A: Array, noise: Array, kxx: Array) -> tuple[Array, Array]:
+        """Cholesky factors of A + diag(noise) for every mission; missions whose pivot
+        falls below the floor get escalating jitter, one by one (rare)."""
+        k = A.shape[1]
+        M = A.copy()
+        idx = np.arange(k)
+        M[:, idx, idx] += noise
+        try:
+            L = np.linalg.cholesky(M)
+            ok = (L[:, idx, idx] ** 2 > _PIVOT_FLOOR * kxx).all(axis=1)
+        except np.linalg.LinAlgError:
+            L = np.zeros_like(M)
+            ok = np.zeros(len(M), dtype=bool)
+        for b in np.flatnonzero(~ok):
+            L[b], noise[b] = _cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, np.array([]))
+        return L, noise
