@@ -5,9 +5,13 @@
 
 Prints, on this machine (its core count is printed first):
 1. per-decision latency of the engine (median, p95) over ``--latency-trials`` missions
-   per condition, one BLAS thread;
+   per condition, each mission run alone, one BLAS thread; a decision is the belief
+   update, φ̂ where the planner reads it and every robot's move (the MSE curve's φ̂ means
+   at every cell are evaluated after the mission, batched, and counted in the mission
+   time, not in the decision);
 2. per-mission time of the baseline (benchmarks/baseline.py) and of the engine on the
-   same starts, and their ratio;
+   same starts, the engine both alone and in a batch of ``--batch`` missions run in
+   lock-step (as ``aslap experiment`` runs them), and the ratios;
 3. agreement: the baseline's belief rebuilt from the engine's own observations at
    checkpoints, its MSE against the engine's (differences are Monte Carlo noise);
 4. the full ``aslap experiment`` command: wall time and peak RSS of its process tree.
@@ -33,7 +37,7 @@ from baseline import BaselineBelief, run_baseline_mission, sklearn_latent_map  #
 
 from aslap.config import MissionConfig, ScenarioConfig  # noqa: E402
 from aslap.sim.experiment import trial_rng, trial_starts  # noqa: E402
-from aslap.sim.mission import run_mission, team_sensors  # noqa: E402
+from aslap.sim.mission import run_mission, run_missions, team_sensors  # noqa: E402
 from aslap.world.scenario import build_world  # noqa: E402
 
 CHECKPOINTS = (0, 10, 25, 50, 100, 150)
@@ -120,6 +124,7 @@ def main() -> None:
     ap.add_argument("--baseline-trials", type=int, default=1)
     ap.add_argument("--samples", type=int, default=64, help="Monte Carlo samples per cell")
     ap.add_argument("--horizon", type=int, default=150)
+    ap.add_argument("--batch", type=int, default=25, help="missions per lock-step batch")
     ap.add_argument("--skip-baseline", action="store_true")
     ap.add_argument("--skip-experiment", action="store_true")
     args = ap.parse_args()
@@ -130,7 +135,9 @@ def main() -> None:
     print(f"world: {world.grid.n_cells} cells, built in {time.perf_counter() - t0:.2f} s")
     cfg = MissionConfig(horizon=args.horizon)
     N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
-    starts = trial_starts(world.grid.n_cells, N, max(args.latency_trials, args.baseline_trials), 0)
+    starts = trial_starts(
+        world.grid.n_cells, N, max(args.latency_trials, args.baseline_trials, args.batch), 0
+    )
 
     steps, per_mission, results = [], [], {}
     with threadpool_limits(1):
@@ -144,9 +151,20 @@ def main() -> None:
                 results[(k, corr)] = res
     st = np.concatenate(steps) * 1e3
     print(
-        f"engine: {len(per_mission)} missions, {np.mean(per_mission):.3f} s per mission; "
-        f"decision median {np.median(st):.3f} ms, p95 {np.percentile(st, 95):.3f} ms"
+        f"engine, missions alone: {len(per_mission)} missions, {np.mean(per_mission):.3f} s per "
+        f"mission; decision median {np.median(st):.3f} ms, p95 {np.percentile(st, 95):.3f} ms"
     )
+    batched = {}
+    with threadpool_limits(1):
+        for corr in (True, False):
+            c = MissionConfig(horizon=args.horizon, correlation=corr)
+            rngs = [trial_rng(0, k) for k in range(args.batch)]
+            t = time.perf_counter()
+            run_missions(world, c, starts[: args.batch], rngs)
+            batched[corr] = (time.perf_counter() - t) / args.batch
+            print(
+                f"engine, batch of {args.batch} ({c.condition}): {batched[corr]:.4f} s per mission"
+            )
 
     if not args.skip_baseline:
         for k in range(args.baseline_trials):
@@ -155,12 +173,14 @@ def main() -> None:
                 t = time.perf_counter()
                 run_baseline_mission(world, c, starts[k], trial_rng(0, k), args.samples)
                 tb = time.perf_counter() - t
-                t = time.perf_counter()
-                res = run_mission(world, c, starts[k], trial_rng(0, k))
-                te = time.perf_counter() - t
+                with threadpool_limits(1):
+                    t = time.perf_counter()
+                    res = run_mission(world, c, starts[k], trial_rng(0, k))
+                    te = time.perf_counter() - t
                 print(
-                    f"trial {k} {res.condition:12s} baseline {tb:8.2f} s  engine {te:.3f} s  "
-                    f"ratio {tb / te:7.0f}x"
+                    f"trial {k} {res.condition:12s} baseline {tb:8.2f} s  engine alone {te:.3f} s "
+                    f"(ratio {tb / te:5.0f}x)  in a batch {batched[corr]:.4f} s "
+                    f"(ratio {tb / batched[corr]:5.0f}x)"
                 )
                 rep = replay_mse(world, res, args.samples, np.random.default_rng(k))
                 diffs = ", ".join(f"t={t}: {res.mse[t]:.5f} vs {m:.5f}" for t, m in rep.items())

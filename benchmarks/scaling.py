@@ -2,9 +2,12 @@
 
     python benchmarks/scaling.py --data lac-hertel
 
-One mission per row, one BLAS thread, median and p95 of the decision times; the first
-and the last ten steps are reported separately because the cost changes as cells are
-measured (Ẑ narrows) and as observations accumulate (m grows).
+One mission per row (run alone), one BLAS thread, median and p95 of the decision times;
+the first and the last ten steps are reported separately because the cost changes as
+observations accumulate (m grows). "GP form" is the exact posterior's representation the
+engine chose: V (whitened cross-covariance, m × n) or Σ (posterior covariance, n × n,
+once readings outnumber twice the cells); "mission s" includes the batched evaluation of
+φ̂'s mean at every cell and step (the MSE curve).
 """
 
 from __future__ import annotations
@@ -16,19 +19,28 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from aslap.config import MissionConfig, ScenarioConfig
+from aslap.sim import mission
 from aslap.sim.experiment import trial_rng, trial_starts
 from aslap.sim.mission import run_mission, team_sensors
 from aslap.world.scenario import build_world
 
+FIVE = ("temp_c", "ph", "spcond_u", "turbidity_ntu", "depth_m")
 ROWS = [
-    # (label, scenario overrides, mission overrides)
-    ("cells ≈ 455 (default)", {}, {}),
-    ("cells ≈ 2500", {"cell_size": 4.2}, {}),
-    ("cells ≈ 10000", {"cell_size": 2.1}, {"horizon": 20}),
-    ("robots 8", {}, {"robots_per_sensor": 4}),
-    ("robots 32", {}, {"robots_per_sensor": 16}),
-    ("sensors 3", {"observables": ("temp_c", "ph", "spcond_u")}, {"horizon": 50}),
-    ("horizon 600", {}, {"horizon": 600}),
+    # (label, scenario overrides, mission overrides, force the V form)
+    ("cells ≈ 455 (default)", {}, {}, False),
+    ("cells ≈ 2500", {"cell_size": 4.2}, {}, False),
+    ("cells ≈ 10000", {"cell_size": 2.1}, {}, False),
+    ("robots 8", {}, {"robots_per_sensor": 4}, False),
+    ("robots 32", {}, {"robots_per_sensor": 16}, False),
+    ("robots 32, V form forced", {}, {"robots_per_sensor": 16}, True),
+    ("sensors 3", {"observables": FIVE[:3]}, {}, False),
+    (
+        "sensors 5 (Monte Carlo)",
+        {"observables": FIVE},
+        {"horizon": 3, "propagation": "monte-carlo"},
+        False,
+    ),
+    ("horizon 600", {}, {"horizon": 600}, False),
 ]
 
 
@@ -37,12 +49,14 @@ def main() -> None:
     ap.add_argument("--data", default="lac-hertel")
     ap.add_argument("--only", default=None, help="run rows whose label contains this")
     args = ap.parse_args()
+    ratio = mission._COVARIANCE_FORM_RATIO
     print(
-        "| setting | water cells | robots | S | T | build s | first 10 steps ms (median) | "
-        "last 10 steps ms (median) | all steps p95 ms | observations per field at T |"
+        "| setting | water cells | robots | S | T | GP form | build s | first 10 steps ms "
+        "(median) | last 10 steps ms (median) | all steps p95 ms | mission s | "
+        "observations per field at T |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for label, scen, mis in ROWS:
+    print("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|")
+    for label, scen, mis, force_v in ROWS:
         if args.only and args.only not in label:
             continue
         t0 = time.perf_counter()
@@ -51,14 +65,19 @@ def main() -> None:
         cfg = MissionConfig(**mis)
         N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
         starts = trial_starts(world.grid.n_cells, N, 1, 0)[0]
+        mission._COVARIANCE_FORM_RATIO = np.inf if force_v else ratio
+        n, m = world.grid.n_cells, N + cfg.horizon * N * (world.n_sensors if cfg.correlation else 1)
+        form = "Σ" if not force_v and m // world.n_sensors > ratio * n else "V"
         with threadpool_limits(1):
+            t0 = time.perf_counter()
             res = run_mission(world, cfg, starts, trial_rng(0, 0))
+            wall = time.perf_counter() - t0
         ms = res.step_seconds * 1e3
         m = len(res.observations[0][1])
         print(
-            f"| {label} | {world.grid.n_cells} | {N} | {world.n_sensors} | {cfg.horizon} | "
+            f"| {label} | {n} | {N} | {world.n_sensors} | {cfg.horizon} | {form} | "
             f"{build:.1f} | {np.median(ms[:10]):.2f} | {np.median(ms[-10:]):.2f} | "
-            f"{np.percentile(ms, 95):.2f} | {m} |",
+            f"{np.percentile(ms, 95):.2f} | {wall:.2f} | {m} |",
             flush=True,
         )
 

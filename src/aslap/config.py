@@ -110,10 +110,12 @@ class MissionConfig:
         paper's text) or ``"epistemic"`` (only the part of it that measuring reduces).
     propagation : str
         How Ẑ's uncertainty is pushed through g: ``"quadrature"`` (deterministic, the
-        default: Gauss–Hermite where Ẑ is narrow, the exact expectation of g's lattice
-        interpolant where it is wide) or ``"monte-carlo"`` (the paper's sampling).
+        default: the exact Gaussian expectation of g's lattice interpolant, looked up in
+        precomputed tables; docs/decisions.md) or ``"monte-carlo"`` (the paper's
+        sampling).
     quadrature_points : int
-        Gauss–Hermite nodes per observable dimension.
+        Gauss–Hermite nodes per observable dimension, used only where g has no tables
+        (e.g. :meth:`LatentMap.moments` for an untabulated g).
     mc_samples : int
         Monte Carlo samples per cell when ``propagation="monte-carlo"``.
     sensor_noise : bool

@@ -181,3 +181,35 @@ def test_block_update_rejects_non_finite_readings():
     gp = IncrementalGP(RBF(1.0, 1.0), np.zeros((3, 2)))
     with pytest.raises(NumericalError, match="finite"):
         gp.add_many_at(np.array([0, 1]), np.array([np.nan, 0.0]), np.array([0.1, 0.1]))
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_batched_forms_match_dense_solves(k):
+    """BatchGP (whitened cross-covariance) and BatchCovarianceGP (n × n covariance):
+    every mission of the batch equals a direct solve of its own readings."""
+    from aslap.gp.batch import BatchCovarianceGP, BatchGP
+    from aslap.gp.incremental import KernelRows
+
+    rng = np.random.default_rng(10 + k)
+    kernel = RBF(0.6, 0.9)
+    pts = rng.uniform(0, 4, size=(40, 2))
+    rows = KernelRows(kernel, pts)
+    B, steps = 3, 12
+    forms = [BatchGP(rows, 0.1, B, k * steps), BatchCovarianceGP(rows, 0.1, B, k * steps)]
+    log = []
+    for _ in range(steps):
+        cells = rng.integers(0, 40, size=(B, k))
+        y, nz = rng.normal(size=(B, k)), rng.uniform(1e-4, 0.05, size=(B, k))
+        for f in forms:
+            f.add(cells, y, nz)
+        log.append((cells, y, nz))
+    for b in range(B):
+        c = np.concatenate([lg[0][b] for lg in log])
+        y = np.concatenate([lg[1][b] for lg in log])
+        nz = np.concatenate([lg[2][b] for lg in log])
+        mean, var = dense_posterior(kernel, pts[c], y, nz, pts, 0.1)
+        for f in forms:
+            np.testing.assert_allclose(f.mean[b], mean, atol=1e-9)
+            np.testing.assert_allclose(f.var[b], var, atol=1e-9)
+            X, yy, _ = f.observations(b)
+            np.testing.assert_allclose(X, pts[c])

@@ -48,3 +48,15 @@ def test_refine_moves_toward_new_colocated_readings(linear_history):
 def test_needs_two_fields():
     with pytest.raises(ValueError, match="S ≥ 2"):
         CorrelationModel().fit(np.zeros((10, 1)), 0, np.random.default_rng(0))
+
+
+def test_predict_many_equals_predict_of_each_refined_copy(linear_history):
+    h = CorrelationModel(bins=20).fit(linear_history, 1, np.random.default_rng(3))
+    rng = np.random.default_rng(8)
+    copies = [h, h.refine([(0.4, 0, 0.9)] * 30), h.refine([(0.05, 0, 0.1)] * 3)]
+    z = rng.uniform(-0.2, 1.2, size=3)
+    m, v = CorrelationModel.predict_many(copies, z, 0)
+    for b, model in enumerate(copies):
+        mb, vb = model.predict(z[b : b + 1])
+        assert m[b] == pytest.approx(mb[0, 0], abs=1e-12)
+        assert v[b] == pytest.approx(vb[0, 0], abs=1e-12)

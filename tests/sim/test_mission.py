@@ -169,3 +169,18 @@ def test_batched_missions_equal_missions_run_alone(synthetic_world, config):
     for b in (2, 3):
         np.testing.assert_array_equal(other[b - 2].paths, alone[b].paths)
         np.testing.assert_allclose(other[b - 2].mse, alone[b].mse, rtol=1e-12, atol=1e-15)
+
+
+def test_covariance_form_gives_the_same_missions(synthetic_world, monkeypatch):
+    """Past m > 2n readings per field the engine keeps Σ (n × n) instead of V (m × n):
+    forced on here, the missions are the same."""
+    import aslap.sim.mission as mission
+
+    w = synthetic_world
+    cfg = MissionConfig(horizon=12, robots_per_sensor=2)
+    starts = starts_for(w, 4)
+    ref = run_mission(w, cfg, starts, np.random.default_rng(5))
+    monkeypatch.setattr(mission, "_COVARIANCE_FORM_RATIO", 0.0)
+    cov = run_mission(w, cfg, starts, np.random.default_rng(5))
+    np.testing.assert_array_equal(cov.paths, ref.paths)
+    np.testing.assert_allclose(cov.mse, ref.mse, rtol=1e-9, atol=1e-12)

@@ -119,3 +119,70 @@ class BatchGP:
         for b in np.flatnonzero(~ok):
             L[b], noise[b] = _cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, np.array([]))
         return L, noise
+
+
+class BatchCovarianceGP:
+    """The same posteriors as :class:`BatchGP`, kept as the n × n posterior covariance.
+
+    Every reading falls on a cell, so the posterior is fully described by the covariance
+    Σ between the n cells and the mean; k readings at cells c with noise ν update them by
+    the block Sherman–Morrison formula
+
+        Σ ← Σ − W Wᵀ,   W = Σ[:, c] L⁻ᵀ,   L Lᵀ = Σ[c, c] + diag(ν),
+        μ ← μ + W L⁻¹ (y − μ[c]),
+
+    O(k·n²) per update whatever the number m of readings so far, against O(k·m·n) for
+    the whitened cross-covariance of :class:`BatchGP`: the cheaper form once m > n (many
+    robots or long horizons), at n² memory per mission.
+    """
+
+    def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
+        self.rows = kernel_rows
+        self.prior_mean = float(prior_mean)
+        n = len(kernel_rows.points)
+        self._prior_var = kernel_rows.kernel.diag(kernel_rows.points).astype(np.float64)
+        self._cov = np.tile(kernel_rows.rows(np.arange(n)), (batch, 1, 1))  # (B, n, n)
+        self._cells = np.zeros((batch, capacity), dtype=np.int64)
+        self._y = np.zeros((batch, capacity))
+        self._noise = np.zeros((batch, capacity))
+        self._m = 0
+        self.mean = np.full((batch, n), self.prior_mean)
+        self.var = np.tile(self._prior_var, (batch, 1))
+
+    n_observations = BatchGP.n_observations
+    observations = BatchGP.observations
+    _factor = BatchGP._factor
+
+    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
+        """As :meth:`BatchGP.add`."""
+        cells = np.asarray(cells, dtype=np.int64)
+        B, k = cells.shape
+        if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
+            raise NumericalError("observations must be finite with noise ≥ 0")
+        m = self._m
+        if m + k > self._cells.shape[1]:
+            raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
+        b = np.arange(B)[:, None]
+        G = self._cov[b, cells]  # (B, k, n): rows Σ[c, :] (= columns, Σ symmetric)
+        A = np.take_along_axis(G, cells[:, None, :], axis=2)  # (B, k, k): Σ[c, c]
+        kxx = self._prior_var[cells]
+        L, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
+        r = y - np.take_along_axis(self.mean, cells, axis=1)  # (B, k)
+        # Wᵀ = L⁻¹ G, by forward substitution over the k rows, all missions at once.
+        Wt = np.empty_like(G)
+        u = np.empty_like(r)
+        for i in range(k):
+            gi, ri = G[:, i], r[:, i]
+            if i:
+                gi = gi - np.einsum("bj,bjn->bn", L[:, i, :i], Wt[:, :i])
+                ri = ri - np.einsum("bj,bj->b", L[:, i, :i], u[:, :i])
+            Wt[:, i] = gi / L[:, i, i, None]
+            u[:, i] = ri / L[:, i, i]
+        self._cov -= Wt.transpose(0, 2, 1) @ Wt
+        self._cells[:, m : m + k] = cells
+        self._y[:, m : m + k] = y
+        self._noise[:, m : m + k] = noise
+        self._m = m + k
+        self.mean += np.einsum("bk,bkn->bn", u, Wt)
+        self.var -= np.einsum("bkn,bkn->bn", Wt, Wt)
+        np.maximum(self.var, 0.0, out=self.var)

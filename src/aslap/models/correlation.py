@@ -121,6 +121,32 @@ class CorrelationModel:
         self.mean_reg_ = solve(self.mean_models_, mean)
         self.std_reg_ = solve(self.std_models_, std)
         self.std_floor_ = max(_STD_FLOOR, 0.25 * float(std[keep].min()))
+        # The same weights over every bin centre (zero where a bin is not used), so the
+        # predictions of many refined copies of one model stack (see predict_many).
+        self.weights_ = np.zeros((2, len(self.targets_), self.bins))
+        for j in range(len(self.targets_)):
+            self.weights_[0, j, keep[:, j]] = self.mean_reg_[j].alpha
+            self.weights_[1, j, keep[:, j]] = self.std_reg_[j].alpha
+
+    @staticmethod
+    def predict_many(models: list[CorrelationModel], z: Array, target: int) -> tuple[Array, Array]:
+        """Mean and variance of field ``target`` from reading z[b] of models[b], shape (B,):
+        refined copies of one h_s (same bins and kernels), evaluated in one pass."""
+        first = models[0]
+        j = first.targets_.index(target)
+        W = np.stack([m.weights_[:, j] for m in models])  # (B, 2, bins)
+        out = []
+        for stat, reg in ((0, first.mean_models_[j]), (1, first.std_models_[j])):
+            k = reg.kernel
+            d = (np.asarray(z, dtype=np.float64)[:, None] - first.centres_[None, :]) * (
+                1.0 / float(k.length_scale)
+            )
+            out.append(
+                reg.mean + np.einsum("bc,bc->b", k.amplitude * np.exp(-0.5 * d * d), W[:, stat])
+            )
+        floor = np.array([m.std_floor_ for m in models])
+        std = np.maximum(out[1], floor)
+        return out[0], std * std
 
     def predict(self, z: Array) -> tuple[Array, Array]:
         """For source readings z of shape (k,): means and variances of the targets,

@@ -28,9 +28,10 @@ from numpy.typing import NDArray
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
 from aslap.eval.metrics import mse_per_row
-from aslap.gp.batch import BatchGP
+from aslap.gp.batch import BatchCovarianceGP, BatchGP
+from aslap.gp.incremental import KernelRows
 from aslap.models.correlation import CorrelationModel
-from aslap.models.latent_map import LatentMap, TabulatedLatent, latent_means
+from aslap.models.latent_map import LatentMap, TabulatedLatent
 from aslap.models.propagation import LatentBelief, LatentMoments, monte_carlo
 from aslap.planning.objectives import make_objective
 from aslap.planning.planners import MyopicPlanner, Planner
@@ -118,6 +119,7 @@ class _BatchLatent:
 
     def __init__(self, g: LatentMap, zmean: Array, zsd: Array):
         self.g, self.zmean, self.zsd = g, zmean, zsd  # (B, S, n)
+        self._means: Array | None = None
 
     def at(self, cells: IntArray) -> LatentMoments:
         """φ̂ at cells (B, M) of each mission: arrays of shape (B, M)."""
@@ -134,8 +136,20 @@ class _BatchLatent:
             raise NumericalError("the latent belief has non-finite values")
         return LatentMoments(self.g.model_.mean + m1, var, epi)
 
+    def means(self) -> Array:
+        """φ̂'s mean at every cell of every mission, shape (B, n), in one lookup."""
+        if self._means is None:
+            B, S, n = self.zmean.shape
+            E = self.g.expectations_
+            mu = self.zmean.transpose(1, 0, 2).reshape(S, B * n)
+            sd = self.zsd.transpose(1, 0, 2).reshape(S, B * n)
+            self._means = (self.g.model_.mean + E.expect(0, E.locate(mu, sd))).reshape(B, n)
+        return self._means
+
     def mission(self, b: int) -> LatentBelief:
-        return TabulatedLatent(self.g, self.zmean[b], self.zsd[b])
+        out = TabulatedLatent(self.g, self.zmean[b], self.zsd[b])
+        out._mean = self.means()[b]
+        return out
 
 
 class _ListLatent:
@@ -147,6 +161,9 @@ class _ListLatent:
     def at(self, cells: IntArray) -> LatentMoments:
         rows = [p.at(c) for p, c in zip(self.parts, cells, strict=True)]
         return LatentMoments(*(np.stack([getattr(r, f) for r in rows]) for f in _FIELDS))
+
+    def means(self) -> Array:
+        return np.stack([p.mean for p in self.parts])
 
     def mission(self, b: int) -> LatentBelief:
         return self.parts[b]
@@ -207,9 +224,14 @@ def run_missions(
             out.append((own, other))
         return out
 
-    per_step = sum(len(o) + len(p) for o, p in sources(np.arange(N)))
+    # Readings per field over the mission: its robots' first readings, then at every step
+    # its robots' readings and the pseudo-observations from the other robots.
+    capacity = [
+        int((sensors == s).sum()) + T * (len(own) + len(other))
+        for s, (own, other) in enumerate(sources(np.arange(N)))
+    ]
     gps = [
-        BatchGP(world.kernel_rows[s], world.spatial[s].mean, B, N + T * per_step) for s in range(S)
+        _field_gp(world.kernel_rows[s], world.spatial[s].mean, B, capacity[s], n) for s in range(S)
     ]
     paths = np.empty((T + 1, B, N), dtype=np.int64)
     readings = np.empty((T + 1, B, N))
@@ -243,9 +265,10 @@ def run_missions(
             seen[b][sensors[r]][int(pos[b, r])] = z[b, r]
     latent = latent_now()
     paths[0], readings[0] = pos, z
-    # φ̂ of every step, kept so its means (the MSE curve) are computed in one batch at the
-    # end: the decisions themselves only read variances at candidate cells.
-    latents = [latent]
+    # φ̂'s mean at every cell (the MSE curve) is looked up once per step for the whole
+    # batch; the decisions themselves only read variances at candidate cells.
+    mse = np.empty((B, T + 1))
+    mse[:, 0] = _mse_now(world, latent)
 
     # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
     # after another, each seeing the readings of those before it in the step.
@@ -305,14 +328,12 @@ def run_missions(
             latent = latent_now()  # line 13
         step_seconds[t - 1] = (time.perf_counter() - tic) / B
         paths[t], readings[t] = pos, z
-        latents.append(latent)
+        mse[:, t] = _mse_now(world, latent)
 
     results = []
     for b in range(B):
-        mission_latents = [lat.mission(b) for lat in latents]
-        mse = mse_per_row(world.latent_truth, latent_means(mission_latents))
-        if not np.isfinite(mse).all():
-            step = int(np.flatnonzero(~np.isfinite(mse))[0])
+        if not np.isfinite(mse[b]).all():
+            step = int(np.flatnonzero(~np.isfinite(mse[b]))[0])
             raise NumericalError(f"the latent belief has non-finite values at step {step}")
         observations = tuple(f.observations(b) for f in gps)
         results.append(
@@ -320,14 +341,35 @@ def run_missions(
                 sensors,
                 paths[:, b].copy(),
                 readings[:, b].copy(),
-                mse,
-                mission_latents[-1],
+                mse[b],
+                latent.mission(b),
                 config.condition,
                 step_seconds.copy(),
                 observations,
             )
         )
     return results
+
+
+# Past this many readings per cell the n × n covariance form is the cheaper exact GP ...
+_COVARIANCE_FORM_RATIO = 2.0
+_COVARIANCE_FORM_BYTES = 2**30  # ... if the batch's covariances fit in this much memory
+
+
+def _field_gp(
+    rows: KernelRows, prior_mean: float, B: int, capacity: int, n: int
+) -> BatchGP | BatchCovarianceGP:
+    """The exact GP form for one field: the whitened cross-covariance (m × n per mission)
+    while the readings are few, the posterior covariance (n × n) once they outnumber the
+    cells (O(k·n²) per update instead of O(k·m·n)); the same posterior either way."""
+    if capacity > _COVARIANCE_FORM_RATIO * n and B * n * n * 8 <= _COVARIANCE_FORM_BYTES:
+        return BatchCovarianceGP(rows, prior_mean, B, capacity)
+    return BatchGP(rows, prior_mean, B, capacity)
+
+
+def _mse_now(world: World, latent: _BatchLatent | _ListLatent) -> Array:
+    """MSE of every mission's φ̂ mean at this step, shape (B,)."""
+    return mse_per_row(world.latent_truth, latent.means())
 
 
 def _pseudo(
@@ -338,12 +380,9 @@ def _pseudo(
     others = group[sensors[group] != s]
     B = len(z)
     mean, var = np.empty((B, len(others))), np.empty((B, len(others)))
-    for b in range(B):
-        for j, r in enumerate(others.tolist()):
-            model = h[b][int(sensors[r])]
-            m, v = model.predict(z[b, r : r + 1])
-            col = model.targets_.index(s)
-            mean[b, j], var[b, j] = m[0, col], v[0, col]
+    for j, r in enumerate(others.tolist()):
+        models = [h[b][int(sensors[r])] for b in range(B)]
+        mean[:, j], var[:, j] = CorrelationModel.predict_many(models, z[:, r], s)
     return mean, var
 
 

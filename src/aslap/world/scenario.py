@@ -8,6 +8,8 @@ spatial kernels of the observables, g, and h_s.
 
 from __future__ import annotations
 
+import ctypes
+import gc
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -105,6 +107,21 @@ def load_scenario_survey(cfg: ScenarioConfig) -> Survey:
     )
 
 
+def release_memory() -> None:
+    """Give the heap freed by the offline fits back to the operating system.
+
+    The fits' temporaries (kernel matrices of thousands of points, the propagation tables'
+    FFTs) are freed but, under glibc's adaptive allocation thresholds, stay in the
+    process's heap: about 100 MB of resident memory that the main process would hold
+    while the mission workers run. glibc only (elsewhere nothing happens).
+    """
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
     """Grid, ground truth and learned models for a scenario (seeded by ``cfg.seed``)."""
     survey = survey if survey is not None else load_scenario_survey(cfg)
@@ -139,6 +156,7 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
     g = LatentMap().fit(Z, norm[survey.latent], rng, input_sd=prior_sd)
     S = Z.shape[1]
     h = tuple(CorrelationModel().fit(Z, s, rng) for s in range(S)) if S > 1 else ()
+    release_memory()
     return World(
         survey=survey,
         grid=grid,
