@@ -25,23 +25,29 @@ from aslap.sim.mission import run_mission, team_sensors
 from aslap.world.scenario import build_world
 
 FIVE = ("temp_c", "ph", "spcond_u", "turbidity_ntu", "depth_m")
+FINE = {"cell_size": 2.1}
+MANY = {"robots_per_sensor": 16}
 ROWS = [
-    # (label, scenario overrides, mission overrides, force the V form)
-    ("cells ≈ 455 (default)", {}, {}, False),
-    ("cells ≈ 2500", {"cell_size": 4.2}, {}, False),
-    ("cells ≈ 10000", {"cell_size": 2.1}, {}, False),
-    ("robots 8", {}, {"robots_per_sensor": 4}, False),
-    ("robots 32", {}, {"robots_per_sensor": 16}, False),
-    ("robots 32, V form forced", {}, {"robots_per_sensor": 16}, True),
-    ("sensors 3", {"observables": FIVE[:3]}, {}, False),
+    # (label, scenario overrides, mission overrides, force: None, "V" or "exact")
+    ("cells ≈ 455 (default)", {}, {}, None),
+    ("cells ≈ 2500", {"cell_size": 4.2}, {}, None),
+    ("cells ≈ 10000", FINE, {}, None),
+    ("cells ≈ 10000, exact forced", FINE, {}, "exact"),
+    ("cells ≈ 10000, robots 32", FINE, {**MANY, "horizon": 50}, None),
+    ("cells ≈ 10000, robots 32, exact forced", FINE, {**MANY, "horizon": 50}, "exact"),
+    ("robots 8", {}, {"robots_per_sensor": 4}, None),
+    ("robots 32", {}, MANY, None),
+    ("robots 32, V form forced", {}, MANY, "V"),
+    ("sensors 3", {"observables": FIVE[:3]}, {}, None),
     (
         "sensors 5 (Monte Carlo)",
         {"observables": FIVE},
         {"horizon": 3, "propagation": "monte-carlo"},
-        False,
+        None,
     ),
-    ("horizon 600", {}, {"horizon": 600}, False),
+    ("horizon 600", {}, {"horizon": 600}, None),
 ]
+FORMS = {"BatchGP": "V", "BatchCovarianceGP": "Σ", "BatchSparseGP": "sparse"}
 
 
 def main() -> None:
@@ -49,14 +55,14 @@ def main() -> None:
     ap.add_argument("--data", default="lac-hertel")
     ap.add_argument("--only", default=None, help="run rows whose label contains this")
     args = ap.parse_args()
-    ratio = mission._COVARIANCE_FORM_RATIO
+    ratio, sparse_from = mission._COVARIANCE_FORM_RATIO, mission._SPARSE_FROM_CELLS
     print(
         "| setting | water cells | robots | S | T | GP form | build s | first 10 steps ms "
         "(median) | last 10 steps ms (median) | all steps p95 ms | mission s | "
-        "observations per field at T |"
+        "observations per field at T | MSE at T |"
     )
-    print("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|")
-    for label, scen, mis, force_v in ROWS:
+    print("|---|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+    for label, scen, mis, force in ROWS:
         if args.only and args.only not in label:
             continue
         t0 = time.perf_counter()
@@ -65,9 +71,11 @@ def main() -> None:
         cfg = MissionConfig(**mis)
         N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
         starts = trial_starts(world.grid.n_cells, N, 1, 0)[0]
-        mission._COVARIANCE_FORM_RATIO = np.inf if force_v else ratio
-        n, m = world.grid.n_cells, N + cfg.horizon * N * (world.n_sensors if cfg.correlation else 1)
-        form = "Σ" if not force_v and m // world.n_sensors > ratio * n else "V"
+        mission._COVARIANCE_FORM_RATIO = np.inf if force == "V" else ratio
+        mission._SPARSE_FROM_CELLS = np.inf if force in ("V", "exact") else sparse_from
+        n = world.grid.n_cells
+        cap = N + cfg.horizon * N * (world.n_sensors if cfg.correlation else 1)
+        form = FORMS[type(mission._field_gp(world, 0, 1, cap // world.n_sensors)).__name__]
         with threadpool_limits(1):
             t0 = time.perf_counter()
             res = run_mission(world, cfg, starts, trial_rng(0, 0))
@@ -77,7 +85,7 @@ def main() -> None:
         print(
             f"| {label} | {n} | {N} | {world.n_sensors} | {cfg.horizon} | {form} | "
             f"{build:.1f} | {np.median(ms[:10]):.2f} | {np.median(ms[-10:]):.2f} | "
-            f"{np.percentile(ms, 95):.2f} | {wall:.2f} | {m} |",
+            f"{np.percentile(ms, 95):.2f} | {wall:.2f} | {m} | {res.mse[-1]:.4f} |",
             flush=True,
         )
 

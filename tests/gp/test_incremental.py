@@ -213,3 +213,34 @@ def test_batched_forms_match_dense_solves(k):
             np.testing.assert_allclose(f.var[b], var, atol=1e-9)
             X, yy, _ = f.observations(b)
             np.testing.assert_allclose(X, pts[c])
+
+
+def test_sparse_form_is_close_to_the_exact_posterior():
+    """BatchSparseGP with inducing cells within a third of the length scale: mean and
+    variance within a small fraction of the prior's, against the exact form; and the
+    inducing cover really covers (every cell within the radius of one)."""
+    from aslap.gp.batch import BatchCovarianceGP
+    from aslap.gp.incremental import KernelRows
+    from aslap.gp.sparse import BatchSparseGP, InducingBasis, inducing_cells
+
+    rng = np.random.default_rng(21)
+    g = np.linspace(0, 6, 31)
+    pts = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    kernel = RBF(0.05, 1.0)
+    rows = KernelRows(kernel, pts)
+    ind = inducing_cells(pts, 1.0 / 3)
+    d = np.sqrt(((pts[:, None, :] - pts[None, ind, :]) ** 2).sum(-1)).min(axis=1)
+    assert d.max() <= 1.0 / 3 + 1e-12 and len(ind) < len(pts) / 3
+    exact, sparse = (
+        BatchCovarianceGP(rows, 0.4, 2, 160),
+        BatchSparseGP(InducingBasis(rows, ind), 0.4, 2, 160),
+    )
+    for _ in range(40):
+        c = rng.integers(0, len(pts), size=(2, 2))
+        y, nz = rng.normal(0.4, 0.2, size=(2, 2)), np.full((2, 2), 2e-4)
+        exact.add(c, y, nz)
+        sparse.add(c, y, nz)
+    sd = np.sqrt(0.05)
+    assert np.abs(exact.mean - sparse.mean).max() < 1e-3 * sd
+    assert np.abs(exact.var - sparse.var).max() < 1e-5 * 0.05
+    np.testing.assert_allclose(sparse.observations(1)[0], exact.observations(1)[0])

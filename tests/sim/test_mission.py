@@ -184,3 +184,21 @@ def test_covariance_form_gives_the_same_missions(synthetic_world, monkeypatch):
     cov = run_mission(w, cfg, starts, np.random.default_rng(5))
     np.testing.assert_array_equal(cov.paths, ref.paths)
     np.testing.assert_allclose(cov.mse, ref.mse, rtol=1e-9, atol=1e-12)
+
+
+def test_sparse_form_on_a_fine_grid_gives_nearly_the_same_mission(monkeypatch):
+    """Forced on a small grid, the inducing-cell form reproduces the exact mission's MSE
+    curve closely (paths may part where two candidates' scores nearly tie)."""
+    import aslap.sim.mission as mission
+    from aslap.config import ScenarioConfig
+    from aslap.world.scenario import build_world
+
+    w = build_world(ScenarioConfig(grid=(40, 40)))
+    cfg = MissionConfig(horizon=25, robots_per_sensor=4)
+    starts = starts_for(w, 8)
+    exact = run_mission(w, cfg, starts, np.random.default_rng(2))
+    monkeypatch.setattr(mission, "_SPARSE_FROM_CELLS", 0)
+    gp = mission._field_gp(w, 0, 1, 10_000)
+    assert type(gp).__name__ == "BatchSparseGP"
+    sparse = run_mission(w, cfg, starts, np.random.default_rng(2))
+    np.testing.assert_allclose(sparse.mse, exact.mse, rtol=0.02)

@@ -29,7 +29,7 @@ from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
 from aslap.eval.metrics import mse_per_row
 from aslap.gp.batch import BatchCovarianceGP, BatchGP
-from aslap.gp.incremental import KernelRows
+from aslap.gp.sparse import BatchSparseGP
 from aslap.models.correlation import CorrelationModel
 from aslap.models.latent_map import LatentMap, TabulatedLatent
 from aslap.models.propagation import LatentBelief, LatentMoments, monte_carlo
@@ -230,9 +230,7 @@ def run_missions(
         int((sensors == s).sum()) + T * (len(own) + len(other))
         for s, (own, other) in enumerate(sources(np.arange(N)))
     ]
-    gps = [
-        _field_gp(world.kernel_rows[s], world.spatial[s].mean, B, capacity[s], n) for s in range(S)
-    ]
+    gps = [_field_gp(world, s, B, capacity[s]) for s in range(S)]
     paths = np.empty((T + 1, B, N), dtype=np.int64)
     readings = np.empty((T + 1, B, N))
     seen: list[list[dict[int, float]]] = [[{} for _ in range(S)] for _ in range(B)]
@@ -354,14 +352,28 @@ def run_missions(
 # Past this many readings per cell the n × n covariance form is the cheaper exact GP ...
 _COVARIANCE_FORM_RATIO = 2.0
 _COVARIANCE_FORM_BYTES = 2**30  # ... if the batch's covariances fit in this much memory
+# From this many cells on, a field may be kept through inducing cells (approximate, see
+# aslap.gp.sparse; the rule is in _field_gp).
+_SPARSE_FROM_CELLS = 4096
 
 
 def _field_gp(
-    rows: KernelRows, prior_mean: float, B: int, capacity: int, n: int
-) -> BatchGP | BatchCovarianceGP:
-    """The exact GP form for one field: the whitened cross-covariance (m × n per mission)
-    while the readings are few, the posterior covariance (n × n) once they outnumber the
-    cells (O(k·n²) per update instead of O(k·m·n)); the same posterior either way."""
+    world: World, s: int, B: int, capacity: int
+) -> BatchGP | BatchCovarianceGP | BatchSparseGP:
+    """The GP form for field s: the whitened cross-covariance (m × n per mission) while
+    the readings are few, the posterior covariance (n × n) once they outnumber twice the
+    cells (O(k·n²) per update instead of O(k·m·n)): the same exact posterior either way.
+    On large grids (n ≥ _SPARSE_FROM_CELLS), with many readings, the sparse inducing-cell
+    form, O(k·n·u) per update with u inducing cells."""
+    rows, prior_mean = world.kernel_rows[s], world.spatial[s].mean
+    n = world.grid.n_cells
+    if n >= _SPARSE_FROM_CELLS:
+        basis = world.inducing_basis(s)
+        u = len(basis.inducing)
+        # It pays once the readings outnumber twice the inducing cells (O(k·n·u) against
+        # O(k·m·n) on average), or when V would not fit in memory.
+        if 4 * u <= n and (capacity > 2 * u or B * capacity * n * 8 > _COVARIANCE_FORM_BYTES):
+            return BatchSparseGP(basis, prior_mean, B, capacity)
     if capacity > _COVARIANCE_FORM_RATIO * n and B * n * n * 8 <= _COVARIANCE_FORM_BYTES:
         return BatchCovarianceGP(rows, prior_mean, B, capacity)
     return BatchGP(rows, prior_mean, B, capacity)

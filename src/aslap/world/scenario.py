@@ -23,6 +23,7 @@ from aslap.data.synthetic import synthetic_survey
 from aslap.eval.metrics import mse
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.gp.incremental import KernelRows
+from aslap.gp.sparse import InducingBasis, inducing_cells
 from aslap.models.correlation import CorrelationModel
 from aslap.models.latent_map import LatentMap
 from aslap.world.grid import Grid, make_grid, survey_region
@@ -70,6 +71,19 @@ class World:
     latent_map: LatentMap
     correlations: tuple[CorrelationModel, ...]
     kernel_rows: tuple[KernelRows, ...] = field(default=(), init=False, repr=False, compare=False)
+
+    _inducing: dict[int, InducingBasis] = field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+
+    def inducing_basis(self, s: int) -> InducingBasis:
+        """Field s's inducing cells (within a third of its length scale of every cell)
+        and their projection, computed on first use (large grids only)."""
+        if s not in self._inducing:
+            rows = self.kernel_rows[s]
+            ls = float(np.max(np.atleast_1d(self.spatial[s].kernel.length_scale)))
+            self._inducing[s] = InducingBasis(rows, inducing_cells(rows.points, ls / 3))
+        return self._inducing[s]
 
     def __post_init__(self) -> None:
         # Per field, the spatial kernel's rows between cell centres, computed by the
