@@ -32,7 +32,6 @@ ROWS = [
     ("cells ≈ 455 (default)", {}, {}, None),
     ("cells ≈ 2500", {"cell_size": 4.2}, {}, None),
     ("cells ≈ 10000", FINE, {}, None),
-    ("cells ≈ 10000, exact forced", FINE, {}, "exact"),
     ("cells ≈ 10000, robots 32", FINE, {**MANY, "horizon": 50}, None),
     ("cells ≈ 10000, robots 32, exact forced", FINE, {**MANY, "horizon": 50}, "exact"),
     ("robots 8", {}, {"robots_per_sensor": 4}, None),

@@ -24,6 +24,14 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
+_NO_X = np.zeros((0, 2))
+
+
+def _batch_index(B: int) -> IntArray:
+    """arange(B) as a column, for indexing one entry per mission."""
+    return np.arange(B)[:, None]
+
+
 class BatchGP:
     """Posteriors of one field for B missions at the same n cells.
 
@@ -77,9 +85,10 @@ class BatchGP:
             raise ValueError(f"capacity {self._V.shape[1]} exceeded")
         Kc = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)  # (B, k, n)
         V = self._V[:, :m]
-        Vc = np.take_along_axis(V, cells[:, None, :], axis=2)  # (B, m, k)
-        VcT = Vc.transpose(0, 2, 1)
-        A = np.take_along_axis(Kc, cells[:, None, :], axis=2) - VcT @ Vc  # (B, k, k)
+        bi = _batch_index(B)
+        VcT = V[bi, :, cells]  # (B, k, m): advanced indices first
+        Vc = VcT.transpose(0, 2, 1)
+        A = Kc[bi, :, cells].transpose(0, 2, 1) - VcT @ Vc  # (B, k, k)
         kxx = self._prior_var[cells]  # (B, k)
         L22, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
         r = y - self.prior_mean - (VcT @ self._w[:, :m, None])[..., 0]  # (B, k)
@@ -105,20 +114,46 @@ class BatchGP:
 
     def _factor(self, A: Array, noise: Array, kxx: Array) -> tuple[Array, Array]:
         """Cholesky factors of A + diag(noise) for every mission; missions whose pivot
-        falls below the floor get escalating jitter, one by one (rare)."""
+        falls below the floor get escalating jitter, one by one (rare).
+
+        The arithmetic per mission does not depend on the batch (so a mission's result
+        does not depend on the missions batched with it)."""
         k = A.shape[1]
         M = A.copy()
         idx = np.arange(k)
         M[:, idx, idx] += noise
+        L, ok = _cholesky(M, _PIVOT_FLOOR * kxx)
+        for b in np.flatnonzero(~ok):
+            L[b], noise[b] = _cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, _NO_X)
+        return L, noise
+
+
+def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:
+    """Lower Cholesky factors of a stack (B, k, k) and which missions' pivots all exceed
+    ``floor`` (B, k). Small blocks by hand, elementwise over the batch (cheaper than
+    LAPACK's per-matrix calls at a team's k); larger ones by LAPACK."""
+    B, k, _ = M.shape
+    if k > _HAND:
         try:
             L = np.linalg.cholesky(M)
-            ok = (L[:, idx, idx] ** 2 > _PIVOT_FLOOR * kxx).all(axis=1)
         except np.linalg.LinAlgError:
-            L = np.zeros_like(M)
-            ok = np.zeros(len(M), dtype=bool)
-        for b in np.flatnonzero(~ok):
-            L[b], noise[b] = _cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, np.array([]))
-        return L, noise
+            return np.zeros_like(M), np.zeros(B, dtype=bool)
+        idx = np.arange(k)
+        return L, (L[:, idx, idx] ** 2 > floor).all(axis=1)
+    L = np.zeros_like(M)
+    ok = np.ones(B, dtype=bool)
+    for i in range(k):
+        for j in range(i + 1):
+            v = M[:, i, j] - (L[:, i, :j] * L[:, j, :j]).sum(axis=1)
+            if i == j:
+                ok &= v > floor[:, i]
+                L[:, i, i] = np.sqrt(np.where(ok, v, 1.0))
+            else:
+                L[:, i, j] = v / L[:, j, j]
+    return L, ok
+
+
+_HAND = 4  # blocks up to this size are factorised by hand
 
 
 class BatchCovarianceGP:
@@ -164,10 +199,10 @@ class BatchCovarianceGP:
             raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
         b = np.arange(B)[:, None]
         G = self._cov[b, cells]  # (B, k, n): rows Σ[c, :] (= columns, Σ symmetric)
-        A = np.take_along_axis(G, cells[:, None, :], axis=2)  # (B, k, k): Σ[c, c]
+        A = G[_batch_index(B), :, cells].transpose(0, 2, 1)  # (B, k, k): Σ[c, c]
         kxx = self._prior_var[cells]
         L, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
-        r = y - np.take_along_axis(self.mean, cells, axis=1)  # (B, k)
+        r = y - self.mean[_batch_index(B), cells]  # (B, k)
         # Wᵀ = L⁻¹ G, by forward substitution over the k rows, all missions at once.
         Wt = np.empty_like(G)
         u = np.empty_like(r)

@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
 
 from aslap.errors import NumericalError
+from aslap.gp.batch import _cholesky
 from aslap.gp.incremental import _PIVOT_FLOOR, KernelRows, _cholesky_with_jitter
 
 Array = NDArray[np.float64]
@@ -141,11 +142,7 @@ def _factor(S: Array, noise: Array, kxx: Array, m: int) -> tuple[Array, Array]:
     idx = np.arange(k)
     M = S.copy()
     M[:, idx, idx] += noise
-    try:
-        L = np.linalg.cholesky(M)
-        ok = (L[:, idx, idx] ** 2 > _PIVOT_FLOOR * kxx).all(axis=1)
-    except np.linalg.LinAlgError:
-        L, ok = np.zeros_like(M), np.zeros(len(M), dtype=bool)
+    L, ok = _cholesky(M, _PIVOT_FLOOR * kxx)
     for b in np.flatnonzero(~ok):
-        L[b], noise[b] = _cholesky_with_jitter(S[b], noise[b], kxx[b], m, np.array([]))
+        L[b], noise[b] = _cholesky_with_jitter(S[b], noise[b], kxx[b], m, np.zeros((0, 2)))
     return L, noise

@@ -65,5 +65,6 @@ class MyopicPlanner:
         values = np.asarray(score(safe.reshape(B, -1)), dtype=np.float64).reshape(cand.shape)
         values[~valid] = -np.inf
         best = np.argmax(values, axis=2)  # first maximum: deterministic ties
-        nxt = np.take_along_axis(cand, best[..., None], axis=2)[..., 0]
+        B, N = best.shape
+        nxt = cand[np.arange(B)[:, None], np.arange(N)[None, :], best]
         return np.where(valid.any(axis=2), nxt, positions)

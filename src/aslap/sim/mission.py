@@ -124,9 +124,9 @@ class _BatchLatent:
     def at(self, cells: IntArray) -> LatentMoments:
         """φ̂ at cells (B, M) of each mission: arrays of shape (B, M)."""
         B, M = cells.shape
-        idx = cells[:, None, :]
-        mu = np.take_along_axis(self.zmean, idx, axis=2).transpose(1, 0, 2).reshape(-1, B * M)
-        sd = np.take_along_axis(self.zsd, idx, axis=2).transpose(1, 0, 2).reshape(-1, B * M)
+        bi = np.arange(B)[:, None]
+        mu = self.zmean[bi, :, cells].transpose(2, 0, 1).reshape(-1, B * M)  # (S, B·M)
+        sd = self.zsd[bi, :, cells].transpose(2, 0, 1).reshape(-1, B * M)
         E = self.g.expectations_
         where = E.locate(np.ascontiguousarray(mu), np.ascontiguousarray(sd))
         m1, m2, ev = (E.expect(c, where).reshape(B, M) for c in range(3))
