@@ -32,34 +32,20 @@ def _batch_index(B: int) -> IntArray:
     return np.arange(B)[:, None]
 
 
-class BatchGP:
-    """Posteriors of one field for B missions at the same n cells.
+class _BatchPosterior:
+    """What the batched forms share: the record of every mission's readings and the
+    posterior means and variances at the n cells, shape (B, n)."""
 
-    Parameters
-    ----------
-    kernel_rows : KernelRows
-        The field's kernel between the cells.
-    prior_mean : float
-    batch : int
-        B.
-    capacity : int
-        Observations each mission will hold at most (known from the horizon).
-    """
-
-    def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
-        self.rows = kernel_rows
+    def __init__(self, rows: KernelRows, prior_mean: float, batch: int, capacity: int):
+        self.rows = rows
         self.prior_mean = float(prior_mean)
-        n = len(kernel_rows.points)
-        prior = kernel_rows.kernel.diag(kernel_rows.points).astype(np.float64)
-        self._prior_var = prior
-        self._V = np.zeros((batch, capacity, n))
-        self._w = np.zeros((batch, capacity))
+        self._prior_var = rows.kernel.diag(rows.points).astype(np.float64)
         self._cells = np.zeros((batch, capacity), dtype=np.int64)
         self._y = np.zeros((batch, capacity))
         self._noise = np.zeros((batch, capacity))
         self._m = 0
-        self.mean = np.full((batch, n), self.prior_mean)
-        self.var = np.tile(prior, (batch, 1))
+        self.mean = np.full((batch, len(rows.points)), self.prior_mean)
+        self.var = np.tile(self._prior_var, (batch, 1))
 
     @property
     def n_observations(self) -> int:
@@ -71,44 +57,26 @@ class BatchGP:
         cells = self._cells[b, :m]
         return self.rows.points[cells].copy(), self._y[b, :m].copy(), self._noise[b, :m].copy()
 
-    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
-        """Condition mission b on readings y[b] (k,) at cells[b] with noise[b], every b.
-
-        All arrays have shape (B, k). Equivalent to k one-at-a-time updates per mission.
-        """
+    def _start(self, cells: IntArray, y: Array, noise: Array) -> IntArray:
+        """Checks common to every update; returns the cells as (B, k) integers."""
         cells = np.asarray(cells, dtype=np.int64)
-        B, k = cells.shape
         if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
             raise NumericalError("observations must be finite with noise ≥ 0")
-        m = self._m
-        if m + k > self._V.shape[1]:
-            raise ValueError(f"capacity {self._V.shape[1]} exceeded")
-        Kc = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)  # (B, k, n)
-        V = self._V[:, :m]
-        bi = _batch_index(B)
-        VcT = V[bi, :, cells]  # (B, k, m): advanced indices first
-        Vc = VcT.transpose(0, 2, 1)
-        A = Kc[bi, :, cells].transpose(0, 2, 1) - VcT @ Vc  # (B, k, k)
-        kxx = self._prior_var[cells]  # (B, k)
-        L22, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
-        r = y - self.prior_mean - (VcT @ self._w[:, :m, None])[..., 0]  # (B, k)
-        R = Kc
-        R -= VcT @ V  # (B, k, n): posterior cross-covariances
-        # Forward substitution over the k rows (k is a team's size), all missions at once.
-        Vnew = self._V[:, m : m + k]
-        wnew = self._w[:, m : m + k]
-        for i in range(k):
-            if i:
-                R[:, i] -= np.einsum("bj,bjn->bn", L22[:, i, :i], Vnew[:, :i])
-                r[:, i] -= np.einsum("bj,bj->b", L22[:, i, :i], wnew[:, :i])
-            Vnew[:, i] = R[:, i] / L22[:, i, i, None]
-            wnew[:, i] = r[:, i] / L22[:, i, i]
+        if self._m + cells.shape[1] > self._cells.shape[1]:
+            raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
+        return cells
+
+    def _finish(self, cells: IntArray, y: Array, noise: Array, effect: Array, q: Array) -> None:
+        """Record the readings; the posterior at the cells gains effect (B, k, n) weighted
+        by the whitened residuals q (B, k) in its mean and loses Σ effect² in its
+        variance."""
+        m, k = self._m, cells.shape[1]
         self._cells[:, m : m + k] = cells
         self._y[:, m : m + k] = y
         self._noise[:, m : m + k] = noise
         self._m = m + k
-        self.mean += np.einsum("bk,bkn->bn", wnew, Vnew)
-        self.var -= np.einsum("bkn,bkn->bn", Vnew, Vnew)
+        self.mean += np.einsum("bk,bkn->bn", q, effect)
+        self.var -= np.einsum("bkn,bkn->bn", effect, effect)
         # Round-off can push a fully explained variance a hair below zero.
         np.maximum(self.var, 0.0, out=self.var)
 
@@ -126,6 +94,60 @@ class BatchGP:
         for b in np.flatnonzero(~ok):
             L[b], noise[b] = _cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, _NO_X)
         return L, noise
+
+
+def _forward(L: Array, R: Array, r: Array, X: Array, q: Array) -> None:
+    """Solve L X = R (B, k, ·) and L q = r (B, k) for lower-triangular L (B, k, k) by
+    forward substitution over the k rows (a team's size), all missions at once; X and q
+    are written in place."""
+    for i in range(L.shape[1]):
+        Ri, ri = R[:, i], r[:, i]
+        if i:
+            Ri = Ri - np.einsum("bj,bjn->bn", L[:, i, :i], X[:, :i])
+            ri = ri - np.einsum("bj,bj->b", L[:, i, :i], q[:, :i])
+        X[:, i] = Ri / L[:, i, i, None]
+        q[:, i] = ri / L[:, i, i]
+
+
+class BatchGP(_BatchPosterior):
+    """Posteriors of one field for B missions at the same n cells.
+
+    Parameters
+    ----------
+    kernel_rows : KernelRows
+        The field's kernel between the cells.
+    prior_mean : float
+    batch : int
+        B.
+    capacity : int
+        Observations each mission will hold at most (known from the horizon).
+    """
+
+    def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
+        super().__init__(kernel_rows, prior_mean, batch, capacity)
+        self._V = np.zeros((batch, capacity, len(kernel_rows.points)))
+        self._w = np.zeros((batch, capacity))
+
+    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
+        """Condition mission b on readings y[b] (k,) at cells[b] with noise[b], every b.
+
+        All arrays have shape (B, k). Equivalent to k one-at-a-time updates per mission.
+        """
+        cells = self._start(cells, y, noise)
+        B, k = cells.shape
+        m = self._m
+        Kc = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)  # (B, k, n)
+        V = self._V[:, :m]
+        bi = _batch_index(B)
+        VcT = V[bi, :, cells]  # (B, k, m): advanced indices first
+        A = Kc[bi, :, cells].transpose(0, 2, 1) - VcT @ VcT.transpose(0, 2, 1)  # (B, k, k)
+        L22, noise = self._factor(A, np.array(noise, dtype=np.float64), self._prior_var[cells])
+        r = y - self.prior_mean - (VcT @ self._w[:, :m, None])[..., 0]  # (B, k)
+        R = Kc
+        R -= VcT @ V  # (B, k, n): posterior cross-covariances
+        Vnew, wnew = self._V[:, m : m + k], self._w[:, m : m + k]
+        _forward(L22, R, r, Vnew, wnew)
+        self._finish(cells, y, noise, Vnew, wnew)
 
 
 def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:
@@ -156,7 +178,7 @@ def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:
 _HAND = 4  # blocks up to this size are factorised by hand
 
 
-class BatchCovarianceGP:
+class BatchCovarianceGP(_BatchPosterior):
     """The same posteriors as :class:`BatchGP`, kept as the n × n posterior covariance.
 
     Every reading falls on a cell, so the posterior is fully described by the covariance
@@ -172,52 +194,20 @@ class BatchCovarianceGP:
     """
 
     def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
-        self.rows = kernel_rows
-        self.prior_mean = float(prior_mean)
+        super().__init__(kernel_rows, prior_mean, batch, capacity)
         n = len(kernel_rows.points)
-        self._prior_var = kernel_rows.kernel.diag(kernel_rows.points).astype(np.float64)
         self._cov = np.tile(kernel_rows.rows(np.arange(n)), (batch, 1, 1))  # (B, n, n)
-        self._cells = np.zeros((batch, capacity), dtype=np.int64)
-        self._y = np.zeros((batch, capacity))
-        self._noise = np.zeros((batch, capacity))
-        self._m = 0
-        self.mean = np.full((batch, n), self.prior_mean)
-        self.var = np.tile(self._prior_var, (batch, 1))
-
-    n_observations = BatchGP.n_observations
-    observations = BatchGP.observations
-    _factor = BatchGP._factor
 
     def add(self, cells: IntArray, y: Array, noise: Array) -> None:
         """As :meth:`BatchGP.add`."""
-        cells = np.asarray(cells, dtype=np.int64)
+        cells = self._start(cells, y, noise)
         B, k = cells.shape
-        if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
-            raise NumericalError("observations must be finite with noise ≥ 0")
-        m = self._m
-        if m + k > self._cells.shape[1]:
-            raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
-        b = np.arange(B)[:, None]
-        G = self._cov[b, cells]  # (B, k, n): rows Σ[c, :] (= columns, Σ symmetric)
-        A = G[_batch_index(B), :, cells].transpose(0, 2, 1)  # (B, k, k): Σ[c, c]
-        kxx = self._prior_var[cells]
-        L, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
-        r = y - self.mean[_batch_index(B), cells]  # (B, k)
-        # Wᵀ = L⁻¹ G, by forward substitution over the k rows, all missions at once.
-        Wt = np.empty_like(G)
-        u = np.empty_like(r)
-        for i in range(k):
-            gi, ri = G[:, i], r[:, i]
-            if i:
-                gi = gi - np.einsum("bj,bjn->bn", L[:, i, :i], Wt[:, :i])
-                ri = ri - np.einsum("bj,bj->b", L[:, i, :i], u[:, :i])
-            Wt[:, i] = gi / L[:, i, i, None]
-            u[:, i] = ri / L[:, i, i]
+        bi = _batch_index(B)
+        G = self._cov[bi, cells]  # (B, k, n): rows Σ[c, :] (= columns, Σ symmetric)
+        A = G[bi, :, cells].transpose(0, 2, 1)  # (B, k, k): Σ[c, c]
+        L, noise = self._factor(A, np.array(noise, dtype=np.float64), self._prior_var[cells])
+        r = y - self.mean[bi, cells]  # (B, k)
+        Wt, u = np.empty_like(G), np.empty_like(r)  # Wᵀ = L⁻¹ G, u = L⁻¹ r
+        _forward(L, G, r, Wt, u)
         self._cov -= Wt.transpose(0, 2, 1) @ Wt
-        self._cells[:, m : m + k] = cells
-        self._y[:, m : m + k] = y
-        self._noise[:, m : m + k] = noise
-        self._m = m + k
-        self.mean += np.einsum("bk,bkn->bn", u, Wt)
-        self.var -= np.einsum("bkn,bkn->bn", Wt, Wt)
-        np.maximum(self.var, 0.0, out=self.var)
+        self._finish(cells, y, noise, Wt, u)

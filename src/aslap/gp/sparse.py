@@ -22,9 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
 
-from aslap.errors import NumericalError
-from aslap.gp.batch import _cholesky
-from aslap.gp.incremental import _PIVOT_FLOOR, KernelRows, _cholesky_with_jitter
+from aslap.gp.batch import _BatchPosterior, _forward
+from aslap.gp.incremental import KernelRows
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -64,85 +63,33 @@ class InducingBasis:
         self.prior = prior
 
 
-class BatchSparseGP:
+class BatchSparseGP(_BatchPosterior):
     """Posteriors of one field for B missions at n cells through u inducing cells.
 
     Same interface as :class:`~aslap.gp.batch.BatchGP`.
     """
 
     def __init__(self, basis: InducingBasis, prior_mean: float, batch: int, capacity: int):
+        super().__init__(basis.rows, prior_mean, batch, capacity)
         self.basis = basis
-        self.rows = basis.rows
-        self.prior_mean = float(prior_mean)
-        n, u = basis.A.shape
+        u = basis.A.shape[1]
         self._cov_u = np.tile(basis.Kuu, (batch, 1, 1))  # belief over the inducing values
         self._mean_u = np.zeros((batch, u))  # relative to the prior mean
-        self._prior_var = basis.prior
-        self._cells = np.zeros((batch, capacity), dtype=np.int64)
-        self._y = np.zeros((batch, capacity))
-        self._noise = np.zeros((batch, capacity))
-        self._m = 0
-        self.mean = np.full((batch, n), self.prior_mean)
-        self.var = np.tile(basis.prior, (batch, 1))
-
-    @property
-    def n_observations(self) -> int:
-        return self._m
-
-    def observations(self, b: int) -> tuple[Array, Array, Array]:
-        """Mission b's (positions (m, d), values (m,), noise variances (m,)), copies."""
-        m = self._m
-        cells = self._cells[b, :m]
-        return self.rows.points[cells].copy(), self._y[b, :m].copy(), self._noise[b, :m].copy()
 
     def add(self, cells: IntArray, y: Array, noise: Array) -> None:
         """Condition mission b on readings y[b] (k,) at cells[b] with noise[b], every b."""
-        cells = np.asarray(cells, dtype=np.int64)
+        cells = self._start(cells, y, noise)
         B, k = cells.shape
-        if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
-            raise NumericalError("observations must be finite with noise ≥ 0")
-        m = self._m
-        if m + k > self._cells.shape[1]:
-            raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
         A = self.basis.A
         Ac = A[cells]  # (B, k, u)
         P = self._cov_u @ Ac.transpose(0, 2, 1)  # (B, u, k): Σ_u a_c
         S = Ac @ P  # (B, k, k): prior-projected covariance at the cells
         # FITC: each reading also carries the prior variance the inducing cells miss.
         eff = np.asarray(noise, dtype=np.float64) + self.basis.residual[cells]
-        kxx = self._prior_var[cells]
-        L, eff = _factor(S, eff, kxx, m)
+        L, eff = self._factor(S, eff, self._prior_var[cells])
         r = y - self.prior_mean - np.einsum("bku,bu->bk", Ac, self._mean_u)
-        # W = P L⁻ᵀ (u × k), q = L⁻¹ r, by forward substitution over the k readings.
-        Wt = np.empty((B, k, P.shape[1]))
-        q = np.empty((B, k))
-        Pt = P.transpose(0, 2, 1)
-        for i in range(k):
-            pi, ri = Pt[:, i], r[:, i]
-            if i:
-                pi = pi - np.einsum("bj,bju->bu", L[:, i, :i], Wt[:, :i])
-                ri = ri - np.einsum("bj,bj->b", L[:, i, :i], q[:, :i])
-            Wt[:, i] = pi / L[:, i, i, None]
-            q[:, i] = ri / L[:, i, i]
+        Wt, q = np.empty((B, k, P.shape[1])), np.empty((B, k))  # Wᵀ = L⁻¹ Pᵀ, q = L⁻¹ r
+        _forward(L, P.transpose(0, 2, 1), r, Wt, q)
         self._cov_u -= Wt.transpose(0, 2, 1) @ Wt
         self._mean_u += np.einsum("bku,bk->bu", Wt, q)
-        AW = Wt @ A.T  # (B, k, n): the update's effect at every cell
-        self.mean += np.einsum("bkn,bk->bn", AW, q)
-        self.var -= np.einsum("bkn,bkn->bn", AW, AW)
-        np.maximum(self.var, 0.0, out=self.var)
-        self._cells[:, m : m + k] = cells
-        self._y[:, m : m + k] = y
-        self._noise[:, m : m + k] = noise
-        self._m = m + k
-
-
-def _factor(S: Array, noise: Array, kxx: Array, m: int) -> tuple[Array, Array]:
-    """Cholesky factors of S + diag(noise) for every mission (jitter where needed)."""
-    k = S.shape[1]
-    idx = np.arange(k)
-    M = S.copy()
-    M[:, idx, idx] += noise
-    L, ok = _cholesky(M, _PIVOT_FLOOR * kxx)
-    for b in np.flatnonzero(~ok):
-        L[b], noise[b] = _cholesky_with_jitter(S[b], noise[b], kxx[b], m, np.zeros((0, 2)))
-    return L, noise
+        self._finish(cells, y, noise, Wt @ A.T, q)  # Wᵀ Aᵀ: the effect at every cell
