@@ -13,7 +13,6 @@ from aslap.models.propagation import LatentBelief, LatentMoments, monte_carlo
 from aslap.world.scenario import World
 
 Array = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 class TeamBelief:
@@ -67,10 +66,6 @@ class TeamBelief:
     def var(self) -> Array:
         """Ẑ's posterior variances, shape (n, S)."""
         return np.stack([f.var for f in self.fields], axis=1)
-
-    def observe_many(self, field: int, cells: IntArray, values: Array, noise: Array) -> None:
-        """Condition field ``field`` on several readings at once (one block update)."""
-        self.fields[field].add_many_at(cells, values, noise)
 
     def latent(self, rng: np.random.Generator | None = None) -> LatentBelief:
         """φ̂ at every cell. ``rng`` is required for Monte Carlo propagation.

@@ -80,11 +80,12 @@ def test_lookup_matches_direct_expectations(tables):
 
 
 def test_observed_exactly_is_within_the_smoothing_bound(tables):
-    """σ = 0 on a lattice node: σ is read as lo (a quarter of a lattice step), which
+    """σ = 0 on a lattice node: σ is read as lo (the tables' smallest σ), which
     smooths every kink of the interpolant by at most 0.4·lo·(its slope change)."""
     E, fine, _, f_fine, _ = tables
     h = fine[0][1] - fine[0][0]
-    lo = h / 4
+    lo = E.sd_lo[0]
+    assert lo <= h / 2
     kinks = []
     for axis in (0, 1):
         f = np.moveaxis(f_fine, axis, 0)

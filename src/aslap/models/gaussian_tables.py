@@ -210,11 +210,6 @@ class GaussianTables:
         self.__dict__.update(state)
         self._windows = [_windows(T) for T in self.tables_]
 
-    @property
-    def ranks(self) -> list[tuple[int, ...]]:
-        """Tucker ranks of each table (padded to the largest over fields)."""
-        return [c.shape for c in self.cores]
-
     def _tabulate(self, s: int, U: Array, q: int) -> Array:
         L, K = self.n_nodes, int(self.n_sd[s])
         sds = self.sd_lo[s] * np.exp(self.log_step * np.arange(K))

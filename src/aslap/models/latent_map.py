@@ -34,7 +34,6 @@ _REFINE = 4
 _TUCKER_TOL = 1e-7  # largest error of the compressed tables on the lattice
 _MARGIN = 0.5  # lattice reaches this fraction of the data range beyond it on each side
 _CHUNK = 8192
-_BATCH_CELLS = 8192  # cells per batched lookup of latent means
 
 
 class LatentMap:
@@ -236,37 +235,3 @@ class TabulatedLatent:
     @property
     def epistemic(self) -> Array:
         return self._all().epistemic
-
-
-def latent_means(latents: list[LatentBelief]) -> Array:
-    """The means of many latent beliefs, shape (k, n).
-
-    :class:`TabulatedLatent` beliefs of one g whose means were not read yet are looked up
-    together, in one pass over all their cells (a mission's steps: far fewer numpy calls
-    than one lookup per step).
-    """
-    pending = [
-        i for i, lat in enumerate(latents) if isinstance(lat, TabulatedLatent) and lat._mean is None
-    ]
-    groups: dict[int, list[int]] = {}
-    for i in pending:
-        groups.setdefault(id(latents[i]._g), []).append(i)
-    for members in groups.values():
-        g = latents[members[0]]._g
-        E = g.expectations_
-        # Cell-major order (one cell's beliefs over the steps side by side): a cell's
-        # (μ, σ) moves little from step to step, so consecutive lookups read nearby table
-        # rows, which is what makes this memory-bound gather fast.
-        zmean = np.stack([latents[i]._zmean for i in members], axis=2)  # (S, n, k)
-        zsd = np.stack([latents[i]._zsd for i in members], axis=2)
-        S, n, k = zmean.shape
-        means = np.empty((n, k))
-        per = max(1, _BATCH_CELLS // k)  # cells per lookup: temporaries stay in cache
-        for c in range(0, n, per):
-            block = slice(c, c + per)
-            mu = zmean[:, block].reshape(S, -1)
-            sd = zsd[:, block].reshape(S, -1)
-            means[block] = (g.model_.mean + E.expect(0, E.locate(mu, sd))).reshape(-1, k)
-        for j, i in enumerate(members):
-            latents[i]._mean = means[:, j].copy()
-    return np.stack([lat.mean for lat in latents])
