@@ -127,25 +127,6 @@ def _world(scenario: ScenarioConfig):
     return world
 
 
-def _world_info(world) -> dict[str, Any]:
-    g = world.grid
-    return {
-        "source": world.survey.source,
-        "crs": world.survey.crs,
-        "samples": world.survey.n_samples,
-        "dropped_rows": world.survey.dropped,
-        "observables": list(world.observables),
-        "latent": world.latent,
-        "grid": {
-            "shape": list(g.shape),
-            "cell_m": list(g.cell),
-            "origin_m": list(g.origin),
-            "water_cells": g.n_cells,
-        },
-        "units": {k: {"low": s.low, "high": s.high} for k, s in world.scalers.items()},
-    }
-
-
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="aslap")
 def cli() -> None:
@@ -195,7 +176,7 @@ def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
     doc = {
         "aslap_version": __version__,
         "config": {"scenario": to_dict(scenario), "mission": to_dict(mission), "start": start},
-        "world": _world_info(world),
+        "world": world.describe(),
         "condition": result.condition,
         "oracle_floor": world.oracle_floor(),
         "robots": robots,
@@ -216,33 +197,130 @@ def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
 @cli.command()
 @scenario_options
 @click.option("--trials", type=int, default=200, show_default=True, help="Random-start trials.")
+@click.option(
+    "--config",
+    "config_file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="A sweep file (TOML): settings and lists to sweep over, instead of the options.",
+)
 @click.option("--workers", type=int, default=0, show_default=True, help="Processes (0: all cores).")
+@click.option(
+    "--scheduler",
+    default=None,
+    metavar="tcp://HOST:PORT",
+    help="Run the units on this Dask distributed scheduler instead of local processes.",
+)
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
-def experiment(trials: int, workers: int, out: Path, **kw: Any) -> None:
-    """Both conditions over many trials: writes OUT/mse.csv, OUT/summary.json, OUT/mse.png."""
-    from aslap.eval.plots import plot_mse
-    from aslap.io import atomic_write, prepare_out_dir, write_json
-    from aslap.sim.experiment import run_experiment
+@click.pass_context
+def experiment(
+    ctx: click.Context,
+    trials: int,
+    config_file: Path | None,
+    workers: int,
+    scheduler: str | None,
+    out: Path,
+    **kw: Any,
+) -> None:
+    """Both conditions over many trials, for one setting or a sweep of them.
 
-    scenario, mission = _configs(kw)
-    config = ExperimentConfig(scenario=scenario, mission=mission, trials=trials, workers=workers)
+    Writes OUT/manifest.json, one file per finished (setting, trial) unit under
+    OUT/units/, and at the end OUT/results.parquet plus OUT/mse.csv, OUT/summary.json and
+    OUT/mse.png (one setting) or the same three in OUT/<setting>/ for each setting of a
+    sweep. Run again on the same folder, it computes only the units not yet finished.
+    """
+    from aslap.io import prepare_out_dir
+    from aslap.sweep import load_sweep, make_setting, run_sweep
+
+    if config_file is not None:
+        given = [
+            "--" + name.replace("_", "-")
+            for name in ("trials", *kw)
+            if ctx.get_parameter_source(name) == click.core.ParameterSource.COMMANDLINE
+        ]
+        if given:
+            raise InputError(
+                f"--config and setting options together: {', '.join(given)}; put them in the file"
+            )
+        settings = load_sweep(config_file)
+    else:
+        scenario, mission = _configs(kw)
+        config = ExperimentConfig(scenario=scenario, mission=mission, trials=trials)
+        settings = [make_setting(config)]
+    ExperimentConfig(workers=workers)  # validates --workers
     prepare_out_dir(out)
-    world = _world(scenario)
-    result = run_experiment(world, config, progress=sys.stderr.isatty())
-    summary = {"aslap_version": __version__, **result.summary, "world": _world_info(world)}
-    title = f"{', '.join(world.observables)} → {world.latent}, {trials} trials"
-    atomic_write(out / "mse.csv", lambda p: result.mse.to_csv(p, index=False, float_format="%.10g"))
-    atomic_write(out / "mse.png", lambda p: plot_mse(summary, p, title))
-    write_json(out / "summary.json", summary)
-    T = mission.horizon
-    steps = [s for s in (0, 10, 25, 50, 100, 150) if s <= T]
-    click.echo(f"median MSE at steps {steps} (oracle floor {summary['oracle_floor']:.5f}):")
-    for cond in config.conditions:
-        med = summary[cond]["median"]
-        click.echo(f"  {cond:12s} " + "  ".join(f"{med[s]:.5f}" for s in steps))
+    worlds = {}
+    if config_file is None:
+        import json
+
+        worlds[json.dumps(to_dict(settings[0].config.scenario), sort_keys=True)] = _world(
+            settings[0].config.scenario
+        )
+    result = run_sweep(
+        settings,
+        out,
+        workers=workers,
+        scheduler=scheduler,
+        progress=sys.stderr.isatty(),
+        worlds=worlds,
+    )
+    _write_sweep_outputs(result, out)
+    if result.failures:
+        click.echo(
+            f"error: {len(result.failures)} unit(s) failed; the others were written; see "
+            f"{out}/failures.json",
+            err=True,
+        )
+        ctx.exit(1)
+
+
+def _write_sweep_outputs(result, out: Path) -> None:
+    """results.parquet, summary.json, and per setting the mse.csv / summary.json / mse.png
+    contract (in OUT itself for a single setting)."""
+    from aslap.eval.plots import plot_mse
+    from aslap.io import atomic_write, write_json
+
+    atomic_write(out / "results.parquet", lambda p: result.mse.to_parquet(p, index=False))
+    write_json(out / "failures.json", result.failures)
+    single = len(result.settings) == 1
+    overview = []
+    for s in result.settings:
+        folder = out if single else out / s.name
+        folder.mkdir(exist_ok=True)
+        df = result.mse[result.mse.setting == s.key][["condition", "trial", "step", "mse"]]
+        summary = {"aslap_version": __version__, **result.summaries[s.key], "setting": s.name}
+        summary["runtime_s"] = result.runtime_s
+        atomic_write(
+            folder / "mse.csv", lambda p, d=df: d.to_csv(p, index=False, float_format="%.10g")
+        )
+        title = f"{s.name}, {summary['trials_done']} trials"
+        if summary["trials_done"]:
+            atomic_write(folder / "mse.png", lambda p, sm=summary, t=title: plot_mse(sm, p, t))
+        write_json(folder / "summary.json", summary)
+        overview.append((s, summary))
+        T = s.config.mission.horizon
+        steps = [t for t in (0, 10, 25, 50, 100, 150) if t <= T]
+        click.echo(
+            f"{s.name}: median MSE at steps {steps} (oracle floor {summary['oracle_floor']:.5f}):"
+        )
+        for cond in s.config.conditions:
+            if cond in summary:
+                med = summary[cond]["median"]
+                click.echo(f"  {cond:12s} " + "  ".join(f"{med[t]:.5f}" for t in steps))
+    if not single:
+        write_json(
+            out / "summary.json",
+            {
+                "aslap_version": __version__,
+                "settings": [
+                    {"name": s.name, "key": s.key, "params": s.params, "summary": sm}
+                    for s, sm in overview
+                ],
+            },
+        )
     click.echo(
-        f"{2 * trials} missions in {summary['runtime_s']:.1f} s; wrote {out}/mse.csv, "
-        f"{out}/summary.json, {out}/mse.png"
+        f"{result.computed} unit(s) computed, {result.skipped} already done, "
+        f"{len(result.failures)} failed, in {result.runtime_s:.1f} s; wrote {out}"
     )
 
 

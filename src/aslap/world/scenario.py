@@ -104,6 +104,25 @@ class World:
         """S, the number of sensor types (observable fields)."""
         return len(self.survey.observables)
 
+    def describe(self) -> dict:
+        """What the world was built from and its grid, JSON-ready (for result files)."""
+        g = self.grid
+        return {
+            "source": self.survey.source,
+            "crs": self.survey.crs,
+            "samples": self.survey.n_samples,
+            "dropped_rows": self.survey.dropped,
+            "observables": list(self.observables),
+            "latent": self.latent,
+            "grid": {
+                "shape": list(g.shape),
+                "cell_m": list(g.cell),
+                "origin_m": list(g.origin),
+                "water_cells": g.n_cells,
+            },
+            "units": {k: {"low": s.low, "high": s.high} for k, s in self.scalers.items()},
+        }
+
     def oracle_floor(self) -> float:
         """MSE of g's mean applied to the true observables at every cell: the error no
         sampling can remove (g is not the truth's generating process)."""
