@@ -216,3 +216,19 @@ def test_dask_local_cluster_gives_the_local_results(tmp_path):
     assert remote.computed == local.computed == 6 and not remote.failures
     pd.testing.assert_frame_equal(remote.mse, local.mse)
     np.testing.assert_array_equal(remote.mse.mse.to_numpy(), local.mse.mse.to_numpy())
+
+
+def test_a_sweep_with_a_bad_setting_writes_nothing(tmp_path, capsys):
+    good = tmp_path / "good"
+    path = sweep_file(tmp_path)
+    assert main(["experiment", "--config", str(path), "--out", str(good)]) == 0
+    from tests.test_cli import snapshot
+
+    before = snapshot(good)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(
+        SWEEP.format(horizon=6, trials=4) + '"scenario.observables" = [["z1"], ["z9"]]\n'
+    )
+    assert main(["experiment", "--config", str(bad), "--out", str(good)]) == 2
+    assert "z9" in capsys.readouterr().err
+    assert snapshot(good) == before

@@ -325,7 +325,6 @@ def run_sweep(
             for s in settings
         ],
     }
-    write_json(out / "manifest.json", manifest)
 
     pending: list[tuple[Setting, list[int]]] = []
     done: dict[tuple[str, int], dict[str, Any]] = {}
@@ -353,12 +352,17 @@ def run_sweep(
                 worlds[sid] = build_world(s.config.scenario)
             w = worlds[sid]
             info[s.key] = {"oracle_floor": w.oracle_floor(), "world": w.describe()}
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_json(path, info[s.key])
     for s, _ in pending:
         sid = scenario_id(s)
         if sid not in worlds:
             worlds[sid] = build_world(s.config.scenario)
+    # Every world is built (bad data or options have failed by now): only then write.
+    write_json(out / "manifest.json", manifest)
+    for s in settings:
+        path = out / "units" / s.key[:16] / "world.json"
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_json(path, info[s.key])
 
     failures: list[dict[str, Any]] = []
     total = sum(len(t) for _, t in pending)
