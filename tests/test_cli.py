@@ -124,6 +124,16 @@ BAD = [
     (["simulate", "--objective", "entropy"], "entropy"),
     (["simulate", "--data", "/nonexistent/survey.csv"], "no such file"),
     (["simulate", "--bogus"], "--bogus"),
+    (
+        ["simulate", "--grid", "6x6", "--robots-per-sensor", "20"],
+        "40 robots (S·N_s = 2·20) but only",
+    ),
+    (["simulate", "--team-update", "together"], "'simultaneous', 'sequential'"),
+    (["simulate", "--propagation", "exact"], "'quadrature', 'monte-carlo'"),
+    (["simulate", "--observables", "z1,z1"], "a column twice"),
+    (["experiment", "--trials", "-2"], "--trials"),
+    (["experiment", "--workers", "-1"], "--workers"),
+    (["simulate", "--cell-size", "0"], "--cell-size"),
 ]
 
 
@@ -143,10 +153,18 @@ def test_failing_command_leaves_earlier_results_untouched(tmp_path, capsys):
         == 0
     )
     before = snapshot(out_dir)
+    bad_csv = tmp_path / "bad.csv"
+    bad_csv.write_text("latitude,longitude,temp_c,ph,orp\n")
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text("[mission]\nhorizn = 3\n")
     for argv in (
         ["experiment", "--trials", "0"],
         ["experiment", "--observables", "z9"],
         ["simulate", "--cell-size", "100000"],
+        ["experiment", "--data", str(bad_csv)],
+        ["experiment", "--config", str(bad_toml)],
+        ["experiment", "--grid", "6x6", "--robots-per-sensor", "20", "--trials", "2"],
+        ["simulate", "--team-update", "together"],
     ):
         code, _, _ = run([*argv, "--out", out_dir], capsys)
         assert code == 2
@@ -230,3 +248,23 @@ def test_four_observables_need_monte_carlo(tmp_path, capsys):
     )
     assert code == 2 and "at most 3 observables" in err and "monte-carlo" in err
     assert not any(tmp_path.iterdir())
+
+
+def test_unwritable_out_folder_is_refused(tmp_path, capsys, monkeypatch):
+    """An existing folder the user may not write to (simulated: the tests may run as
+    root, who can write anywhere)."""
+    import aslap.io
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    real = aslap.io.os.access
+
+    def access(path, mode):
+        if Path(path) == folder and mode & aslap.io.os.W_OK:
+            return False
+        return real(path, mode)
+
+    monkeypatch.setattr(aslap.io.os, "access", access)
+    code, _, err = run(["simulate", *FAST, "--out", folder], capsys)
+    assert code == 2 and "not writable" in err
+    assert list(folder.iterdir()) == []

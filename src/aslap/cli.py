@@ -124,6 +124,8 @@ def _world(scenario: ScenarioConfig):
     world = build_world(scenario)
     for reason, count in world.survey.dropped.items():
         click.echo(f"note: dropped {count} row(s) of {world.survey.source}: {reason}", err=True)
+    for what, count in world.survey.notes.items():
+        click.echo(f"note: {count} row(s) of {world.survey.source}: {what}", err=True)
     return world
 
 

@@ -302,6 +302,7 @@ def run_sweep(
     from tqdm.auto import tqdm
 
     from aslap.sim.experiment import summarise
+    from aslap.sim.mission import check_team
     from aslap.world.scenario import build_world
 
     t0 = time.perf_counter()
@@ -356,6 +357,10 @@ def run_sweep(
         sid = scenario_id(s)
         if sid not in worlds:
             worlds[sid] = build_world(s.config.scenario)
+    for s in settings:  # settings the engine refuses fail here, before anything is written
+        w = worlds.get(scenario_id(s))
+        if w is not None:
+            check_team(w, s.config.mission)
     # Every world is built (bad data or options have failed by now): only then write.
     write_json(out / "manifest.json", manifest)
     for s in settings:

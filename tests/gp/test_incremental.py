@@ -244,3 +244,37 @@ def test_sparse_form_is_close_to_the_exact_posterior():
     assert np.abs(exact.mean - sparse.mean).max() < 1e-3 * sd
     assert np.abs(exact.var - sparse.var).max() < 1e-5 * 0.05
     np.testing.assert_allclose(sparse.observations(1)[0], exact.observations(1)[0])
+
+
+@pytest.mark.parametrize("length_scale", [1e-6, 1e6])
+def test_extreme_length_scales_stay_finite_and_exact(length_scale):
+    """ℓ → 0: cells independent (a reading informs only its own cell). ℓ → ∞: one value
+    for the whole field (noise-free readings at other cells are duplicates of the first,
+    absorbed by jitter, not a crash)."""
+    from aslap.gp.batch import BatchGP
+    from aslap.gp.incremental import KernelRows
+
+    pts = np.random.default_rng(3).uniform(0, 5, size=(30, 2))
+    rows = KernelRows(RBF(0.5, length_scale), pts)
+    gp = BatchGP(rows, 0.0, 1, 8)
+    for c in ([0, 1], [2, 3], [0, 4], [5, 6]):
+        gp.add(np.array([c]), np.full((1, 2), 0.3), np.zeros((1, 2)))
+    assert np.isfinite(gp.mean).all() and np.isfinite(gp.var).all()
+    assert (gp.var >= 0).all() and (gp.var <= 0.5 + 1e-12).all()
+    seen = [0, 1, 2, 3, 4, 5, 6]
+    np.testing.assert_allclose(gp.mean[0, seen], 0.3, atol=1e-4)
+    if length_scale < 1:
+        np.testing.assert_allclose(gp.var[0, 7:], 0.5)  # untouched cells keep the prior
+        np.testing.assert_allclose(gp.mean[0, 7:], 0.0)
+    else:
+        np.testing.assert_allclose(gp.mean[0], 0.3, atol=1e-4)  # one value everywhere
+        assert gp.var.max() < 1e-4
+
+
+def test_a_covariance_jitter_cannot_fix_is_a_clear_error():
+    from aslap.errors import NumericalError
+    from aslap.gp.incremental import _cholesky_with_jitter
+
+    A = np.array([[1.0, 0.0], [0.0, -5.0]])  # not a covariance at all
+    with pytest.raises(NumericalError, match="not positive definite .* even with jitter"):
+        _cholesky_with_jitter(A, np.zeros(2), np.ones(2), 7, np.zeros((0, 2)))

@@ -202,3 +202,35 @@ def test_sparse_form_on_a_fine_grid_gives_nearly_the_same_mission(monkeypatch):
     assert type(gp).__name__ == "BatchSparseGP"
     sparse = run_mission(w, cfg, starts, np.random.default_rng(2))
     np.testing.assert_allclose(sparse.mse, exact.mse, rtol=0.02)
+
+
+def test_a_non_finite_reading_fails_fast_naming_step_and_trial(
+    synthetic_world, tmp_path, monkeypatch
+):
+    """A sensor that returns NaN mid-mission: the mission stops at that step with a
+    NumericalError naming it, and a sweep records the failing trial and step."""
+    import dataclasses
+
+    from aslap.errors import NumericalError
+    from aslap.sweep import make_setting, run_sweep
+
+    w = synthetic_world
+    starts = starts_for(w, 2)
+    truth = w.truth.copy()
+    mask = np.ones(w.grid.n_cells, dtype=bool)
+    mask[starts] = False
+    truth[mask] = np.nan  # every cell but the start cells reads NaN
+    broken = dataclasses.replace(w, truth=truth)
+    with pytest.raises(NumericalError, match=r"^step 1: observations must be finite"):
+        run_mission(broken, MissionConfig(horizon=5), starts, np.random.default_rng(0))
+    import json
+
+    from aslap.config import ExperimentConfig, ScenarioConfig, to_dict
+    from aslap.world.scenario import World
+
+    monkeypatch.setattr(World, "oracle_floor", lambda self: 0.0)  # truth is NaN here
+    cfg = ExperimentConfig(scenario=ScenarioConfig(), mission=MissionConfig(horizon=4), trials=2)
+    sid = json.dumps(to_dict(cfg.scenario), sort_keys=True)
+    res = run_sweep([make_setting(cfg)], tmp_path / "o", workers=1, worlds={sid: broken})
+    assert sorted(f["trial"] for f in res.failures) == [0, 1]
+    assert all("step" in f["error"] and "NumericalError" in f["error"] for f in res.failures)

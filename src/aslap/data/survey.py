@@ -21,6 +21,12 @@ Array = NDArray[np.float64]
 PREFIX = "field."
 LAT_NAMES = ("latitude", "lat")
 LON_NAMES = ("longitude", "lon", "lng", "long")
+TIME_NAMES = ("%time", "time", "timestamp", "stamp", "header.stamp", "datetime")
+# A fix whose distance to both neighbours implies a faster move than this is a GPS jump
+# (survey boats and rovers move at a few m/s).
+MAX_SPEED_M_S = 15.0
+# A chosen column with more than this fraction of non-numeric rows is an error, not noise.
+MAX_BAD_FRACTION = 0.5
 # Defaults for Lac-Hertel-shaped logs (YSI EXO sonde): temperature and pH → ORP.
 SONDE_DEFAULTS = (("temp_c", "ph"), "orp")
 
@@ -46,6 +52,8 @@ class Survey:
         Where the survey came from (a path or a scenario name).
     dropped : dict of str to int
         Rows dropped while cleaning, by reason.
+    notes : dict of str to int
+        Rows kept but repaired (e.g. put back in time order), by what was done.
     """
 
     xy: Array
@@ -55,6 +63,7 @@ class Survey:
     crs: str
     source: str
     dropped: dict[str, int] = field(default_factory=dict)
+    notes: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.xy.ndim != 2 or self.xy.shape[1] != 2:
@@ -161,27 +170,89 @@ def load_survey(
             "the latent must not be an observable"
         )
 
-    numeric = raw[[*chosen, lat, lon]].apply(
-        lambda s: pd.to_numeric(s.str.strip(), errors="coerce")
-    )
+    time_col = next((c for c in columns if c.lower() in TIME_NAMES), None)
+    used = [*chosen, lat, lon] + ([time_col] if time_col else [])
+    numeric = raw[used].apply(lambda s: pd.to_numeric(s.str.strip(), errors="coerce"))
     numeric = numeric.replace([np.inf, -np.inf], np.nan)
     dropped: dict[str, int] = {}
-    bad = numeric.isna()
+    notes: dict[str, int] = {}
+    bad = numeric[[*chosen, lat, lon]].isna()
+    n = len(numeric)
     for col in [*chosen, lat, lon]:
-        if bad[col].all():
+        k = int(bad[col].sum())
+        if k == n:
             raise InputError(f"{label}: column {col!r} has no numeric value")
-    any_bad = bad.any(axis=1)
-    if any_bad.any():
-        for col in [*chosen, lat, lon]:
-            k = int(bad[col].sum())
-            if k:
-                dropped[f"missing or non-numeric {col}"] = k
-    clean = numeric[~any_bad].reset_index(drop=True)
+        if k > MAX_BAD_FRACTION * n:
+            raise InputError(
+                f"{label}: column {col!r} is mostly not numbers ({k} of {n} rows); "
+                "is it the right column?"
+            )
+    # GPS fixes outside the valid ranges, or at the receiver's "no fix" (0, 0).
+    la, lo = numeric[lat], numeric[lon]
+    invalid = (la.abs() > 90) | (lo.abs() > 180) | ((la == 0) & (lo == 0))
+    if int(invalid.sum()) > MAX_BAD_FRACTION * n:
+        raise InputError(
+            f"{label}: {int(invalid.sum())} of {n} GPS fixes are invalid (latitude beyond "
+            f"±90°, longitude beyond ±180°, or 0, 0) in {lat!r}/{lon!r}; name the columns "
+            "with --lat-column / --lon-column"
+        )
+    reasons = {f"missing or non-numeric {col}": bad[col] for col in [*chosen, lat, lon]}
+    reasons["invalid GPS fix (beyond ±90°/±180° or at 0, 0)"] = invalid & ~bad.any(axis=1)
+    drop = bad.any(axis=1) | invalid
+    if time_col is not None and numeric[time_col].notna().mean() > 1 - MAX_BAD_FRACTION:
+        t = numeric[time_col]
+        dup = t.duplicated(keep="first") & t.notna() & ~drop
+        reasons["duplicate timestamp"] = dup
+        drop |= dup
+    for reason, mask in reasons.items():
+        k = int(mask.sum())
+        if k:
+            dropped[reason] = k
+    clean = numeric[~drop]
+    if time_col is not None and clean[time_col].notna().all() and len(clean) > 1:
+        order = np.argsort(clean[time_col].to_numpy(), kind="stable")
+        moved = int((order != np.arange(len(order))).sum())
+        if moved:
+            notes["rows out of time order, put back in order"] = moved
+            clean = clean.iloc[order]
+    clean = clean.reset_index(drop=True)
     if len(clean) < 10:
         raise InputError(f"{label}: only {len(clean)} usable rows; at least 10 are needed")
     x, y, crs = project(clean[lat].to_numpy(), clean[lon].to_numpy())
+    jumps = _gps_jumps(np.c_[x, y], clean[time_col].to_numpy() if time_col else None)
+    if jumps.any():
+        dropped["GPS jump (impossible speed)"] = int(jumps.sum())
+        clean, x, y = clean[~jumps].reset_index(drop=True), x[~jumps], y[~jumps]
     values = clean[chosen].astype(np.float64)
     for col in chosen:
         if np.ptp(values[col].to_numpy()) == 0:
             raise InputError(f"{label}: column {col!r} is constant; it carries no information")
-    return Survey(np.c_[x, y], values, obs, lat_name, crs, label, dropped)
+    return Survey(np.c_[x, y], values, obs, lat_name, crs, label, dropped, notes)
+
+
+def _gps_jumps(xy: Array, t: Array | None) -> NDArray[np.bool_]:
+    """Isolated GPS spikes: fixes far from both neighbours while the neighbours are close
+    to each other (the track jumps out and back). "Far" is more than 20 median steps and
+    50 m and, when times are known (seconds, or ns / µs / ms recognised by the sampling
+    step), also faster than MAX_SPEED_M_S."""
+    out = np.zeros(len(xy), dtype=bool)
+    if len(xy) < 3:
+        return out
+    d_prev = np.r_[np.inf, np.hypot(*np.diff(xy, axis=0).T)]
+    d_next = np.r_[d_prev[1:], np.inf]
+    d_skip = np.r_[np.inf, np.hypot(*(xy[2:] - xy[:-2]).T), np.inf]  # neighbours' distance
+    if t is not None and np.isfinite(t).all():
+        dt = np.diff(t.astype(np.float64))
+        step = float(np.median(dt[dt > 0])) if (dt > 0).any() else 0.0
+        scale = next((f for f in (1e9, 1e6, 1e3) if step >= f / 100), 1.0)  # to seconds
+        dt = np.maximum(dt / scale, 1e-9)
+        v_prev = np.r_[np.inf, d_prev[1:] / dt]
+        v_next = np.r_[v_prev[1:], np.inf]
+        v_skip = np.r_[np.inf, d_skip[1:-1] / (dt[1:] + dt[:-1]), np.inf]
+        out = (v_prev > MAX_SPEED_M_S) & (v_next > MAX_SPEED_M_S) & (v_skip <= MAX_SPEED_M_S)
+    else:
+        out = np.ones(len(xy), dtype=bool)
+    limit = max(20 * float(np.median(d_prev[1:])), 50.0)
+    out &= (d_prev > limit) & (d_next > limit) & (d_skip <= limit)
+    out[[0, -1]] = False  # an end fix has one neighbour: not enough to call it a jump
+    return out

@@ -51,6 +51,19 @@ def check_supported(world: World, config: MissionConfig) -> None:
         )
 
 
+def check_team(world: World, config: MissionConfig) -> None:
+    """Refuse settings the engine cannot run: see :func:`check_supported`, and a team
+    larger than the water cells."""
+    check_supported(world, config)
+    S, n = world.n_sensors, world.grid.n_cells
+    N = S * config.robots_per_sensor
+    if N > n:
+        raise InputError(
+            f"{N} robots (S·N_s = {S}·{config.robots_per_sensor}) but only {n} water cells; "
+            "use fewer robots per sensor or a finer grid"
+        )
+
+
 def team_sensors(n_sensors: int, robots_per_sensor: int) -> IntArray:
     """Sensor type of each robot, shape (N,) with N = S · N_s: robots 0..N_s-1 carry
     sensor 0, the next N_s sensor 1, and so on."""
@@ -191,7 +204,6 @@ def run_missions(
     starts : ndarray of shape (B, N)
     rngs : list of B numpy.random.Generator
     """
-    check_supported(world, config)
     S = world.n_sensors
     sensors = team_sensors(S, config.robots_per_sensor)
     N = len(sensors)
@@ -202,6 +214,7 @@ def run_missions(
     if len(rngs) != B:
         raise ValueError(f"need one generator per mission: {B} missions, {len(rngs)} generators")
     n = world.grid.n_cells
+    check_team(world, config)
     if (starts < 0).any() or (starts >= n).any():
         raise ValueError(f"start cells must be water-cell indices in 0..{n - 1}")
     planner = planner if planner is not None else MyopicPlanner()
@@ -255,9 +268,12 @@ def run_missions(
     # Lines 2–4: first measurements, Ẑ and φ̂.
     pos = starts.copy()
     z = np.stack([sense(b, pos[b], sensors) for b in range(B)])
-    for s in range(S):
-        mine = np.flatnonzero(sensors == s)
-        gps[s].add(pos[:, mine], z[:, mine], np.full((B, len(mine)), noise[s]))
+    try:
+        for s in range(S):
+            mine = np.flatnonzero(sensors == s)
+            gps[s].add(pos[:, mine], z[:, mine], np.full((B, len(mine)), noise[s]))
+    except NumericalError as err:
+        raise NumericalError(f"step 0: {err}") from None
     for b in range(B):
         for r in range(N):
             seen[b][sensors[r]][int(pos[b, r])] = z[b, r]
@@ -277,56 +293,59 @@ def run_missions(
     plan = [(group, sources(group)) for group in groups]
     step_seconds = np.empty(T)
     for t in range(1, T + 1):
-        tic = time.perf_counter()
-        for group, src in plan:
-            # Line 7 for every robot of the group, from the same belief; the objective is
-            # evaluated at the candidate cells only.
-            current = latent
-            pos[:, group] = choose_batch(
-                planner, lambda cells, lat=current: objective(lat, cells), pos[:, group], world
-            )
-            for b in range(B):
-                cells_b = pos[b, group]
-                z[b, group] = sense(b, cells_b, sensors[group])  # line 8
-                if use_h:
-                    pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
-                    seen_b = seen[b]
-                    for r, c in zip(group.tolist(), cells_b.tolist(), strict=True):
-                        s = int(sensors[r])
-                        if config.refine:
-                            # Line 9: co-located readings of other sensors (this or earlier
-                            # steps).
-                            for s2 in range(S):
-                                if s2 != s and c in seen_b[s2]:
-                                    pairs[s].append((z[b, r], s2, seen_b[s2][c]))
-                                    pairs[s2].append((seen_b[s2][c], s, z[b, r]))
-                        seen_b[s][c] = z[b, r]
-                    for s in range(S):
-                        if pairs[s]:
-                            h[b][s] = h[b][s].refine(pairs[s])
-            # Lines 11–12, one block update per field for all missions.
-            if use_h:
-                pseudo = [_pseudo(h, z, group, sensors, s, S) for s in range(S)]
-            for s, (own, other) in enumerate(src):
-                if not len(own) and not len(other):
-                    continue
-                cells = [pos[:, own]]
-                values = [z[:, own]]
-                noises = [np.full((B, len(own)), noise[s])]
-                if len(other):
-                    pm, pv = pseudo[s]
-                    cells.insert(0, pos[:, other])
-                    values.insert(0, pm)
-                    noises.insert(0, pv)
-                gps[s].add(
-                    np.concatenate(cells, axis=1),
-                    np.concatenate(values, axis=1),
-                    np.concatenate(noises, axis=1),
+        try:
+            tic = time.perf_counter()
+            for group, src in plan:
+                # Line 7 for every robot of the group, from the same belief; the objective is
+                # evaluated at the candidate cells only.
+                current = latent
+                pos[:, group] = choose_batch(
+                    planner, lambda cells, lat=current: objective(lat, cells), pos[:, group], world
                 )
-            latent = latent_now()  # line 13
-        step_seconds[t - 1] = (time.perf_counter() - tic) / B
-        paths[t], readings[t] = pos, z
-        mse[:, t] = _mse_now(world, latent)
+                for b in range(B):
+                    cells_b = pos[b, group]
+                    z[b, group] = sense(b, cells_b, sensors[group])  # line 8
+                    if use_h:
+                        pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
+                        seen_b = seen[b]
+                        for r, c in zip(group.tolist(), cells_b.tolist(), strict=True):
+                            s = int(sensors[r])
+                            if config.refine:
+                                # Line 9: co-located readings of other sensors (this or earlier
+                                # steps).
+                                for s2 in range(S):
+                                    if s2 != s and c in seen_b[s2]:
+                                        pairs[s].append((z[b, r], s2, seen_b[s2][c]))
+                                        pairs[s2].append((seen_b[s2][c], s, z[b, r]))
+                            seen_b[s][c] = z[b, r]
+                        for s in range(S):
+                            if pairs[s]:
+                                h[b][s] = h[b][s].refine(pairs[s])
+                # Lines 11–12, one block update per field for all missions.
+                if use_h:
+                    pseudo = [_pseudo(h, z, group, sensors, s, S) for s in range(S)]
+                for s, (own, other) in enumerate(src):
+                    if not len(own) and not len(other):
+                        continue
+                    cells = [pos[:, own]]
+                    values = [z[:, own]]
+                    noises = [np.full((B, len(own)), noise[s])]
+                    if len(other):
+                        pm, pv = pseudo[s]
+                        cells.insert(0, pos[:, other])
+                        values.insert(0, pm)
+                        noises.insert(0, pv)
+                    gps[s].add(
+                        np.concatenate(cells, axis=1),
+                        np.concatenate(values, axis=1),
+                        np.concatenate(noises, axis=1),
+                    )
+                latent = latent_now()  # line 13
+            step_seconds[t - 1] = (time.perf_counter() - tic) / B
+            paths[t], readings[t] = pos, z
+            mse[:, t] = _mse_now(world, latent)
+        except NumericalError as err:  # name the step (the experiment names the trial)
+            raise NumericalError(f"step {t}: {err}") from None
 
     results = []
     for b in range(B):
