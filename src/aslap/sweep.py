@@ -54,7 +54,7 @@ from aslap.io import prepare_out_dir, write_json
 
 _SECTIONS = {"scenario": ScenarioConfig, "mission": MissionConfig}
 _EXPERIMENT_KEYS = ("trials", "conditions")
-_BATCH = 25  # trials per work item (lock-step batch), as in run_experiment
+_BATCH = 25  # trials per work item: one lock-step batch per condition
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,7 @@ def _label(v: Any) -> str:
     return str(v)
 
 
-def _coerce(section: str, key: str, value: Any, where: str) -> Any:
+def _coerce(section: str, key: str, value: Any) -> Any:
     """TOML values to the configuration's types (grids and observable lists)."""
     if section == "scenario" and key == "grid" and isinstance(value, str):
         return parse_grid(value)
@@ -145,7 +145,7 @@ def load_sweep(path: Path) -> list[Setting]:
                     f"{where}: unknown key {key!r} in [{section}]; valid: "
                     f"{', '.join(_fields(section))}"
                 )
-            base[section][key] = _coerce(section, key, value, where)
+            base[section][key] = _coerce(section, key, value)
     experiment = dict(doc.get("experiment", {}))
     for key in experiment:
         if key not in _EXPERIMENT_KEYS:
@@ -169,7 +169,7 @@ def load_sweep(path: Path) -> list[Setting]:
         sections = {s: dict(base[s]) for s in _SECTIONS}
         params = {}
         for (section, key, _), value in zip(lists, combo, strict=True):
-            sections[section][key] = _coerce(section, key, value, where)
+            sections[section][key] = _coerce(section, key, value)
             params[f"{section}.{key}"] = value
         try:
             config = ExperimentConfig(
