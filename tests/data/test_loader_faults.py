@@ -33,15 +33,6 @@ def track_log(path, n=80, extra=None):
     return df
 
 
-def test_header_only_and_empty_files(tmp_path):
-    (tmp_path / "h.csv").write_text("latitude,longitude,temp_c,ph,orp\n")
-    with pytest.raises(InputError, match="h.csv: the file has a header but no rows"):
-        load_survey(tmp_path / "h.csv")
-    (tmp_path / "e.csv").write_text("")
-    with pytest.raises(InputError, match="e.csv: the file is empty"):
-        load_survey(tmp_path / "e.csv")
-
-
 def test_inf_and_nan_strings_are_dropped_and_counted(tmp_path):
     def damage(df):
         df["temp_c"] = df["temp_c"].astype(object)

@@ -72,12 +72,15 @@ def test_rows_with_missing_values_are_dropped_and_counted(tmp_path):
     assert s.dropped["missing or non-numeric ph"] == 1
 
 
-def test_unreadable_and_empty_files(tmp_path):
+def test_unreadable_empty_and_header_only_files(tmp_path):
     with pytest.raises(InputError, match="no such file"):
         load_survey(tmp_path / "nope.csv")
     (tmp_path / "empty.csv").write_text("")
-    with pytest.raises(InputError, match="empty"):
+    with pytest.raises(InputError, match="empty.csv: the file is empty"):
         load_survey(tmp_path / "empty.csv")
+    (tmp_path / "h.csv").write_text("latitude,longitude,temp_c,ph,orp\n")
+    with pytest.raises(InputError, match="h.csv: the file has a header but no rows"):
+        load_survey(tmp_path / "h.csv")
 
 
 def test_lat_lon_detection_and_naming(tmp_path):

@@ -323,7 +323,7 @@ def run_missions(
                                 h[b][s] = h[b][s].refine(pairs[s])
                 # Lines 11–12, one block update per field for all missions.
                 if use_h:
-                    pseudo = [_pseudo(h, z, group, sensors, s, S) for s in range(S)]
+                    pseudo = [_pseudo(h, z, group, sensors, s) for s in range(S)]
                 for s, (own, other) in enumerate(src):
                     if not len(own) and not len(other):
                         continue
@@ -404,7 +404,7 @@ def _mse_now(world: World, latent: _BatchLatent | _ListLatent) -> Array:
 
 
 def _pseudo(
-    h: list[list[CorrelationModel]], z: Array, group: IntArray, sensors: IntArray, s: int, S: int
+    h: list[list[CorrelationModel]], z: Array, group: IntArray, sensors: IntArray, s: int
 ) -> tuple[Array, Array]:
     """Line 11 for field s: h_{s'}(z) of every robot of the group with another sensor s',
     for every mission: means and variances of shape (B, robots)."""
