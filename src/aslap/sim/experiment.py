@@ -21,6 +21,7 @@ from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
 from aslap.config import ExperimentConfig, MissionConfig, to_dict
+from aslap.eval.summary import summarise
 from aslap.sim.mission import check_supported, run_missions, team_sensors
 from aslap.world.scenario import World
 
@@ -28,6 +29,7 @@ IntArray = NDArray[np.int64]
 
 _STARTS_KEY = 0x57A7
 _NOISE_KEY = 0x7E57
+_PLAN_KEY = 0x91A4
 
 
 def trial_starts(n_cells: int, n_robots: int, trials: int, seed: int) -> IntArray:
@@ -39,6 +41,12 @@ def trial_starts(n_cells: int, n_robots: int, trials: int, seed: int) -> IntArra
 def trial_rng(seed: int, trial: int) -> np.random.Generator:
     """The noise stream of one trial (shared by its conditions)."""
     return np.random.default_rng(np.random.SeedSequence([seed, _NOISE_KEY, trial]))
+
+
+def plan_rng(seed: int, trial: int) -> np.random.Generator:
+    """The planner's stream of one trial, apart from its noise stream, so that every
+    planner sees the same sensor noise."""
+    return np.random.default_rng(np.random.SeedSequence([seed, _PLAN_KEY, trial]))
 
 
 @dataclass(frozen=True)
@@ -61,7 +69,7 @@ class ExperimentResult:
     summary: dict[str, Any]
 
 
-def _run_trials(
+def run_trials(
     world: World,
     mission: MissionConfig,
     conditions: tuple[str, ...],
@@ -69,6 +77,8 @@ def _run_trials(
     starts: IntArray,
     seed: int,
 ) -> list[tuple[str, int, np.ndarray, int]]:
+    """Missions of the given trials under every condition, in one lock-step batch per
+    condition: (condition, trial, MSE curve, distinct cells visited) per mission."""
     out = []
     # One BLAS thread per worker: the processes are the parallelism. The chunk's trials
     # run as one batch per condition (lock-step missions, each with its own noise
@@ -77,22 +87,10 @@ def _run_trials(
         for cond in conditions:
             cfg = dataclasses.replace(mission, correlation=cond == "correlation")
             rngs = [trial_rng(seed, k) for k in trials]
-            results = run_missions(world, cfg, starts[trials], rngs)
+            plans = [plan_rng(seed, k) for k in trials]
+            results = run_missions(world, cfg, starts[trials], rngs, plans)
             for k, res in zip(trials, results, strict=True):
                 out.append((cond, k, res.mse, len(np.unique(res.paths))))
-    return out
-
-
-def summarise(mse: pd.DataFrame) -> dict[str, dict[str, list[float]]]:
-    """Median and 25/75 % quantiles of the MSE over trials, per condition and step."""
-    out = {}
-    for cond, df in mse.groupby("condition", sort=False):
-        q = df.groupby("step")["mse"].quantile([0.25, 0.5, 0.75]).unstack()
-        out[str(cond)] = {
-            "median": q[0.5].tolist(),
-            "q25": q[0.25].tolist(),
-            "q75": q[0.75].tolist(),
-        }
     return out
 
 
@@ -112,7 +110,7 @@ def run_experiment(
         c.tolist() for c in np.array_split(np.arange(config.trials), max(workers * 4, 1)) if len(c)
     ]
     jobs = (
-        joblib.delayed(_run_trials)(world, mission, config.conditions, c, starts, seed)
+        joblib.delayed(run_trials)(world, mission, config.conditions, c, starts, seed)
         for c in chunks
     )
     rows: list[tuple[str, int, np.ndarray, int]] = []

@@ -1,0 +1,73 @@
+"""From finished units to tables: the tidy per-step frame and each setting's summary."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from aslap.config import to_dict
+from aslap.eval.summary import summarise
+from aslap.sweep.spec import Setting, label
+
+Done = dict[tuple[str, int], dict[str, Any]]
+
+
+def setting_frame(setting: Setting, done: Done) -> pd.DataFrame:
+    """Columns ``condition, trial, step, mse`` of one setting's finished trials, sorted
+    by condition (in the setting's order), trial and step."""
+    frames = []
+    for k in range(setting.config.trials):
+        res = done.get((setting.key, k))
+        if res is None:
+            continue
+        for cond in setting.config.conditions:
+            mse = np.asarray(res[cond]["mse"], dtype=np.float64)
+            frames.append(
+                pd.DataFrame(
+                    {"condition": cond, "trial": k, "step": np.arange(len(mse)), "mse": mse}
+                )
+            )
+    if not frames:
+        return pd.DataFrame(columns=["condition", "trial", "step", "mse"])
+    df = pd.concat(frames, ignore_index=True)
+    order = {c: i for i, c in enumerate(setting.config.conditions)}
+    return df.sort_values(
+        ["condition", "trial", "step"],
+        key=lambda c: c.map(order) if c.name == "condition" else c,
+    ).reset_index(drop=True)
+
+
+def setting_summary(
+    setting: Setting, df: pd.DataFrame, done: Done, info: dict[str, Any]
+) -> dict[str, Any]:
+    """Per condition the MSE quantiles over steps and the median distinct cells, with the
+    oracle floor, the world, the resolved configuration and the trials done."""
+    summary: dict[str, Any] = dict(summarise(df)) if len(df) else {}
+    trials = [k for k in range(setting.config.trials) if (setting.key, k) in done]
+    for cond in setting.config.conditions:
+        if cond in summary:
+            cells = [done[(setting.key, k)][cond]["distinct_cells"] for k in trials]
+            summary[cond]["distinct_cells_median"] = float(np.median(cells))
+    summary["oracle_floor"] = info["oracle_floor"]
+    summary["world"] = info["world"]
+    summary["config"] = to_dict(setting.config)
+    summary["trials_done"] = int(df.trial.nunique()) if len(df) else 0
+    return summary
+
+
+def assemble(
+    settings: list[Setting], done: Done, info: dict[str, dict[str, Any]]
+) -> tuple[pd.DataFrame, dict[str, dict[str, Any]]]:
+    """The tidy frame of every setting (its key, name and swept parameters as columns)
+    and the summaries by setting key."""
+    tidy, summaries = [], {}
+    for s in settings:
+        df = setting_frame(s, done)
+        summaries[s.key] = setting_summary(s, df, done, info[s.key])
+        tidy.append(
+            df.assign(setting=s.key, name=s.name, **{k: label(v) for k, v in s.params.items()})
+        )
+    mse = pd.concat(tidy, ignore_index=True) if tidy else pd.DataFrame()
+    return mse, summaries
