@@ -13,7 +13,7 @@ from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
 from aslap.config import MissionConfig
-from aslap.planning.objectives import make_objective
+from aslap.planning.objectives import CellScores
 from aslap.planning.planners import MyopicPlanner
 from aslap.sim.mission import team_sensors
 from aslap.world.scenario import World
@@ -72,13 +72,10 @@ class BaselineBelief:
 
 def run_baseline_mission(world: World, config: MissionConfig, starts, rng, samples: int = 64):
     """Algorithm 1 with the baseline belief; returns the MSE per step and the paths."""
-    from aslap.models.propagation import LatentMoments
-
     S = world.n_sensors
     sensors = team_sensors(S, config.robots_per_sensor)
     g_gp = sklearn_latent_map(world)
     belief = BaselineBelief(world, g_gp, samples)
-    objective, planner = make_objective(config.objective), MyopicPlanner()
     noise = np.array([m.noise for m in world.spatial])
     h = list(world.correlations)
     pos = np.asarray(starts, dtype=np.int64).copy()
@@ -96,7 +93,8 @@ def run_baseline_mission(world: World, config: MissionConfig, starts, rng, sampl
     mse.append(np.mean((mean - world.latent_truth) ** 2))
     use_h = config.correlation and S > 1
     for _ in range(config.horizon):
-        pos = planner.choose(objective(LatentMoments(mean, var, epi)), pos, world.grid)
+        score = var if config.objective == "total" else epi
+        pos = MyopicPlanner(CellScores(score)).plan(None, None, pos[None], world.grid, [None])[0]
         z = sense(pos)
         pairs = [[] for _ in range(S)]
         for r, s in enumerate(sensors):

@@ -18,8 +18,8 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from aslap.belief.fields import DEFAULT_RULE, FormRule, field_posterior
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.sim import mission
 from aslap.sim.experiment import trial_rng, trial_starts
 from aslap.sim.mission import run_mission, team_sensors
 from aslap.world.scenario import build_world
@@ -54,7 +54,6 @@ def main() -> None:
     ap.add_argument("--data", default="lac-hertel")
     ap.add_argument("--only", default=None, help="run rows whose label contains this")
     args = ap.parse_args()
-    ratio, sparse_from = mission._COVARIANCE_FORM_RATIO, mission._SPARSE_FROM_CELLS
     print(
         "| setting | water cells | robots | S | T | GP form | build s | first 10 steps ms "
         "(median) | last 10 steps ms (median) | all steps p95 ms | mission s | "
@@ -70,14 +69,16 @@ def main() -> None:
         cfg = MissionConfig(**mis)
         N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
         starts = trial_starts(world.grid.n_cells, N, 1, 0)[0]
-        mission._COVARIANCE_FORM_RATIO = np.inf if force == "V" else ratio
-        mission._SPARSE_FROM_CELLS = np.inf if force in ("V", "exact") else sparse_from
+        rule = FormRule(
+            covariance_ratio=np.inf if force == "V" else DEFAULT_RULE.covariance_ratio,
+            sparse_from_cells=np.inf if force in ("V", "exact") else DEFAULT_RULE.sparse_from_cells,
+        )
         n = world.grid.n_cells
         cap = N + cfg.horizon * N * (world.n_sensors if cfg.correlation else 1)
-        form = FORMS[type(mission._field_gp(world, 0, 1, cap // world.n_sensors)).__name__]
+        form = FORMS[type(field_posterior(world, 0, 1, cap // world.n_sensors, rule)).__name__]
         with threadpool_limits(1):
             t0 = time.perf_counter()
-            res = run_mission(world, cfg, starts, trial_rng(0, 0))
+            res = run_mission(world, cfg, starts, trial_rng(0, 0), rule=rule)
             wall = time.perf_counter() - t0
         ms = res.step_seconds * 1e3
         m = len(res.observations[0][1])

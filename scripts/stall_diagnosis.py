@@ -15,8 +15,8 @@ import dataclasses
 
 import numpy as np
 
-from aslap.belief import TeamBelief
 from aslap.config import MissionConfig, ScenarioConfig
+from aslap.gp.incremental import IncrementalGP
 from aslap.sim.experiment import trial_rng, trial_starts
 from aslap.sim.mission import run_mission
 from aslap.world.scenario import build_world
@@ -39,17 +39,24 @@ def main() -> None:
         distinct, back, own, other = [], [], [], []
         for k in range(args.trials):
             res = run_mission(world, cfg, starts[k], trial_rng(args.seed, k))
-            b = TeamBelief(world)  # the real readings only, to read each field's variance
+            # The real readings only, to read each field's variance.
+            fields = [
+                IncrementalGP(
+                    m.kernel, world.grid.centres, m.mean, kernel_rows=world.kernel_rows[s]
+                )
+                for s, m in enumerate(world.spatial)
+            ]
             for t in range(len(res.paths)):
                 for r, s in enumerate(res.sensors):
-                    b.observe(s, res.paths[t, r], res.readings[t, r], world.spatial[s].noise)
+                    fields[s].add_at(res.paths[t, r], res.readings[t, r], world.spatial[s].noise)
+            var = np.stack([f.var for f in fields], axis=1)
             tail = res.paths[-20:]
             for r, s in enumerate(res.sensors):
                 cells = np.unique(tail[:, r])
                 distinct.append(len(cells))
                 back.append(np.mean(tail[2:, r] == tail[:-2, r]))
                 prior = np.array([m.kernel.amplitude for m in world.spatial])
-                rel = b.var[cells] / prior
+                rel = var[cells] / prior
                 own.append(rel[:, s].mean())
                 other.append(np.delete(rel, s, axis=1).mean())
         name = "correlation" if cond else "independent"

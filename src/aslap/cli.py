@@ -11,7 +11,6 @@ import click
 
 from aslap import __version__
 from aslap.config import (
-    OBJECTIVES,
     PROPAGATIONS,
     STARTS,
     TEAM_UPDATES,
@@ -22,6 +21,7 @@ from aslap.config import (
     to_dict,
 )
 from aslap.errors import InputError, NumericalError
+from aslap.planning.registry import OBJECTIVES, PLANNERS
 
 
 def scenario_options(f):
@@ -59,11 +59,16 @@ def scenario_options(f):
         ),
         click.option("--seed", type=int, default=0, show_default=True),
         click.option(
-            "--objective",
-            type=click.Choice(OBJECTIVES),
-            default="total",
+            "--planner",
+            default=MissionConfig.planner,
             show_default=True,
-            help="Latent variance the planner maximises: total, or epistemic only.",
+            help=f"How the team chooses its moves: {' | '.join(PLANNERS)}.",
+        ),
+        click.option(
+            "--objective",
+            default=None,
+            help=f"The paper planner's score: {' | '.join(OBJECTIVES)} latent variance "
+            "(default total).",
         ),
         click.option(
             "--propagation",
@@ -110,6 +115,7 @@ def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, Missio
     m = MissionConfig(
         horizon=kw["horizon"],
         robots_per_sensor=kw["robots_per_sensor"],
+        planner=kw["planner"],
         objective=kw["objective"],
         propagation=kw["propagation"],
         team_update=kw["team_update"],

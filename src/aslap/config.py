@@ -12,11 +12,12 @@ from typing import Any
 
 from aslap.errors import InputError
 
-OBJECTIVES = ("total", "epistemic")
 PROPAGATIONS = ("quadrature", "monte-carlo")
 STARTS = ("center", "random")
 TEAM_UPDATES = ("simultaneous", "sequential")
 CONDITIONS = ("correlation", "independent")
+# MissionConfig fields that belong to one planner or another (None: not given).
+PLANNER_OPTIONS = ("objective",)
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -105,9 +106,13 @@ class MissionConfig:
     correlation : bool
         Use the correlation models h_s (Algorithm 1, line 11): condition ``correlation``;
         without: condition ``independent``.
-    objective : str
-        What the planner scores at candidate cells: ``"total"`` latent variance (the
-        paper's text) or ``"epistemic"`` (only the part of it that measuring reduces).
+    planner : str
+        A name from :data:`aslap.planning.registry.PLANNERS`: ``"paper"``, the paper's
+        myopic planner.
+    objective : str or None
+        The paper planner's score at candidate cells: ``"total"`` latent variance (the
+        paper's text, the default) or ``"epistemic"`` (only the part of it that
+        measuring reduces). Only for planners that take it.
     propagation : str
         How Ẑ's uncertainty is pushed through g: ``"quadrature"`` (deterministic, the
         default: the exact Gaussian expectation of g's lattice interpolant, looked up in
@@ -131,7 +136,8 @@ class MissionConfig:
     horizon: int = 150
     robots_per_sensor: int = 1
     correlation: bool = True
-    objective: str = "total"
+    planner: str = "paper"
+    objective: str | None = None
     propagation: str = "quadrature"
     quadrature_points: int = 5
     mc_samples: int = 64
@@ -142,11 +148,28 @@ class MissionConfig:
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
         _positive_int("--robots-per-sensor", self.robots_per_sensor)
-        _choice("objective", self.objective, OBJECTIVES)
+        self._check_planner()
         _choice("propagation", self.propagation, PROPAGATIONS)
         _choice("team update", self.team_update, TEAM_UPDATES)
         _positive_int("quadrature_points", self.quadrature_points)
         _positive_int("mc_samples", self.mc_samples)
+
+    def _check_planner(self) -> None:
+        # The registry is the one list of names; imported here to keep config a leaf.
+        from aslap.planning.registry import OBJECTIVES, planner_class
+
+        cls = planner_class(self.planner)
+        for option in PLANNER_OPTIONS:
+            if getattr(self, option) is not None and option not in cls.options:
+                takes = ", ".join(f"--{o.replace('_', '-')}" for o in cls.options) or "none"
+                raise InputError(
+                    f"--{option.replace('_', '-')} is not an option of planner "
+                    f"{self.planner!r} (its options: {takes})"
+                )
+        if "objective" in cls.options:
+            if self.objective is None:
+                object.__setattr__(self, "objective", "total")
+            _choice("objective", self.objective, tuple(OBJECTIVES))
 
     @property
     def condition(self) -> str:

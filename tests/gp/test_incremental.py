@@ -273,8 +273,8 @@ def test_extreme_length_scales_stay_finite_and_exact(length_scale):
 
 def test_a_covariance_jitter_cannot_fix_is_a_clear_error():
     from aslap.errors import NumericalError
-    from aslap.gp.incremental import _cholesky_with_jitter
+    from aslap.gp.incremental import cholesky_with_jitter
 
     A = np.array([[1.0, 0.0], [0.0, -5.0]])  # not a covariance at all
     with pytest.raises(NumericalError, match="not positive definite .* even with jitter"):
-        _cholesky_with_jitter(A, np.zeros(2), np.ones(2), 7, np.zeros((0, 2)))
+        cholesky_with_jitter(A, np.zeros(2), np.ones(2), 7, np.zeros((0, 2)))

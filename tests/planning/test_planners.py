@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from aslap.models.propagation import LatentMoments
-from aslap.planning.objectives import EpistemicVariance, TotalVariance, make_objective
+from aslap.planning.objectives import CellScores
 from aslap.planning.planners import MyopicPlanner
+from aslap.planning.registry import make_objective
 from aslap.world.grid import OFFSETS, Grid
 
 
@@ -27,13 +27,31 @@ def brute_force_move(grid, scores, cell):
     return best
 
 
+class Fixed(CellScores):
+    """Fixed scores that remember which candidates they were asked for."""
+
+    def __init__(self, scores):
+        super().__init__(scores)
+        self.asked = []
+
+    def __call__(self, belief, team, candidates, robots):
+        self.asked.append(np.asarray(candidates))
+        return super().__call__(belief, team, candidates, robots)
+
+
+def choose(scores, positions, grid):
+    """One mission's moves by the paper's planner under fixed scores."""
+    positions = np.asarray(positions, dtype=np.int64)[None, :]
+    return MyopicPlanner(Fixed(scores)).plan(None, None, positions, grid, [None])[0]
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_move_is_exact_argmax_over_valid_neighbours(seed):
     grid = random_grid(seed)
     rng = np.random.default_rng(100 + seed)
     scores = rng.uniform(size=grid.n_cells)
     positions = np.arange(grid.n_cells)
-    moves = MyopicPlanner().choose(scores, positions, grid)
+    moves = choose(scores, positions, grid)
     expected = [brute_force_move(grid, scores, p) for p in positions]
     np.testing.assert_array_equal(moves, expected)
     # Never leaves the water: every move is a water cell adjacent to (or equal to) the start.
@@ -45,7 +63,7 @@ def test_move_is_exact_argmax_over_valid_neighbours(seed):
 def test_ties_go_to_first_neighbour_in_fixed_order():
     grid = Grid((0.0, 0.0), (1.0, 1.0), (3, 3), np.ones((3, 3), bool))
     centre = grid.index[1, 1]
-    move = MyopicPlanner().choose(np.zeros(9), np.array([centre]), grid)
+    move = choose(np.zeros(9), np.array([centre]), grid)
     assert tuple(grid.rowcol[move[0]]) == (2, 1)  # N first
 
 
@@ -53,32 +71,26 @@ def test_isolated_robot_stays():
     water = np.zeros((3, 3), bool)
     water[0, 0] = water[2, 2] = True
     grid = Grid((0.0, 0.0), (1.0, 1.0), (3, 3), water)
-    np.testing.assert_array_equal(
-        MyopicPlanner().choose(np.ones(2), np.array([0, 1]), grid), [0, 1]
-    )
+    np.testing.assert_array_equal(choose(np.ones(2), np.array([0, 1]), grid), [0, 1])
 
 
-def test_objectives_pick_their_variance():
-    lat = LatentMoments(np.zeros(3), np.array([3.0, 2.0, 1.0]), np.array([0.1, 0.5, 0.2]))
-    np.testing.assert_array_equal(TotalVariance()(lat), [3.0, 2.0, 1.0])
-    np.testing.assert_array_equal(EpistemicVariance()(lat), [0.1, 0.5, 0.2])
+def test_unknown_objective_lists_the_valid_ones():
     with pytest.raises(ValueError, match="valid: total, epistemic"):
         make_objective("entropy")
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_scores_as_a_function_of_candidates_choose_the_same(seed):
+def test_batched_moves_equal_moves_alone_and_score_only_water(seed):
     grid = random_grid(seed)
-    scores = np.random.default_rng(seed).uniform(size=grid.n_cells)
-    positions = np.arange(grid.n_cells)
-    asked = []
-
-    def score(cells):
-        asked.append(np.asarray(cells))
-        return scores[cells]
-
-    np.testing.assert_array_equal(
-        MyopicPlanner().choose(score, positions, grid),
-        MyopicPlanner().choose(scores, positions, grid),
-    )
-    assert all((a >= 0).all() for a in asked)  # only real (water) candidates are scored
+    rng = np.random.default_rng(seed)
+    scores = rng.uniform(size=grid.n_cells)
+    positions = rng.integers(0, grid.n_cells, size=(4, 3))
+    objective = Fixed(scores)
+    batch = MyopicPlanner(objective).plan(None, None, positions, grid, [None] * 4)
+    for b in range(4):
+        np.testing.assert_array_equal(batch[b], choose(scores, positions[b], grid))
+    assert all((a >= 0).all() for a in objective.asked)  # only water cells are scored
+    # Only the robots asked to move move.
+    one = MyopicPlanner(objective).plan(None, None, positions, grid, [None] * 4, np.array([1]))
+    np.testing.assert_array_equal(one[:, [0, 2]], positions[:, [0, 2]])
+    np.testing.assert_array_equal(one[:, 1], batch[:, 1])

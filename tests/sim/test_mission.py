@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from aslap.belief import TeamBelief
+from aslap.belief import FormRule, field_posterior
 from aslap.config import MissionConfig
 from aslap.models.propagation import monte_carlo
 from aslap.sim.mission import run_mission, team_sensors
@@ -34,32 +34,36 @@ def test_paths_move_to_water_neighbours(synthetic_world):
             assert res.paths[t, r] in g.neighbours[res.paths[t - 1, r]]
 
 
+def dense_field(model, X, cells, y):
+    """R&W eq. 2.22–2.24 by a direct solve: posterior mean and variance at every cell."""
+    K = model.kernel(X[cells], X[cells]) + model.noise * np.eye(len(cells))
+    Ks = model.kernel(X[cells], X)
+    mean = model.mean + Ks.T @ np.linalg.solve(K, y - model.mean)
+    var = model.kernel.amplitude - np.einsum("ij,ij->j", Ks, np.linalg.solve(K, Ks))
+    return mean, np.maximum(var, 0.0)
+
+
 def test_final_belief_equals_dense_solve_of_all_readings(synthetic_world):
-    """No refit on the hot path, yet the incremental belief is the exact GP posterior of
-    every reading, and φ̂ is g pushed through it."""
+    """No refit on the hot path, yet the mission's final φ̂ is g pushed through the exact
+    GP posterior of every reading (a direct dense solve), and agrees with Monte Carlo."""
     w = synthetic_world
     cfg = MissionConfig(horizon=25, correlation=False)
     res = run_mission(w, cfg, starts_for(w, 2, 3), np.random.default_rng(1))
     X = w.grid.centres
+    means, variances = [], []
     for s, model in enumerate(w.spatial):
         cells = res.paths[:, res.sensors == s].ravel()
         y = res.readings[:, res.sensors == s].ravel()
-        K = model.kernel(X[cells], X[cells]) + model.noise * np.eye(len(cells))
-        Ks = model.kernel(X[cells], X)
-        mean = model.mean + Ks.T @ np.linalg.solve(K, y - model.mean)
-        var = model.kernel.amplitude - np.einsum("ij,ij->j", Ks, np.linalg.solve(K, Ks))
-        belief = TeamBelief(w)
-        for c, v in zip(cells, y, strict=True):
-            belief.observe(s, c, v, model.noise)
-        np.testing.assert_allclose(belief.fields[s].mean, mean, atol=1e-9)
-        np.testing.assert_allclose(belief.fields[s].var, np.maximum(var, 0), atol=1e-9)
+        m, v = dense_field(model, X, cells, y)
+        means.append(m)
+        variances.append(v)
+    mean, var = np.stack(means, 1), np.stack(variances, 1)
+    direct = w.latent_map.moments(mean, var)
+    np.testing.assert_allclose(res.latent.mean, direct.mean, atol=1e-9)
+    np.testing.assert_allclose(res.latent.var, direct.var, atol=1e-9)
     # φ̂ is g pushed through that belief: against a large Monte Carlo sample through g.
-    b = TeamBelief(w)
-    for t in range(26):
-        for r, s in enumerate(res.sensors):
-            b.observe(s, res.paths[t, r], res.readings[t, r], w.spatial[s].noise)
     K = 20000
-    mc = monte_carlo(b.mean, b.var, w.latent_map.predict_fast, K, np.random.default_rng(9))
+    mc = monte_carlo(mean, var, w.latent_map.predict_fast, K, np.random.default_rng(9))
     se = np.sqrt(mc.epistemic / K)
     assert (np.abs(res.latent.mean - mc.mean) <= 5 * se + 1e-3).all()
     np.testing.assert_allclose(res.latent.var, mc.var, rtol=0.05)
@@ -171,25 +175,23 @@ def test_batched_missions_equal_missions_run_alone(synthetic_world, config):
         np.testing.assert_allclose(other[b - 2].mse, alone[b].mse, rtol=1e-12, atol=1e-15)
 
 
-def test_covariance_form_gives_the_same_missions(synthetic_world, monkeypatch):
+def test_covariance_form_gives_the_same_missions(synthetic_world):
     """Past m > 2n readings per field the engine keeps Σ (n × n) instead of V (m × n):
     forced on here, the missions are the same."""
-    import aslap.sim.mission as mission
-
     w = synthetic_world
     cfg = MissionConfig(horizon=12, robots_per_sensor=2)
     starts = starts_for(w, 4)
     ref = run_mission(w, cfg, starts, np.random.default_rng(5))
-    monkeypatch.setattr(mission, "_COVARIANCE_FORM_RATIO", 0.0)
-    cov = run_mission(w, cfg, starts, np.random.default_rng(5))
+    rule = FormRule(covariance_ratio=0.0)
+    assert type(field_posterior(w, 0, 1, 10, rule)).__name__ == "BatchCovarianceGP"
+    cov = run_mission(w, cfg, starts, np.random.default_rng(5), rule=rule)
     np.testing.assert_array_equal(cov.paths, ref.paths)
     np.testing.assert_allclose(cov.mse, ref.mse, rtol=1e-9, atol=1e-12)
 
 
-def test_sparse_form_on_a_fine_grid_gives_nearly_the_same_mission(monkeypatch):
+def test_sparse_form_on_a_fine_grid_gives_nearly_the_same_mission():
     """Forced on a small grid, the inducing-cell form reproduces the exact mission's MSE
     curve closely (paths may part where two candidates' scores nearly tie)."""
-    import aslap.sim.mission as mission
     from aslap.config import ScenarioConfig
     from aslap.world.scenario import build_world
 
@@ -197,10 +199,9 @@ def test_sparse_form_on_a_fine_grid_gives_nearly_the_same_mission(monkeypatch):
     cfg = MissionConfig(horizon=25, robots_per_sensor=4)
     starts = starts_for(w, 8)
     exact = run_mission(w, cfg, starts, np.random.default_rng(2))
-    monkeypatch.setattr(mission, "_SPARSE_FROM_CELLS", 0)
-    gp = mission._field_gp(w, 0, 1, 10_000)
-    assert type(gp).__name__ == "BatchSparseGP"
-    sparse = run_mission(w, cfg, starts, np.random.default_rng(2))
+    rule = FormRule(sparse_from_cells=0)
+    assert type(field_posterior(w, 0, 1, 10_000, rule)).__name__ == "BatchSparseGP"
+    sparse = run_mission(w, cfg, starts, np.random.default_rng(2), rule=rule)
     np.testing.assert_allclose(sparse.mse, exact.mse, rtol=0.02)
 
 

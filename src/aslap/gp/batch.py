@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aslap.errors import NumericalError
-from aslap.gp.incremental import _PIVOT_FLOOR, KernelRows, _cholesky_with_jitter
+from aslap.gp.incremental import PIVOT_FLOOR, KernelRows, cholesky_with_jitter
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -32,7 +32,7 @@ def _batch_index(B: int) -> IntArray:
     return np.arange(B)[:, None]
 
 
-class _BatchPosterior:
+class BatchPosterior:
     """What the batched forms share: the record of every mission's readings and the
     posterior means and variances at the n cells, shape (B, n)."""
 
@@ -50,6 +50,11 @@ class _BatchPosterior:
     @property
     def n_observations(self) -> int:
         return self._m
+
+    @property
+    def batch(self) -> int:
+        """B, the number of missions."""
+        return self.mean.shape[0]
 
     def observations(self, b: int) -> tuple[Array, Array, Array]:
         """Mission b's (positions (m, d), values (m,), noise variances (m,)), copies."""
@@ -90,13 +95,13 @@ class _BatchPosterior:
         M = A.copy()
         idx = np.arange(k)
         M[:, idx, idx] += noise
-        L, ok = _cholesky(M, _PIVOT_FLOOR * kxx)
+        L, ok = _cholesky(M, PIVOT_FLOOR * kxx)
         for b in np.flatnonzero(~ok):
-            L[b], noise[b] = _cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, _NO_X)
+            L[b], noise[b] = cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, _NO_X)
         return L, noise
 
 
-def _forward(L: Array, R: Array, r: Array, X: Array, q: Array) -> None:
+def forward_substitution(L: Array, R: Array, r: Array, X: Array, q: Array) -> None:
     """Solve L X = R (B, k, ·) and L q = r (B, k) for lower-triangular L (B, k, k) by
     forward substitution over the k rows (a team's size), all missions at once; X and q
     are written in place."""
@@ -109,7 +114,7 @@ def _forward(L: Array, R: Array, r: Array, X: Array, q: Array) -> None:
         q[:, i] = ri / L[:, i, i]
 
 
-class BatchGP(_BatchPosterior):
+class BatchGP(BatchPosterior):
     """Posteriors of one field for B missions at the same n cells.
 
     Parameters
@@ -146,8 +151,18 @@ class BatchGP(_BatchPosterior):
         R = Kc
         R -= VcT @ V  # (B, k, n): posterior cross-covariances
         Vnew, wnew = self._V[:, m : m + k], self._w[:, m : m + k]
-        _forward(L22, R, r, Vnew, wnew)
+        forward_substitution(L22, R, r, Vnew, wnew)
         self._finish(cells, y, noise, Vnew, wnew)
+
+    def cross_covariance(self, cells: IntArray) -> Array:
+        """Posterior covariance between cells (B, k) of each mission and every cell:
+        K(c, ·) − V[:, c]ᵀ V, shape (B, k, n)."""
+        cells = np.asarray(cells, dtype=np.int64)
+        B, k = cells.shape
+        V = self._V[:, : self._m]
+        out = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)
+        out -= V[_batch_index(B), :, cells] @ V
+        return out
 
 
 def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:
@@ -178,7 +193,7 @@ def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:
 _HAND = 4  # blocks up to this size are factorised by hand
 
 
-class BatchCovarianceGP(_BatchPosterior):
+class BatchCovarianceGP(BatchPosterior):
     """The same posteriors as :class:`BatchGP`, kept as the n × n posterior covariance.
 
     Every reading falls on a cell, so the posterior is fully described by the covariance
@@ -208,6 +223,11 @@ class BatchCovarianceGP(_BatchPosterior):
         L, noise = self._factor(A, np.array(noise, dtype=np.float64), self._prior_var[cells])
         r = y - self.mean[bi, cells]  # (B, k)
         Wt, u = np.empty_like(G), np.empty_like(r)  # Wᵀ = L⁻¹ G, u = L⁻¹ r
-        _forward(L, G, r, Wt, u)
+        forward_substitution(L, G, r, Wt, u)
         self._cov -= Wt.transpose(0, 2, 1) @ Wt
         self._finish(cells, y, noise, Wt, u)
+
+    def cross_covariance(self, cells: IntArray) -> Array:
+        """Posterior covariance between cells (B, k) and every cell: rows of Σ, (B, k, n)."""
+        cells = np.asarray(cells, dtype=np.int64)
+        return self._cov[_batch_index(len(cells)), cells]

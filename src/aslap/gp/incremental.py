@@ -31,7 +31,7 @@ Array = NDArray[np.float64]
 # Smallest admissible pivot d² relative to the prior variance. Below it the new
 # observation adds no information the factor can represent (an exact duplicate of a
 # noise-free observation); the noise is raised by escalating jitter instead.
-_PIVOT_FLOOR = 1e-12
+PIVOT_FLOOR = 1e-12
 _JITTERS = (1e-10, 1e-8, 1e-6)
 _SMALL = 8  # blocks up to this size are factorised and solved by hand
 
@@ -234,7 +234,7 @@ class IncrementalGP:
         Vc = self._V[:m, cells]  # (m, k)
         A = Kc[:, cells] - Vc.T @ Vc  # posterior covariance at the cells
         kxx = self._prior_var[cells]
-        L22, noise = _cholesky_with_jitter(A, noise, kxx, m, self.points[cells])
+        L22, noise = cholesky_with_jitter(A, noise, kxx, m, self.points[cells])
         r = y - self.prior_mean - Vc.T @ self._w[:m]
         B = Kc
         B -= Vc.T @ self._V[:m]  # (k, n): posterior cross-covariances
@@ -276,9 +276,9 @@ class IncrementalGP:
         if self._m == self._L.shape[0]:
             self._grow()
         m = self._m
-        if d2 <= _PIVOT_FLOOR * kxx:
+        if d2 <= PIVOT_FLOOR * kxx:
             for jitter in _JITTERS:
-                if d2 + jitter * kxx > _PIVOT_FLOOR * kxx:
+                if d2 + jitter * kxx > PIVOT_FLOOR * kxx:
                     d2 += jitter * kxx
                     noise = noise + jitter * kxx
                     break
@@ -305,7 +305,7 @@ class IncrementalGP:
         np.maximum(self.var, 0.0, out=self.var)
 
 
-def _cholesky_with_jitter(
+def cholesky_with_jitter(
     A: Array, noise: Array, kxx: Array, m: int, x: Array
 ) -> tuple[Array, Array]:
     """Lower Cholesky factor of A + diag(noise), raising the noise by escalating jitter
@@ -322,11 +322,11 @@ def _cholesky_with_jitter(
                 L = np.linalg.cholesky(A + np.diag(noisy))
             except np.linalg.LinAlgError:
                 continue
-            if (np.diag(L) ** 2 > _PIVOT_FLOOR * kxx).all():
+            if (np.diag(L) ** 2 > PIVOT_FLOOR * kxx).all():
                 return L, noisy
             continue
         # Python floats: for a handful of entries faster than any array call.
-        a, nz, floor = A.tolist(), noisy.tolist(), (_PIVOT_FLOOR * kxx).tolist()
+        a, nz, floor = A.tolist(), noisy.tolist(), (PIVOT_FLOOR * kxx).tolist()
         L = [[0.0] * k for _ in range(k)]
         ok = True
         for i in range(k):

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
 
-from aslap.gp.batch import _BatchPosterior, _forward
+from aslap.gp.batch import BatchPosterior, forward_substitution
 from aslap.gp.incremental import KernelRows
 
 Array = NDArray[np.float64]
@@ -63,7 +63,7 @@ class InducingBasis:
         self.prior = prior
 
 
-class BatchSparseGP(_BatchPosterior):
+class BatchSparseGP(BatchPosterior):
     """Posteriors of one field for B missions at n cells through u inducing cells.
 
     Same interface as :class:`~aslap.gp.batch.BatchGP`.
@@ -89,7 +89,19 @@ class BatchSparseGP(_BatchPosterior):
         L, eff = self._factor(S, eff, self._prior_var[cells])
         r = y - self.prior_mean - np.einsum("bku,bu->bk", Ac, self._mean_u)
         Wt, q = np.empty((B, k, P.shape[1])), np.empty((B, k))  # Wᵀ = L⁻¹ Pᵀ, q = L⁻¹ r
-        _forward(L, P.transpose(0, 2, 1), r, Wt, q)
+        forward_substitution(L, P.transpose(0, 2, 1), r, Wt, q)
         self._cov_u -= Wt.transpose(0, 2, 1) @ Wt
         self._mean_u += np.einsum("bku,bk->bu", Wt, q)
         self._finish(cells, y, noise, Wt @ A.T, q)  # Wᵀ Aᵀ: the effect at every cell
+
+    def cross_covariance(self, cells: IntArray) -> Array:
+        """Posterior covariance between cells (B, k) and every cell, (B, k, n): the prior
+        covariance less what the readings explain through the inducing cells,
+        k(c, ·) − a_cᵀ (K_uu − Σ_u) Aᵀ (the same approximation as :attr:`var`)."""
+        cells = np.asarray(cells, dtype=np.int64)
+        B, k = cells.shape
+        A = self.basis.A
+        explained = self.basis.Kuu[None] - self._cov_u  # (B, u, u)
+        out = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)
+        out -= (A[cells] @ explained) @ A.T
+        return out

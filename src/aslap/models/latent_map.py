@@ -22,7 +22,7 @@ from aslap.errors import NumericalError
 from aslap.gp.fit import SpatialModel, fit_gp
 from aslap.models.gaussian_tables import GaussianTables, Located
 from aslap.models.lattice import Lattice
-from aslap.models.propagation import LatentBelief, LatentMoments, _check, gauss_hermite
+from aslap.models.propagation import LatentBelief, LatentMoments, check_moments, gauss_hermite
 
 Array = NDArray[np.float64]
 
@@ -174,7 +174,7 @@ class LatentMap:
         """
         if self.table_ is None:
             return gauss_hermite(mean, var, self.predict, points)
-        mean, var = _check(mean, var)
+        mean, var = check_moments(mean, var)
         return TabulatedLatent(self, np.ascontiguousarray(mean.T), np.sqrt(var.T))
 
 
@@ -187,10 +187,11 @@ class TabulatedLatent:
     first access.
     """
 
-    def __init__(self, g: LatentMap, mean: Array, sd: Array):
-        """``mean`` and ``sd`` are Ẑ's, shape (S, n)."""
+    def __init__(self, g: LatentMap, mean: Array, sd: Array, latent_mean: Array | None = None):
+        """``mean`` and ``sd`` are Ẑ's, shape (S, n); ``latent_mean`` (n,), φ̂'s mean if
+        it is already known (it is then not looked up again)."""
         self._g, self._zmean, self._zsd = g, mean, sd
-        self._mean: Array | None = None
+        self._mean: Array | None = latent_mean
         self._full: LatentMoments | None = None
         self._where: Located | None = None
 

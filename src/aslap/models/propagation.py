@@ -68,7 +68,8 @@ class LatentBelief(Protocol):
     def at(self, cells: NDArray[np.int64]) -> LatentMoments: ...
 
 
-def _check(mean: Array, var: Array) -> tuple[Array, Array]:
+def check_moments(mean: Array, var: Array) -> tuple[Array, Array]:
+    """Ẑ's means and variances as float arrays of one shape (n, S), variances ≥ 0."""
     mean = np.asarray(mean, dtype=np.float64)
     var = np.asarray(var, dtype=np.float64)
     if mean.ndim != 2 or mean.shape != var.shape:
@@ -103,7 +104,7 @@ def gauss_hermite(mean: Array, var: Array, predict: Predict, points: int = 5) ->
     predict : callable
         g: inputs of shape (k, S) → (mean (k,), variance (k,)).
     """
-    mean, var = _check(mean, var)
+    mean, var = check_moments(mean, var)
     n, S = mean.shape
     nodes, weights = quadrature_rule(S, points)
     sd = np.sqrt(var)
@@ -128,7 +129,7 @@ def monte_carlo(
 
     The epistemic part is the (unbiased, ddof=1) sample variance of g's means.
     """
-    mean, var = _check(mean, var)
+    mean, var = check_moments(mean, var)
     n, S = mean.shape
     if samples < 2:
         raise ValueError("monte_carlo needs at least 2 samples per cell")

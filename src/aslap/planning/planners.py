@@ -1,70 +1,111 @@
-"""Planners: choose every robot's next cell from per-cell scores (search, not scoring)."""
+"""Planners: choose the moving robots' next cells (search, not scoring).
+
+Every planner is batched: it plans B missions at once from their beliefs, and a mission's
+moves do not depend on the missions planned with it.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Protocol
+from typing import TYPE_CHECKING, ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.planning.objectives import Objective
 from aslap.world.grid import Grid
+
+if TYPE_CHECKING:
+    from aslap.belief.team import Team, TeamBelief
+    from aslap.config import MissionConfig
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-Scores = Array | Callable[[IntArray], Array]
-
-
 class Planner(Protocol):
-    def choose(self, scores: Scores, positions: IntArray, grid: Grid) -> IntArray:
-        """Next cells of shape (N,) for robots at ``positions`` (N,).
+    """Chooses the next cells of the robots that move.
 
-        ``scores`` is either every cell's score, shape (n,), or a function giving the
-        scores of the cells it is passed (so only the candidates are evaluated).
-        """
-        ...
+    ``positions`` (B, N): every robot's cell in each mission; ``robots`` (N',): the
+    robots that move now (default: all). Returns (B, N): the new cells, the robots that
+    do not move unchanged. Randomness (if any) comes from ``rngs``, one generator per
+    mission, the planner's own stream (never the sensor-noise stream).
+    """
+
+    #: MissionConfig fields (besides ``planner``) this planner reads.
+    options: ClassVar[tuple[str, ...]]
+
+    def plan(
+        self,
+        belief: TeamBelief,
+        team: Team,
+        positions: IntArray,
+        grid: Grid,
+        rngs: list[np.random.Generator],
+        robots: IntArray | None = None,
+    ) -> IntArray: ...
+
+
+def movers(positions: IntArray, robots: IntArray | None) -> IntArray:
+    """The moving robots' indices, shape (N',)."""
+    N = positions.shape[1]
+    return np.arange(N, dtype=np.int64) if robots is None else np.asarray(robots, dtype=np.int64)
+
+
+def neighbour_candidates(grid: Grid, cells: IntArray) -> tuple[IntArray, NDArray[np.bool_]]:
+    """The 8 neighbours of cells (B, k) as (B, k, 8) water cells, and which are valid.
+
+    Invalid slots (off the grid or land) hold the robot's own cell, so every candidate is
+    a water cell that can be scored; mask them with the second array.
+    """
+    cand = grid.neighbours[cells]
+    valid = cand >= 0
+    return np.where(valid, cand, cells[..., None]), valid
 
 
 class MyopicPlanner:
     """The paper's planner (Sec. IV-B): each robot moves to the one of its 8 neighbour
     cells inside the water with the largest score.
 
-    All robots of a step choose from the same belief. Ties go to the first neighbour in
-    the fixed order of :data:`aslap.world.grid.OFFSETS` (N, NE, E, …). A robot with no
-    water neighbour stays where it is.
+    All robots that move together choose from the same belief. Ties go to the first
+    neighbour in the fixed order of :data:`aslap.world.grid.OFFSETS` (N, NE, E, …). A
+    robot with no water neighbour stays where it is.
+
+    Parameters
+    ----------
+    objective : Objective
+        The score of a candidate cell (:class:`~aslap.planning.objectives.TotalVariance`
+        in the paper).
     """
 
-    def choose(self, scores: Scores, positions: IntArray, grid: Grid) -> IntArray:
-        cand = grid.neighbours[np.asarray(positions, dtype=np.int64)]  # (N, 8)
-        valid = cand >= 0
-        if callable(scores):
-            values = np.asarray(scores(cand[valid]), dtype=np.float64)
-        else:
-            scores = np.asarray(scores, dtype=np.float64)
-            if scores.shape != (grid.n_cells,):
-                raise ValueError(f"scores must have shape ({grid.n_cells},), got {scores.shape}")
-            values = scores[cand[valid]]
-        s = np.full(cand.shape, -np.inf)
-        s[valid] = values
-        best = np.argmax(s, axis=1)  # first maximum: deterministic ties
-        nxt = cand[np.arange(len(cand)), best]
-        return np.where(valid.any(axis=1), nxt, positions).astype(np.int64)
+    options: ClassVar[tuple[str, ...]] = ("objective",)
 
-    def choose_batch(
-        self, score: Callable[[IntArray], Array], positions: IntArray, grid: Grid
+    def __init__(self, objective: Objective):
+        self.objective = objective
+
+    @classmethod
+    def from_config(cls, config: MissionConfig) -> MyopicPlanner:
+        from aslap.planning.registry import make_objective
+
+        return cls(make_objective(config.objective))
+
+    def plan(
+        self,
+        belief: TeamBelief,
+        team: Team,
+        positions: IntArray,
+        grid: Grid,
+        rngs: list[np.random.Generator],
+        robots: IntArray | None = None,
     ) -> IntArray:
-        """:meth:`choose` for B missions at once: ``positions`` (B, N); ``score`` maps
-        candidate cells (B, M) to their scores (B, M) in each mission's own belief."""
         positions = np.asarray(positions, dtype=np.int64)
-        cand = grid.neighbours[positions]  # (B, N, 8)
-        valid = cand >= 0
-        safe = np.where(valid, cand, positions[..., None])  # any water cell, masked below
-        B = len(positions)
-        values = np.asarray(score(safe.reshape(B, -1)), dtype=np.float64).reshape(cand.shape)
+        robots = movers(positions, robots)
+        here = positions[:, robots]  # (B, k)
+        cand, valid = neighbour_candidates(grid, here)
+        values = np.asarray(self.objective(belief, team, cand, robots), dtype=np.float64)
         values[~valid] = -np.inf
         best = np.argmax(values, axis=2)  # first maximum: deterministic ties
-        B, N = best.shape
-        nxt = cand[np.arange(B)[:, None], np.arange(N)[None, :], best]
-        return np.where(valid.any(axis=2), nxt, positions)
+        B, k = best.shape
+        nxt = cand[np.arange(B)[:, None], np.arange(k)[None, :], best]
+        out = positions.copy()
+        out[:, robots] = np.where(valid.any(axis=2), nxt, here)
+        return out

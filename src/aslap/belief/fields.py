@@ -1,0 +1,102 @@
+"""Ẑ's fields: one posterior protocol over the three batched GP forms, and the rule that
+picks a form.
+
+Every form keeps, for B missions at once, the exact (or, for the sparse form, inducing-
+cell) Gaussian-process posterior of one observable field at the n water cells:
+
+* :class:`~aslap.gp.batch.BatchGP` — the whitened cross-covariance V (m × n per
+  mission), O(k·m·n) per update of k readings;
+* :class:`~aslap.gp.batch.BatchCovarianceGP` — the posterior covariance Σ (n × n),
+  O(k·n²) per update whatever the number m of readings;
+* :class:`~aslap.gp.sparse.BatchSparseGP` — the field through inducing cells (FITC
+  readings), O(k·n·u), for large grids with many readings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.gp.batch import BatchCovarianceGP, BatchGP
+from aslap.gp.sparse import BatchSparseGP
+from aslap.world.scenario import World
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+class FieldPosterior(Protocol):
+    """The posterior of one observable field for B missions at the n water cells.
+
+    Attributes
+    ----------
+    mean, var : ndarray of shape (B, n)
+        Posterior means and variances at every cell.
+    """
+
+    mean: Array
+    var: Array
+
+    @property
+    def n_observations(self) -> int: ...
+
+    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
+        """Condition mission b on readings y[b] at cells[b] with noise variances
+        noise[b], all of shape (B, k)."""
+        ...
+
+    def cross_covariance(self, cells: IntArray) -> Array:
+        """Posterior covariance between cells (B, k) and every cell: (B, k, n)."""
+        ...
+
+    def observations(self, b: int) -> tuple[Array, Array, Array]:
+        """Mission b's conditioning record: positions (m, 2), values (m,), noise (m,)."""
+        ...
+
+
+@dataclass(frozen=True)
+class FormRule:
+    """When each form is used (see :func:`field_posterior`).
+
+    Attributes
+    ----------
+    covariance_ratio : float
+        Keep Σ once a field's readings will exceed this many times the cells.
+    covariance_bytes : int
+        ... if the batch's covariances fit in this much memory.
+    sparse_from_cells : float
+        Grids of at least this many cells may use the sparse form.
+    """
+
+    covariance_ratio: float = 2.0
+    covariance_bytes: int = 2**30
+    sparse_from_cells: float = 4096
+
+
+DEFAULT_RULE = FormRule()
+
+
+def field_posterior(
+    world: World, s: int, batch: int, capacity: int, rule: FormRule = DEFAULT_RULE
+) -> BatchGP | BatchCovarianceGP | BatchSparseGP:
+    """The form for field s of B missions that will take at most ``capacity`` readings.
+
+    V while the readings are few; Σ once they outnumber ``rule.covariance_ratio`` times
+    the cells (the same exact posterior either way, cheaper per update); on grids of at
+    least ``rule.sparse_from_cells`` cells, with many readings, the sparse form (u
+    inducing cells: it pays once the readings outnumber twice the inducing cells, or
+    when V would not fit in memory).
+    """
+    rows, prior_mean = world.kernel_rows[s], world.spatial[s].mean
+    n = world.grid.n_cells
+    if n >= rule.sparse_from_cells:
+        basis = world.inducing_basis(s)
+        u = len(basis.inducing)
+        if 4 * u <= n and (capacity > 2 * u or batch * capacity * n * 8 > rule.covariance_bytes):
+            return BatchSparseGP(basis, prior_mean, batch, capacity)
+    if capacity > rule.covariance_ratio * n and batch * n * n * 8 <= rule.covariance_bytes:
+        return BatchCovarianceGP(rows, prior_mean, batch, capacity)
+    return BatchGP(rows, prior_mean, batch, capacity)

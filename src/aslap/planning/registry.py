@@ -1,0 +1,36 @@
+"""The one place that maps command-line names to planners and objectives."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from aslap.errors import InputError
+from aslap.planning.objectives import EpistemicVariance, Objective, TotalVariance
+from aslap.planning.planners import MyopicPlanner, Planner
+
+if TYPE_CHECKING:
+    from aslap.config import MissionConfig
+
+PLANNERS: dict[str, type] = {"paper": MyopicPlanner}
+OBJECTIVES: dict[str, type] = {"total": TotalVariance, "epistemic": EpistemicVariance}
+
+
+def _lookup(table: dict[str, type], kind: str, name: str) -> type:
+    try:
+        return table[name]
+    except KeyError:
+        raise InputError(f"unknown {kind} {name!r}; valid: {', '.join(table)}") from None
+
+
+def planner_class(name: str) -> type:
+    """The planner registered as ``name`` (an InputError listing the valid names)."""
+    return _lookup(PLANNERS, "planner", name)
+
+
+def make_objective(name: str) -> Objective:
+    return _lookup(OBJECTIVES, "objective", name)()
+
+
+def make_planner(config: MissionConfig) -> Planner:
+    """The planner a mission configuration names, with its options."""
+    return planner_class(config.planner).from_config(config)
