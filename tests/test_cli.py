@@ -134,6 +134,15 @@ BAD = [
     (["experiment", "--trials", "-2"], "--trials"),
     (["experiment", "--workers", "-1"], "--workers"),
     (["simulate", "--cell-size", "0"], "--cell-size"),
+    (["simulate", "--planner", "astar"], "unknown planner 'astar'; valid: paper, info-gain"),
+    (["simulate", "--planner", "lookahead", "--lookahead-depth", "0"], "--lookahead-depth"),
+    (["simulate", "--planner", "lookahead", "--lookahead-depth", "9"], "at most 4"),
+    (
+        ["simulate", "--planner", "info-gain", "--objective", "total"],
+        "--objective is not an option of planner 'info-gain'",
+    ),
+    (["simulate", "--planner", "paper", "--lookahead-depth", "2"], "planner 'paper'"),
+    (["simulate", "--fit-split", "thirds"], "unknown fit split 'thirds'; valid: none, legs"),
 ]
 
 
@@ -165,10 +174,48 @@ def test_failing_command_leaves_earlier_results_untouched(tmp_path, capsys):
         ["experiment", "--config", str(bad_toml)],
         ["experiment", "--grid", "6x6", "--robots-per-sensor", "20", "--trials", "2"],
         ["simulate", "--team-update", "together"],
+        ["experiment", "--planner", "astar"],
+        ["experiment", "--planner", "lookahead", "--lookahead-depth", "0"],
+        ["experiment", "--planner", "info-gain", "--objective", "epistemic"],
+        ["experiment", "--data", str(small_survey(tmp_path)), "--fit-split", "halves"],
     ):
         code, _, _ = run([*argv, "--out", out_dir], capsys)
         assert code == 2
         assert snapshot(out_dir) == before
+
+
+def small_survey(folder: Path, rows: int = 150) -> Path:
+    """A small sonde-like log on a lawnmower track (enough to fit on, not to split)."""
+    rng = __import__("numpy").random.default_rng(0)
+    path = folder / "small.csv"
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["latitude", "longitude", "temp_c", "ph", "orp"])
+        for i in range(rows):
+            leg, k = divmod(i, 30)
+            lat = 45.5 + (k if leg % 2 == 0 else 29 - k) * 2e-5
+            lon = -73.2 + leg * 1.5e-4
+            t = 20 + 2 * (leg / 5) + 0.1 * rng.standard_normal()
+            ph = 7 + 0.3 * (k / 30) + 0.02 * rng.standard_normal()
+            w.writerow([lat, lon, t, ph, 100 + 10 * t - 20 * ph + rng.standard_normal()])
+    return path
+
+
+def test_a_fit_split_that_leaves_too_few_samples_is_refused(tmp_path, capsys):
+    code, _, err = run(
+        [
+            "simulate",
+            "--data",
+            small_survey(tmp_path),
+            "--fit-split",
+            "halves",
+            "--out",
+            tmp_path / "o",
+        ],
+        capsys,
+    )
+    assert code == 2
+    assert "--fit-split halves leaves 75 of 150 samples" in err and "at least 100" in err
 
 
 def test_out_that_is_a_file(tmp_path, capsys):

@@ -71,6 +71,13 @@ def scenario_options(f):
             "(default total).",
         ),
         click.option(
+            "--lookahead-depth",
+            type=int,
+            default=None,
+            metavar="K",
+            help="Moves per plan of the lookahead planner (default 2).",
+        ),
+        click.option(
             "--propagation",
             type=click.Choice(PROPAGATIONS),
             default="quadrature",
@@ -83,6 +90,13 @@ def scenario_options(f):
             default="simultaneous",
             show_default=True,
             help="Robots choose from one shared belief per step, or one after another.",
+        ),
+        click.option(
+            "--fit-split",
+            default="none",
+            show_default=True,
+            help="Learn the models from part of the survey: none | legs (every other leg) | "
+            "halves (one half of the lake); the truth uses all of it.",
         ),
         click.option("--lat-column", default=None, help="Latitude column (detected if omitted)."),
         click.option("--lon-column", default=None, help="Longitude column (detected if omitted)."),
@@ -111,12 +125,14 @@ def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, Missio
         seed=kw["seed"],
         lat_column=kw["lat_column"],
         lon_column=kw["lon_column"],
+        fit_split=kw["fit_split"],
     )
     m = MissionConfig(
         horizon=kw["horizon"],
         robots_per_sensor=kw["robots_per_sensor"],
         planner=kw["planner"],
         objective=kw["objective"],
+        lookahead_depth=kw["lookahead_depth"],
         propagation=kw["propagation"],
         team_update=kw["team_update"],
         **mission,
@@ -295,12 +311,14 @@ def _write_sweep_outputs(result, out: Path) -> None:
     for s in result.settings:
         folder = out if single else out / s.name
         folder.mkdir(exist_ok=True)
-        df = result.mse[result.mse.setting == s.key][["condition", "trial", "step", "mse"]]
+        rows = result.mse[result.mse.setting == s.key]
         summary = {"aslap_version": __version__, **result.summaries[s.key], "setting": s.name}
         summary["runtime_s"] = result.runtime_s
-        atomic_write(
-            folder / "mse.csv", lambda p, d=df: d.to_csv(p, index=False, float_format="%.10g")
-        )
+        for name, cols in (("mse.csv", ["mse"]), ("calibration.csv", ["coverage95", "z2"])):
+            df = rows[["condition", "trial", "step", *cols]]
+            atomic_write(
+                folder / name, lambda p, d=df: d.to_csv(p, index=False, float_format="%.10g")
+            )
         title = f"{s.name}, {summary['trials_done']} trials"
         if summary["trials_done"]:
             atomic_write(folder / "mse.png", lambda p, sm=summary, t=title: plot_mse(sm, p, t))
@@ -313,8 +331,13 @@ def _write_sweep_outputs(result, out: Path) -> None:
         )
         for cond in s.config.conditions:
             if cond in summary:
-                med = summary[cond]["median"]
-                click.echo(f"  {cond:12s} " + "  ".join(f"{med[t]:.5f}" for t in steps))
+                med, cov = summary[cond]["median"], summary[cond]["coverage95_median"]
+                click.echo(
+                    f"  {cond:12s} "
+                    + "  ".join(f"{med[t]:.5f}" for t in steps)
+                    + "   95 % coverage "
+                    + " ".join(f"{cov[t]:.2f}" for t in steps)
+                )
     if not single:
         write_json(
             out / "summary.json",

@@ -16,8 +16,10 @@ PROPAGATIONS = ("quadrature", "monte-carlo")
 STARTS = ("center", "random")
 TEAM_UPDATES = ("simultaneous", "sequential")
 CONDITIONS = ("correlation", "independent")
+PSEUDO_ERRORS = ("place", "visit")
 # MissionConfig fields that belong to one planner or another (None: not given).
-PLANNER_OPTIONS = ("objective",)
+PLANNER_OPTIONS = ("objective", "lookahead_depth")
+MAX_LOOKAHEAD = 4
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -53,6 +55,10 @@ class ScenarioConfig:
         Seed of the synthetic scenario and of everything random downstream.
     lat_column, lon_column : str or None
         Latitude/longitude columns of a CSV survey; detected when ``None``.
+    fit_split : str
+        The part of the survey the team's models are learned from: ``"none"`` (all),
+        ``"legs"`` (every other leg of the track) or ``"halves"`` (one half of the
+        lake); the truth always uses every sample (:mod:`aslap.world.splits`).
     """
 
     data: str = "synthetic"
@@ -63,6 +69,7 @@ class ScenarioConfig:
     seed: int = 0
     lat_column: str | None = None
     lon_column: str | None = None
+    fit_split: str = "none"
     default_cells_long_side: int = 25
 
     def __post_init__(self) -> None:
@@ -91,6 +98,9 @@ class ScenarioConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"--seed must be a non-negative integer, got {self.seed!r}")
         _positive_int("default_cells_long_side", self.default_cells_long_side)
+        from aslap.world.splits import FIT_SPLITS
+
+        _choice("fit split", self.fit_split, FIT_SPLITS)
 
 
 @dataclass(frozen=True)
@@ -113,6 +123,8 @@ class MissionConfig:
         The paper planner's score at candidate cells: ``"total"`` latent variance (the
         paper's text, the default) or ``"epistemic"`` (only the part of it that
         measuring reduces). Only for planners that take it.
+    lookahead_depth : int or None
+        Moves per plan of the ``"lookahead"`` planner (default 2, at most 4).
     propagation : str
         How Ẑ's uncertainty is pushed through g: ``"quadrature"`` (deterministic, the
         default: the exact Gaussian expectation of g's lattice interpolant, looked up in
@@ -126,11 +138,16 @@ class MissionConfig:
     sensor_noise : bool
         Add Gaussian noise with the fitted sensor-noise variance to every reading.
     refine : bool
-        Update h_s online from co-located readings (Algorithm 1, line 9).
+        Update h_s online from co-located readings (Algorithm 1, line 9), each pair of
+        co-located readings once.
     team_update : str
         ``"simultaneous"``: all robots choose from the same belief, then all readings
         are added (Algorithm 1 as written). ``"sequential"``: robots choose one after
         another, each after the belief has taken the readings of those before it.
+    pseudo_errors : str
+        Where the error of an h_s pseudo-reading belongs: ``"place"`` (shared by every
+        pseudo-reading at the same and nearby places; the default, docs/decisions.md) or
+        ``"visit"`` (independent per reading, the paper's Algorithm 1 read literally).
     """
 
     horizon: int = 150
@@ -138,12 +155,14 @@ class MissionConfig:
     correlation: bool = True
     planner: str = "paper"
     objective: str | None = None
+    lookahead_depth: int | None = None
     propagation: str = "quadrature"
     quadrature_points: int = 5
     mc_samples: int = 64
     sensor_noise: bool = True
     refine: bool = True
     team_update: str = "simultaneous"
+    pseudo_errors: str = "place"
 
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
@@ -151,6 +170,7 @@ class MissionConfig:
         self._check_planner()
         _choice("propagation", self.propagation, PROPAGATIONS)
         _choice("team update", self.team_update, TEAM_UPDATES)
+        _choice("pseudo-reading error model", self.pseudo_errors, PSEUDO_ERRORS)
         _positive_int("quadrature_points", self.quadrature_points)
         _positive_int("mc_samples", self.mc_samples)
 
@@ -170,6 +190,15 @@ class MissionConfig:
             if self.objective is None:
                 object.__setattr__(self, "objective", "total")
             _choice("objective", self.objective, tuple(OBJECTIVES))
+        if "lookahead_depth" in cls.options:
+            if self.lookahead_depth is None:
+                object.__setattr__(self, "lookahead_depth", cls.default_depth)
+            _positive_int("--lookahead-depth", self.lookahead_depth)
+            if self.lookahead_depth > MAX_LOOKAHEAD:
+                raise InputError(
+                    f"--lookahead-depth must be at most {MAX_LOOKAHEAD} (8^K paths per robot), "
+                    f"got {self.lookahead_depth}"
+                )
 
     @property
     def condition(self) -> str:

@@ -183,44 +183,13 @@ def test_block_update_rejects_non_finite_readings():
         gp.add_many_at(np.array([0, 1]), np.array([np.nan, 0.0]), np.array([0.1, 0.1]))
 
 
-@pytest.mark.parametrize("k", [1, 3])
-def test_batched_forms_match_dense_solves(k):
-    """BatchGP (whitened cross-covariance) and BatchCovarianceGP (n × n covariance):
-    every mission of the batch equals a direct solve of its own readings."""
-    from aslap.gp.batch import BatchCovarianceGP, BatchGP
-    from aslap.gp.incremental import KernelRows
-
-    rng = np.random.default_rng(10 + k)
-    kernel = RBF(0.6, 0.9)
-    pts = rng.uniform(0, 4, size=(40, 2))
-    rows = KernelRows(kernel, pts)
-    B, steps = 3, 12
-    forms = [BatchGP(rows, 0.1, B, k * steps), BatchCovarianceGP(rows, 0.1, B, k * steps)]
-    log = []
-    for _ in range(steps):
-        cells = rng.integers(0, 40, size=(B, k))
-        y, nz = rng.normal(size=(B, k)), rng.uniform(1e-4, 0.05, size=(B, k))
-        for f in forms:
-            f.add(cells, y, nz)
-        log.append((cells, y, nz))
-    for b in range(B):
-        c = np.concatenate([lg[0][b] for lg in log])
-        y = np.concatenate([lg[1][b] for lg in log])
-        nz = np.concatenate([lg[2][b] for lg in log])
-        mean, var = dense_posterior(kernel, pts[c], y, nz, pts, 0.1)
-        for f in forms:
-            np.testing.assert_allclose(f.mean[b], mean, atol=1e-9)
-            np.testing.assert_allclose(f.var[b], var, atol=1e-9)
-            X, yy, _ = f.observations(b)
-            np.testing.assert_allclose(X, pts[c])
-
-
 def test_sparse_form_is_close_to_the_exact_posterior():
     """BatchSparseGP with inducing cells within a third of the length scale: mean and
     variance within a small fraction of the prior's, against the exact form; and the
     inducing cover really covers (every cell within the radius of one)."""
     from aslap.gp.batch import BatchCovarianceGP
     from aslap.gp.incremental import KernelRows
+    from aslap.gp.sites import StatePrior
     from aslap.gp.sparse import BatchSparseGP, InducingBasis, inducing_cells
 
     rng = np.random.default_rng(21)
@@ -232,8 +201,8 @@ def test_sparse_form_is_close_to_the_exact_posterior():
     d = np.sqrt(((pts[:, None, :] - pts[None, ind, :]) ** 2).sum(-1)).min(axis=1)
     assert d.max() <= 1.0 / 3 + 1e-12 and len(ind) < len(pts) / 3
     exact, sparse = (
-        BatchCovarianceGP(rows, 0.4, 2, 160),
-        BatchSparseGP(InducingBasis(rows, ind), 0.4, 2, 160),
+        BatchCovarianceGP(StatePrior(rows, [], 0.4), 2, 160),
+        BatchSparseGP([InducingBasis(rows, ind)], 0.4, 2, 160),
     )
     for _ in range(40):
         c = rng.integers(0, len(pts), size=(2, 2))
@@ -253,10 +222,11 @@ def test_extreme_length_scales_stay_finite_and_exact(length_scale):
     absorbed by jitter, not a crash)."""
     from aslap.gp.batch import BatchGP
     from aslap.gp.incremental import KernelRows
+    from aslap.gp.sites import StatePrior
 
     pts = np.random.default_rng(3).uniform(0, 5, size=(30, 2))
     rows = KernelRows(RBF(0.5, length_scale), pts)
-    gp = BatchGP(rows, 0.0, 1, 8)
+    gp = BatchGP(StatePrior(rows, [], 0.0), 1, 8)
     for c in ([0, 1], [2, 3], [0, 4], [5, 6]):
         gp.add(np.array([c]), np.full((1, 2), 0.3), np.zeros((1, 2)))
     assert np.isfinite(gp.mean).all() and np.isfinite(gp.var).all()

@@ -153,8 +153,21 @@ def test_team_update_lockstep_versus_sequential(synthetic_world):
         MissionConfig(horizon=15, correlation=False),
         MissionConfig(horizon=15, team_update="sequential", robots_per_sensor=2),
         MissionConfig(horizon=8, propagation="monte-carlo", mc_samples=16),
+        MissionConfig(horizon=10, planner="info-gain", robots_per_sensor=2),
+        MissionConfig(horizon=10, planner="info-gain", correlation=False),
+        MissionConfig(horizon=8, planner="lookahead", robots_per_sensor=2),
+        MissionConfig(horizon=8, planner="info-gain", propagation="monte-carlo", mc_samples=16),
     ],
-    ids=["correlation", "independent", "sequential", "monte-carlo"],
+    ids=[
+        "correlation",
+        "independent",
+        "sequential",
+        "monte-carlo",
+        "info-gain",
+        "info-gain-independent",
+        "lookahead",
+        "info-gain-monte-carlo",
+    ],
 )
 def test_batched_missions_equal_missions_run_alone(synthetic_world, config):
     """run_missions: every mission of a batch is the mission run alone (same moves, same
@@ -170,6 +183,7 @@ def test_batched_missions_equal_missions_run_alone(synthetic_world, config):
     for b in range(4):
         np.testing.assert_array_equal(batch[b].paths, alone[b].paths)
         np.testing.assert_allclose(batch[b].mse, alone[b].mse, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(batch[b].z2, alone[b].z2, rtol=1e-12, atol=1e-15)
     for b in (2, 3):
         np.testing.assert_array_equal(other[b - 2].paths, alone[b].paths)
         np.testing.assert_allclose(other[b - 2].mse, alone[b].mse, rtol=1e-12, atol=1e-15)
@@ -235,3 +249,18 @@ def test_a_non_finite_reading_fails_fast_naming_step_and_trial(
     res = run_sweep([make_setting(cfg)], tmp_path / "o", workers=1, worlds={sid: broken})
     assert sorted(f["trial"] for f in res.failures) == [0, 1]
     assert all("step" in f["error"] and "NumericalError" in f["error"] for f in res.failures)
+
+
+def test_every_planner_sees_the_same_sensor_noise(synthetic_world):
+    """Planners draw from their own stream: the noise of every reading (reading minus
+    truth at the cell read) is the same sequence whichever planner moved the team."""
+    w = synthetic_world
+    starts = starts_for(w, 4, 1)
+    noise = []
+    for planner in ("paper", "info-gain", "lookahead"):
+        cfg = MissionConfig(horizon=6, planner=planner, robots_per_sensor=2)
+        res = run_mission(w, cfg, starts, np.random.default_rng(3), np.random.default_rng(4))
+        noise.append(res.readings - w.truth[res.paths, res.sensors])
+    assert not np.array_equal(noise[0], 0)
+    for other in noise[1:]:
+        np.testing.assert_allclose(other, noise[0], rtol=0, atol=1e-15)

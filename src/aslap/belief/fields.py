@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aslap.gp.batch import BatchCovarianceGP, BatchGP
+from aslap.gp.sites import Sites, StatePrior
 from aslap.gp.sparse import BatchSparseGP
 from aslap.world.scenario import World
 
@@ -43,13 +44,28 @@ class FieldPosterior(Protocol):
     @property
     def n_observations(self) -> int: ...
 
-    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
-        """Condition mission b on readings y[b] at cells[b] with noise variances
-        noise[b], all of shape (B, k)."""
+    def add(self, sites: Sites | IntArray, y: Array, noise: Array) -> None:
+        """Condition mission b on observations y[b] at sites (or cells) [b] with noise
+        variances noise[b], all of shape (B, k)."""
         ...
 
-    def cross_covariance(self, cells: IntArray) -> Array:
-        """Posterior covariance between cells (B, k) and every cell: (B, k, n)."""
+    def cross_covariance(self, sites: Sites | IntArray) -> Array:
+        """Posterior covariance between the site values (B, k) and the field at every
+        cell: (B, k, n). An observation at a site with noise ν lowers the variance at
+        every cell by its square over (:meth:`site_variance` + :meth:`site_noise` + ν)."""
+        ...
+
+    def site_covariance(self, a: Sites | IntArray, b: Sites | IntArray) -> Array:
+        """Posterior covariance between two sets of site values: (B, k_a, k_b)."""
+        ...
+
+    def site_variance(self, sites: Sites | IntArray) -> Array:
+        """Posterior variance of the site values (without noise): (B, k)."""
+        ...
+
+    def site_noise(self, sites: Sites | IntArray) -> Array:
+        """Noise the form itself adds to an observation at the sites (the sparse form's
+        FITC residual; 0 for the exact forms): (B, k)."""
         ...
 
     def observations(self, b: int) -> tuple[Array, Array, Array]:
@@ -80,23 +96,36 @@ DEFAULT_RULE = FormRule()
 
 
 def field_posterior(
-    world: World, s: int, batch: int, capacity: int, rule: FormRule = DEFAULT_RULE
+    world: World,
+    s: int,
+    batch: int,
+    capacity: int,
+    rule: FormRule = DEFAULT_RULE,
+    sources: tuple[int, ...] = (),
 ) -> BatchGP | BatchCovarianceGP | BatchSparseGP:
     """The form for field s of B missions that will take at most ``capacity`` readings.
 
+    ``sources``: the sensors whose h_s pseudo-readings of s carry a place error; each
+    gets a residual block in the state (block j + 1 for ``sources[j]``).
+
     V while the readings are few; Σ once they outnumber ``rule.covariance_ratio`` times
-    the cells (the same exact posterior either way, cheaper per update); on grids of at
-    least ``rule.sparse_from_cells`` cells, with many readings, the sparse form (u
+    the state's size (the same exact posterior either way, cheaper per update); on grids
+    of at least ``rule.sparse_from_cells`` cells, with many readings, the sparse form (u
     inducing cells: it pays once the readings outnumber twice the inducing cells, or
     when V would not fit in memory).
     """
-    rows, prior_mean = world.kernel_rows[s], world.spatial[s].mean
-    n = world.grid.n_cells
+    model, n = world.spatial[s], world.grid.n_cells
+    size = n * (1 + len(sources))
     if n >= rule.sparse_from_cells:
-        basis = world.inducing_basis(s)
-        u = len(basis.inducing)
-        if 4 * u <= n and (capacity > 2 * u or batch * capacity * n * 8 > rule.covariance_bytes):
-            return BatchSparseGP(basis, prior_mean, batch, capacity)
-    if capacity > rule.covariance_ratio * n and batch * n * n * 8 <= rule.covariance_bytes:
-        return BatchCovarianceGP(rows, prior_mean, batch, capacity)
-    return BatchGP(rows, prior_mean, batch, capacity)
+        bases = [world.inducing_basis(s)] + [world.inducing_basis(s, j) for j in sources]
+        u = sum(len(b.inducing) for b in bases)
+        if 4 * u <= size and (
+            capacity > 2 * u or batch * capacity * size * 8 > rule.covariance_bytes
+        ):
+            return BatchSparseGP(bases, model.mean, batch, capacity)
+    prior = StatePrior(
+        world.kernel_rows[s], [world.residual_rows(j, s) for j in sources], model.mean
+    )
+    if capacity > rule.covariance_ratio * size and batch * size * size * 8 <= rule.covariance_bytes:
+        return BatchCovarianceGP(prior, batch, capacity)
+    return BatchGP(prior, batch, capacity)

@@ -4,6 +4,17 @@
 :class:`~aslap.belief.fields.FieldPosterior` per observable field (Ẑ), each mission's
 correlation models h_s and its record of co-located readings (for refine), and φ̂ = g(Ẑ)
 read where it is needed. :meth:`TeamBelief.observe` is lines 9–12 of Algorithm 1.
+
+Pseudo-readings (line 11) and where their error belongs (docs/decisions.md): a reading z_s
+of sensor s at cell c becomes, for every other field t, a pseudo-reading of t at c with
+value m_h(z_s) and error variance τ² = v_h(z_s) (h_s's prediction). With
+``pseudo_errors="place"`` (the default) the error is τ·(√ρ u_st(c) + √(1 − ρ) ε): u_st a
+unit-variance residual field shared by every pseudo-reading of t from sensor s (a block
+of t's state, so revisits and neighbouring cells share it), ε independent per reading;
+ρ and u_st's length scale are learned from the history
+(:class:`~aslap.models.correlation.ResidualModel`). ``pseudo_errors="visit"`` treats each
+pseudo-reading's error as independent (the paper's Algorithm 1 read literally), which
+makes the belief overconfident when places are revisited.
 """
 
 from __future__ import annotations
@@ -16,6 +27,7 @@ from numpy.typing import NDArray
 from aslap.belief.fields import DEFAULT_RULE, FieldPosterior, FormRule, field_posterior
 from aslap.belief.latent import MonteCarloLatent, TabulatedLatent, tabulated_moments
 from aslap.config import MissionConfig
+from aslap.gp.sites import Sites
 from aslap.models.correlation import CorrelationModel
 from aslap.models.propagation import LatentMoments, monte_carlo
 from aslap.world.scenario import World
@@ -60,6 +72,26 @@ class Team:
         return len(self.noise)
 
 
+@dataclass(frozen=True)
+class FieldObservations:
+    """What k readings (B, k) tell one field: a site, a value and a noise variance per
+    reading, and which readings concern the field at all (its own sensor's, and with
+    h_s the other sensors' as pseudo-readings).
+
+    Attributes
+    ----------
+    sites : Sites
+    values : ndarray of shape (B, k)
+    noise : ndarray of shape (B, k)
+    active : ndarray of bool, shape (B, k)
+    """
+
+    sites: Sites
+    values: Array
+    noise: Array
+    active: NDArray[np.bool_]
+
+
 class TeamBelief:
     """Ẑ, h_s and φ̂ of B missions of one team on one world.
 
@@ -68,8 +100,8 @@ class TeamBelief:
     world : World
     team : Team
     config : MissionConfig
-        Horizon (sets each field's capacity), condition (h_s or not), refine and the
-        propagation.
+        Horizon (sets each field's capacity), condition (h_s or not), refine, the
+        pseudo-readings' error model and the propagation.
     batch : int
         B.
     rngs : list of numpy.random.Generator, optional
@@ -92,19 +124,25 @@ class TeamBelief:
         self.rngs = rngs
         S = team.n_sensors
         self.use_h = config.correlation and S > 1
+        place = self.use_h and config.pseudo_errors == "place"
+        # Field t's residual blocks: one per other sensor (block j + 1 for sources[t][j]).
+        self.sources = [tuple(s for s in range(S) if s != t) if place else () for t in range(S)]
         self.h = [list(world.correlations) for _ in range(batch)]
-        # Per mission and sensor: the latest real reading in each cell (for refine).
-        self._seen: list[list[dict[int, float]]] = [[{} for _ in range(S)] for _ in range(batch)]
+        # Per mission, for each ordered pair of sensors (s, s2): s's readings by cell not
+        # yet paired with a reading of s2 (refine uses every co-located pair once).
+        self._unpaired: list[dict[tuple[int, int], dict[int, float]]] = [
+            {(s, s2): {} for s in range(S) for s2 in range(S) if s != s2} for _ in range(batch)
+        ]
         sensors = team.sensors
         # A field takes its robots' first readings, then at every step its robots'
-        # readings and (with h_s) one pseudo-observation per robot of another sensor.
+        # readings and (with h_s) at most one pseudo-reading per robot of another sensor.
         capacity = [
             int((sensors == s).sum())
             + config.horizon * (int((sensors == s).sum()) + self.use_h * int((sensors != s).sum()))
             for s in range(S)
         ]
         self.fields: list[FieldPosterior] = [
-            field_posterior(world, s, batch, capacity[s], rule) for s in range(S)
+            field_posterior(world, s, batch, capacity[s], rule, self.sources[s]) for s in range(S)
         ]
         self._latent: TabulatedLatent | MonteCarloLatent | None = None
 
@@ -113,14 +151,17 @@ class TeamBelief:
         """Ẑ's means, shape (B, S, n)."""
         return np.stack([f.mean for f in self.fields], axis=1)
 
+    def zvar(self) -> Array:
+        """Ẑ's variances, shape (B, S, n)."""
+        return np.stack([f.var for f in self.fields], axis=1)
+
     def zsd(self) -> Array:
         """Ẑ's standard deviations, shape (B, S, n)."""
-        return np.sqrt(np.stack([f.var for f in self.fields], axis=1))
+        return np.sqrt(self.zvar())
 
     def marginals(self, cells: IntArray) -> tuple[Array, Array]:
         """Ẑ's means and standard deviations at cells (B, M): each (B, S, M)."""
-        B, M = cells.shape
-        bi = np.arange(B)[:, None]
+        bi = np.arange(len(cells))[:, None]
         mean = np.stack([f.mean[bi, cells] for f in self.fields], axis=1)
         sd = np.sqrt(np.stack([f.var[bi, cells] for f in self.fields], axis=1))
         return mean, sd
@@ -158,82 +199,109 @@ class TeamBelief:
         ]
         return MonteCarloLatent(parts)
 
+    # ------------------------------------------------------------------ readings
+    def expected_readings(self, kinds: IntArray, cells: IntArray) -> Array:
+        """What robots of sensors ``kinds`` would read at ``cells`` (both (B, k)): the
+        mean of their own field there."""
+        bi = np.arange(len(cells))[:, None]
+        return self.zmean()[bi, kinds, cells]
+
+    def observations(
+        self, kinds: IntArray, cells: IntArray, readings: Array | None, with_h: bool = True
+    ) -> list[FieldObservations]:
+        """What readings of sensors ``kinds`` at ``cells`` (B, k) tell each field (lines
+        11–12): their own sensor's field a reading with the sensor's noise; with h_s
+        (condition ``correlation``, ``with_h``) every other field a pseudo-reading.
+        ``readings`` None: the readings expected (:meth:`expected_readings`), for
+        planning (only the noise and the sites then matter)."""
+        B, k = cells.shape
+        if readings is None:
+            readings = self.expected_readings(kinds, cells)
+        noise = self.team.noise
+        out = []
+        for t in range(self.team.n_sensors):
+            own = kinds == t
+            values = np.where(own, readings, 0.0)
+            var = np.where(own, noise[t], 1.0)
+            block = np.zeros((B, k), dtype=np.int64)
+            weight = np.zeros((B, k))
+            active = own.copy()
+            if self.use_h and with_h:
+                for s in range(self.team.n_sensors):
+                    mine = kinds == s
+                    if s == t or not mine.any():
+                        continue
+                    models = [self.h[b][s] for b in range(B)]
+                    m, tau2 = CorrelationModel.predict_many(models, readings, t)
+                    values = np.where(mine, m, values)
+                    active |= mine
+                    if self.sources[t]:
+                        rho = self.world.residuals[(s, t)].place_fraction
+                        block[mine] = 1 + self.sources[t].index(s)
+                        weight = np.where(mine, np.sqrt(rho * tau2), weight)
+                        var = np.where(mine, (1.0 - rho) * tau2, var)
+                    else:
+                        var = np.where(mine, tau2, var)
+            out.append(FieldObservations(Sites(cells, block, weight), values, var, active))
+        return out
+
     # ------------------------------------------------------------------ conditioning it
     def observe(self, robots: IntArray, cells: IntArray, readings: Array, first: bool = False):
         """Condition on the readings (B, k) of ``robots`` (k,) at ``cells`` (B, k).
 
         Algorithm 1, lines 9–12 (``first``: line 3, the first readings, without h_s):
         refine each mission's h_s with co-located readings, turn every reading of sensor
-        s into pseudo-observations of the other fields (condition ``correlation``), and
-        condition each field on its robots' readings and its pseudo-observations, one
-        block update per field for all missions.
+        s into pseudo-readings of the other fields (condition ``correlation``), and
+        condition each field on its robots' readings and its pseudo-readings, one block
+        update per field for all missions.
         """
         robots = np.asarray(robots, dtype=np.int64)
-        sensors, noise = self.team.sensors, self.team.noise
-        kinds = sensors[robots]
-        use_h = self.use_h and not first
-        if use_h:
-            self._refine(kinds, cells, readings)
-        pseudo = (
-            [self._pseudo(robots, readings, s) for s in range(self.team.n_sensors)]
-            if use_h
-            else None
-        )
-        B = self.batch
-        for s, field in enumerate(self.fields):
-            own = np.flatnonzero(kinds == s)
-            other = np.flatnonzero(kinds != s) if use_h else own[:0]
-            if not len(own) and not len(other):
+        kinds = self.team.sensors[robots]
+        if not first and self.use_h and self.config.refine:
+            self._refine(kinds, cells, readings)  # line 9
+        grid_kinds = np.broadcast_to(kinds, cells.shape)
+        for t, obs in enumerate(self.observations(grid_kinds, cells, readings, not first)):
+            cols = np.flatnonzero(obs.active[0])
+            if not len(cols):
                 continue
-            parts_c, parts_y, parts_n = (
-                [cells[:, own]],
-                [readings[:, own]],
-                [np.full((B, len(own)), noise[s])],
-            )
-            if len(other):
-                pm, pv = pseudo[s]
-                parts_c.insert(0, cells[:, other])
-                parts_y.insert(0, pm)
-                parts_n.insert(0, pv)
-            field.add(
-                np.concatenate(parts_c, axis=1),
-                np.concatenate(parts_y, axis=1),
-                np.concatenate(parts_n, axis=1),
-            )
+            cols = cols[np.argsort(kinds[cols] == t, kind="stable")]  # pseudo-readings first
+            self.fields[t].add(obs.sites.take(cols), obs.values[:, cols], obs.noise[:, cols])
         if first:
-            for b in range(B):
-                for j, r in enumerate(robots.tolist()):
-                    self._seen[b][sensors[r]][int(cells[b, j])] = readings[b, j]
+            for b in range(self.batch):
+                for s, c, z in zip(
+                    kinds.tolist(), cells[b].tolist(), readings[b].tolist(), strict=True
+                ):
+                    for key, waiting in self._unpaired[b].items():
+                        if key[0] == s:
+                            waiting[c] = z
         self._latent = None
 
     def _refine(self, kinds: IntArray, cells: IntArray, readings: Array) -> None:
-        """Line 9: pair each reading with the latest reading of every other sensor in
-        the same cell (this or an earlier step) and refine both sensors' h."""
+        """Line 9: pair each reading with a reading of every other sensor in the same cell
+        (this or an earlier step) that no reading of this sensor has been paired with
+        yet, and refine both sensors' h: every co-located pair is used once."""
         S = self.team.n_sensors
         for b in range(self.batch):
             pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
-            seen = self._seen[b]
+            unpaired = self._unpaired[b]
             for s, c, z in zip(
                 kinds.tolist(), cells[b].tolist(), readings[b].tolist(), strict=True
             ):
-                if self.config.refine:
-                    for s2 in range(S):
-                        if s2 != s and c in seen[s2]:
-                            pairs[s].append((z, s2, seen[s2][c]))
-                            pairs[s2].append((seen[s2][c], s, z))
-                seen[s][c] = z
+                for s2 in range(S):
+                    if s2 == s:
+                        continue
+                    waiting = unpaired[(s2, s)]
+                    if c in waiting:
+                        z2 = waiting.pop(c)
+                        pairs[s].append((z, s2, z2))
+                        pairs[s2].append((z2, s, z))
+                    else:
+                        unpaired[(s, s2)][c] = z
             for s in range(S):
                 if pairs[s]:
                     self.h[b][s] = self.h[b][s].refine(pairs[s])
 
-    def _pseudo(self, robots: IntArray, readings: Array, s: int) -> tuple[Array, Array]:
-        """Line 11 for field s: h_{s'}(z) of every robot of another sensor s', for every
-        mission: means and variances of shape (B, robots)."""
-        kinds = self.team.sensors[robots]
-        others = np.flatnonzero(kinds != s)
-        B = self.batch
-        mean, var = np.empty((B, len(others))), np.empty((B, len(others)))
-        for j, i in enumerate(others.tolist()):
-            models = [self.h[b][int(kinds[i])] for b in range(B)]
-            mean[:, j], var[:, j] = CorrelationModel.predict_many(models, readings[:, i], s)
-        return mean, var
+
+def _entries(kinds: IntArray, cells: IntArray, readings: Array):
+    """(sensor, cell, reading) of each of one mission's readings, as Python numbers."""
+    return zip(kinds.tolist(), cells.tolist(), readings.tolist(), strict=True)

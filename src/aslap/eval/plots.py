@@ -73,9 +73,12 @@ def plot_mission(world: World, result: MissionResult, path: Path, title: str = "
 
 
 def plot_mse(summary: dict[str, Any], path: Path, title: str = "") -> None:
-    """Median MSE over trials per step with the 25–75 % band, per condition, and the
-    oracle floor."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
+    """Left: median MSE over trials per step with the 25–75 % band, per condition, and
+    the oracle floor. Right: the median 95 % coverage of φ̂'s intervals (0.95 for a
+    calibrated belief)."""
+    fig, (ax, cal) = plt.subplots(
+        1, 2, figsize=(11, 4.2), constrained_layout=True, gridspec_kw={"width_ratios": [3, 2]}
+    )
     styles = {
         "independent": ("-", "tab:blue", "without h_s (independent)"),
         "correlation": ("--", "tab:red", "with h_s (correlation)"),
@@ -89,12 +92,19 @@ def plot_mse(summary: dict[str, Any], path: Path, title: str = "") -> None:
         ax.fill_between(
             steps, summary[cond]["q25"], summary[cond]["q75"], color=color, alpha=0.2, lw=0
         )
+        if "coverage95_median" in summary[cond]:
+            cal.plot(steps, summary[cond]["coverage95_median"], ls, color=color, label=label)
     ax.axhline(summary["oracle_floor"], color="k", ls=":", lw=1, label="oracle floor (g of true Z)")
     ax.set_xlabel("time step t")
     ax.set_ylabel("MSE of φ̂ (normalised units²)")
     ax.set_ylim(bottom=0)
     ax.legend()
+    cal.axhline(0.95, color="k", ls=":", lw=1, label="calibrated (0.95)")
+    cal.set_xlabel("time step t")
+    cal.set_ylabel("cells inside φ̂'s 95 % interval (median)")
+    cal.set_ylim(0.5, 1.0)
+    cal.legend(loc="lower right", fontsize=8)
     if title:
-        ax.set_title(title)
+        fig.suptitle(title)
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -9,6 +9,11 @@ V = L⁻¹ K_X* grows by k rows per update; the new rows of L are V[:, cells]ᵀ
 Cholesky factor of the posterior covariance at the cells plus noise), without L itself,
 which an update at cells never needs.
 
+A field's state may carry residual blocks besides the field at the cells (see
+:mod:`aslap.gp.sites`); observations are then :class:`~aslap.gp.sites.Sites`, and the
+same formulas hold with the columns of V and the rows of the prior taken as each site's
+combination of state entries.
+
 Written by hand because no library keeps per-batch incremental GP factors.
 """
 
@@ -18,7 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aslap.errors import NumericalError
-from aslap.gp.incremental import PIVOT_FLOOR, KernelRows, cholesky_with_jitter
+from aslap.gp.incremental import PIVOT_FLOOR, cholesky_with_jitter
+from aslap.gp.sites import Sites, StatePrior
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -33,18 +39,28 @@ def _batch_index(B: int) -> IntArray:
 
 
 class BatchPosterior:
-    """What the batched forms share: the record of every mission's readings and the
-    posterior means and variances at the n cells, shape (B, n)."""
+    """What the batched forms share: the record of every mission's observations and the
+    posterior means and variances of the field at the n cells, shape (B, n).
 
-    def __init__(self, rows: KernelRows, prior_mean: float, batch: int, capacity: int):
-        self.rows = rows
-        self.prior_mean = float(prior_mean)
-        self._prior_var = rows.kernel.diag(rows.points).astype(np.float64)
+    Parameters
+    ----------
+    prior : StatePrior
+        The field's kernel between the cells (and any residual blocks).
+    batch : int
+        B.
+    capacity : int
+        Observations each mission will hold at most (known from the horizon).
+    """
+
+    def __init__(self, prior: StatePrior, batch: int, capacity: int):
+        self.prior = prior
+        self.prior_mean = prior.mean
+        self._prior_var = prior.diag[: prior.n]
         self._cells = np.zeros((batch, capacity), dtype=np.int64)
         self._y = np.zeros((batch, capacity))
         self._noise = np.zeros((batch, capacity))
         self._m = 0
-        self.mean = np.full((batch, len(rows.points)), self.prior_mean)
+        self.mean = np.full((batch, prior.n), self.prior_mean)
         self.var = np.tile(self._prior_var, (batch, 1))
 
     @property
@@ -60,23 +76,23 @@ class BatchPosterior:
         """Mission b's (positions (m, d), values (m,), noise variances (m,)), copies."""
         m = self._m
         cells = self._cells[b, :m]
-        return self.rows.points[cells].copy(), self._y[b, :m].copy(), self._noise[b, :m].copy()
+        return self.prior.points[cells].copy(), self._y[b, :m].copy(), self._noise[b, :m].copy()
 
-    def _start(self, cells: IntArray, y: Array, noise: Array) -> IntArray:
-        """Checks common to every update; returns the cells as (B, k) integers."""
-        cells = np.asarray(cells, dtype=np.int64)
+    def _start(self, sites: Sites | IntArray, y: Array, noise: Array) -> Sites:
+        """Checks common to every update; returns the sites."""
+        sites = Sites.of(sites)
         if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
             raise NumericalError("observations must be finite with noise ≥ 0")
-        if self._m + cells.shape[1] > self._cells.shape[1]:
+        if self._m + sites.shape[1] > self._cells.shape[1]:
             raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
-        return cells
+        return sites
 
-    def _finish(self, cells: IntArray, y: Array, noise: Array, effect: Array, q: Array) -> None:
-        """Record the readings; the posterior at the cells gains effect (B, k, n) weighted
-        by the whitened residuals q (B, k) in its mean and loses Σ effect² in its
-        variance."""
-        m, k = self._m, cells.shape[1]
-        self._cells[:, m : m + k] = cells
+    def _finish(self, sites: Sites, y: Array, noise: Array, effect: Array, q: Array) -> None:
+        """Record the observations; the field at the cells gains effect (B, k, n)
+        weighted by the whitened residuals q (B, k) in its mean and loses Σ effect² in
+        its variance."""
+        m, k = self._m, sites.shape[1]
+        self._cells[:, m : m + k] = sites.cells
         self._y[:, m : m + k] = y
         self._noise[:, m : m + k] = noise
         self._m = m + k
@@ -100,6 +116,15 @@ class BatchPosterior:
             L[b], noise[b] = cholesky_with_jitter(A[b], noise[b], kxx[b], self._m, _NO_X)
         return L, noise
 
+    def site_variance(self, sites: Sites | IntArray) -> Array:
+        """Posterior variance of the site values (without their noise): (B, k)."""
+        sites = Sites.of(sites)
+        return np.einsum("bkk->bk", self.site_covariance(sites, sites)).copy()
+
+    def site_noise(self, sites: Sites | IntArray) -> Array:
+        """Noise the form itself adds to an observation at the sites (none: exact)."""
+        return np.zeros(Sites.of(sites).shape)
+
 
 def forward_substitution(L: Array, R: Array, r: Array, X: Array, q: Array) -> None:
     """Solve L X = R (B, k, ·) and L q = r (B, k) for lower-triangular L (B, k, k) by
@@ -115,54 +140,51 @@ def forward_substitution(L: Array, R: Array, r: Array, X: Array, q: Array) -> No
 
 
 class BatchGP(BatchPosterior):
-    """Posteriors of one field for B missions at the same n cells.
+    """Posteriors of one field for B missions at the same n cells, kept as the whitened
+    cross-covariance V = L⁻¹ K(observations, state) (m × size per mission)."""
 
-    Parameters
-    ----------
-    kernel_rows : KernelRows
-        The field's kernel between the cells.
-    prior_mean : float
-    batch : int
-        B.
-    capacity : int
-        Observations each mission will hold at most (known from the horizon).
-    """
-
-    def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
-        super().__init__(kernel_rows, prior_mean, batch, capacity)
-        self._V = np.zeros((batch, capacity, len(kernel_rows.points)))
+    def __init__(self, prior: StatePrior, batch: int, capacity: int):
+        super().__init__(prior, batch, capacity)
+        self._V = np.zeros((batch, capacity, prior.size))
         self._w = np.zeros((batch, capacity))
 
-    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
-        """Condition mission b on readings y[b] (k,) at cells[b] with noise[b], every b.
+    def _whitened(self, sites: Sites) -> Array:
+        """L⁻¹ K(observations, sites) for every mission, transposed: (B, k, m)."""
+        return self.prior.gather(self._V[:, : self._m], sites)
 
-        All arrays have shape (B, k). Equivalent to k one-at-a-time updates per mission.
-        """
-        cells = self._start(cells, y, noise)
-        B, k = cells.shape
-        m = self._m
-        Kc = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)  # (B, k, n)
+    def add(self, sites: Sites | IntArray, y: Array, noise: Array) -> None:
+        """Condition mission b on observations y[b] (k,) at sites (cells[b]) with
+        noise[b], every b. All arrays have shape (B, k); equivalent to k one-at-a-time
+        updates per mission."""
+        sites = self._start(sites, y, noise)
+        m, k = self._m, sites.shape[1]
+        Kc = self.prior.rows(sites)  # (B, k, size)
         V = self._V[:, :m]
-        bi = _batch_index(B)
-        VcT = V[bi, :, cells]  # (B, k, m): advanced indices first
-        A = Kc[bi, :, cells].transpose(0, 2, 1) - VcT @ VcT.transpose(0, 2, 1)  # (B, k, k)
-        L22, noise = self._factor(A, np.array(noise, dtype=np.float64), self._prior_var[cells])
+        VcT = self._whitened(sites)  # (B, k, m)
+        A = self.prior.gather(Kc, sites).transpose(0, 2, 1) - VcT @ VcT.transpose(0, 2, 1)
+        kxx = self.prior.site_variance(sites)
+        L22, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
         r = y - self.prior_mean - (VcT @ self._w[:, :m, None])[..., 0]  # (B, k)
         R = Kc
-        R -= VcT @ V  # (B, k, n): posterior cross-covariances
+        R -= VcT @ V  # (B, k, size): posterior cross-covariances
         Vnew, wnew = self._V[:, m : m + k], self._w[:, m : m + k]
         forward_substitution(L22, R, r, Vnew, wnew)
-        self._finish(cells, y, noise, Vnew, wnew)
+        self._finish(sites, y, noise, Vnew[:, :, : self.prior.n], wnew)
 
-    def cross_covariance(self, cells: IntArray) -> Array:
-        """Posterior covariance between cells (B, k) of each mission and every cell:
-        K(c, ·) − V[:, c]ᵀ V, shape (B, k, n)."""
-        cells = np.asarray(cells, dtype=np.int64)
-        B, k = cells.shape
-        V = self._V[:, : self._m]
-        out = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)
-        out -= V[_batch_index(B), :, cells] @ V
+    def cross_covariance(self, sites: Sites | IntArray) -> Array:
+        """Posterior covariance between the site values (B, k) of each mission and the
+        field at every cell: K(c, ·) − V[:, c]ᵀ V, shape (B, k, n)."""
+        sites = Sites.of(sites)
+        n = self.prior.n
+        out = self.prior.field_rows(sites)
+        out -= self._whitened(sites) @ self._V[:, : self._m, :n]
         return out
+
+    def site_covariance(self, a: Sites | IntArray, b: Sites | IntArray) -> Array:
+        """Posterior covariance between two sets of sites: (B, k_a, k_b)."""
+        a, b = Sites.of(a), Sites.of(b)
+        prior = self.prior.gather(self.prior.rows(a), b).transpose(0, 2, 1)
+        return prior - self._whitened(a) @ self._whitened(b).transpose(0, 2, 1)
 
 
 def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:
@@ -194,40 +216,55 @@ _HAND = 4  # blocks up to this size are factorised by hand
 
 
 class BatchCovarianceGP(BatchPosterior):
-    """The same posteriors as :class:`BatchGP`, kept as the n × n posterior covariance.
+    """The same posteriors as :class:`BatchGP`, kept as the posterior covariance Σ of
+    the state (size × size per mission).
 
-    Every reading falls on a cell, so the posterior is fully described by the covariance
-    Σ between the n cells and the mean; k readings at cells c with noise ν update them by
-    the block Sherman–Morrison formula
+    Every observation combines state entries, so the posterior is fully described by Σ
+    and the mean; k observations with rows G = Σ[sites, :] and noise ν update them by the
+    block Sherman–Morrison formula
 
-        Σ ← Σ − W Wᵀ,   W = Σ[:, c] L⁻ᵀ,   L Lᵀ = Σ[c, c] + diag(ν),
-        μ ← μ + W L⁻¹ (y − μ[c]),
+        Σ ← Σ − W Wᵀ,   W = Gᵀ L⁻ᵀ,   L Lᵀ = Σ[sites, sites] + diag(ν),
+        μ ← μ + W L⁻¹ (y − μ[sites]),
 
-    O(k·n²) per update whatever the number m of readings so far, against O(k·m·n) for
-    the whitened cross-covariance of :class:`BatchGP`: the cheaper form once m > n (many
-    robots or long horizons), at n² memory per mission.
+    O(k·size²) per update whatever the number m of observations so far, against
+    O(k·m·size) for the whitened cross-covariance of :class:`BatchGP`: the cheaper form
+    once m > size (many robots or long horizons), at size² memory per mission.
     """
 
-    def __init__(self, kernel_rows: KernelRows, prior_mean: float, batch: int, capacity: int):
-        super().__init__(kernel_rows, prior_mean, batch, capacity)
-        n = len(kernel_rows.points)
-        self._cov = np.tile(kernel_rows.rows(np.arange(n)), (batch, 1, 1))  # (B, n, n)
+    def __init__(self, prior: StatePrior, batch: int, capacity: int):
+        super().__init__(prior, batch, capacity)
+        n = prior.n
+        self._cov = np.zeros((batch, prior.size, prior.size))
+        self._cov[:, :n] = prior.rows(Sites.at(np.arange(n)[None, :]))[0]
+        for j, block in enumerate(prior.blocks[1:], start=1):
+            self._cov[:, j * n : (j + 1) * n, j * n : (j + 1) * n] = block.rows(np.arange(n))
+        # The state's mean; the field's part is self.mean (a view).
+        self._state_mean = np.zeros((batch, prior.size))
+        self._state_mean[:, :n] = self.mean
+        self.mean = self._state_mean[:, :n]
 
-    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
+    def add(self, sites: Sites | IntArray, y: Array, noise: Array) -> None:
         """As :meth:`BatchGP.add`."""
-        cells = self._start(cells, y, noise)
-        B, k = cells.shape
-        bi = _batch_index(B)
-        G = self._cov[bi, cells]  # (B, k, n): rows Σ[c, :] (= columns, Σ symmetric)
-        A = G[bi, :, cells].transpose(0, 2, 1)  # (B, k, k): Σ[c, c]
-        L, noise = self._factor(A, np.array(noise, dtype=np.float64), self._prior_var[cells])
-        r = y - self.mean[bi, cells]  # (B, k)
+        sites = self._start(sites, y, noise)
+        n = self.prior.n
+        G = self.prior.gather(self._cov, sites)  # (B, k, size): Σ[sites, :] (Σ symmetric)
+        A = self.prior.gather(G, sites).transpose(0, 2, 1)  # (B, k, k): Σ[sites, sites]
+        kxx = self.prior.site_variance(sites)
+        L, noise = self._factor(A, np.array(noise, dtype=np.float64), kxx)
+        r = y - self.prior.gather(self._state_mean, sites)  # (B, k)
         Wt, u = np.empty_like(G), np.empty_like(r)  # Wᵀ = L⁻¹ G, u = L⁻¹ r
         forward_substitution(L, G, r, Wt, u)
         self._cov -= Wt.transpose(0, 2, 1) @ Wt
-        self._finish(cells, y, noise, Wt, u)
+        if self.prior.size > n:  # the residual blocks' mean (the field's is in _finish)
+            self._state_mean[:, n:] += np.einsum("bk,bks->bs", u, Wt[:, :, n:])
+        self._finish(sites, y, noise, Wt[:, :, :n], u)
 
-    def cross_covariance(self, cells: IntArray) -> Array:
-        """Posterior covariance between cells (B, k) and every cell: rows of Σ, (B, k, n)."""
-        cells = np.asarray(cells, dtype=np.int64)
-        return self._cov[_batch_index(len(cells)), cells]
+    def cross_covariance(self, sites: Sites | IntArray) -> Array:
+        """Posterior covariance between the site values (B, k) and the field at every
+        cell: rows of Σ, (B, k, n)."""
+        return self.prior.gather(self._cov[:, : self.prior.n], Sites.of(sites))
+
+    def site_covariance(self, a: Sites | IntArray, b: Sites | IntArray) -> Array:
+        """Posterior covariance between two sets of sites: (B, k_a, k_b)."""
+        G = self.prior.gather(self._cov, Sites.of(a))  # (B, k_a, size)
+        return self.prior.gather(G, Sites.of(b)).transpose(0, 2, 1)

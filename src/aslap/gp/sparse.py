@@ -24,6 +24,7 @@ from scipy.linalg import cho_factor, cho_solve
 
 from aslap.gp.batch import BatchPosterior, forward_substitution
 from aslap.gp.incremental import KernelRows
+from aslap.gp.sites import Sites, StatePrior
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -64,44 +65,93 @@ class InducingBasis:
 
 
 class BatchSparseGP(BatchPosterior):
-    """Posteriors of one field for B missions at n cells through u inducing cells.
+    """Posteriors of one field for B missions at n cells through inducing cells.
 
-    Same interface as :class:`~aslap.gp.batch.BatchGP`.
+    Same interface as :class:`~aslap.gp.batch.BatchGP`. The state is the concatenated
+    inducing values of every block (the field's, then any residual blocks'); a site
+    observes φᵀ u with φ = [a_c, w·a′_c] (each block's projection row at the site's
+    cell), plus each block's FITC residual as independent noise.
+
+    Parameters
+    ----------
+    bases : list of InducingBasis
+        Block 0 the field's, then the residual blocks' (unit variance).
+    prior_mean : float
+        The field's prior mean.
     """
 
-    def __init__(self, basis: InducingBasis, prior_mean: float, batch: int, capacity: int):
-        super().__init__(basis.rows, prior_mean, batch, capacity)
-        self.basis = basis
-        u = basis.A.shape[1]
-        self._cov_u = np.tile(basis.Kuu, (batch, 1, 1))  # belief over the inducing values
-        self._mean_u = np.zeros((batch, u))  # relative to the prior mean
+    def __init__(self, bases: list[InducingBasis], prior_mean: float, batch: int, capacity: int):
+        prior = StatePrior(bases[0].rows, [b.rows for b in bases[1:]], prior_mean)
+        super().__init__(prior, batch, capacity)
+        self.bases = bases
+        sizes = [b.A.shape[1] for b in bases]
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        U = int(self._offsets[-1])
+        self._cov_u = np.zeros((batch, U, U))  # belief over the inducing values
+        for j, b in enumerate(bases):
+            sl = slice(self._offsets[j], self._offsets[j + 1])
+            self._cov_u[:, sl, sl] = b.Kuu
+        self._mean_u = np.zeros((batch, U))  # relative to the prior mean
 
-    def add(self, cells: IntArray, y: Array, noise: Array) -> None:
-        """Condition mission b on readings y[b] (k,) at cells[b] with noise[b], every b."""
-        cells = self._start(cells, y, noise)
-        B, k = cells.shape
-        A = self.basis.A
-        Ac = A[cells]  # (B, k, u)
-        P = self._cov_u @ Ac.transpose(0, 2, 1)  # (B, u, k): Σ_u a_c
-        S = Ac @ P  # (B, k, k): prior-projected covariance at the cells
+    @property
+    def basis(self) -> InducingBasis:
+        """The field's own inducing basis."""
+        return self.bases[0]
+
+    def _phi(self, sites: Sites) -> Array:
+        """Each site's projection onto the inducing values: (B, k, U)."""
+        A0 = self.bases[0].A
+        if len(self.bases) == 1:
+            return A0[sites.cells]
+        B, k = sites.shape
+        out = np.zeros((B, k, self._mean_u.shape[1]))
+        out[:, :, : self._offsets[1]] = A0[sites.cells]
+        for j in np.unique(sites.block[sites.block > 0]).tolist():
+            bi, ki = np.nonzero(sites.block == j)
+            sl = slice(self._offsets[j], self._offsets[j + 1])
+            out[bi, ki, sl] = sites.weight[bi, ki, None] * self.bases[j].A[sites.cells[bi, ki]]
+        return out
+
+    def site_noise(self, sites: Sites | IntArray) -> Array:
+        """The FITC residual each observation at the sites carries as noise: (B, k)."""
+        sites = Sites.of(sites)
+        out = self.bases[0].residual[sites.cells]
+        for j in np.unique(sites.block[sites.block > 0]).tolist():
+            bi, ki = np.nonzero(sites.block == j)
+            out[bi, ki] += sites.weight[bi, ki] ** 2 * self.bases[j].residual[sites.cells[bi, ki]]
+        return out
+
+    def add(self, sites: Sites | IntArray, y: Array, noise: Array) -> None:
+        """Condition mission b on observations y[b] (k,) at sites (cells[b]) with
+        noise[b], every b."""
+        sites = self._start(sites, y, noise)
+        B, k = sites.shape
+        Ac = self._phi(sites)  # (B, k, U)
+        P = self._cov_u @ Ac.transpose(0, 2, 1)  # (B, U, k): Σ_u φ
+        S = Ac @ P  # (B, k, k): prior-projected covariance at the sites
         # FITC: each reading also carries the prior variance the inducing cells miss.
-        eff = np.asarray(noise, dtype=np.float64) + self.basis.residual[cells]
-        L, eff = self._factor(S, eff, self._prior_var[cells])
+        eff = np.asarray(noise, dtype=np.float64) + self.site_noise(sites)
+        L, eff = self._factor(S, eff, self.prior.site_variance(sites))
         r = y - self.prior_mean - np.einsum("bku,bu->bk", Ac, self._mean_u)
         Wt, q = np.empty((B, k, P.shape[1])), np.empty((B, k))  # Wᵀ = L⁻¹ Pᵀ, q = L⁻¹ r
         forward_substitution(L, P.transpose(0, 2, 1), r, Wt, q)
         self._cov_u -= Wt.transpose(0, 2, 1) @ Wt
         self._mean_u += np.einsum("bku,bk->bu", Wt, q)
-        self._finish(cells, y, noise, Wt @ A.T, q)  # Wᵀ Aᵀ: the effect at every cell
+        A0 = self.bases[0].A
+        effect = Wt[:, :, : self._offsets[1]] @ A0.T  # the effect at every cell
+        self._finish(sites, y, noise, effect, q)
 
-    def cross_covariance(self, cells: IntArray) -> Array:
-        """Posterior covariance between cells (B, k) and every cell, (B, k, n): the prior
-        covariance less what the readings explain through the inducing cells,
-        k(c, ·) − a_cᵀ (K_uu − Σ_u) Aᵀ (the same approximation as :attr:`var`)."""
-        cells = np.asarray(cells, dtype=np.int64)
-        B, k = cells.shape
-        A = self.basis.A
-        explained = self.basis.Kuu[None] - self._cov_u  # (B, u, u)
-        out = self.rows.rows(cells.reshape(-1)).reshape(B, k, -1)
-        out -= (A[cells] @ explained) @ A.T
-        return out
+    def cross_covariance(self, sites: Sites | IntArray) -> Array:
+        """Covariance between the site values (B, k) and the field at every cell through
+        the inducing values, φᵀ Σ_u Aᵀ: (B, k, n), what a reading at the sites can
+        explain (the reduction of :attr:`var` an observation makes is its square over
+        the site's variance plus noise)."""
+        Phi = self._phi(Sites.of(sites))
+        u0 = self._offsets[1]
+        return (Phi @ self._cov_u[:, :, :u0]) @ self.bases[0].A.T
+
+    def site_covariance(self, a: Sites | IntArray, b: Sites | IntArray) -> Array:
+        """Covariance between two sets of site values through the inducing values,
+        (B, k_a, k_b) (each observation's FITC residual is noise: :meth:`site_noise`)."""
+        Pa, Pb = self._phi(Sites.of(a)), self._phi(Sites.of(b))
+        return Pa @ self._cov_u @ Pb.transpose(0, 2, 1)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.errors import InputError
 from aslap.gp.fit import SpatialModel, fit_gp
 
 Array = NDArray[np.float64]
@@ -83,7 +84,7 @@ class CorrelationModel:
         width = float(self.edges_[1] - self.edges_[0])
         bounds = (width, 10.0 * (self.edges_[-1] - self.edges_[0]))
         if (keep.sum(axis=0) < 3).any():
-            raise ValueError(
+            raise InputError(
                 f"h_{source}: fewer than 3 bins hold {_MIN_COUNT} samples; the history is too "
                 "small to learn a correlation model"
             )
@@ -130,23 +131,25 @@ class CorrelationModel:
 
     @staticmethod
     def predict_many(models: list[CorrelationModel], z: Array, target: int) -> tuple[Array, Array]:
-        """Mean and variance of field ``target`` from reading z[b] of models[b], shape (B,):
-        refined copies of one h_s (same bins and kernels), evaluated in one pass."""
+        """Mean and variance of field ``target`` from readings z[b] of models[b]: refined
+        copies of one h_s (same bins and kernels), evaluated in one pass. ``z`` has shape
+        (B,) or (B, M) (M readings per model); so do both results."""
         first = models[0]
         j = first.targets_.index(target)
         W = np.stack([m.weights_[:, j] for m in models])  # (B, 2, bins)
+        z = np.asarray(z, dtype=np.float64)
+        zz = z if z.ndim == 2 else z[:, None]
         out = []
         for stat, reg in ((0, first.mean_models_[j]), (1, first.std_models_[j])):
             k = reg.kernel
-            d = (np.asarray(z, dtype=np.float64)[:, None] - first.centres_[None, :]) * (
-                1.0 / float(k.length_scale)
-            )
+            d = (zz[..., None] - first.centres_) * (1.0 / float(k.length_scale))
             out.append(
-                reg.mean + np.einsum("bc,bc->b", k.amplitude * np.exp(-0.5 * d * d), W[:, stat])
+                reg.mean + np.einsum("bmc,bc->bm", k.amplitude * np.exp(-0.5 * d * d), W[:, stat])
             )
-        floor = np.array([m.std_floor_ for m in models])
+        floor = np.array([m.std_floor_ for m in models])[:, None]
         std = np.maximum(out[1], floor)
-        return out[0], std * std
+        mean, var = out[0], std * std
+        return (mean, var) if z.ndim == 2 else (mean[:, 0], var[:, 0])
 
     def predict(self, z: Array) -> tuple[Array, Array]:
         """For source readings z of shape (k,): means and variances of the targets,
@@ -183,3 +186,52 @@ class CorrelationModel:
             new.sumsq_[b, j] += zt * zt
         new._solve()
         return new
+
+
+@dataclass(frozen=True)
+class ResidualModel:
+    """How the error of h_s's pseudo-readings of one target field is spread in space.
+
+    A pseudo-reading of field s′ from a reading of s at x has the error
+    e(x) = z_s′(x) − m_h(z_s(x)), of variance τ²(z_s) (h_s's predicted variance). The error
+    belongs to the place: two pseudo-readings at the same or nearby places share it. It
+    is modelled as τ · (√ρ u(x) + √(1 − ρ) ε), u a unit-variance GP with a squared-
+    exponential kernel of length ``length_scale`` (the place part), ε independent per
+    reading (the visit part: sensor noise and what varies below the scale of a place).
+
+    Attributes
+    ----------
+    place_fraction : float
+        ρ, the share of τ² that belongs to the place.
+    length_scale : float
+        Metres.
+    """
+
+    place_fraction: float
+    length_scale: float
+
+    @classmethod
+    def fit(
+        cls, h: CorrelationModel, Z: Array, xy: Array, target: int, rng: np.random.Generator
+    ) -> ResidualModel:
+        """Learn ρ and the length scale from the history: the standardised errors of h's
+        predictions of ``target`` at the survey's samples, fitted by a spatial GP
+        (squared exponential plus white noise, maximum likelihood); ρ is the kernel's
+        share of the fitted variance.
+
+        Parameters
+        ----------
+        Z : ndarray of shape (m, S)
+            Normalised co-located history.
+        xy : ndarray of shape (m, 2)
+            The samples' positions in metres.
+        """
+        mean, var = h.predict(Z[:, h.source_])
+        j = h.targets_.index(target)
+        e = (Z[:, target] - mean[:, j]) / np.sqrt(var[:, j])
+        extent = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
+        model = fit_gp(
+            xy, e, rng, length_scale=extent / 20, length_bounds=(extent / 500, 5 * extent)
+        )
+        amp = model.kernel.amplitude
+        return cls(amp / (amp + model.noise), float(model.kernel.length_scale))

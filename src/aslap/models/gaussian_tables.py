@@ -100,12 +100,15 @@ class Located(NamedTuple):
 
     ``base`` (S, n, 2): first row of the two 2-row windows (σ nodes j, j + 1 at μ nodes
     i and i + 1); ``weights`` (S·n, 1, 4), their bilinear weights; ``direct``: None, or
-    (mask (S, n), means, standard deviations) of the cells beyond the tabulated σ.
+    (mask (S, n), means, standard deviations) of the cells beyond the tabulated σ;
+    ``below`` (S, n): σ at or below the smallest tabulated σ (read as that one, so the
+    tables are flat in σ there).
     """
 
     base: Array
     weights: Array
     direct: tuple[Array, Array, Array] | None
+    below: NDArray[np.bool_]
 
     def take(self, cells: NDArray[np.int64]) -> Located:
         """The same for a subset of the cells."""
@@ -116,7 +119,7 @@ class Located(NamedTuple):
             mask, mean, sd = self.direct
             if mask[:, cells].any():
                 direct = (mask[:, cells], mean[:, cells], sd[:, cells])
-        return Located(self.base[:, cells], weights, direct)
+        return Located(self.base[:, cells], weights, direct, self.below[:, cells])
 
 
 class GaussianTables:
@@ -244,6 +247,7 @@ class GaussianTables:
         np.minimum(i, L - 2, out=i)
         t = u - i
         # x = log(σ / lo) / log_step, clamped to [0, K − 1]: σ nodes j and j + 1.
+        below = sd <= self._sd_lo_col
         x = np.log(np.maximum(sd, self._sd_lo_col))
         x *= 1.0 / self.log_step
         x += self._sd_shift
@@ -265,15 +269,26 @@ class GaussianTables:
         np.subtract(tau, weights[..., 1, 1], out=weights[..., 0, 1])
         np.subtract(1.0 - t, weights[..., 0, 1], out=weights[..., 0, 0])
         direct = (beyond, mean, sd) if beyond.any() else None
-        return Located(base, weights.reshape(-1, 1, 4), direct)
+        return Located(base, weights.reshape(-1, 1, 4), direct, below)
 
     def expect(self, c: int, where: Located) -> Array:
         """E[f_c(Z)] at the located cells: shape (n,)."""
+        return self.contract(c, self.rows(c, where))
+
+    def rows(self, c: int, where: Located) -> Array:
+        """E[ū(Z_s)] of table c's factor columns at the located cells: (S, n, r)."""
+        return self.interpolate(c, where, self.gather(c, where))
+
+    def gather(self, c: int, where: Located) -> Array:
+        """The 4 table rows around each located (field, cell), table c: (S·n, 4, r)."""
         S, n, _ = where.base.shape
         T = self._windows[c]
-        r = T.shape[2]
-        G = T[where.base.reshape(-1)].reshape(S * n, 4, r)  # fancy indexing keeps the view
-        F = np.matmul(where.weights, G).reshape(S, n, r)
+        return T[where.base.reshape(-1)].reshape(S * n, 4, T.shape[2])  # keeps the view
+
+    def interpolate(self, c: int, where: Located, G: Array) -> Array:
+        """:meth:`rows` from the gathered rows G of :meth:`gather`: (S, n, r)."""
+        S, n, _ = where.base.shape
+        F = np.einsum("nk,nkr->nr", where.weights[:, 0, :], G).reshape(S, n, -1)
         if where.direct is not None:
             beyond, mean, sd = where.direct
             for s in range(S):
@@ -281,11 +296,46 @@ class GaussianTables:
                 if len(k):
                     nodes, U = self._factors[c][s]
                     F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
-        core = self.cores[c]
-        R = F[0] @ core.reshape(r, -1)  # (n, r^(S-1))
+        return F
+
+    def log_sd_slopes(self, where: Located, G: Array) -> Array:
+        """∂/∂ ln σ of :meth:`rows` (the interpolant's slope in ln σ, constant between σ
+        nodes) from the gathered rows G: (S, n, r); 0 where the tables are flat in σ
+        (σ at or below their smallest) and beyond them (σ above a field's prior: not
+        reached by a posterior)."""
+        S, n, _ = where.base.shape
+        w = where.weights[:, 0, :]
+        lo, hi = w[:, 0] + w[:, 1], w[:, 2] + w[:, 3]  # 1 − t and t, over μ nodes i, i + 1
+        dw = np.stack([-lo, lo, -hi, hi], axis=1) / self.log_step
+        dF = np.einsum("nk,nkr->nr", dw, G).reshape(S, n, -1)
+        flat = where.below if where.direct is None else where.below | where.direct[0]
+        dF[flat] = 0.0
+        return dF
+
+    def contract(self, c: int, F: Array) -> Array:
+        """E[f_c(Z)] from the factor rows F (S, n, r) of :meth:`rows`: shape (n,)."""
+        S, n, r = F.shape
+        R = F[0] @ self.cores[c].reshape(r, -1)  # (n, r^(S-1))
         for s in range(1, S):
             R = np.einsum("nak,na->nk", R.reshape(n, r, -1), F[s])
         return R[:, 0]
+
+    def contract_varied(self, c: int, F: Array, varied: Array) -> Array:
+        """E[f_c(Z)] with field t's factor rows taken from ``varied`` instead of F (both
+        (S, n, r)), for every t at once: shape (S, n). One partial contraction per field
+        (the core with every other field's rows), then a dot product per cell."""
+        S, n, r = F.shape
+        core = self.cores[c]
+        out = np.empty((S, n))
+        letters = "abcdefgh"[:S]
+        for t in range(S):
+            others = [s for s in range(S) if s != t]
+            spec = f"{letters}," + ",".join(f"n{letters[s]}" for s in others)
+            partial = np.einsum(
+                f"{spec}->n{letters[t]}", core, *(F[s] for s in others), optimize=True
+            )
+            out[t] = np.einsum("na,na->n", partial, varied[t])
+        return out
 
     def __call__(self, mean: Array, sd: Array, which: tuple[int, ...] | None = None) -> Array:
         """E[f_c(Z)] at n cells for the tables ``which`` (default all): shape (n, C).

@@ -5,13 +5,20 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from aslap.errors import InputError
+from aslap.planning.infogain import InfoGainPlanner
+from aslap.planning.lookahead import LookaheadPlanner
 from aslap.planning.objectives import EpistemicVariance, Objective, TotalVariance
 from aslap.planning.planners import MyopicPlanner, Planner
 
 if TYPE_CHECKING:
     from aslap.config import MissionConfig
 
-PLANNERS: dict[str, type] = {"paper": MyopicPlanner}
+PLANNERS: dict[str, type] = {
+    "paper": MyopicPlanner,
+    "info-gain": InfoGainPlanner,
+    "lookahead": LookaheadPlanner,
+}
+
 OBJECTIVES: dict[str, type] = {"total": TotalVariance, "epistemic": EpistemicVariance}
 
 

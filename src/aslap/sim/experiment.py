@@ -13,16 +13,14 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-import joblib
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
-from aslap.config import ExperimentConfig, MissionConfig, to_dict
-from aslap.eval.summary import summarise
-from aslap.sim.mission import check_supported, run_missions, team_sensors
+from aslap.config import ExperimentConfig, MissionConfig
+from aslap.sim.mission import check_supported, run_missions
 from aslap.world.scenario import World
 
 IntArray = NDArray[np.int64]
@@ -57,14 +55,18 @@ class ExperimentResult:
     ----------
     mse : pandas.DataFrame
         Columns ``condition, trial, step, mse``; one row per step 0..T of each mission.
+    calibration : pandas.DataFrame
+        Columns ``condition, trial, step, coverage95, z2`` (the same rows).
     distinct_cells : pandas.DataFrame
         Columns ``condition, trial, distinct_cells`` (cells visited by the whole team).
     summary : dict
-        Per condition the arrays ``median``, ``q25``, ``q75`` over steps, plus
-        ``oracle_floor``, ``config`` and ``runtime_s``.
+        Per condition the arrays ``median``, ``q25``, ``q75`` of the MSE and
+        ``coverage95_median`` over steps, plus ``oracle_floor``, ``world``, ``config``
+        and ``runtime_s``.
     """
 
     mse: pd.DataFrame
+    calibration: pd.DataFrame
     distinct_cells: pd.DataFrame
     summary: dict[str, Any]
 
@@ -76,9 +78,11 @@ def run_trials(
     trials: list[int],
     starts: IntArray,
     seed: int,
-) -> list[tuple[str, int, np.ndarray, int]]:
+) -> list[tuple[str, int, dict[str, Any]]]:
     """Missions of the given trials under every condition, in one lock-step batch per
-    condition: (condition, trial, MSE curve, distinct cells visited) per mission."""
+    condition: (condition, trial, result) per mission, the result's ``mse``,
+    ``coverage95`` and ``z2`` curves (lists over steps 0..T) and ``distinct_cells``
+    (cells the whole team visited)."""
     out = []
     # One BLAS thread per worker: the processes are the parallelism. The chunk's trials
     # run as one batch per condition (lock-step missions, each with its own noise
@@ -90,63 +94,55 @@ def run_trials(
             plans = [plan_rng(seed, k) for k in trials]
             results = run_missions(world, cfg, starts[trials], rngs, plans)
             for k, res in zip(trials, results, strict=True):
-                out.append((cond, k, res.mse, len(np.unique(res.paths))))
+                curves = {c: getattr(res, c).tolist() for c in ("mse", "coverage95", "z2")}
+                out.append((cond, k, {**curves, "distinct_cells": len(np.unique(res.paths))}))
     return out
 
 
 def run_experiment(
     world: World, config: ExperimentConfig, progress: bool = False
 ) -> ExperimentResult:
-    """Run ``config.trials`` missions per condition and summarise them."""
+    """Run ``config.trials`` missions per condition and summarise them, in memory (the
+    units and tables of a one-setting sweep, without its folder)."""
+    from aslap.sweep.assembly import assemble
+    from aslap.sweep.backends import BATCH, run_local
+    from aslap.sweep.spec import make_setting
+
     t0 = time.perf_counter()
-    mission = config.mission
-    check_supported(world, mission)
-    seed = config.scenario.seed
-    N = len(team_sensors(world.n_sensors, mission.robots_per_sensor))
-    starts = trial_starts(world.grid.n_cells, N, config.trials, seed)
-    workers = config.workers or joblib.cpu_count()
-    workers = max(1, min(workers, config.trials))
-    chunks = [
-        c.tolist() for c in np.array_split(np.arange(config.trials), max(workers * 4, 1)) if len(c)
-    ]
-    jobs = (
-        joblib.delayed(run_trials)(world, mission, config.conditions, c, starts, seed)
-        for c in chunks
-    )
-    rows: list[tuple[str, int, np.ndarray, int]] = []
-    bar = tqdm(total=config.trials * len(config.conditions), unit="mission", disable=not progress)
+    check_supported(world, config.mission)
+    setting = make_setting(config)
+    trials = list(range(config.trials))
+    pending = [(setting, trials[i : i + BATCH]) for i in range(0, len(trials), BATCH)]
+    done: dict[tuple[str, int], dict[str, Any]] = {}
+    bar = tqdm(total=config.trials, unit="trial", disable=not progress)
+
+    def record(s, results) -> None:
+        for k, res in results:
+            if isinstance(res, str):
+                raise RuntimeError(f"trial {k}: {res}")
+            done[(s.key, k)] = res
+        bar.update(len(results))
+
     with bar:
-        if workers == 1:
-            results = (j[0](*j[1], **j[2]) for j in jobs)
-        else:
-            results = joblib.Parallel(n_jobs=workers, return_as="generator")(jobs)
-        for part in results:
-            rows.extend(part)
-            bar.update(len(part))
-    order = {c: i for i, c in enumerate(config.conditions)}
-    rows.sort(key=lambda r: (order[r[0]], r[1]))
-    T = mission.horizon
-    mse = pd.DataFrame(
-        {
-            "condition": np.repeat([r[0] for r in rows], T + 1),
-            "trial": np.repeat([r[1] for r in rows], T + 1).astype(np.int64),
-            "step": np.tile(np.arange(T + 1), len(rows)),
-            "mse": np.concatenate([r[2] for r in rows]),
-        }
-    )
+        run_local(pending, lambda s: world, config.workers, record)
+    info = {"oracle_floor": world.oracle_floor(), "world": world.describe()}
+    frame, summaries = assemble([setting], done, {setting.key: info})
+    keys = ["condition", "trial", "step"]
     distinct = pd.DataFrame(
-        {
-            "condition": [r[0] for r in rows],
-            "trial": [r[1] for r in rows],
-            "distinct_cells": [r[3] for r in rows],
-        }
+        [
+            {
+                "condition": c,
+                "trial": k,
+                "distinct_cells": done[(setting.key, k)][c]["distinct_cells"],
+            }
+            for c in config.conditions
+            for k in trials
+        ]
     )
-    summary: dict[str, Any] = dict(summarise(mse))
-    for cond in config.conditions:
-        summary[cond]["distinct_cells_median"] = float(
-            distinct.loc[distinct.condition == cond, "distinct_cells"].median()
-        )
-    summary["oracle_floor"] = world.oracle_floor()
-    summary["config"] = to_dict(config)
-    summary["runtime_s"] = time.perf_counter() - t0
-    return ExperimentResult(mse, distinct, summary)
+    summary = {**summaries[setting.key], "runtime_s": time.perf_counter() - t0}
+    return ExperimentResult(
+        frame[[*keys, "mse"]].copy(),
+        frame[[*keys, "coverage95", "z2"]].copy(),
+        distinct,
+        summary,
+    )

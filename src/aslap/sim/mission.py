@@ -30,7 +30,7 @@ from aslap.belief.fields import DEFAULT_RULE, FormRule
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
-from aslap.eval.metrics import mse_per_row
+from aslap.eval.metrics import calibration, mse_per_row
 from aslap.models.propagation import LatentBelief
 from aslap.planning.registry import make_planner
 from aslap.world.scenario import World
@@ -84,6 +84,10 @@ class MissionResult:
         Each robot's (noisy, normalised) reading at each step.
     mse : ndarray of shape (T+1,)
         MSE of φ̂'s mean against the latent truth over all water cells, steps 0..T.
+    coverage95, z2 : ndarrays of shape (T+1,)
+        φ̂'s calibration at every step (:func:`aslap.eval.metrics.calibration`): the
+        fraction of water cells whose truth is inside mean ± 1.96 sd, and the mean
+        standardised squared error.
     latent : LatentBelief
         φ̂ at the end of the mission.
     condition : str
@@ -99,6 +103,8 @@ class MissionResult:
     paths: IntArray
     readings: Array
     mse: Array
+    coverage95: Array
+    z2: Array
     latent: LatentBelief
     condition: str
     step_seconds: Array
@@ -198,7 +204,7 @@ def run_missions(
 
     paths = np.empty((T + 1, B, N), dtype=np.int64)
     readings = np.empty((T + 1, B, N))
-    mse = np.empty((B, T + 1))
+    scores = np.empty((3, B, T + 1))  # MSE, coverage95, z2
     step_seconds = np.empty(T)
     everyone = np.arange(N, dtype=np.int64)
     # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
@@ -210,9 +216,17 @@ def run_missions(
 
     pos = starts.copy()
     z = sense(everyone, pos)  # line 2
+
+    def score(t: int) -> None:
+        # φ̂ at every cell (the MSE and calibration curves), one lookup for the whole
+        # batch; the decisions themselves only read φ̂ where the planner asks.
+        now = belief.latent().everywhere()
+        scores[0, :, t] = mse_per_row(world.latent_truth, now.mean)
+        scores[1:, :, t] = calibration(world.latent_truth, now.mean, now.var)
+
     with _at_step(0):
         belief.observe(everyone, pos, z, first=True)  # lines 3–4
-        mse[:, 0] = mse_per_row(world.latent_truth, belief.latent().means())
+        score(0)
     paths[0], readings[0] = pos, z
     for t in range(1, T + 1):
         with _at_step(t):
@@ -223,13 +237,11 @@ def run_missions(
                 belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
             step_seconds[t - 1] = (time.perf_counter() - tic) / B
             paths[t], readings[t] = pos, z
-            # φ̂'s mean at every cell (the MSE curve), one lookup for the whole batch;
-            # the decisions themselves only read φ̂ where the planner asks.
-            mse[:, t] = mse_per_row(world.latent_truth, belief.latent().means())
+            score(t)
 
     for b in range(B):
-        if not np.isfinite(mse[b]).all():
-            step = int(np.flatnonzero(~np.isfinite(mse[b]))[0])
+        if not np.isfinite(scores[:, b]).all():
+            step = int(np.flatnonzero(~np.isfinite(scores[:, b]).all(axis=0))[0])
             raise NumericalError(f"the latent belief has non-finite values at step {step}")
     latent = belief.latent()
     return [
@@ -237,7 +249,9 @@ def run_missions(
             team.sensors,
             paths[:, b].copy(),
             readings[:, b].copy(),
-            mse[b],
+            scores[0, b].copy(),
+            scores[1, b].copy(),
+            scores[2, b].copy(),
             latent.mission(b),
             config.condition,
             step_seconds.copy(),

@@ -14,23 +14,23 @@ from aslap.sweep.spec import Setting, label
 Done = dict[tuple[str, int], dict[str, Any]]
 
 
+CURVES = ("mse", "coverage95", "z2")
+
+
 def setting_frame(setting: Setting, done: Done) -> pd.DataFrame:
-    """Columns ``condition, trial, step, mse`` of one setting's finished trials, sorted
-    by condition (in the setting's order), trial and step."""
+    """Columns ``condition, trial, step, mse, coverage95, z2`` of one setting's finished
+    trials, sorted by condition (in the setting's order), trial and step."""
     frames = []
     for k in range(setting.config.trials):
         res = done.get((setting.key, k))
         if res is None:
             continue
         for cond in setting.config.conditions:
-            mse = np.asarray(res[cond]["mse"], dtype=np.float64)
-            frames.append(
-                pd.DataFrame(
-                    {"condition": cond, "trial": k, "step": np.arange(len(mse)), "mse": mse}
-                )
-            )
+            curves = {c: np.asarray(res[cond][c], dtype=np.float64) for c in CURVES}
+            steps = np.arange(len(curves["mse"]))
+            frames.append(pd.DataFrame({"condition": cond, "trial": k, "step": steps, **curves}))
     if not frames:
-        return pd.DataFrame(columns=["condition", "trial", "step", "mse"])
+        return pd.DataFrame(columns=["condition", "trial", "step", *CURVES])
     df = pd.concat(frames, ignore_index=True)
     order = {c: i for i, c in enumerate(setting.config.conditions)}
     return df.sort_values(
@@ -42,13 +42,16 @@ def setting_frame(setting: Setting, done: Done) -> pd.DataFrame:
 def setting_summary(
     setting: Setting, df: pd.DataFrame, done: Done, info: dict[str, Any]
 ) -> dict[str, Any]:
-    """Per condition the MSE quantiles over steps and the median distinct cells, with the
-    oracle floor, the world, the resolved configuration and the trials done."""
+    """Per condition the MSE quantiles and the median 95 % coverage over steps and the
+    median distinct cells, with the oracle floor, the world, the resolved configuration
+    and the trials done."""
     summary: dict[str, Any] = dict(summarise(df)) if len(df) else {}
+    coverage = summarise(df, "coverage95") if len(df) else {}
     trials = [k for k in range(setting.config.trials) if (setting.key, k) in done]
     for cond in setting.config.conditions:
         if cond in summary:
             cells = [done[(setting.key, k)][cond]["distinct_cells"] for k in trials]
+            summary[cond]["coverage95_median"] = coverage[cond]["median"]
             summary[cond]["distinct_cells_median"] = float(np.median(cells))
     summary["oracle_floor"] = info["oracle_floor"]
     summary["world"] = info["world"]

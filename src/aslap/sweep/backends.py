@@ -32,10 +32,10 @@ def run_unit_batch(world, setting: Setting, trials: list[int]) -> list[tuple[int
 
     def run(ks: list[int]) -> dict[int, dict[str, Any]]:
         out: dict[int, dict[str, Any]] = {}
-        for cond, k, mse, distinct in experiment.run_trials(
+        for cond, k, res in experiment.run_trials(
             world, cfg.mission, cfg.conditions, ks, starts, seed
         ):
-            out.setdefault(k, {})[cond] = {"mse": mse.tolist(), "distinct_cells": distinct}
+            out.setdefault(k, {})[cond] = res
         return out
 
     try:

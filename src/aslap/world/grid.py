@@ -96,6 +96,19 @@ class Grid:
         img[self.rowcol[:, 0], self.rowcol[:, 1]] = values
         return img
 
+    def distances_from(self, cells: IntArray) -> NDArray[np.float64]:
+        """Moves (8-neighbour steps over water) from each of ``cells`` (k,) to every
+        water cell: (k, n), inf where unreachable."""
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import shortest_path
+
+        nb = self.neighbours
+        rows, cols = np.nonzero(nb >= 0)
+        graph = csr_matrix(
+            (np.ones(len(rows)), (rows, nb[rows, cols])), shape=(self.n_cells, self.n_cells)
+        )
+        return shortest_path(graph, unweighted=True, indices=np.asarray(cells, dtype=np.int64))
+
     def center_cell(self) -> int:
         """The water cell nearest the centroid of the water cells."""
         c = self.centres.mean(axis=0)

@@ -23,11 +23,13 @@ from aslap.data.synthetic import synthetic_survey
 from aslap.eval.metrics import mse
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.gp.incremental import KernelRows
+from aslap.gp.kernels import RBF
 from aslap.gp.sparse import InducingBasis, inducing_cells
-from aslap.models.correlation import CorrelationModel
+from aslap.models.correlation import CorrelationModel, ResidualModel
 from aslap.models.latent_map import LatentMap
 from aslap.world.grid import Grid, make_grid, survey_region
 from aslap.world.scaler import MinMaxScaler
+from aslap.world.splits import fit_mask
 
 Array = NDArray[np.float64]
 
@@ -57,6 +59,8 @@ class World:
         g.
     correlations : tuple of CorrelationModel
         h_s per sensor type s (empty when S = 1).
+    residuals : dict of (int, int) to ResidualModel
+        How the error of h_s's pseudo-readings of field t is spread in space, by (s, t).
     kernel_rows : tuple of KernelRows
         Each field's kernel between cell centres (computed on first use by missions).
     """
@@ -70,20 +74,30 @@ class World:
     latent_spatial: SpatialModel
     latent_map: LatentMap
     correlations: tuple[CorrelationModel, ...]
+    residuals: dict[tuple[int, int], ResidualModel] = field(default_factory=dict)
     kernel_rows: tuple[KernelRows, ...] = field(default=(), init=False, repr=False, compare=False)
 
-    _inducing: dict[int, InducingBasis] = field(
-        default_factory=dict, init=False, repr=False, compare=False
-    )
+    _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def inducing_basis(self, s: int) -> InducingBasis:
+    def inducing_basis(self, s: int, source: int | None = None) -> InducingBasis:
         """Field s's inducing cells (within a third of its length scale of every cell)
-        and their projection, computed on first use (large grids only)."""
-        if s not in self._inducing:
-            rows = self.kernel_rows[s]
-            ls = float(np.max(np.atleast_1d(self.spatial[s].kernel.length_scale)))
-            self._inducing[s] = InducingBasis(rows, inducing_cells(rows.points, ls / 3))
-        return self._inducing[s]
+        and their projection, computed on first use (large grids only); with ``source``,
+        those of the residual of h_source's pseudo-readings of s."""
+        key = ("inducing", s, source)
+        if key not in self._cache:
+            rows = self.kernel_rows[s] if source is None else self.residual_rows(source, s)
+            ls = float(np.max(np.atleast_1d(rows.kernel.length_scale)))
+            self._cache[key] = InducingBasis(rows, inducing_cells(rows.points, ls / 3))
+        return self._cache[key]
+
+    def residual_rows(self, source: int, target: int) -> KernelRows:
+        """The unit-variance kernel of the place part of h_source's errors on field
+        target, between cell centres (computed on first use, shared by every mission)."""
+        key = ("residual", source, target)
+        if key not in self._cache:
+            model = self.residuals[(source, target)]
+            self._cache[key] = KernelRows(RBF(1.0, model.length_scale), self.grid.centres)
+        return self._cache[key]
 
     def __post_init__(self) -> None:
         # Per field, the spatial kernel's rows between cell centres, computed by the
@@ -156,7 +170,12 @@ def release_memory() -> None:
 
 
 def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
-    """Grid, ground truth and learned models for a scenario (seeded by ``cfg.seed``)."""
+    """Grid, ground truth and learned models for a scenario (seeded by ``cfg.seed``).
+
+    The scalers, the water, and the ground truth (each quantity's GP regression on every
+    sample, with its own fitted kernel) come from the whole survey; the models the team
+    is given come from the part ``cfg.fit_split`` keeps (:mod:`aslap.world.splits`).
+    """
     survey = survey if survey is not None else load_scenario_survey(cfg)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xA51A]))
     names = [*survey.observables, survey.latent]
@@ -184,11 +203,26 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
         )
     truth = np.stack([truth_all[k] for k in survey.observables], axis=1)
 
+    # The models the team is given (spatial kernels, g, h_s, their errors) are learned
+    # from the part of the survey the fit split keeps (all of it by default).
+    keep = fit_mask(xy, cfg.fit_split)
+    if not keep.all():
+        xy = xy[keep]
+        norm = {k: v[keep] for k, v in norm.items()}
+        spatial = {
+            k: fit_gp(
+                xy, norm[k], rng, length_scale=extent / 5, length_bounds=(extent / 200, 5 * extent)
+            )
+            for k in survey.observables
+        } | {survey.latent: spatial[survey.latent]}
     Z = np.stack([norm[k] for k in survey.observables], axis=1)
     prior_sd = np.sqrt([spatial[k].kernel.amplitude for k in survey.observables])
     g = LatentMap().fit(Z, norm[survey.latent], rng, input_sd=prior_sd)
     S = Z.shape[1]
     h = tuple(CorrelationModel().fit(Z, s, rng) for s in range(S)) if S > 1 else ()
+    residuals = {
+        (s, t): ResidualModel.fit(h[s], Z, xy, t, rng) for s in range(len(h)) for t in h[s].targets_
+    }
     release_memory()
     return World(
         survey=survey,
@@ -200,4 +234,5 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
         latent_spatial=spatial[survey.latent],
         latent_map=g,
         correlations=h,
+        residuals=residuals,
     )

@@ -1,0 +1,173 @@
+"""The expected reduction of φ̂'s reducible variance from readings: the information gain
+that the sensor-aware planners maximise.
+
+A reading of field t at site c with noise ν lowers t's posterior variance at every cell
+x by ΔV_t(x | c) = C_t(x, c)² / (v_t(c) + ν), whatever value is read (fixed kernels): a
+closed form, the cross-covariance C from the field's posterior (DESIGN.md, "one
+reading"). With h_s a reading of sensor s also makes pseudo-readings of the other fields
+at c (with their own sites and noise, :meth:`TeamBelief.observations`), each lowering
+its field the same way.
+
+To φ̂: the epistemic part of φ̂'s variance at x, V(x) = Var[m_g(Ẑ(x))], depends on Ẑ's
+per-field variances there. Its sensitivity to each, D_t(x) = ∂V/∂v_t, is read from g's
+tables once per decision (the derivative of the tabulated expectation, means held
+fixed, from the same table rows as φ̂ itself), and the gain of
+a set of readings is the linearised reduction Σ_x Σ_t D_t(x) ΔV_t(x) over all water
+cells (DESIGN.md's delta method, with the slope taken from the exact tables rather than
+from a linearisation of g). The irreducible part of Var φ̂ (g's own variance) drops out,
+so it no longer attracts robots. A joint reduction of k readings of one field is
+ΔV = C_Pᵀ (Σ_PP + R)⁻¹ C_P, so its gain is Σ_ij [(Σ_PP + R)⁻¹]_ij G_ij with
+G_ij = Σ_x D(x) C_i(x) C_j(x): cheap for every path of a lookahead once G is known.
+
+Written by hand: the gains are specific to this model (a GP per field pushed through a
+tabulated g), and no library scores or conditions candidate readings this way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.belief.latent import TabulatedLatent
+from aslap.gp.batch import forward_substitution
+
+if TYPE_CHECKING:
+    from aslap.belief.team import TeamBelief
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def latent_slopes(belief: TeamBelief) -> Array:
+    """D_t(x) = ∂ Var[m_g] / ∂ v_t at every cell of every mission: (B, S, n), from g's
+    tables (:meth:`TabulatedLatent.epistemic_slopes`), whatever the mission's
+    propagation."""
+    latent = belief.latent()
+    if not isinstance(latent, TabulatedLatent):
+        latent = TabulatedLatent(belief.world.latent_map, belief.zmean(), belief.zsd())
+    return latent.epistemic_slopes()
+
+
+@dataclass
+class _FieldTerms:
+    """One field's share of a SiteSet: ``rows`` (k,) maps each reading to its row here
+    (−1: the reading does not concern the field); over the k_t readings that do, C
+    (B, k_t, n), their values' covariance S (B, k_t, k_t), their noise R (B, k_t) and
+    ``active`` (B, k_t)."""
+
+    rows: IntArray
+    C: Array
+    S: Array
+    R: Array
+    active: NDArray[np.bool_]
+
+    def pivots(self, pos: IntArray) -> Array:
+        """S_PP + diag(R_P) for subsets of rows ``pos`` (B, …, K): (B, …, K, K)."""
+        B = len(pos)
+        bi = np.arange(B).reshape((B,) + (1,) * pos.ndim)
+        S = self.S[bi, pos[..., :, None], pos[..., None, :]]
+        R = np.take_along_axis(self.R, pos.reshape(B, -1), axis=1).reshape(pos.shape)
+        return S + R[..., None] * np.eye(pos.shape[-1])
+
+    def locate(self, index: IntArray) -> tuple[IntArray, NDArray[np.bool_]]:
+        """Rows of readings ``index`` (B, …) and whether each concerns the field."""
+        pos = self.rows[index]
+        on = pos >= 0
+        pos = np.where(on, pos, 0)
+        B = len(index)
+        on &= np.take_along_axis(self.active, pos.reshape(B, -1), axis=1).reshape(pos.shape)
+        return pos, on
+
+
+class SiteSet:
+    """Readings the team might take, for B missions: robots of sensors ``kinds`` at
+    ``cells`` (both (B, k)), with, for every field they concern, the sites they would
+    observe, their noise, their covariance with the field at every cell and with each
+    other. :meth:`condition` makes some of them happen (variance only: exact sequential
+    conditioning of those covariances, no values needed), so a planner can score the
+    others as if those picks had been read, without touching the belief.
+
+    Parameters
+    ----------
+    belief : TeamBelief
+    kinds, cells : ndarrays of shape (B, k)
+    """
+
+    def __init__(self, belief: TeamBelief, kinds: IntArray, cells: IntArray):
+        self.shape = cells.shape
+        self.terms: list[tuple[int, _FieldTerms]] = []
+        for t, obs in enumerate(belief.observations(kinds, cells, None)):
+            cols = np.flatnonzero(obs.active.any(axis=0))
+            if not len(cols):
+                continue
+            f, sites = belief.fields[t], obs.sites.take(cols)
+            rows = np.full(self.shape[1], -1)
+            rows[cols] = np.arange(len(cols))
+            terms = _FieldTerms(
+                rows,
+                f.cross_covariance(sites),
+                f.site_covariance(sites, sites),
+                f.site_noise(sites) + obs.noise[:, cols],
+                obs.active[:, cols],
+            )
+            self.terms.append((t, terms))
+
+    def gains(self, D: Array) -> Array:
+        """Each reading's gain on its own, Σ_t Σ_x D_t(x) ΔV_t(x | reading): (B, k)."""
+        gain = np.zeros(self.shape)
+        for t, f in self.terms:
+            cols = np.flatnonzero(f.rows >= 0)
+            weighted = np.matmul(f.C * f.C, D[:, t, :, None])[..., 0]  # Σ_x D C²
+            denom = np.einsum("bkk->bk", f.S) + f.R
+            gain[:, cols] += np.where(f.active, weighted / denom, 0.0)
+        return gain
+
+    def subset_gains(self, D: Array, block: IntArray, subsets: IntArray) -> Array:
+        """The joint gain of reading each subset of a block of the readings: ``block``
+        (B, W) indexes the k readings (per mission), ``subsets`` (P, K) indexes the
+        block (order within a subset does not matter). Σ_t Σ_ij [(S_t,PP)⁻¹]_ij G_t,ij
+        over each subset's readings that concern t, G_ij = Σ_x D_t(x) C_i(x) C_j(x).
+        Shape (B, P)."""
+        B, W = block.shape
+        P, K = subsets.shape
+        total = np.zeros((B, P))
+        bi = np.arange(B)[:, None]
+        r, c = subsets[:, :, None], subsets[:, None, :]  # (P, K, 1), (P, 1, K)
+        for t, f in self.terms:
+            pos, on = f.locate(block)  # (B, W)
+            Cb = np.where(on[..., None], f.C[bi, pos], 0.0)  # (B, W, n)
+            G = (Cb * D[:, t, None, :]) @ Cb.transpose(0, 2, 1)  # (B, W, W)
+            S = f.S[bi[..., None], pos[:, :, None], pos[:, None, :]]  # values' covariance
+            R = np.take_along_axis(f.R, pos, axis=1)
+            # A reading that does not concern the field: a unit pivot coupled to nothing.
+            S = np.where(on[:, :, None] & on[:, None, :], S, 0.0)
+            R = np.where(on, R, 1.0)
+            Spp = S[:, r, c] + R[:, subsets][..., None] * np.eye(K)  # (B, P, K, K)
+            total += np.einsum("bpij,bpij->bp", np.linalg.inv(Spp), G[:, r, c])
+        return total
+
+    def condition(self, picks: IntArray) -> None:
+        """Make the readings ``picks`` (B, p) (indices into the k) happen, in place."""
+        B, p = picks.shape
+        bi = np.arange(B)[:, None]
+        for _, f in self.terms:
+            pos, on = f.locate(picks)
+            if not on.any():
+                continue
+            mask = on[:, :, None] & on[:, None, :]
+            Spp = np.where(mask, f.pivots(pos), 0.0)
+            L = np.linalg.cholesky(Spp + np.eye(p) * ~on[:, :, None])
+            Wc = _solve_lower(L, np.where(on[..., None], f.C[bi, pos], 0.0))  # (B, p, n)
+            Ws = _solve_lower(L, np.where(on[..., None], f.S[bi, pos], 0.0))  # (B, p, k_t)
+            f.C = f.C - Ws.transpose(0, 2, 1) @ Wc
+            f.S = f.S - Ws.transpose(0, 2, 1) @ Ws
+
+
+def _solve_lower(L: Array, R: Array) -> Array:
+    """L⁻¹ R for lower-triangular L (B, p, p) and R (B, p, ·), p small."""
+    X = np.empty_like(R)
+    forward_substitution(L, R, np.zeros(R.shape[:2]), X, np.empty(R.shape[:2]))
+    return X

@@ -1,0 +1,128 @@
+"""Sensor-aware planning: each robot scores a neighbour cell by the expected reduction of
+φ̂'s reducible variance that *its own* sensor's reading there would bring (with h_s,
+through the pseudo-readings it would make too), and the team chooses one after another.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.planning.gain import SiteSet, latent_slopes
+from aslap.planning.planners import movers, neighbour_candidates
+from aslap.world.grid import Grid
+
+if TYPE_CHECKING:
+    from aslap.belief.team import Team, TeamBelief
+    from aslap.config import MissionConfig
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+
+def argmax_ties_at_random(values: Array, rngs: list[np.random.Generator]) -> IntArray:
+    """argmax over the last axis of values (B, R, M), exact ties broken uniformly at
+    random with each mission's own generator (a first-index rule would bias every
+    robot towards the first direction)."""
+    best = np.argmax(values, axis=-1)
+    top = np.take_along_axis(values, best[..., None], axis=-1)
+    ties = (values == top) & np.isfinite(top)
+    for b, r in zip(*np.nonzero(ties.sum(axis=-1) > 1), strict=True):
+        options = np.flatnonzero(ties[b, r])
+        best[b, r] = options[rngs[b].integers(len(options))]
+    return best
+
+
+def pick_order(gains: Array, todo: NDArray[np.bool_]) -> IntArray:
+    """Per mission, the robot still to choose (``todo`` (B, R)) with the largest best
+    gain (B, R); a robot with no move at all (gain −inf) still comes before those done."""
+    lowest = -np.finfo(np.float64).max
+    return np.argmax(np.where(todo, np.maximum(gains, lowest), -np.inf), axis=1)
+
+
+class InfoGainPlanner:
+    """Each robot moves to the neighbour cell where its own sensor's reading has the
+    largest expected gain, G_r(c) = Σ_x Σ_t D_t(x) ΔV_t(x | r reads at c) over every
+    water cell (:mod:`aslap.planning.gain`); robots choose one after another, the one
+    with the largest gain first, each on a variance-only fantasy of the picks before it.
+    Exact ties go to a random neighbour (the planner's own stream).
+
+    The latent sensitivities D_t are the live belief's for every robot of the step (the
+    fantasies condition the covariances exactly, not D): recomputing D on each fantasy
+    changed no measured median (40 trials on Lac Hertel, both conditions) at twice the
+    cost.
+
+    Parameters
+    ----------
+    coordinate : bool
+        Choose one after another (default); False: every robot on the live belief.
+    """
+
+    options: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, coordinate: bool = True):
+        self.coordinate = coordinate
+
+    @classmethod
+    def from_config(cls, config: MissionConfig) -> InfoGainPlanner:
+        return cls()
+
+    def candidates(
+        self, belief: TeamBelief, team: Team, positions: IntArray, robots: IntArray, grid: Grid
+    ) -> tuple[IntArray, NDArray[np.bool_], SiteSet]:
+        """The movers' neighbour cells (B, R, 8), which are valid, and their readings."""
+        here = positions[:, robots]
+        cand, valid = neighbour_candidates(grid, here)
+        B, R, M = cand.shape
+        kinds = np.broadcast_to(np.repeat(team.sensors[robots], M), (B, R * M))
+        return cand, valid, SiteSet(belief, kinds, cand.reshape(B, -1))
+
+    def scores(
+        self,
+        belief: TeamBelief,
+        team: Team,
+        positions: IntArray,
+        grid: Grid,
+        robots: IntArray | None = None,
+    ) -> Array:
+        """Each mover's gain at each of its neighbour cells, on the live belief:
+        (B, R, 8), −inf where a neighbour is not water."""
+        positions = np.asarray(positions, dtype=np.int64)
+        robots = movers(positions, robots)
+        cand, valid, sites = self.candidates(belief, team, positions, robots, grid)
+        gains = sites.gains(latent_slopes(belief)).reshape(cand.shape)
+        return np.where(valid, gains, -np.inf)
+
+    def plan(
+        self,
+        belief: TeamBelief,
+        team: Team,
+        positions: IntArray,
+        grid: Grid,
+        rngs: list[np.random.Generator],
+        robots: IntArray | None = None,
+    ) -> IntArray:
+        positions = np.asarray(positions, dtype=np.int64)
+        robots = movers(positions, robots)
+        cand, valid, sites = self.candidates(belief, team, positions, robots, grid)
+        D = latent_slopes(belief)
+        B, R, M = cand.shape
+        bi = np.arange(B)
+        out = positions.copy()
+        todo = np.ones((B, R), dtype=bool)
+        for _ in range(R):
+            gains = np.where(valid, sites.gains(D).reshape(B, R, M), -np.inf)
+            best = argmax_ties_at_random(gains, rngs)  # (B, R)
+            moves = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
+            moves = np.where(valid.any(axis=-1), moves, positions[:, robots])
+            if not self.coordinate:
+                out[:, robots] = moves
+                break
+            top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
+            pick = pick_order(top, todo)
+            out[bi, robots[pick]] = moves[bi, pick]
+            todo[bi, pick] = False
+            sites.condition((pick * M + best[bi, pick])[:, None])
+        return out
