@@ -1,5 +1,8 @@
 """Why the paper's planner stalls without h_s: a measurement, not a story.
 
+The paper's planner (``--planner paper``) is measured here; the sensor-aware planners
+do not stall (docs/results.md).
+
 For each trial of the independent condition, look at the last 20 steps: how many distinct
 cells each robot visits, how often it steps back to where it was two steps before, and,
 at those cells, the posterior variance of its own field and of the field it cannot
@@ -30,7 +33,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     world = build_world(ScenarioConfig(data=args.data, seed=args.seed))
-    base = MissionConfig(objective=args.objective)
+    base = MissionConfig(planner="paper", objective=args.objective)
     starts = trial_starts(world.grid.n_cells, world.n_sensors, args.trials, args.seed)
     print(f"{args.data}: {args.trials} trials, T={base.horizon}, objective {args.objective}")
     print("condition     distinct(last 20)  back-steps  own var/prior  other var/prior")

@@ -121,7 +121,8 @@ BAD = [
     (["simulate", "--observables", "z1,nope"], "columns are: z1"),
     (["simulate", "--latent", "z1"], "latent must not be an observable"),
     (["simulate", "--observables", "z1,z2", "--latent", "z2"], "also an observable"),
-    (["simulate", "--objective", "entropy"], "entropy"),
+    (["simulate", "--planner", "paper", "--objective", "entropy"], "entropy"),
+    (["simulate", "--objective", "total"], "not an option of planner 'lookahead'"),
     (["simulate", "--data", "/nonexistent/survey.csv"], "no such file"),
     (["simulate", "--bogus"], "--bogus"),
     (
@@ -289,12 +290,13 @@ def test_data_fetch_then_use_cache(tmp_path, capsys, monkeypatch, lac_hertel_csv
     assert summary["world"]["observables"] == ["temp_c", "spcond_u"]
 
 
-def test_four_observables_need_monte_carlo(tmp_path, capsys):
+def test_four_observables_run_with_the_default_propagation(tmp_path, capsys):
     code, _, err = run(
         ["simulate", *FAST, "--observables", "z1,z2,z3,z4", "--out", tmp_path], capsys
     )
-    assert code == 2 and "at most 3 observables" in err and "monte-carlo" in err
-    assert not any(tmp_path.iterdir())
+    assert code == 0, err
+    doc = json.loads((tmp_path / "mission.json").read_text())
+    assert len(doc["robots"]) == 4 and doc["mse"][-1] < doc["mse"][0]
 
 
 def test_unwritable_out_folder_is_refused(tmp_path, capsys, monkeypatch):

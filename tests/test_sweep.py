@@ -21,6 +21,7 @@ data = "synthetic"
 
 [mission]
 horizon = {horizon}
+planner = "paper"
 
 [experiment]
 trials = {trials}

@@ -117,8 +117,9 @@ class MissionConfig:
         Use the correlation models h_s (Algorithm 1, line 11): condition ``correlation``;
         without: condition ``independent``.
     planner : str
-        A name from :data:`aslap.planning.registry.PLANNERS`: ``"paper"``, the paper's
-        myopic planner.
+        A name from :data:`aslap.planning.registry.PLANNERS`: ``"lookahead"`` (the
+        default, the best measured: docs/results.md), ``"info-gain"``, or ``"paper"``,
+        the paper's myopic planner.
     objective : str or None
         The paper planner's score at candidate cells: ``"total"`` latent variance (the
         paper's text, the default) or ``"epistemic"`` (only the part of it that
@@ -153,7 +154,7 @@ class MissionConfig:
     horizon: int = 150
     robots_per_sensor: int = 1
     correlation: bool = True
-    planner: str = "paper"
+    planner: str = "lookahead"
     objective: str | None = None
     lookahead_depth: int | None = None
     propagation: str = "quadrature"

@@ -130,14 +130,16 @@ def test_team_sensors_and_start_validation(synthetic_world):
 
 
 def test_team_update_lockstep_versus_sequential(synthetic_world):
-    """From one shared start cell, robots that choose from the same belief can never part
-    (identical candidates, identical scores); choosing one after another, the second robot
-    sees the first's reading, and the team spreads out."""
+    """The paper's planner from one shared start cell: robots that choose from the same
+    belief can never part (identical candidates, identical scores); choosing one after
+    another, the second robot sees the first's reading, and the team spreads out."""
     w = synthetic_world
     start = np.full(2, w.grid.center_cell())
-    same = run_mission(w, MissionConfig(horizon=20), start, np.random.default_rng(0))
+    same = run_mission(
+        w, MissionConfig(horizon=20, planner="paper"), start, np.random.default_rng(0)
+    )
     np.testing.assert_array_equal(same.paths[:, 0], same.paths[:, 1])
-    seq = MissionConfig(horizon=20, team_update="sequential")
+    seq = MissionConfig(horizon=20, team_update="sequential", planner="paper")
     apart = run_mission(w, seq, start, np.random.default_rng(0))
     assert (apart.paths[:, 0] != apart.paths[:, 1]).sum() > 10
     g = w.grid
@@ -193,7 +195,7 @@ def test_covariance_form_gives_the_same_missions(synthetic_world):
     """Past m > 2n readings per field the engine keeps Σ (n × n) instead of V (m × n):
     forced on here, the missions are the same."""
     w = synthetic_world
-    cfg = MissionConfig(horizon=12, robots_per_sensor=2)
+    cfg = MissionConfig(horizon=12, robots_per_sensor=2, planner="paper")
     starts = starts_for(w, 4)
     ref = run_mission(w, cfg, starts, np.random.default_rng(5))
     rule = FormRule(covariance_ratio=0.0)

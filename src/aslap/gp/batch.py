@@ -183,8 +183,9 @@ class BatchGP(BatchPosterior):
     def site_covariance(self, a: Sites | IntArray, b: Sites | IntArray) -> Array:
         """Posterior covariance between two sets of sites: (B, k_a, k_b)."""
         a, b = Sites.of(a), Sites.of(b)
-        prior = self.prior.gather(self.prior.rows(a), b).transpose(0, 2, 1)
-        return prior - self._whitened(a) @ self._whitened(b).transpose(0, 2, 1)
+        wa = self._whitened(a)
+        wb = wa if b is a else self._whitened(b)
+        return self.prior.between(a, b) - wa @ wb.transpose(0, 2, 1)
 
 
 def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:

@@ -58,6 +58,16 @@ class KernelRows:
         state["_full"], state["_rows"] = None, {}
         return state
 
+    def between(self, a: NDArray[np.int64], b: NDArray[np.int64]) -> Array:
+        """k(points[a], points[b]) for index arrays a (…, k_a) and b (…, k_b) with the
+        same leading shape: (…, k_a, k_b)."""
+        if len(self.points) <= self.full_below:
+            self.rows(a.reshape(-1)[:0])  # make sure the full matrix exists
+            return self._full[a[..., :, None], b[..., None, :]]
+        pa, pb = self.points[a], self.points[b]
+        d2 = ((pa[..., :, None, :] - pb[..., None, :, :]) / self.kernel.length_scale) ** 2
+        return self.kernel.amplitude * np.exp(-0.5 * d2.sum(axis=-1))
+
     def rows(self, cells: NDArray[np.int64]) -> Array:
         """k(points[cells], points), shape (len(cells), n)."""
         if len(self.points) <= self.full_below:

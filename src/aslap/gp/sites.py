@@ -131,6 +131,19 @@ class StatePrior:
         B, k = sites.shape
         return self.blocks[0].rows(sites.cells.reshape(-1)).reshape(B, k, -1)
 
+    def between(self, a: Sites, b: Sites) -> Array:
+        """Prior covariance between the values of sites a and b: (B, k_a, k_b), the
+        field's kernel plus, where two sites share a residual block, w_a w_b times its."""
+        out = self.blocks[0].between(a.cells, b.cells)
+        if a.plain or b.plain:
+            return out
+        for j in np.unique(a.block[a.block > 0]).tolist():
+            both = (a.block == j)[:, :, None] & (b.block == j)[:, None, :]
+            if both.any():
+                K = self.blocks[j].between(a.cells, b.cells)
+                out += np.where(both, a.weight[:, :, None] * b.weight[:, None, :] * K, 0.0)
+        return out
+
     def gather(self, values: Array, sites: Sites) -> Array:
         """Each site's combination of state entries of ``values``, whose last axis runs
         over the state: (B, size) → (B, k); (B, X, size) → (B, k, X)."""

@@ -122,19 +122,16 @@ class Located(NamedTuple):
         return Located(self.base[:, cells], weights, direct, self.below[:, cells])
 
 
-class GaussianTables:
-    """E[f_c(Z)] at many (μ, σ) for functions f_c tabulated on lattices.
+class AxisTables:
+    """The one-dimensional machinery: per field s, E[u(Z_s)] of functions u given by their
+    values on the axis's regular nodes, tabulated over (μ, ln σ) and read bilinearly.
 
     Parameters
     ----------
     axes : list of ndarray
-        The finest lattice's nodes on each of the S axes (regularly spaced, the same
-        number on every axis); also the μ nodes of the lookup tables. Means beyond them
-        are read at the end nodes.
-    tables : list of (values, q, tol)
-        Function c's values on the sub-lattice taking every q-th node of ``axes`` on
-        every axis, shape ((len(axis) − 1)/q + 1,)*S, and the largest Tucker error
-        allowed on it (units of the function).
+        The nodes of each of the S axes (regularly spaced, the same number on every
+        axis); also the μ nodes of the lookup tables. Means beyond them are read at the
+        end nodes.
     sd_max : ndarray of shape (S,)
         Largest standard deviation per field tabulated (e.g. the field's prior); cells
         with a larger one are computed directly (:func:`hat_expectations`), slowly.
@@ -142,13 +139,7 @@ class GaussianTables:
         Spacing of the σ nodes in log σ.
     """
 
-    def __init__(
-        self,
-        axes: list[Array],
-        tables: list[tuple[Array, int, float]],
-        sd_max: Array,
-        log_step: float = 0.06,
-    ):
+    def __init__(self, axes: list[Array], sd_max: Array, log_step: float = 0.06):
         S = len(axes)
         L = len(axes[0])
         if any(len(a) != L for a in axes) or L < 3:
@@ -182,38 +173,10 @@ class GaussianTables:
         self._j_max = (self.n_sd - 2).reshape(col)
         self._n_sd_col = self.n_sd.reshape(col)
         self._offset_col = self._offset.reshape(col)
-        self.cores: list[Array] = []
-        # tables_[c]: for every field, E[ū(Z_s)] for the factor columns of table c (rows
-        # as above, columns zero-padded to the largest rank of c over the fields).
-        self.tables_: list[Array] = []
-        # The factor columns themselves, for the direct path beyond sd_max.
-        self._factors: list[list[tuple[Array, Array]]] = []
-        for values, q, tol in tables:
-            core, factors = hosvd(values, tol)
-            r = max(U.shape[1] for U in factors)
-            padded = np.zeros((r,) * S)
-            padded[tuple(slice(0, k) for k in core.shape)] = core
-            self.cores.append(padded)
-            blocks, direct = [], []
-            for s, U in enumerate(factors):
-                F = self._tabulate(s, U, q)
-                blocks.append(np.pad(F, ((0, 0), (0, r - F.shape[1]))))
-                direct.append((axes[s][::q], np.pad(U, ((0, 0), (0, r - U.shape[1])))))
-            self._factors.append(direct)
-            self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
-        self._windows = [_windows(T) for T in self.tables_]
 
-    def __getstate__(self) -> dict:
-        # The windows are views of the tables; pickle the tables once, rebuild the views.
-        state = self.__dict__.copy()
-        del state["_windows"]
-        return state
-
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._windows = [_windows(T) for T in self.tables_]
-
-    def _tabulate(self, s: int, U: Array, q: int) -> Array:
+    def tabulate(self, s: int, U: Array, q: int = 1) -> Array:
+        """E[ū(Z_s)] of the functions with values U (L', c) on every q-th node of axis s,
+        at every (μ node, σ node): rows (L·K_s, c), row i·K_s + k for μ node i, σ node k."""
         L, K = self.n_nodes, int(self.n_sd[s])
         sds = self.sd_lo[s] * np.exp(self.log_step * np.arange(K))
         d = np.arange(-(L - 1), L) * self.step[s]  # differences between fine nodes
@@ -271,6 +234,101 @@ class GaussianTables:
         direct = (beyond, mean, sd) if beyond.any() else None
         return Located(base, weights.reshape(-1, 1, 4), direct, below)
 
+    def field_rows(self, s: int, table: Array, nodes: Array, where: Located) -> Array:
+        """:meth:`tabulate`'s functions of field s (``table``; their node values
+        ``nodes`` (L', c) for the direct path) at the located cells: (n, c)."""
+        F = np.einsum(
+            "nk,nkr->nr", self._field_weights(s, where), self._field_gather(s, table, where)
+        )
+        if where.direct is not None:
+            beyond, mean, sd = where.direct
+            k = np.flatnonzero(beyond[s])
+            if len(k):
+                top = self.low[s] + self.step[s] * (self.n_nodes - 1)
+                grid = np.linspace(self.low[s], top, len(nodes))
+                F[k] = hat_expectations(mean[s, k], sd[s, k], grid) @ nodes
+        return F
+
+    def field_slopes(self, s: int, table: Array, where: Located) -> Array:
+        """∂/∂ ln σ of :meth:`field_rows` (the interpolant's slope in ln σ; 0 where the
+        tables are flat in σ or exceeded): (n, c)."""
+        w = self._field_weights(s, where)
+        lo, hi = w[:, 0] + w[:, 1], w[:, 2] + w[:, 3]  # 1 − t and t, over μ nodes i, i + 1
+        dw = np.stack([-lo, lo, -hi, hi], axis=1) / self.log_step
+        dF = np.einsum("nk,nkr->nr", dw, self._field_gather(s, table, where))
+        flat = where.below[s] if where.direct is None else where.below[s] | where.direct[0][s]
+        dF[flat] = 0.0
+        return dF
+
+    def _field_weights(self, s: int, where: Located) -> Array:
+        S, n, _ = where.base.shape
+        return where.weights.reshape(S, n, 4)[s]
+
+    def _field_gather(self, s: int, table: Array, where: Located) -> Array:
+        """The 4 rows around each located cell of field s in its own table: (n, 4, c)."""
+        base = where.base[s] - self._offset[s]
+        return _windows(table)[base.reshape(-1)].reshape(base.shape[0], 4, -1)
+
+
+class GaussianTables(AxisTables):
+    """E[f_c(Z)] at many (μ, σ) for functions f_c tabulated on lattices.
+
+    Parameters
+    ----------
+    axes : list of ndarray
+        The finest lattice's nodes on each of the S axes (regularly spaced, the same
+        number on every axis); also the μ nodes of the lookup tables. Means beyond them
+        are read at the end nodes.
+    tables : list of (values, q, tol)
+        Function c's values on the sub-lattice taking every q-th node of ``axes`` on
+        every axis, shape ((len(axis) − 1)/q + 1,)*S, and the largest Tucker error
+        allowed on it (units of the function).
+    sd_max : ndarray of shape (S,)
+        As :class:`AxisTables`.
+    log_step : float
+        Spacing of the σ nodes in log σ.
+    """
+
+    def __init__(
+        self,
+        axes: list[Array],
+        tables: list[tuple[Array, int, float]],
+        sd_max: Array,
+        log_step: float = 0.06,
+    ):
+        super().__init__(axes, sd_max, log_step)
+        S = len(axes)
+        self.cores: list[Array] = []
+        # tables_[c]: for every field, E[ū(Z_s)] for the factor columns of table c (rows
+        # as above, columns zero-padded to the largest rank of c over the fields).
+        self.tables_: list[Array] = []
+        # The factor columns themselves, for the direct path beyond sd_max.
+        self._factors: list[list[tuple[Array, Array]]] = []
+        for values, q, tol in tables:
+            core, factors = hosvd(values, tol)
+            r = max(U.shape[1] for U in factors)
+            padded = np.zeros((r,) * S)
+            padded[tuple(slice(0, k) for k in core.shape)] = core
+            self.cores.append(padded)
+            blocks, direct = [], []
+            for s, U in enumerate(factors):
+                F = self.tabulate(s, U, q)
+                blocks.append(np.pad(F, ((0, 0), (0, r - F.shape[1]))))
+                direct.append((axes[s][::q], np.pad(U, ((0, 0), (0, r - U.shape[1])))))
+            self._factors.append(direct)
+            self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
+        self._windows = [_windows(T) for T in self.tables_]
+
+    def __getstate__(self) -> dict:
+        # The windows are views of the tables; pickle the tables once, rebuild the views.
+        state = self.__dict__.copy()
+        del state["_windows"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._windows = [_windows(T) for T in self.tables_]
+
     def expect(self, c: int, where: Located) -> Array:
         """E[f_c(Z)] at the located cells: shape (n,)."""
         return self.contract(c, self.rows(c, where))
@@ -288,7 +346,7 @@ class GaussianTables:
     def interpolate(self, c: int, where: Located, G: Array) -> Array:
         """:meth:`rows` from the gathered rows G of :meth:`gather`: (S, n, r)."""
         S, n, _ = where.base.shape
-        F = np.einsum("nk,nkr->nr", where.weights[:, 0, :], G).reshape(S, n, -1)
+        F = np.matmul(where.weights, G).reshape(S, n, -1)
         if where.direct is not None:
             beyond, mean, sd = where.direct
             for s in range(S):
@@ -297,6 +355,22 @@ class GaussianTables:
                     nodes, U = self._factors[c][s]
                     F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
         return F
+
+    def rows_and_slopes(self, c: int, where: Located) -> tuple[Array, Array]:
+        """:meth:`rows` and their slopes in ln σ (:meth:`log_sd_slopes`), from one pass
+        over the table rows: two arrays (S, n, r)."""
+        S, n, _ = where.base.shape
+        G = self.gather(c, where)
+        w = where.weights[:, 0, :]
+        lo, hi = w[:, 0] + w[:, 1], w[:, 2] + w[:, 3]
+        both = np.stack([w, np.stack([-lo, lo, -hi, hi], axis=1) / self.log_step], axis=1)
+        out = np.matmul(both, G)  # (S·n, 2, r); faster than einsum for these shapes
+        F, dF = out[:, 0].reshape(S, n, -1), out[:, 1].reshape(S, n, -1)
+        if where.direct is not None:
+            F[:] = self.interpolate(c, where, G)
+        flat = where.below if where.direct is None else where.below | where.direct[0]
+        dF[flat] = 0.0
+        return F, dF
 
     def log_sd_slopes(self, where: Located, G: Array) -> Array:
         """∂/∂ ln σ of :meth:`rows` (the interpolant's slope in ln σ, constant between σ
@@ -337,6 +411,15 @@ class GaussianTables:
             out[t] = np.einsum("na,na->n", partial, varied[t])
         return out
 
+    def evaluate(self, mean: Array, sd: Array) -> TableEvaluation:
+        """φ̂'s moments at inputs ``mean``, ``sd`` (S, k), for a g tabulated as tables
+        0, 1, 2 = m_g − c, (m_g − c)², v_g."""
+        return TableEvaluation(self, mean, sd)
+
+    def mean(self, mean: Array, sd: Array) -> Array:
+        """E[f_0(Z)] alone (E[m_g − c]) at inputs (S, k): one table."""
+        return self.expect(0, self.locate(np.ascontiguousarray(mean), np.ascontiguousarray(sd)))
+
     def __call__(self, mean: Array, sd: Array, which: tuple[int, ...] | None = None) -> Array:
         """E[f_c(Z)] at n cells for the tables ``which`` (default all): shape (n, C).
 
@@ -356,3 +439,36 @@ def _windows(T: Array) -> Array:
         strides=(T.strides[0], T.strides[0], T.strides[1]),
         writeable=False,
     )
+
+
+class TableEvaluation:
+    """φ̂'s moments at k (field, cell) inputs read from :class:`GaussianTables` of g
+    (tables 0, 1, 2: m_g − c, (m_g − c)², v_g), with what the slopes need kept.
+
+    Attributes
+    ----------
+    mean : ndarray of shape (k,)
+        E[m_g(Z) − c].
+    epistemic : ndarray of shape (k,)
+        Var[m_g(Z)].
+    aleatoric : ndarray of shape (k,)
+        E[v_g(Z)].
+    """
+
+    def __init__(self, tables: GaussianTables, mean: Array, sd: Array):
+        self._tables = tables
+        self._where = where = tables.locate(np.ascontiguousarray(mean), np.ascontiguousarray(sd))
+        # Tables 0 and 1 with their slopes in ln σ, in one pass over their rows each.
+        rows = [tables.rows_and_slopes(c, where) for c in (0, 1)]
+        self._F, self._dF = [F for F, _ in rows], [dF for _, dF in rows]
+        self.mean = tables.contract(0, self._F[0])
+        second = tables.contract(1, self._F[1])
+        self.epistemic = np.maximum(second - self.mean * self.mean, 0.0)
+        self.aleatoric = tables.expect(2, where)
+
+    def slopes(self) -> Array:
+        """∂ Var[m_g] / ∂ ln σ_s for every field s: (S, k), means held fixed (the
+        tabulated interpolant's slope, from the rows already read)."""
+        E = self._tables
+        dm = [E.contract_varied(c, self._F[c], self._dF[c]) for c in (0, 1)]
+        return dm[1] - 2.0 * self.mean * dm[0]

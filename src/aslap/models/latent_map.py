@@ -5,11 +5,13 @@ historical co-located samples by scikit-learn. For an exact input z it predicts 
 m_g(z) and a variance v_g(z) = aleatoric noise + g's own model uncertainty (large far
 from the historical data).
 
-On the hot path g is evaluated at every cell × quadrature node at every step. Exact GP
-prediction costs O(M²) per input for the variance, so for S ≤ 3 the map is also
-tabulated once on a regular lattice over the inputs and linearly interpolated
-(:meth:`LatentMap.predict_fast`); the tabulation error is measured by the tests and is
-orders of magnitude below the MSEs the experiments report.
+On the hot path φ̂ = g(Ẑ) is needed at every cell at every step, so the Gaussian
+expectations of g's mean, its square and its variance are tabulated once
+(:attr:`LatentMap.expectations_`): for S ≤ 3 from g on a regular lattice
+(:mod:`aslap.models.gaussian_tables`), for S > 3 from the kernel's product structure
+without a lattice (:mod:`aslap.models.separable`). For S ≤ 3 the lattice also serves
+Monte Carlo propagation (:meth:`LatentMap.predict_fast`). The errors of both are
+measured by the tests.
 """
 
 from __future__ import annotations
@@ -20,9 +22,10 @@ from scipy.linalg import cho_factor, cho_solve, solve_triangular
 
 from aslap.errors import NumericalError
 from aslap.gp.fit import SpatialModel, fit_gp
-from aslap.models.gaussian_tables import GaussianTables, Located
+from aslap.models.gaussian_tables import GaussianTables
 from aslap.models.lattice import Lattice
 from aslap.models.propagation import LatentBelief, LatentMoments, check_moments, gauss_hermite
+from aslap.models.separable import SeparableMoments
 
 Array = NDArray[np.float64]
 
@@ -88,6 +91,8 @@ class LatentMap:
         self.low_ = Z.min(axis=0) - _MARGIN * span
         self.high_ = Z.max(axis=0) + _MARGIN * span
         self.table_ = None
+        self.expectations_: GaussianTables | SeparableMoments | None = None
+        sd_max = (self.high_ - self.low_) if input_sd is None else input_sd
         if self.tabulate and S in _LATTICE:
             size = _LATTICE[S]
             axes = [np.linspace(lo, hi, size) for lo, hi in zip(self.low_, self.high_, strict=True)]
@@ -110,7 +115,23 @@ class LatentMap:
                     (centred * centred, 1, _TUCKER_TOL),
                     (v.reshape((size,) * S), _REFINE, _TUCKER_TOL),
                 ],
-                (self.high_ - self.low_) if input_sd is None else input_sd,
+                sd_max,
+            )
+        elif self.tabulate:
+            # Too many inputs for a lattice: the same expectations from the kernel's
+            # product structure (aslap.models.separable).
+            ls = np.broadcast_to(
+                np.asarray(self.model_.kernel.length_scale, dtype=np.float64), (S,)
+            )
+            self.expectations_ = SeparableMoments(
+                Z,
+                self.model_.kernel.amplitude * self.alpha_,
+                ls,
+                self.model_.noise,
+                self.low_,
+                self.high_,
+                sd_max,
+                rng,
             )
         return self
 
@@ -167,24 +188,33 @@ class LatentMap:
     def moments(self, mean: Array, var: Array, points: int = 5) -> LatentBelief:
         """φ̂ from Ẑ's per-field means and variances (n, S), deterministically.
 
-        With a lattice: a :class:`TabulatedLatent`, exact Gaussian expectations of the
-        lattice interpolant read from :class:`~aslap.models.gaussian_tables.GaussianTables`
-        and computed only where they are asked for. Without: Gauss–Hermite through the
-        exact g with ``points`` nodes per field.
+        With expectation tables: a :class:`TabulatedLatent` (exact Gaussian
+        expectations of g's tabulated forms, computed where they are read). Without
+        (``tabulate=False``): Gauss–Hermite through the exact g with ``points`` nodes
+        per field.
         """
-        if self.table_ is None:
+        if self.expectations_ is None:
             return gauss_hermite(mean, var, self.predict, points)
         mean, var = check_moments(mean, var)
         return TabulatedLatent(self, np.ascontiguousarray(mean.T), np.sqrt(var.T))
+
+    def latent_moments(self, mean: Array, sd: Array) -> LatentMoments:
+        """φ̂ at k inputs from Ẑ's means and standard deviations (S, k), read from the
+        expectation tables: arrays of shape (k,)."""
+        ev = self.expectations_.evaluate(mean, sd)
+        # v_g never falls below the aleatoric noise (clamped like predict_fast).
+        var = np.maximum(ev.aleatoric, self.noise) + ev.epistemic
+        if not np.isfinite(var).all():
+            raise NumericalError("the latent belief has non-finite values")
+        return LatentMoments(self.model_.mean + ev.mean, var, ev.epistemic)
 
 
 class TabulatedLatent:
     """φ̂ of a tabulated g at every cell, evaluated lazily.
 
     The mean at every cell costs one table (the mission's MSE reads it at every step);
-    the variance needs two more, so :meth:`at` computes it only at the cells asked for
-    (the planner's candidates), and :attr:`var` / :attr:`epistemic` at every cell on
-    first access.
+    the variance needs the others, so :meth:`at` computes it only at the cells asked
+    for, and :attr:`var` / :attr:`epistemic` at every cell on first access.
     """
 
     def __init__(self, g: LatentMap, mean: Array, sd: Array, latent_mean: Array | None = None):
@@ -193,36 +223,18 @@ class TabulatedLatent:
         self._g, self._zmean, self._zsd = g, mean, sd
         self._mean: Array | None = latent_mean
         self._full: LatentMoments | None = None
-        self._where: Located | None = None
-
-    def _located(self) -> Located:
-        if self._where is None:
-            self._where = self._g.expectations_.locate(self._zmean, self._zsd)
-        return self._where
 
     @property
     def mean(self) -> Array:
         if self._mean is None:
-            self._mean = self._g.model_.mean + self._g.expectations_.expect(0, self._located())
+            self._mean = self._g.model_.mean + self._g.expectations_.mean(self._zmean, self._zsd)
             if not np.isfinite(self._mean).all():
                 raise NumericalError("the latent belief has non-finite values")
         return self._mean
 
     def at(self, cells: NDArray[np.int64]) -> LatentMoments:
-        E = self._g.expectations_
         cells = np.asarray(cells, dtype=np.int64)
-        if self._where is not None:  # every cell already located (for the mean)
-            where = self._where.take(cells)
-        else:
-            where = E.locate(self._zmean[:, cells], self._zsd[:, cells])
-        m1, m2, ev = (E.expect(c, where) for c in range(3))
-        epi = np.maximum(m2 - m1 * m1, 0.0)
-        # v_g never falls below the aleatoric noise (clamped like predict_fast).
-        var = np.maximum(ev, self._g.noise) + epi
-        out = LatentMoments(self._g.model_.mean + m1, var, epi)
-        if not (np.isfinite(out.mean).all() and np.isfinite(out.var).all()):
-            raise NumericalError("the latent belief has non-finite values")
-        return out
+        return self._g.latent_moments(self._zmean[:, cells], self._zsd[:, cells])
 
     def _all(self) -> LatentMoments:
         if self._full is None:

@@ -146,7 +146,7 @@ class SiteSet:
             S = np.where(on[:, :, None] & on[:, None, :], S, 0.0)
             R = np.where(on, R, 1.0)
             Spp = S[:, r, c] + R[:, subsets][..., None] * np.eye(K)  # (B, P, K, K)
-            total += np.einsum("bpij,bpij->bp", np.linalg.inv(Spp), G[:, r, c])
+            total += _trace_solve(Spp, G[:, r, c])
         return total
 
     def condition(self, picks: IntArray) -> None:
@@ -164,6 +164,19 @@ class SiteSet:
             Ws = _solve_lower(L, np.where(on[..., None], f.S[bi, pos], 0.0))  # (B, p, k_t)
             f.C = f.C - Ws.transpose(0, 2, 1) @ Wc
             f.S = f.S - Ws.transpose(0, 2, 1) @ Ws
+
+
+def _trace_solve(S: Array, G: Array) -> Array:
+    """tr(S⁻¹ G) for stacks of small symmetric positive definite S and symmetric G
+    (…, K, K): in closed form for K ≤ 2 (a team's lookahead of one or two moves), by
+    LAPACK beyond."""
+    K = S.shape[-1]
+    if K == 1:
+        return G[..., 0, 0] / S[..., 0, 0]
+    if K == 2:
+        a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+        return (d * G[..., 0, 0] - 2.0 * b * G[..., 0, 1] + a * G[..., 1, 1]) / (a * d - b * b)
+    return np.trace(np.linalg.solve(S, G), axis1=-2, axis2=-1)
 
 
 def _solve_lower(L: Array, R: Array) -> Array:

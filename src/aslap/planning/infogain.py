@@ -61,6 +61,7 @@ class InfoGainPlanner:
     """
 
     options: ClassVar[tuple[str, ...]] = ()
+    reads_every_cell: ClassVar[bool] = True  # the gain is summed over every water cell
 
     def __init__(self, coordinate: bool = True):
         self.coordinate = coordinate

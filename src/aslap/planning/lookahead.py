@@ -67,6 +67,7 @@ class LookaheadPlanner:
     """
 
     options: ClassVar[tuple[str, ...]] = ("lookahead_depth",)
+    reads_every_cell: ClassVar[bool] = True
     default_depth = 2
 
     def __init__(
@@ -112,11 +113,14 @@ class LookaheadPlanner:
         out = positions.copy()
         todo = np.ones((B, R), dtype=bool)
         for _ in range(R):
+            # Only the robots still to choose are scored (a mission's own order).
             gains = np.full((B, R, len(self._paths)), -np.inf)
-            for j in range(R):
-                block = j * W + np.arange(W)
-                g = sites.subset_gains(D, np.broadcast_to(block, (B, W)), self._paths)
-                gains[:, j] = np.where(valid[:, j], g, -np.inf)
+            order = np.argsort(~todo, axis=1, kind="stable")[:, : int(todo[0].sum())]
+            for j in range(order.shape[1]):
+                robot = order[:, j]  # (B,)
+                block = robot[:, None] * W + np.arange(W)
+                g = sites.subset_gains(D, block, self._paths)
+                gains[bi, robot] = np.where(valid[bi, robot], g, -np.inf)
             best = argmax_ties_at_random(gains, rngs)  # (B, R)
             top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
             path = self._paths[best]  # (B, R, K) window indices

@@ -33,6 +33,8 @@ class Planner(Protocol):
 
     #: MissionConfig fields (besides ``planner``) this planner reads.
     options: ClassVar[tuple[str, ...]]
+    #: Whether it reads φ̂ at every cell (not only at its candidates) to decide.
+    reads_every_cell: ClassVar[bool]
 
     def plan(
         self,
@@ -78,6 +80,7 @@ class MyopicPlanner:
     """
 
     options: ClassVar[tuple[str, ...]] = ("objective",)
+    reads_every_cell: ClassVar[bool] = False
 
     def __init__(self, objective: Objective):
         self.objective = objective

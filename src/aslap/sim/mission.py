@@ -42,12 +42,11 @@ _PLAN_KEY = 0x91A4  # a default planner stream, apart from the noise stream
 
 
 def check_supported(world: World, config: MissionConfig) -> None:
-    """Refuse, with a clear message, settings this engine cannot run in useful time."""
-    if config.propagation == "quadrature" and world.latent_map.table_ is None:
+    """Refuse, with a clear message, settings this engine cannot run."""
+    if config.propagation == "quadrature" and world.latent_map.expectations_ is None:
         raise InputError(
-            f"--propagation quadrature supports at most 3 observables (g is tabulated for "
-            f"S ≤ 3), got {world.n_sensors}: {', '.join(world.observables)}; choose fewer "
-            "observables or --propagation monte-carlo (slow)"
+            "--propagation quadrature needs g's expectation tables (LatentMap(tabulate=True)); "
+            "use --propagation monte-carlo"
         )
 
 
@@ -93,7 +92,9 @@ class MissionResult:
     condition : str
         ``"correlation"`` or ``"independent"``.
     step_seconds : ndarray of shape (T,)
-        Wall time of each team decision (moves, readings, belief update, φ̂).
+        Wall time of each team decision: the moves, the readings, the belief update and
+        φ̂ where the planner reads it (at its candidates, or at every cell), not the
+        scoring against the truth.
     observations : tuple of (X, y, noise) per field
         Everything each field's GP was conditioned on, in order (readings and h_s
         pseudo-observations): positions (m, 2), values (m,), noise variances (m,).
@@ -235,6 +236,8 @@ def run_missions(
                 pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group)  # line 7
                 z[:, group] = sense(group, pos[:, group])  # line 8
                 belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
+            if planner.reads_every_cell:  # φ̂ everywhere, for the next decision: its cost
+                belief.latent().everywhere()
             step_seconds[t - 1] = (time.perf_counter() - tic) / B
             paths[t], readings[t] = pos, z
             score(t)

@@ -1,0 +1,233 @@
+"""φ̂'s moments for more than three observables, without the S-dimensional lattice.
+
+For S ≤ 3 g is tabulated on a full lattice (:mod:`aslap.models.gaussian_tables`); at
+S = 5 a lattice fine enough for g's length scales would have 10¹¹ nodes. But g's mean is
+a sum over its M training points of *products* of per-field Gaussian bumps (its kernel
+is a squared exponential with one length scale per input):
+
+    m_g(z) − c = Σ_i w_i Π_s κ_s(z_s − x_is),   w = a·α,   κ_s(u) = exp(−u² / 2ℓ_s²),
+
+a tensor in CP form with M terms. From that structure alone:
+
+1. **Tucker bases.** Per field s, an orthonormal basis U_s (L × r_s) of the functions the
+   tensor spans along axis s: the leading eigenvectors of its exact mode-s Gram matrix,
+   Σ_ii' w_i w_i' κ_is κ_i'sᵀ Π_{s'≠s} ⟨κ_is', κ_i's'⟩ (per-field L × M bump matrices and
+   M × M Gram matrices; never the tensor). The Tucker core is Σ_i w_i ⊗_s U_sᵀ κ_is.
+2. **The mean.** E[m_g(Z) − c] = core ×_s E[ū_s(Z_s)], the per-field expectations of
+   the basis functions tabulated over (μ, ln σ) exactly as for S ≤ 3 (AxisTables).
+3. **The variance.** The core in CP form, Σ_q λ_q ⊗_s v_qs (rank Q = 32, alternating
+   least squares on the small core), so that
+   E[(m − c)²] = Σ_qq' λ_q λ_q' Π_s v_qsᵀ E[ū_s ū_sᵀ] v_q's, with E[ū_s ū_sᵀ] (r_s × r_s)
+   tabulated the same way (the basis functions' products, node by node); Var[m_g] is
+   that minus the square of the CP form's own mean, so it is never negative.
+4. **g's own variance.** E[v_g(Z)] is taken as g's aleatoric variance: for S > 3 its
+   model variance (which grows away from the history) is left out.
+
+Written by hand: the construction is specific to a GP with a product kernel and
+Gaussian inputs. The tests measure it against Monte Carlo through the exact g and
+against the lattice tables where both exist (S ≤ 3).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from aslap.models.gaussian_tables import AxisTables
+
+Array = NDArray[np.float64]
+
+NODES = 321  # per axis
+TUCKER_TOL = 1e-6  # relative (Frobenius) error of the Tucker form on the lattice
+CP_RANK = 32  # measured: Var[m_g] within a few per cent of Monte Carlo at Lac Hertel, S = 5
+
+
+def mode_grams(bumps: list[Array], weights: Array) -> tuple[list[Array], float]:
+    """The mode-s Gram matrices T_(s) T_(s)ᵀ (L_s × L_s) of the tensor
+    T = Σ_i w_i ⊗_s bumps[s][:, i], and ‖T‖², from per-field Gram matrices alone
+    (O(S·M²·L) instead of the tensor's Π L_s entries)."""
+    gram = [K.T @ K for K in bumps]  # (M, M): ⟨κ_is, κ_i's⟩
+    w = np.asarray(weights, dtype=np.float64)
+    out = []
+    for s, K in enumerate(bumps):
+        other = np.prod([gram[j] for j in range(len(bumps)) if j != s], axis=0)
+        out.append(K @ ((w[:, None] * other * w[None, :]) @ K.T))
+    return out, float(w @ (np.prod(gram, axis=0) @ w))
+
+
+def cp_als(X: Array, rank: int, rng: np.random.Generator, sweeps: int = 300) -> tuple:
+    """A rank-``rank`` CP decomposition of the tensor X by alternating least squares:
+    weights λ (Q,) and unit-norm factors A_s (r_s, Q); and its relative error."""
+    S = X.ndim
+    A = [rng.standard_normal((r, rank)) for r in X.shape]
+    letters = "abcdefgh"[:S]
+    norm = float(np.linalg.norm(X))
+    err = np.inf
+    for _ in range(sweeps):
+        for s in range(S):
+            others = [j for j in range(S) if j != s]
+            gram = np.ones((rank, rank))
+            for j in others:
+                gram *= A[j].T @ A[j]
+            spec = f"{letters}," + ",".join(f"{letters[j]}q" for j in others)
+            mttkrp = np.einsum(f"{spec}->{letters[s]}q", X, *(A[j] for j in others), optimize=True)
+            A[s] = np.linalg.lstsq(gram, mttkrp.T, rcond=None)[0].T
+        lam = np.ones(rank)
+        for s in range(S):
+            n = np.linalg.norm(A[s], axis=0)
+            n[n == 0] = 1.0
+            A[s] = A[s] / n
+            lam *= n
+        approx = np.einsum(
+            f"q,{','.join(f'{c}q' for c in letters)}->{letters}", lam, *A, optimize=True
+        )
+        new = float(np.linalg.norm(approx - X)) / norm
+        if abs(err - new) < 1e-7 * max(new, 1e-12):
+            err = new
+            break
+        err = new
+    return lam, A, err
+
+
+class SeparableMoments:
+    """E[m_g − c], Var[m_g] and E[v_g] at independent Gaussian inputs, for any S.
+
+    Parameters
+    ----------
+    X : ndarray of shape (M, S)
+        g's training inputs.
+    weights : ndarray of shape (M,)
+        w = a·α, so that m_g(z) − c = Σ_i w_i Π_s κ_s(z_s − X_is).
+    length_scales : ndarray of shape (S,)
+    noise : float
+        g's aleatoric variance (E[v_g] for S > 3).
+    low, high : ndarrays of shape (S,)
+        Extent of each axis (the lattice's for S ≤ 3).
+    sd_max : ndarray of shape (S,)
+        Largest input standard deviation tabulated (Ẑ's prior).
+    """
+
+    def __init__(
+        self,
+        X: Array,
+        weights: Array,
+        length_scales: Array,
+        noise: float,
+        low: Array,
+        high: Array,
+        sd_max: Array,
+        rng: np.random.Generator,
+    ):
+        X = np.asarray(X, dtype=np.float64)
+        M, S = X.shape
+        self.n_inputs = S
+        self.noise = float(noise)
+        axes = [np.linspace(lo, hi, NODES) for lo, hi in zip(low, high, strict=True)]
+        self.axis = AxisTables(axes, sd_max)
+        bumps = [
+            np.exp(-0.5 * ((a[:, None] - X[None, :, s]) / length_scales[s]) ** 2)
+            for s, a in enumerate(axes)
+        ]  # (L, M) per field
+        w = np.asarray(weights, dtype=np.float64)
+        grams, total = mode_grams(bumps, w)  # total: ‖tensor‖² on the lattice
+        self.bases = []
+        for G in grams:
+            ev, vec = np.linalg.eigh(G)
+            ev, vec = np.maximum(ev[::-1], 0.0), vec[:, ::-1]
+            tail = np.cumsum(ev[::-1])[::-1]  # tail[r] = energy beyond the first r
+            r = int(np.searchsorted(-tail, -(TUCKER_TOL**2) * total / S))
+            self.bases.append(np.ascontiguousarray(vec[:, : max(r, 1)]))
+        proj = [U.T @ K for U, K in zip(self.bases, bumps, strict=True)]  # (r_s, M)
+        letters = "abcdefgh"[:S]
+        self.core = np.einsum(
+            f"i,{','.join(f'{c}i' for c in letters)}->{letters}", w, *proj, optimize=True
+        )
+        Q = min(CP_RANK, self.core.size)
+        self.cp_weights, self.cp_factors, self.cp_error = cp_als(self.core, Q, rng)
+        # Per field: the tables of E[ū_a] and of E[ū_a ū_b] (a ≤ b).
+        self._upper = [np.triu_indices(U.shape[1]) for U in self.bases]
+        self._products = [
+            U[:, i] * U[:, j] for U, (i, j) in zip(self.bases, self._upper, strict=True)
+        ]
+        self._mean_tables = [self.axis.tabulate(s, U) for s, U in enumerate(self.bases)]
+        self._product_tables = [self.axis.tabulate(s, P) for s, P in enumerate(self._products)]
+        self._core_path = np.einsum_path(
+            f"{letters},{','.join(f'n{c}' for c in letters)}->n",
+            self.core,
+            *(np.ones((1, U.shape[1])) for U in self.bases),
+            optimize="optimal",
+        )[0]
+
+    @property
+    def ranks(self) -> tuple[int, ...]:
+        return tuple(U.shape[1] for U in self.bases)
+
+    def _core_mean(self, F: list[Array]) -> Array:
+        letters = "abcdefgh"[: self.n_inputs]
+        spec = f"{letters},{','.join(f'n{c}' for c in letters)}->n"
+        return np.einsum(spec, self.core, *F, optimize=self._core_path)
+
+    def mean(self, mean: Array, sd: Array) -> Array:
+        """E[m_g(Z) − c] at inputs ``mean``, ``sd`` of shape (S, k): (k,)."""
+        where = self.axis.locate(np.ascontiguousarray(mean), np.ascontiguousarray(sd))
+        F = [
+            self.axis.field_rows(s, T, U, where)
+            for s, (T, U) in enumerate(zip(self._mean_tables, self.bases, strict=True))
+        ]
+        return self._core_mean(F)
+
+    def evaluate(self, mean: Array, sd: Array) -> SeparableEvaluation:
+        """φ̂'s moments at inputs (S, k)."""
+        return SeparableEvaluation(self, mean, sd)
+
+
+class SeparableEvaluation:
+    """The moments of :class:`SeparableMoments` at k inputs, with what the slopes need
+    kept (same attributes as :class:`~aslap.models.gaussian_tables.TableEvaluation`)."""
+
+    def __init__(self, model: SeparableMoments, mean: Array, sd: Array):
+        self._m = model
+        ax = model.axis
+        self._where = where = ax.locate(np.ascontiguousarray(mean), np.ascontiguousarray(sd))
+        S = model.n_inputs
+        F = [ax.field_rows(s, model._mean_tables[s], model.bases[s], where) for s in range(S)]
+        self.mean = model._core_mean(F)
+        # CP form: per field P_s = F_s V_s (k, Q) and Z_s = V_sᵀ E[ū ūᵀ] V_s (k, Q, Q).
+        self._P = [F[s] @ model.cp_factors[s] for s in range(S)]
+        self._Z = [
+            self._quadratic(
+                s, ax.field_rows(s, model._product_tables[s], model._products[s], where)
+            )
+            for s in range(S)
+        ]
+        lam = model.cp_weights
+        self._e1 = np.prod(self._P, axis=0) @ lam
+        e2 = (np.prod(self._Z, axis=0) @ lam) @ lam
+        self.epistemic = np.maximum(e2 - self._e1 * self._e1, 0.0)
+        self.aleatoric = np.full(len(self.mean), model.noise)
+
+    def _quadratic(self, s: int, products: Array) -> Array:
+        """V_sᵀ E[ū ūᵀ] V_s (k, Q, Q) from the upper-triangle products (k, r(r+1)/2)."""
+        r = self._m.bases[s].shape[1]
+        i, j = self._m._upper[s]
+        Q = np.zeros((len(products), r, r))
+        Q[:, i, j] = products
+        Q[:, j, i] = products
+        V = self._m.cp_factors[s]
+        return (V.T @ Q) @ V
+
+    def slopes(self) -> Array:
+        """∂ Var[m_g] / ∂ ln σ_s for every field s: (S, k), means held fixed."""
+        m, ax, S = self._m, self._m.axis, self._m.n_inputs
+        lam = m.cp_weights
+        out = np.empty((S, len(self.mean)))
+        for t in range(S):
+            dF = ax.field_slopes(t, m._mean_tables[t], self._where)
+            dP = dF @ m.cp_factors[t]
+            dZ = self._quadratic(t, ax.field_slopes(t, m._product_tables[t], self._where))
+            others_P = np.prod([self._P[s] for s in range(S) if s != t], axis=0)
+            others_Z = np.prod([self._Z[s] for s in range(S) if s != t], axis=0)
+            de1 = (dP * others_P) @ lam
+            de2 = ((dZ * others_Z) @ lam) @ lam
+            out[t] = de2 - 2.0 * self._e1 * de1
+        return out
