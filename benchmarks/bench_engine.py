@@ -3,23 +3,28 @@
     python benchmarks/bench_engine.py --data lac-hertel            # everything
     python benchmarks/bench_engine.py --skip-baseline --skip-experiment
 
-Prints, on this machine (its core count is printed first):
+Prints, on this machine (its core count is printed first), for each planner of
+``--planners`` (default: all):
 1. per-decision latency of the engine (median, p95) over ``--latency-trials`` missions
-   per condition, each mission run alone, one BLAS thread; a decision is the belief
-   update, φ̂ where the planner reads it and every robot's move (the MSE curve's φ̂ means
-   at every cell are evaluated after the mission, batched, and counted in the mission
-   time, not in the decision);
-2. per-mission time of the baseline (benchmarks/baseline.py) and of the engine on the
-   same starts, the engine both alone and in a batch of ``--batch`` missions run in
-   lock-step (as ``aslap experiment`` runs them), and the ratios;
-3. agreement: the baseline's belief rebuilt from the engine's own observations at
-   checkpoints, its MSE against the engine's (differences are Monte Carlo noise);
-4. the full ``aslap experiment`` command: wall time and peak RSS of its process tree.
+   per condition, each mission run alone, one BLAS thread; a decision is every robot's
+   move, the readings, the belief update and φ̂ where the planner reads it (at its
+   candidates, or at every cell for the sensor-aware planners); the scoring against the
+   truth (MSE and calibration at every cell) is not part of it but is in the mission
+   time;
+2. per-mission time in a batch of ``--batch`` missions run in lock-step (as
+   ``aslap experiment`` runs them);
+3. the full ``aslap experiment --planner P`` command: wall time and peak RSS of its
+   process tree.
+Then, for the paper's planner only (what the baseline implements):
+4. per-mission time of the baseline (benchmarks/baseline.py) against the engine on the
+   same starts, and the agreement of their MSE on the engine's own observations at
+   checkpoints (differences are Monte Carlo noise).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import subprocess
 import sys
@@ -36,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline import BaselineBelief, run_baseline_mission, sklearn_latent_map  # noqa: E402
 
 from aslap.config import MissionConfig, ScenarioConfig  # noqa: E402
-from aslap.sim.experiment import trial_rng, trial_starts  # noqa: E402
+from aslap.sim.experiment import plan_rng, trial_rng, trial_starts  # noqa: E402
 from aslap.sim.mission import run_mission, run_missions, team_sensors  # noqa: E402
 from aslap.world.scenario import build_world  # noqa: E402
 
@@ -67,13 +72,11 @@ def tree_rss_kib(pid: int) -> int:
     return total
 
 
-def full_experiment(data: str) -> tuple[float, float]:
+def full_experiment(data: str, planner: str) -> tuple[float, float]:
     with tempfile.TemporaryDirectory() as out:
         t0 = time.perf_counter()
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "aslap", "experiment", "--data", data, "--out", out],
-            stdout=subprocess.DEVNULL,
-        )
+        cmd = ["experiment", "--data", data, "--planner", planner, "--out", out]
+        proc = subprocess.Popen([sys.executable, "-m", "aslap", *cmd], stdout=subprocess.DEVNULL)
         peak = 0
         stop = threading.Event()
 
@@ -120,6 +123,7 @@ def replay_mse(world, res, samples: int, rng) -> dict[int, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="lac-hertel")
+    ap.add_argument("--planners", default="paper,info-gain,lookahead")
     ap.add_argument("--latency-trials", type=int, default=10)
     ap.add_argument("--baseline-trials", type=int, default=1)
     ap.add_argument("--samples", type=int, default=64, help="Monte Carlo samples per cell")
@@ -133,43 +137,47 @@ def main() -> None:
     t0 = time.perf_counter()
     world = build_world(ScenarioConfig(data=args.data))
     print(f"world: {world.grid.n_cells} cells, built in {time.perf_counter() - t0:.2f} s")
-    cfg = MissionConfig(horizon=args.horizon)
-    N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
-    starts = trial_starts(
-        world.grid.n_cells, N, max(args.latency_trials, args.baseline_trials, args.batch), 0
-    )
+    N = len(team_sensors(world.n_sensors, 1))
+    trials = max(args.latency_trials, args.baseline_trials, args.batch)
+    starts = trial_starts(world.grid.n_cells, N, trials, 0)
 
-    steps, per_mission, results = [], [], {}
-    with threadpool_limits(1):
-        for k in range(args.latency_trials):
+    def config(planner: str, corr: bool) -> MissionConfig:
+        return MissionConfig(horizon=args.horizon, correlation=corr, planner=planner)
+
+    for planner in args.planners.split(","):
+        with threadpool_limits(1):
             for corr in (True, False):
-                c = MissionConfig(horizon=args.horizon, correlation=corr)
+                c = config(planner, corr)
+                steps = []
+                for k in range(args.latency_trials):
+                    res = run_mission(world, c, starts[k], trial_rng(0, k), plan_rng(0, k))
+                    steps.append(res.step_seconds)
+                st = np.concatenate(steps) * 1e3
+                rngs = [trial_rng(0, k) for k in range(args.batch)]
+                plans = [plan_rng(0, k) for k in range(args.batch)]
                 t = time.perf_counter()
-                res = run_mission(world, c, starts[k], trial_rng(0, k))
-                per_mission.append(time.perf_counter() - t)
-                steps.append(res.step_seconds)
-                results[(k, corr)] = res
-    st = np.concatenate(steps) * 1e3
-    print(
-        f"engine, missions alone: {len(per_mission)} missions, {np.mean(per_mission):.3f} s per "
-        f"mission; decision median {np.median(st):.3f} ms, p95 {np.percentile(st, 95):.3f} ms"
-    )
-    batched = {}
-    with threadpool_limits(1):
-        for corr in (True, False):
-            c = MissionConfig(horizon=args.horizon, correlation=corr)
-            rngs = [trial_rng(0, k) for k in range(args.batch)]
-            t = time.perf_counter()
-            run_missions(world, c, starts[: args.batch], rngs)
-            batched[corr] = (time.perf_counter() - t) / args.batch
+                run_missions(world, c, starts[: args.batch], rngs, plans)
+                batched = (time.perf_counter() - t) / args.batch
+                print(
+                    f"{planner:10s} {c.condition:12s} decision (alone) median {np.median(st):.2f} "
+                    f"ms, p95 {np.percentile(st, 95):.2f} ms; per mission in a batch of "
+                    f"{args.batch}: {batched:.3f} s",
+                    flush=True,
+                )
+        if not args.skip_experiment:
+            wall, peak = full_experiment(args.data, planner)
             print(
-                f"engine, batch of {args.batch} ({c.condition}): {batched[corr]:.4f} s per mission"
+                f"{planner:10s} aslap experiment --data {args.data}: {wall:.1f} s wall, "
+                f"peak RSS {peak:.2f} GiB",
+                flush=True,
             )
 
     if not args.skip_baseline:
         for k in range(args.baseline_trials):
             for corr in (True, False):
-                c = MissionConfig(horizon=args.horizon, correlation=corr)
+                # The paper's Algorithm 1 as written: its planner, pseudo-readings with
+                # independent errors (what the baseline's GP can represent).
+                c = dataclasses.replace(config("paper", corr), pseudo_errors="visit")
                 t = time.perf_counter()
                 run_baseline_mission(world, c, starts[k], trial_rng(0, k), args.samples)
                 tb = time.perf_counter() - t
@@ -177,18 +185,18 @@ def main() -> None:
                     t = time.perf_counter()
                     res = run_mission(world, c, starts[k], trial_rng(0, k))
                     te = time.perf_counter() - t
+                    rngs = [trial_rng(0, j) for j in range(args.batch)]
+                    t = time.perf_counter()
+                    run_missions(world, c, starts[: args.batch], rngs)
+                    tbatch = (time.perf_counter() - t) / args.batch
                 print(
                     f"trial {k} {res.condition:12s} baseline {tb:8.2f} s  engine alone {te:.3f} s "
-                    f"(ratio {tb / te:5.0f}x)  in a batch {batched[corr]:.4f} s "
-                    f"(ratio {tb / batched[corr]:5.0f}x)"
+                    f"(ratio {tb / te:5.0f}x)  in a batch {tbatch:.4f} s "
+                    f"(ratio {tb / tbatch:5.0f}x)"
                 )
                 rep = replay_mse(world, res, args.samples, np.random.default_rng(k))
                 diffs = ", ".join(f"t={t}: {res.mse[t]:.5f} vs {m:.5f}" for t, m in rep.items())
                 print(f"    MSE engine vs baseline on the engine's observations: {diffs}")
-
-    if not args.skip_experiment:
-        wall, peak = full_experiment(args.data)
-        print(f"aslap experiment --data {args.data}: {wall:.1f} s wall, peak RSS {peak:.2f} GiB")
 
 
 if __name__ == "__main__":

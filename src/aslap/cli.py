@@ -12,6 +12,7 @@ import click
 from aslap import __version__
 from aslap.config import (
     PROPAGATIONS,
+    PSEUDO_ERRORS,
     STARTS,
     TEAM_UPDATES,
     ExperimentConfig,
@@ -92,6 +93,14 @@ def scenario_options(f):
             help="Robots choose from one shared belief per step, or one after another.",
         ),
         click.option(
+            "--pseudo-errors",
+            type=click.Choice(PSEUDO_ERRORS),
+            default="place",
+            show_default=True,
+            help="Where an h_s pseudo-reading's error belongs: its place (shared by "
+            "revisits and neighbours) or each visit (the paper read literally).",
+        ),
+        click.option(
             "--fit-split",
             default="none",
             show_default=True,
@@ -135,6 +144,7 @@ def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, Missio
         lookahead_depth=kw["lookahead_depth"],
         propagation=kw["propagation"],
         team_update=kw["team_update"],
+        pseudo_errors=kw["pseudo_errors"],
         **mission,
     )
     return scenario, m

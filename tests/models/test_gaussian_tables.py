@@ -125,3 +125,22 @@ def test_sigma_interpolation_is_second_order():
         E = GaussianTables(axes, [(f, 1, 1e-10)], np.array([0.3, 0.3]), log_step=d)
         err.append(np.abs(E(mu, sd)[:, 0] - ref).max())
     assert 3.0 < err[0] / err[1] < 5.0
+
+
+@pytest.mark.parametrize("S", [2, 3])
+def test_varied_contraction_equals_the_direct_one(S):
+    """contract_varied: the core contracted with every field's rows, one field's taken
+    from the varied set, against a direct einsum."""
+    rng = np.random.default_rng(S)
+    axes = [lattice(21) for _ in range(S)]
+    values = rng.random((21,) * S)
+    tables = GaussianTables(axes, [(values, 1, 1e-9)], np.full(S, 0.3))
+    r = tables.cores[0].shape[0]
+    F, V = rng.random((S, 40, r)), rng.random((S, 40, r))
+    letters = "abc"[:S]
+    spec = f"{letters}," + ",".join(f"n{c}" for c in letters) + "->n"
+    for t in range(S):
+        rows = [V[s] if s == t else F[s] for s in range(S)]
+        np.testing.assert_allclose(
+            tables.contract_varied(0, F, V)[t], np.einsum(spec, tables.cores[0], *rows), rtol=1e-12
+        )

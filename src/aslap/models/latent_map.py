@@ -107,7 +107,7 @@ class LatentMap:
             ]
             # Centred on g's prior mean c: E[m] = c + E[m − c] and
             # Var[m] = E[(m − c)²] − E[m − c]², with less cancellation than E[m²] − E[m]².
-            centred = self._separable_mean(fine_axes) - self.model_.mean
+            centred = self.mean_on_lattice(fine_axes) - self.model_.mean
             self.expectations_ = GaussianTables(
                 fine_axes,
                 [
@@ -135,7 +135,7 @@ class LatentMap:
             )
         return self
 
-    def _separable_mean(self, axes: list[Array]) -> Array:
+    def mean_on_lattice(self, axes: list[Array]) -> Array:
         """m_g on the lattice ``axes`` without evaluating it node by node.
 
         The kernel is a product over inputs, so m_g(z) = μ₀ + a Σ_i α_i Π_s k_s(z_s, x_is):
