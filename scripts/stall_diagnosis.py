@@ -3,10 +3,11 @@
 The paper's planner (``--planner paper``) is measured here; the sensor-aware planners
 do not stall (docs/results.md).
 
-For each trial of the independent condition, look at the last 20 steps: how many distinct
-cells each robot visits, how often it steps back to where it was two steps before, and,
-at those cells, the posterior variance of its own field and of the field it cannot
-measure (as a fraction of that field's prior variance).
+For each trial of each condition, look at the last 20 steps: how many distinct cells
+each robot visits, how often it steps back to where it was two steps before, and, at
+those cells, the final posterior variance of its own field and of the field it cannot
+measure (as a fraction of that field's prior variance; with h_s the belief includes the
+pseudo-readings).
 
     python scripts/stall_diagnosis.py --data lac-hertel --trials 50
 """
@@ -19,7 +20,6 @@ import dataclasses
 import numpy as np
 
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.gp.incremental import IncrementalGP
 from aslap.sim.experiment import trial_rng, trial_starts
 from aslap.sim.mission import run_mission
 from aslap.world.scenario import build_world
@@ -42,17 +42,8 @@ def main() -> None:
         distinct, back, own, other = [], [], [], []
         for k in range(args.trials):
             res = run_mission(world, cfg, starts[k], trial_rng(args.seed, k))
-            # The real readings only, to read each field's variance.
-            fields = [
-                IncrementalGP(
-                    m.kernel, world.grid.centres, m.mean, kernel_rows=world.kernel_rows[s]
-                )
-                for s, m in enumerate(world.spatial)
-            ]
-            for t in range(len(res.paths)):
-                for r, s in enumerate(res.sensors):
-                    fields[s].add_at(res.paths[t, r], res.readings[t, r], world.spatial[s].noise)
-            var = np.stack([f.var for f in fields], axis=1)
+            # Ẑ at the end of the mission: readings and, with h_s, pseudo-readings.
+            var = res.field_variance.T  # (n, S)
             tail = res.paths[-20:]
             for r, s in enumerate(res.sensors):
                 cells = np.unique(tail[:, r])

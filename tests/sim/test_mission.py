@@ -58,6 +58,7 @@ def test_final_belief_equals_dense_solve_of_all_readings(synthetic_world):
         means.append(m)
         variances.append(v)
     mean, var = np.stack(means, 1), np.stack(variances, 1)
+    np.testing.assert_allclose(res.field_variance, var.T, atol=1e-9)
     direct = w.latent_map.moments(mean, var)
     np.testing.assert_allclose(res.latent.mean, direct.mean, atol=1e-9)
     np.testing.assert_allclose(res.latent.var, direct.var, atol=1e-9)

@@ -89,6 +89,9 @@ class MissionResult:
         standardised squared error.
     latent : LatentBelief
         φ̂ at the end of the mission.
+    field_variance : ndarray of shape (S, n)
+        Ẑ's posterior variance of every field at every cell at the end of the mission
+        (readings and pseudo-readings alike).
     condition : str
         ``"correlation"`` or ``"independent"``.
     step_seconds : ndarray of shape (T,)
@@ -107,6 +110,7 @@ class MissionResult:
     coverage95: Array
     z2: Array
     latent: LatentBelief
+    field_variance: Array
     condition: str
     step_seconds: Array
     observations: tuple[tuple[Array, Array, Array], ...]
@@ -247,6 +251,7 @@ def run_missions(
             step = int(np.flatnonzero(~np.isfinite(scores[:, b]).all(axis=0))[0])
             raise NumericalError(f"the latent belief has non-finite values at step {step}")
     latent = belief.latent()
+    zvar = belief.zvar()
     return [
         MissionResult(
             team.sensors,
@@ -256,6 +261,7 @@ def run_missions(
             scores[1, b].copy(),
             scores[2, b].copy(),
             latent.mission(b),
+            zvar[b].copy(),
             config.condition,
             step_seconds.copy(),
             tuple(f.observations(b) for f in belief.fields),
