@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from aslap.models.gaussian_tables import AxisTables
+from aslap.models.axis_tables import AxisTables
 
 Array = NDArray[np.float64]
 
