@@ -92,3 +92,23 @@ def test_calibration_metrics_closed_form():
     assert abs(z2[0] - 1.0) < 4 * np.sqrt(2 / n)
     with pytest.raises(ValueError, match="shape"):
         calibration(np.zeros(3), np.zeros((1, 2)), np.ones((1, 2)))
+
+
+def test_what_if_propagation_leaves_the_belief_alone(synthetic_world):
+    """latent_given at Ẑ's own marginals is φ̂ itself; at changed marginals it is φ̂ of
+    a belief with those marginals (the tables at those inputs), and the live belief is
+    untouched."""
+    w = synthetic_world
+    b = belief(w)
+    b.observe(np.array([0, 1]), np.array([[3, 9]]), np.array([[0.4, 0.5]]), first=True)
+    cells = np.array([[0, 3, 9, 50]])
+    mean, sd = b.marginals(cells)
+    before = b.latent().at(cells)
+    same = b.latent_given(cells, mean, sd)
+    np.testing.assert_allclose(same.mean, before.mean, rtol=1e-12)
+    np.testing.assert_allclose(same.var, before.var, rtol=1e-12)
+    known = b.latent_given(cells, mean, np.zeros_like(sd))  # as if Ẑ were known there
+    exact = w.latent_map.latent_moments(mean[0], np.zeros_like(sd[0]))
+    np.testing.assert_allclose(known.epistemic[0], exact.epistemic, atol=1e-12)
+    assert (known.epistemic <= before.epistemic + 1e-12).all()
+    np.testing.assert_array_equal(b.latent().at(cells).var, before.var)

@@ -82,12 +82,16 @@ class World:
     def inducing_basis(self, s: int, source: int | None = None) -> InducingBasis:
         """Field s's inducing cells (within a third of its length scale of every cell)
         and their projection, computed on first use (large grids only); with ``source``,
-        those of the residual of h_source's pseudo-readings of s."""
+        those of the place part of h_source's errors on s, within one length scale of
+        every cell (the residual is short-ranged, about a cell on Lac Hertel's default
+        grid: a third of it would keep nearly every cell of a fine grid; what the coarser
+        cover misses is FITC noise)."""
         key = ("inducing", s, source)
         if key not in self._cache:
             rows = self.kernel_rows[s] if source is None else self.residual_rows(source, s)
             ls = float(np.max(np.atleast_1d(rows.kernel.length_scale)))
-            self._cache[key] = InducingBasis(rows, inducing_cells(rows.points, ls / 3))
+            spacing = ls / 3 if source is None else ls
+            self._cache[key] = InducingBasis(rows, inducing_cells(rows.points, spacing))
         return self._cache[key]
 
     def residual_rows(self, source: int, target: int) -> KernelRows:
