@@ -44,7 +44,9 @@ def test_simulate_writes_mission(tmp_path, capsys):
         assert len(r["cells"]) == len(r["xy_m"]) == 7
     # --start center (the default): every robot starts on the same cell.
     assert len({tuple(r["xy_m"][0]) for r in doc["robots"]}) == 1
-    assert doc["world"]["crs"].startswith("local")
+    from aslap.data.synthetic import CRS
+
+    assert doc["world"]["crs"] == CRS and CRS.startswith("+proj=tmerc")
     assert (tmp_path / "m" / "mission.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "wrote" in out
 
@@ -317,3 +319,43 @@ def test_unwritable_out_folder_is_refused(tmp_path, capsys, monkeypatch):
     code, _, err = run(["simulate", *FAST, "--out", folder], capsys)
     assert code == 2 and "not writable" in err
     assert list(folder.iterdir()) == []
+
+
+def test_ctrl_c_during_an_experiment_says_what_was_kept_and_how_to_resume(tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    cmd = [
+        sys.executable,
+        "-m",
+        "aslap",
+        "experiment",
+        "--grid",
+        "8x9",
+        "--horizon",
+        "40",
+        "--trials",
+        "400",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 240
+    while time.time() < deadline and not list(out.glob("units/*/trial-*.json")):
+        time.sleep(0.2)
+    assert list(out.glob("units/*/trial-*.json")), "no unit finished in time"
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    kept = len(list(out.glob("units/*/trial-*.json")))
+    assert proc.returncode == 130
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert lines[-1] == (
+        f"interrupted: {kept} of 400 unit(s) are kept in {out}/units; run the same command "
+        "again to resume from there"
+    )
+    assert "Traceback" not in err

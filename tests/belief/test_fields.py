@@ -177,3 +177,29 @@ def test_one_reading_lowers_the_variance_by_the_closed_form(form):
     expected = f.var - C**2 / denom
     f.add(site, rng.normal(size=(2, 1)), nu)
     np.testing.assert_allclose(f.var, expected, atol=1e-12)
+
+
+@pytest.mark.parametrize("form", ["V", "Σ", "sparse"])
+def test_more_readings_than_the_capacity_grow_the_record(form):
+    """A field session does not know its readings in advance: a form built for 2
+    readings per mission takes 9, and equals one built for 40, bit for bit."""
+    rows = [KernelRows(FIELD, PTS), KernelRows(RESIDUAL, PTS)]
+    if form == "sparse":
+        bases = [InducingBasis(r, inducing_cells(PTS, 0.4)) for r in rows]
+        small, big = BatchSparseGP(bases, MU0, 2, 2), BatchSparseGP(bases, MU0, 2, 40)
+    else:
+        cls = BatchGP if form == "V" else BatchCovarianceGP
+        prior = StatePrior(rows[0], rows[1:], MU0)
+        small, big = cls(prior, 2, 2), cls(prior, 2, 40)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        cells = rng.integers(0, N, (2, 3))
+        sites = Sites(cells, rng.integers(0, 2, (2, 3)), rng.uniform(0.2, 0.9, (2, 3)))
+        y, noise = rng.normal(size=(2, 3)), np.full((2, 3), 0.05)
+        small.add(sites, y, noise)
+        big.add(sites, y, noise)
+    assert small.n_observations == 9
+    np.testing.assert_array_equal(small.mean, big.mean)
+    np.testing.assert_array_equal(small.var, big.var)
+    for a, b in zip(small.observations(1), big.observations(1), strict=True):
+        np.testing.assert_array_equal(a, b)

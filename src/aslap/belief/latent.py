@@ -38,6 +38,7 @@ class TabulatedLatent:
         self.g, self.zmean, self.zsd = g, zmean, zsd
         self._means: Array | None = None
         self._evaluation = None  # g's expectations at every cell (kept for the slopes)
+        self._slopes: Array | None = None
 
     def at(self, cells: IntArray) -> LatentMoments:
         """φ̂ at cells (B, M) of each mission: arrays of shape (B, M)."""
@@ -83,12 +84,15 @@ class TabulatedLatent:
         """D_t = ∂ Var[m_g] / ∂ v_t at every cell, for every field t: (B, S, n), means
         held fixed: the derivative of the tabulated expectations (their slope in ln σ
         over 2 v_t), from what φ̂ itself read; 0 where v_t is 0."""
-        B, S, n = self.zmean.shape
-        d_epi = self._evaluate_everywhere().slopes()  # ∂ Var[m_g] / ∂ ln σ_t, (S, B·n)
-        var = (self.zsd * self.zsd).transpose(1, 0, 2).reshape(S, B * n)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            D = np.where(var > 0, d_epi / (2.0 * var), 0.0)
-        return D.reshape(S, B, n).transpose(1, 0, 2)
+        if self._slopes is None:  # computed once per belief state
+            B, S, n = self.zmean.shape
+            d_epi = self._evaluate_everywhere().slopes()  # ∂ Var[m_g] / ∂ ln σ_t, (S, B·n)
+            var = (self.zsd * self.zsd).transpose(1, 0, 2).reshape(S, B * n)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                D = np.where(var > 0, d_epi / (2.0 * var), 0.0)
+            self._slopes = D.reshape(S, B, n).transpose(1, 0, 2)
+            self._slopes.flags.writeable = False  # shared by every reader of this state
+        return self._slopes
 
     def mission(self, b: int) -> LatentBelief:
         """Mission b's φ̂ at every cell."""

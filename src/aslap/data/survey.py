@@ -14,6 +14,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from aslap.data.geodesy import project
+from aslap.data.tables import read_table
 from aslap.errors import InputError
 
 Array = NDArray[np.float64]
@@ -54,6 +55,9 @@ class Survey:
         Rows dropped while cleaning, by reason.
     notes : dict of str to int
         Rows kept but repaired (e.g. put back in time order), by what was done.
+    remarks : tuple of str
+        How the file was read, where a user should know (an encoding other than UTF-8,
+        decimal commas).
     """
 
     xy: Array
@@ -64,6 +68,7 @@ class Survey:
     source: str
     dropped: dict[str, int] = field(default_factory=dict)
     notes: dict[str, int] = field(default_factory=dict)
+    remarks: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.xy.ndim != 2 or self.xy.shape[1] != 2:
@@ -133,15 +138,8 @@ def load_survey(
     """
     path = Path(path)
     label = str(path)
-    if not path.is_file():
-        raise InputError(f"{label}: no such file")
-    try:
-        raw = pd.read_csv(path, dtype=str, keep_default_na=False, encoding="utf-8-sig")
-    except pd.errors.EmptyDataError:
-        raise InputError(f"{label}: the file is empty") from None
-    except (UnicodeDecodeError, pd.errors.ParserError, OSError) as exc:
-        msg = str(exc).splitlines()[0]
-        raise InputError(f"{label}: cannot read as CSV ({msg})") from None
+    table = read_table(path)
+    raw = table.frame
     raw.columns = [_strip(str(c)) for c in raw.columns]
     columns = list(raw.columns)
     if len(raw) == 0:
@@ -227,7 +225,7 @@ def load_survey(
     for col in chosen:
         if np.ptp(values[col].to_numpy()) == 0:
             raise InputError(f"{label}: column {col!r} is constant; it carries no information")
-    return Survey(np.c_[x, y], values, obs, lat_name, crs, label, dropped, notes)
+    return Survey(np.c_[x, y], values, obs, lat_name, crs, label, dropped, notes, table.notes)
 
 
 def _gps_jumps(xy: Array, t: Array | None) -> NDArray[np.bool_]:

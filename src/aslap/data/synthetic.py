@@ -32,7 +32,10 @@ Array = NDArray[np.float64]
 COLUMNS = ("z1", "z2", "z3", "z4", "phi")
 DEFAULT_OBSERVABLES = ("z1", "z2")
 DEFAULT_LATENT = "phi"
-CRS = "local metres (synthetic scenario)"
+# The synthetic lake's positions are metres about its centre; so that sessions and GIS
+# files can place it on a map it is anchored, by a local transverse Mercator projection,
+# at a fictitious spot in southern Québec (no real lake is implied).
+CRS = "+proj=tmerc +lat_0=45.6 +lon_0=-73.2 +k=1 +x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs"
 
 _RADIUS = 300.0  # m, mean radius of the lake
 _LENGTH_SCALES = (140.0, 170.0, 120.0, 200.0, 90.0)  # m, of u1..u5

@@ -49,8 +49,12 @@ class BatchPosterior:
     batch : int
         B.
     capacity : int
-        Observations each mission will hold at most (known from the horizon).
+        Observations each mission is expected to hold (known from a simulation's
+        horizon); the record grows, by doubling, if more come (a field session).
     """
+
+    #: Attributes whose second axis runs over the observations (grown together).
+    _per_observation: tuple[str, ...] = ("_cells", "_y", "_noise")
 
     def __init__(self, prior: StatePrior, batch: int, capacity: int):
         self.prior = prior
@@ -83,9 +87,18 @@ class BatchPosterior:
         sites = Sites.of(sites)
         if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
             raise NumericalError("observations must be finite with noise ≥ 0")
-        if self._m + sites.shape[1] > self._cells.shape[1]:
-            raise ValueError(f"capacity {self._cells.shape[1]} exceeded")
+        need = self._m + sites.shape[1]
+        if need > self._cells.shape[1]:
+            self._grow(max(need, 2 * self._cells.shape[1]))
         return sites
+
+    def _grow(self, capacity: int) -> None:
+        """Room for ``capacity`` observations per mission (the recorded ones kept)."""
+        for name in self._per_observation:
+            old = getattr(self, name)
+            new = np.zeros((old.shape[0], capacity, *old.shape[2:]), dtype=old.dtype)
+            new[:, : self._m] = old[:, : self._m]
+            setattr(self, name, new)
 
     def _finish(self, sites: Sites, y: Array, noise: Array, effect: Array, q: Array) -> None:
         """Record the observations; the field at the cells gains effect (B, k, n)
@@ -142,6 +155,8 @@ def forward_substitution(L: Array, R: Array, r: Array, X: Array, q: Array) -> No
 class BatchGP(BatchPosterior):
     """Posteriors of one field for B missions at the same n cells, kept as the whitened
     cross-covariance V = L⁻¹ K(observations, state) (m × size per mission)."""
+
+    _per_observation = (*BatchPosterior._per_observation, "_V", "_w")
 
     def __init__(self, prior: StatePrior, batch: int, capacity: int):
         super().__init__(prior, batch, capacity)

@@ -36,6 +36,22 @@ class SpatialModel:
     noise: float
     mean: float
 
+    def to_dict(self) -> dict:
+        """JSON-ready; :meth:`from_dict` rebuilds it exactly (floats round-trip)."""
+        ls = self.kernel.length_scale
+        return {
+            "amplitude": float(self.kernel.amplitude),
+            "length_scale": [float(v) for v in ls] if np.ndim(ls) else float(ls),
+            "noise": float(self.noise),
+            "mean": float(self.mean),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SpatialModel:
+        ls = d["length_scale"]
+        ls = tuple(float(v) for v in ls) if isinstance(ls, list) else float(ls)
+        return cls(RBF(float(d["amplitude"]), ls), float(d["noise"]), float(d["mean"]))
+
 
 def fit_gp(
     X: Array,

@@ -98,6 +98,37 @@ class CorrelationModel:
         self._solve()
         return self
 
+    def to_state(self) -> tuple[dict, dict[str, Array]]:
+        """What rebuilds this h_s exactly (:meth:`from_state`): the bins' sufficient
+        statistics and the fitted kernels; the regressions are solved again from them."""
+        meta = {
+            "bins": self.bins,
+            "source": self.source_,
+            "targets": list(self.targets_),
+            "mean_models": [m.to_dict() for m in self.mean_models_],
+            "std_models": [m.to_dict() for m in self.std_models_],
+        }
+        arrays = {"edges": self.edges_, "count": self.count_, "sum": self.sum_}
+        arrays["sumsq"] = self.sumsq_
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, meta: dict, arrays: dict[str, Array]) -> CorrelationModel:
+        h = cls(int(meta["bins"]))
+        h.source_ = int(meta["source"])
+        h.targets_ = tuple(int(t) for t in meta["targets"])
+        h.edges_ = np.asarray(arrays["edges"], dtype=np.float64)
+        h.centres_ = 0.5 * (h.edges_[1:] + h.edges_[:-1])
+        for name in ("count", "sum", "sumsq"):
+            setattr(h, name + "_", np.asarray(arrays[name], dtype=np.float64))
+        h.mean_models_ = tuple(SpatialModel.from_dict(d) for d in meta["mean_models"])
+        h.std_models_ = tuple(SpatialModel.from_dict(d) for d in meta["std_models"])
+        shapes = {h.count_.shape, h.sum_.shape, h.sumsq_.shape}
+        if shapes != {(h.bins, len(h.targets_))} or len(h.edges_) != h.bins + 1:
+            raise ValueError("h_s statistics have inconsistent shapes")
+        h._solve()
+        return h
+
     def _bin(self, z: Array) -> NDArray[np.int64]:
         # Readings beyond the historical range fall into the edge bins.
         return np.clip(np.searchsorted(self.edges_, z, side="right") - 1, 0, self.bins - 1)

@@ -89,14 +89,19 @@ class GaussianTables(AxisTables):
         As :class:`AxisTables`.
     log_step : float
         Spacing of the σ nodes in log σ.
+    decompositions : list of (core, factors), optional
+        The Tucker decompositions of the tables (:attr:`decompositions_` of tables built
+        before, for instance saved with a model), used instead of computing them again;
+        the values in ``tables`` are then not read.
     """
 
     def __init__(
         self,
         axes: list[Array],
-        tables: list[tuple[Array, int, float]],
+        tables: list[tuple[Array | None, int, float]],
         sd_max: Array,
         log_step: float = 0.06,
+        decompositions: list[tuple[Array, list[Array]]] | None = None,
     ):
         super().__init__(axes, sd_max, log_step)
         S = len(axes)
@@ -106,8 +111,13 @@ class GaussianTables(AxisTables):
         self.tables_: list[Array] = []
         # The factor columns themselves, for the direct path beyond sd_max.
         self._factors: list[list[tuple[Array, Array]]] = []
-        for values, q, tol in tables:
-            core, factors = hosvd(values, tol)
+        self.decompositions_: list[tuple[Array, list[Array]]] = []
+        for c, (values, q, tol) in enumerate(tables):
+            if decompositions is None:
+                core, factors = hosvd(values, tol)
+            else:
+                core, factors = decompositions[c]
+            self.decompositions_.append((core, factors))
             r = max(U.shape[1] for U in factors)
             padded = np.zeros((r,) * S)
             padded[tuple(slice(0, k) for k in core.shape)] = core

@@ -72,8 +72,7 @@ class LatentMap:
             keep = np.sort(rng.choice(len(phi), self.max_points, replace=False))
             Z, phi = Z[keep], phi[keep]
         S = Z.shape[1]
-        span = np.ptp(Z, axis=0)
-        self.model_: SpatialModel = fit_gp(
+        model = fit_gp(
             Z,
             phi,
             rng,
@@ -81,6 +80,26 @@ class LatentMap:
             length_bounds=(1e-2, 1e2),
             max_points=self.max_points,
         )
+        return self._build(model, Z, phi, input_sd, rng)
+
+    def _build(
+        self,
+        model: SpatialModel,
+        Z: Array,
+        phi: Array,
+        input_sd: Array | None,
+        rng: np.random.Generator | None,
+        stored: dict[str, Array] | None = None,
+    ) -> LatentMap:
+        """Everything from the fitted hyperparameters and the training set on: the
+        solve and the tables (deterministic, but for the CP fit's random start for
+        S > 3: ``rng``). ``stored``: the lattice and the tables' decompositions computed
+        before (:meth:`to_state`), taken instead of computing them again (the slow
+        part; ``rng`` is then not needed)."""
+        S = Z.shape[1]
+        span = np.ptp(Z, axis=0)
+        self.model_: SpatialModel = model
+        self.input_sd_ = None if input_sd is None else np.asarray(input_sd, dtype=np.float64)
         K = self.model_.kernel(Z, Z)
         K[np.diag_indices_from(K)] += self.model_.noise
         self.chol_ = cho_factor(K, lower=True)
@@ -96,9 +115,15 @@ class LatentMap:
         if self.tabulate and S in _LATTICE:
             size = _LATTICE[S]
             axes = [np.linspace(lo, hi, size) for lo, hi in zip(self.low_, self.high_, strict=True)]
-            mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, S)
-            m, v = self.predict(mesh)
-            values = np.stack([m, v], axis=-1).reshape((size,) * S + (2,))
+            if stored is None:
+                mesh = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, S)
+                m, v = self.predict(mesh)
+                values = np.stack([m, v], axis=-1).reshape((size,) * S + (2,))
+            else:
+                values = np.asarray(stored["lattice"], dtype=np.float64)
+                if values.shape != (size,) * S + (2,):
+                    raise ValueError(f"g's lattice has shape {values.shape}")
+            self.lattice_values_ = values
             self.table_ = Lattice(values, self.low_, self.high_)
             self.axes_ = axes
             fine = (size - 1) * _REFINE + 1
@@ -107,15 +132,28 @@ class LatentMap:
             ]
             # Centred on g's prior mean c: E[m] = c + E[m − c] and
             # Var[m] = E[(m − c)²] − E[m − c]², with less cancellation than E[m²] − E[m]².
-            centred = self.mean_on_lattice(fine_axes) - self.model_.mean
+            if stored is None:
+                centred = self.mean_on_lattice(fine_axes) - self.model_.mean
+                sources = [centred, centred * centred, values[..., 1]]
+                decompositions = None
+            else:
+                sources = [None, None, None]
+                decompositions = [
+                    (
+                        stored[f"t{c}_core"],
+                        [stored[f"t{c}_U{s}"] for s in range(S)],
+                    )
+                    for c in range(3)
+                ]
             self.expectations_ = GaussianTables(
                 fine_axes,
                 [
-                    (centred, 1, _TUCKER_TOL),
-                    (centred * centred, 1, _TUCKER_TOL),
-                    (v.reshape((size,) * S), _REFINE, _TUCKER_TOL),
+                    (sources[0], 1, _TUCKER_TOL),
+                    (sources[1], 1, _TUCKER_TOL),
+                    (sources[2], _REFINE, _TUCKER_TOL),
                 ],
                 sd_max,
+                decompositions=decompositions,
             )
         elif self.tabulate:
             # Too many inputs for a lattice: the same expectations from the kernel's
@@ -123,6 +161,9 @@ class LatentMap:
             ls = np.broadcast_to(
                 np.asarray(self.model_.kernel.length_scale, dtype=np.float64), (S,)
             )
+            parts = None
+            if stored is not None:
+                parts = {k[3:]: v for k, v in stored.items() if k.startswith("sm_")}
             self.expectations_ = SeparableMoments(
                 Z,
                 self.model_.kernel.amplitude * self.alpha_,
@@ -132,6 +173,7 @@ class LatentMap:
                 self.high_,
                 sd_max,
                 rng,
+                parts=parts or None,
             )
         return self
 
@@ -152,6 +194,42 @@ class LatentMap:
             prod = (prod[:, None, :] * C[None, :, :]).reshape(-1, len(self.X_))
         out = prod @ cols[-1].T if len(cols) > 1 else prod.sum(axis=1)
         return self.model_.mean + out.reshape(tuple(len(a) for a in axes))
+
+    def to_state(self) -> tuple[dict, dict[str, Array]]:
+        """What rebuilds this g exactly (:meth:`from_state`): JSON-ready numbers and
+        arrays: g's training set and hyperparameters, and the slow, deterministic part of
+        its expectation tables (the lattice and the tables' decompositions); the rest of
+        the tables is rebuilt from them."""
+        meta = {
+            "max_points": self.max_points,
+            "tabulate": self.tabulate,
+            "model": self.model_.to_dict(),
+        }
+        arrays = {"X": self.X_, "y": self.y_}
+        if self.input_sd_ is not None:
+            arrays["input_sd"] = self.input_sd_
+        if isinstance(self.expectations_, GaussianTables):
+            arrays["lattice"] = self.lattice_values_
+            for c, (core, factors) in enumerate(self.expectations_.decompositions_):
+                arrays[f"t{c}_core"] = core
+                arrays |= {f"t{c}_U{s}": U for s, U in enumerate(factors)}
+        elif isinstance(self.expectations_, SeparableMoments):
+            arrays |= {f"sm_{k}": v for k, v in self.expectations_.parts().items()}
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, meta: dict, arrays: dict[str, Array]) -> LatentMap:
+        """The g :meth:`to_state` describes, with identical predictions."""
+        g = cls(int(meta["max_points"]), bool(meta["tabulate"]))
+        model = SpatialModel.from_dict(meta["model"])
+        return g._build(
+            model,
+            np.asarray(arrays["X"], dtype=np.float64),
+            np.asarray(arrays["y"], dtype=np.float64),
+            arrays.get("input_sd"),
+            None,
+            arrays if "lattice" in arrays or "sm_core" in arrays else None,
+        )
 
     @property
     def noise(self) -> float:

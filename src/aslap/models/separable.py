@@ -116,7 +116,8 @@ class SeparableMoments:
         low: Array,
         high: Array,
         sd_max: Array,
-        rng: np.random.Generator,
+        rng: np.random.Generator | None,
+        parts: dict[str, Array] | None = None,
     ):
         X = np.asarray(X, dtype=np.float64)
         M, S = X.shape
@@ -124,6 +125,29 @@ class SeparableMoments:
         self.noise = float(noise)
         axes = [np.linspace(lo, hi, NODES) for lo, hi in zip(low, high, strict=True)]
         self.axis = AxisTables(axes, sd_max)
+        if parts is None:
+            self._decompose(X, weights, length_scales, axes, rng)
+        else:  # computed before (:meth:`parts`), e.g. saved with a model
+            self.bases = [np.asarray(parts[f"basis{s}"]) for s in range(S)]
+            self.core = np.asarray(parts["core"])
+            self.cp_weights = np.asarray(parts["cp_weights"])
+            self.cp_factors = [np.asarray(parts[f"cp_factor{s}"]) for s in range(S)]
+            self.cp_error = float(parts["cp_error"])
+        self._tabulate()
+
+    def parts(self) -> dict[str, Array]:
+        """The decomposition (bases, core, CP form): what :meth:`__init__` takes back as
+        ``parts`` instead of computing it."""
+        out = {f"basis{s}": U for s, U in enumerate(self.bases)}
+        out |= {f"cp_factor{s}": F for s, F in enumerate(self.cp_factors)}
+        return out | {
+            "core": self.core,
+            "cp_weights": self.cp_weights,
+            "cp_error": np.array(self.cp_error),
+        }
+
+    def _decompose(self, X, weights, length_scales, axes, rng) -> None:
+        S = X.shape[1]
         bumps = [
             np.exp(-0.5 * ((a[:, None] - X[None, :, s]) / length_scales[s]) ** 2)
             for s, a in enumerate(axes)
@@ -144,6 +168,10 @@ class SeparableMoments:
         )
         Q = min(CP_RANK, self.core.size)
         self.cp_weights, self.cp_factors, self.cp_error = cp_als(self.core, Q, rng)
+
+    def _tabulate(self) -> None:
+        S = self.n_inputs
+        letters = "abcdefgh"[:S]
         # Per field: the tables of E[ū_a] and of E[ū_a ū_b] (a ≤ b).
         self._upper = [np.triu_indices(U.shape[1]) for U in self.bases]
         self._products = [

@@ -120,11 +120,14 @@ def make_grid(
     grid: tuple[int, int] | None = None,
     cell_size: float | None = None,
     cells_long_side: int = 25,
+    exclusions: shapely.Geometry | None = None,
 ) -> Grid:
     """Lay a grid over ``region``'s bounding box; cells whose centre is inside are water.
 
     Give ``grid`` (rows, cols), or ``cell_size`` in metres, or neither (the longer side
-    of the box gets ``cells_long_side`` square cells).
+    of the box gets ``cells_long_side`` square cells). A cell that touches
+    ``exclusions`` anywhere is not water, so that a boat going from cell centre to cell
+    centre (a straight line inside the two cells) never enters them.
     """
     minx, miny, maxx, maxy = region.bounds
     width, height = maxx - minx, maxy - miny
@@ -142,6 +145,10 @@ def make_grid(
     cx = origin[0] + (cc + 0.5) * dx
     cy = origin[1] + (rr + 0.5) * dy
     water = shapely.contains_xy(region, cx.ravel(), cy.ravel()).reshape(rows, cols)
+    if exclusions is not None:
+        x0, y0 = origin[0] + cc * dx, origin[1] + rr * dy
+        boxes = shapely.box(x0.ravel(), y0.ravel(), x0.ravel() + dx, y0.ravel() + dy)
+        water &= ~shapely.intersects(boxes, exclusions).reshape(rows, cols)
     n = int(water.sum())
     if n < 2:
         what = f"--grid {rows}x{cols}" if grid is not None else f"cell size {dx:.3g} m"

@@ -12,14 +12,17 @@ import ctypes
 import gc
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+import shapely
 from numpy.typing import NDArray
 
 from aslap.config import ScenarioConfig
 from aslap.data.fetch import DATASETS, cached_path
 from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import synthetic_survey
+from aslap.errors import InputError
 from aslap.eval.metrics import mse
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.gp.incremental import KernelRows
@@ -30,6 +33,9 @@ from aslap.models.latent_map import LatentMap
 from aslap.world.grid import Grid, make_grid, survey_region
 from aslap.world.scaler import MinMaxScaler
 from aslap.world.splits import fit_mask
+
+if TYPE_CHECKING:
+    from aslap.field.area import Area
 
 Array = NDArray[np.float64]
 
@@ -173,8 +179,13 @@ def release_memory() -> None:
         pass
 
 
-def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
+def build_world(
+    cfg: ScenarioConfig, survey: Survey | None = None, area: Area | None = None
+) -> World:
     """Grid, ground truth and learned models for a scenario (seeded by ``cfg.seed``).
+
+    ``area``: the water is this area (minus its exclusions) instead of the concave hull
+    of the survey's track.
 
     The scalers, the water, and the ground truth (each quantity's GP regression on every
     sample, with its own fitted kernel) come from the whole survey; the models the team
@@ -186,8 +197,20 @@ def build_world(cfg: ScenarioConfig, survey: Survey | None = None) -> World:
     scalers = {k: MinMaxScaler.fit(survey.column(k)) for k in names}
     norm = {k: scalers[k].transform(survey.column(k)) for k in names}
 
-    region = survey_region(survey.xy)
-    grid = make_grid(region, cfg.grid, cfg.cell_size, cfg.default_cells_long_side)
+    exclusions = None
+    if area is None:
+        region = survey_region(survey.xy)
+    else:
+        region, exclusions = area.project(survey.crs)
+        inside = int(shapely.contains_xy(region, survey.xy[:, 0], survey.xy[:, 1]).sum())
+        if inside == 0:
+            raise InputError(
+                f"{area.source}: no survey sample lies inside the area; is it the same lake "
+                f"as {survey.source}?"
+            )
+    grid = make_grid(
+        region, cfg.grid, cfg.cell_size, cfg.default_cells_long_side, exclusions=exclusions
+    )
     xy = survey.xy
     extent = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
     spatial = {

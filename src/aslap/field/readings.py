@@ -1,0 +1,108 @@
+"""Readings as they come off the boats: ``robot,time,lat,lon,value`` tables.
+
+``time`` is seconds (any epoch) or ISO 8601 (converted to seconds since 1970-01-01 UTC;
+a time without a zone is taken as UTC); ``value`` is the robot's own sensor reading in
+physical units. Anything that makes the whole table unusable (a missing column, an
+unknown robot, a NaN or inf value, a malformed time, an impossible fix) is an
+:class:`~aslap.errors.InputError` naming the first offending line.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from aslap.data.tables import read_table
+from aslap.errors import InputError
+
+COLUMNS = ("robot", "time", "lat", "lon", "value")
+
+
+def parse_times(raw: pd.Series, label: str) -> np.ndarray:
+    """Seconds (float64) from numbers or ISO 8601 strings; an error names the first
+    malformed one (by its file line, the header being line 1)."""
+    text = raw if pd.api.types.is_numeric_dtype(raw) else raw.astype(str).str.strip()
+    numeric = pd.to_numeric(text, errors="coerce")
+    if numeric.notna().all():
+        out = numeric.to_numpy(dtype=np.float64)
+    else:
+        text = text.astype(str)
+        parsed = pd.to_datetime(text, format="ISO8601", utc=True, errors="coerce")
+        bad = parsed.isna().to_numpy()
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"{label}: line {i + 2}: malformed time {text.iloc[i]!r} "
+                "(expected seconds or ISO 8601, e.g. 2026-06-01T14:03:07Z)"
+            )
+        out = (parsed - pd.Timestamp("1970-01-01", tz="UTC")).dt.total_seconds().to_numpy()
+    if not np.isfinite(out).all():
+        i = int(np.flatnonzero(~np.isfinite(out))[0])
+        raise InputError(f"{label}: line {i + 2}: time {text.iloc[i]!r} is not finite")
+    return out
+
+
+def to_frame(raw: pd.DataFrame, n_robots: int, label: str) -> pd.DataFrame:
+    """Validate a table of strings or numbers with :data:`COLUMNS` (any case, any order,
+    other columns ignored): robot (int), time (s), lat, lon, value (float64)."""
+    names = {str(c).strip().lower(): c for c in raw.columns}
+    missing = [c for c in COLUMNS if c not in names]
+    if missing:
+        have = ", ".join(map(str, raw.columns)) or "none"
+        raise InputError(
+            f"{label}: no column {', '.join(missing)} (need {','.join(COLUMNS)}; columns are: "
+            f"{have})"
+        )
+    if len(raw) == 0:
+        raise InputError(f"{label}: no readings (the table has a header but no rows)")
+    df = {c: raw[names[c]] for c in COLUMNS}
+
+    def numbers(col: str) -> np.ndarray:
+        s = df[col]
+        if pd.api.types.is_numeric_dtype(s):
+            v = s.to_numpy(dtype=np.float64)
+        else:
+            v = pd.to_numeric(s.astype(str).str.strip(), errors="coerce")
+            v = v.to_numpy(dtype=np.float64)
+        bad = ~np.isfinite(v)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(
+                f"{label}: line {i + 2}: {col} {str(s.iloc[i]).strip()!r} is not a finite number"
+            )
+        return v
+
+    robot = numbers("robot")
+    lat, lon, value = numbers("lat"), numbers("lon"), numbers("value")
+    bad = (robot != np.round(robot)) | (robot < 0) | (robot >= n_robots)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{label}: line {i + 2}: unknown robot {df['robot'].iloc[i]!s} (the session's "
+            f"robots are 0..{n_robots - 1})"
+        )
+    bad = (np.abs(lat) > 90) | (np.abs(lon) > 180)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise InputError(
+            f"{label}: line {i + 2}: ({lat[i]}, {lon[i]}) is not a latitude, longitude fix"
+        )
+    return pd.DataFrame(
+        {
+            "robot": robot.astype(np.int64),
+            "time": parse_times(df["time"], label),
+            "lat": lat,
+            "lon": lon,
+            "value": value,
+        }
+    )
+
+
+def read_readings(path: str | Path, n_robots: int) -> tuple[pd.DataFrame, tuple[str, ...]]:
+    """A readings CSV (delimiter, decimal mark and encoding detected), validated; and
+    the notes on how it was read."""
+    label = str(path)
+    table = read_table(path)
+    return to_frame(table.frame, n_robots, label), table.notes

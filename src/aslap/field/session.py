@@ -1,0 +1,336 @@
+"""A live mission: tell the belief what the boats read, ask where they go next.
+
+The session runs Algorithm 1 on real readings. The readings told before the first
+:meth:`Session.ask` are step 0 (line 3: each robot's own field only); every later
+:meth:`Session.tell` is lines 8–13 for the readings it holds (h_s pseudo-readings,
+refine, Ẑ, φ̂), and :meth:`Session.ask` is line 7 (the planner).
+
+Readings count where they were taken: each fix is *snapped to its water cell* (the
+cell's centre) and the reading conditions Ẑ there. The belief is defined on the cells,
+so snapping costs nothing per reading; its error, a position error of at most half a
+cell diagonal, is small against the fields' length scales (measured in
+docs/decisions.md, ``scripts/snapping.py``). Several readings of a robot in one step
+all count, each with the sensor's noise. A robot is planned from the cell of its latest
+fix (by time), so a boat that has not reached its last waypoint is planned from where
+it is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+from aslap.belief.fields import DEFAULT_RULE, FormRule
+from aslap.belief.team import Team, TeamBelief
+from aslap.config import MissionConfig
+from aslap.errors import InputError
+from aslap.field.model import Model
+from aslap.field.readings import to_frame
+from aslap.planning.gain import SiteSet, latent_slopes
+from aslap.planning.registry import make_planner
+from aslap.sim.experiment import trial_rng
+from aslap.sim.mission import default_plan_rng
+
+IntArray = NDArray[np.int64]
+
+LOG_COLUMNS = ("robot", "time", "lat", "lon", "value", "cell", "batch", "step")
+
+
+def parse_team(spec: str | dict[str, int] | list[tuple[str, int]], names: tuple[str, ...]):
+    """[(sensor, count), …] from ``"temp_c:1,ph:1"``, a dict or pairs, checked against the
+    model's observables."""
+    if isinstance(spec, str):
+        pairs = []
+        for part in (p.strip() for p in spec.split(",") if p.strip()):
+            name, _, count = part.partition(":")
+            try:
+                k = int(count) if count else 1
+            except ValueError:
+                raise InputError(
+                    f"--team: {part!r}: the count after ':' must be an integer"
+                ) from None
+            pairs.append((name.strip(), k))
+    elif isinstance(spec, dict):
+        pairs = list(spec.items())
+    else:
+        pairs = [(str(a), int(b)) for a, b in spec]
+    if not pairs:
+        raise InputError("--team needs at least one SENSOR:COUNT")
+    seen = set()
+    for name, k in pairs:
+        if name not in names:
+            raise InputError(
+                f"--team: unknown sensor {name!r}; the model's sensors are {', '.join(names)}"
+            )
+        if name in seen:
+            raise InputError(f"--team: sensor {name!r} is given twice")
+        if not (isinstance(k, int) and k >= 1):
+            raise InputError(f"--team: {name} needs at least 1 robot, got {k}")
+        seen.add(name)
+    return pairs
+
+
+@dataclass(frozen=True)
+class TellReport:
+    """What :meth:`Session.tell` did with a table of readings."""
+
+    accepted: int
+    outside: int
+    duplicates: int
+
+    def notes(self) -> list[str]:
+        out = []
+        if self.outside:
+            out.append(f"dropped {self.outside} reading(s) with a fix outside the area")
+        if self.duplicates:
+            out.append(
+                f"dropped {self.duplicates} duplicate reading(s) (same robot and time as one "
+                "already taken)"
+            )
+        return out
+
+
+class Session:
+    """One team's live mission on a :class:`~aslap.field.model.Model`.
+
+    Use :meth:`create`; then alternate :meth:`tell` (readings) and :meth:`ask`
+    (waypoints). :attr:`log` holds every accepted reading (with its cell, the
+    :meth:`tell` call it came in and the step), from which :meth:`restore` rebuilds the
+    same session.
+    """
+
+    def __init__(
+        self,
+        model: Model,
+        team: list[tuple[str, int]],
+        start_cells: IntArray,
+        config: MissionConfig,
+        seed: int,
+        rule: FormRule = DEFAULT_RULE,
+    ):
+        world = model.world
+        self.model, self.config, self.seed, self.rule = model, config, seed, rule
+        self.team_spec = team
+        index = {n: i for i, n in enumerate(world.observables)}
+        sensors = np.concatenate([np.full(k, index[n], dtype=np.int64) for n, k in team])
+        self.team = Team(sensors, np.array([m.noise for m in world.spatial]), world.observables)
+        N = self.team.n_robots
+        self.start_cells = np.asarray(start_cells, dtype=np.int64)
+        if self.start_cells.shape != (N,):
+            raise InputError(f"the team has {N} robot(s) but {len(self.start_cells)} start(s)")
+        if N > world.grid.n_cells:
+            raise InputError(f"{N} robots but only {world.grid.n_cells} water cells")
+        if config.propagation != "quadrature" or config.team_update != "simultaneous":
+            raise InputError("a session plans with quadrature propagation and simultaneous moves")
+        self.belief = TeamBelief(world, self.team, config, 1, None, rule)
+        self.planner = make_planner(config)
+        # The planner's stream is the one `aslap simulate` gives a mission of this seed.
+        self.plan_rng = default_plan_rng(trial_rng(seed, 0))
+        self.steps = 0  # asks answered
+        self.batches = 0  # tells that brought readings
+        self.last_time = np.full(N, -np.inf)
+        self.position = self.start_cells.copy()
+        self.waypoints = self.start_cells.copy()
+        self.gains = np.zeros(N)
+        self._chunks: list[pd.DataFrame] = []
+        self._log: pd.DataFrame | None = None
+        self.n_readings = 0
+        self._seen: set[tuple[int, float]] = set()
+
+    # ------------------------------------------------------------------ making one
+    @classmethod
+    def create(
+        cls,
+        model: Model,
+        team: str | dict[str, int] | list[tuple[str, int]],
+        starts: list[tuple[float, float]],
+        planner: str = MissionConfig.planner,
+        *,
+        seed: int = 0,
+        horizon: int = 150,
+        correlation: bool = True,
+        objective: str | None = None,
+        lookahead_depth: int | None = None,
+        rule: FormRule = DEFAULT_RULE,
+    ) -> Session:
+        """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
+        in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
+        the planner by name. ``horizon``: the steps expected (only sizes the belief's
+        storage, which grows if needed)."""
+        pairs = parse_team(team, model.world.observables)
+        N = sum(k for _, k in pairs)
+        if len(starts) != N:
+            raise InputError(f"the team has {N} robot(s); give one start each, got {len(starts)}")
+        lat = np.array([float(s[0]) for s in starts])
+        lon = np.array([float(s[1]) for s in starts])
+        cells, inside = model.cells_of(lat, lon)
+        if not inside.all():
+            r = int(np.flatnonzero(~inside)[0])
+            raise InputError(f"start of robot {r} ({lat[r]:.6f}, {lon[r]:.6f}) is outside the area")
+        config = MissionConfig(
+            horizon=horizon,
+            correlation=correlation,
+            planner=planner,
+            objective=objective,
+            lookahead_depth=lookahead_depth,
+        )
+        return cls(model, pairs, cells, config, seed, rule)
+
+    # ------------------------------------------------------------------ readings
+    def robot_sensor(self, r: int) -> str:
+        return self.team.names[int(self.team.sensors[r])]
+
+    def tell(self, readings: pd.DataFrame, label: str = "readings") -> TellReport:
+        """Take in readings (columns ``robot, time, lat, lon, value``, physical units).
+
+        Readings with a fix outside the area, and repeats of a (robot, time) already
+        taken, are dropped and counted; if every fix is outside the area nothing is
+        taken and an InputError says so. Nothing changes on any error."""
+        frame = to_frame(readings, self.team.n_robots, label)
+        cols = {c: frame[c].to_numpy() for c in frame.columns}
+        cells, inside = self.model.cells_of(cols["lat"], cols["lon"])
+        if not inside.any():
+            raise InputError(f"{label}: all {len(cells)} fixes are outside the area")
+        fresh, dup = set(), np.zeros(len(cells), dtype=bool)
+        for i, key in enumerate(zip(cols["robot"].tolist(), cols["time"].tolist(), strict=True)):
+            dup[i] = key in self._seen or key in fresh
+            fresh.add(key)
+        keep = inside & ~dup
+        report = TellReport(int(keep.sum()), int((~inside).sum()), int((inside & dup).sum()))
+        if keep.any():
+            order = np.flatnonzero(keep)[np.argsort(cols["time"][keep], kind="stable")]
+            new = {c: v[order] for c, v in cols.items()}
+            new["cell"] = cells[order]
+            new["batch"] = np.full(len(order), self.batches, dtype=np.int64)
+            new["step"] = np.full(len(order), self.steps, dtype=np.int64)
+            self._absorb(new)
+            self._append(new)
+        return report
+
+    def _append(self, new: dict[str, np.ndarray]) -> None:
+        self._chunks.append({c: np.asarray(new[c], dtype=_dtype(c)) for c in LOG_COLUMNS})
+        self.n_readings += len(new["robot"])
+        self._log = None
+
+    @property
+    def log(self) -> pd.DataFrame:
+        """Every accepted reading, in the order taken: robot, time (s), lat, lon, value
+        (physical units), cell, batch (the tell it came in), step (asks before it)."""
+        if self._log is None:
+            cols = {
+                c: np.concatenate([ch[c] for ch in self._chunks])
+                if self._chunks
+                else np.empty(0, dtype=_dtype(c))
+                for c in LOG_COLUMNS
+            }
+            self._chunks = [cols] if self._chunks else []
+            self._log = pd.DataFrame(cols)
+        return self._log
+
+    def _absorb(self, new: dict[str, np.ndarray]) -> None:
+        """Condition the belief on accepted readings (sorted by time) and move the robots
+        to their latest fixes."""
+        world = self.model.world
+        robots = np.asarray(new["robot"], dtype=np.int64)
+        kinds = self.team.sensors[robots]
+        z = np.empty(len(robots))
+        values = np.asarray(new["value"], dtype=np.float64)
+        for s in np.unique(kinds):
+            name = world.observables[s]
+            z[kinds == s] = world.scalers[name].transform(values[kinds == s])
+        cells = np.asarray(new["cell"], dtype=np.int64)
+        self.belief.observe(robots, cells[None, :], z[None, :], first=self.steps == 0)
+        times = np.asarray(new["time"], dtype=np.float64)
+        for r, t, c in zip(robots.tolist(), times.tolist(), cells.tolist(), strict=True):
+            self._seen.add((r, t))
+            if t >= self.last_time[r]:
+                self.last_time[r], self.position[r] = t, c
+        self.batches += 1
+
+    # ------------------------------------------------------------------ planning
+    def ask(self) -> pd.DataFrame:
+        """Every robot's next waypoint: robot, sensor, lat, lon, cell, and the expected
+        gain of its reading there (the expected fall of φ̂'s variance, averaged over the
+        water cells, in the latent's physical units²)."""
+        grid = self.model.world.grid
+        nxt = self.planner.plan(
+            self.belief, self.team, self.position[None, :], grid, [self.plan_rng]
+        )
+        self.waypoints = nxt[0].copy()
+        self.gains = self._gains(self.waypoints)
+        self.steps += 1
+        return self.waypoint_table()
+
+    def _gains(self, cells: IntArray) -> np.ndarray:
+        sites = SiteSet(self.belief, self.team.sensors[None, :], cells[None, :])
+        g = sites.gains(latent_slopes(self.belief))[0]
+        world = self.model.world
+        return world.scalers[world.latent].inverse_variance(g / world.grid.n_cells)
+
+    def waypoint_table(self) -> pd.DataFrame:
+        lat, lon = self.model.cell_degrees(self.waypoints)
+        return pd.DataFrame(
+            {
+                "robot": np.arange(self.team.n_robots),
+                "sensor": [self.robot_sensor(r) for r in range(self.team.n_robots)],
+                "lat": lat,
+                "lon": lon,
+                "cell": self.waypoints,
+                "expected_gain": self.gains,
+            }
+        )
+
+    # ------------------------------------------------------------------ reading it
+    def latent(self):
+        """φ̂ at every water cell, physical units: (mean, sd), each (n,)."""
+        world = self.model.world
+        now = self.belief.latent().everywhere()
+        sc = world.scalers[world.latent]
+        return sc.inverse(now.mean[0]), np.sqrt(sc.inverse_variance(now.var[0]))
+
+    def status(self) -> dict:
+        """Readings per robot, current waypoints and positions, φ̂'s mean and max sd."""
+        mean, sd = self.latent()
+        counts = self.log["robot"].value_counts()
+        wp = self.waypoint_table()
+        plat, plon = self.model.cell_degrees(self.position)
+        return {
+            "step": self.steps,
+            "readings": self.n_readings,
+            "latent": self.model.world.latent,
+            "latent_sd_mean": float(sd.mean()),
+            "latent_sd_max": float(sd.max()),
+            "robots": [
+                {
+                    "robot": r,
+                    "sensor": self.robot_sensor(r),
+                    "readings": int(counts.get(r, 0)),
+                    "position": {"lat": float(plat[r]), "lon": float(plon[r])},
+                    "waypoint": {
+                        "lat": float(wp.lat[r]),
+                        "lon": float(wp.lon[r]),
+                        "cell": int(wp.cell[r]),
+                        "expected_gain": float(wp.expected_gain[r]),
+                    },
+                }
+                for r in range(self.team.n_robots)
+            ],
+        }
+
+    # ------------------------------------------------------------------ restoring it
+    def replay_log(self, log: pd.DataFrame) -> None:
+        """Take the readings of a saved log again, in its batches and steps (the belief
+        comes out as it was; the waypoints and the planner's stream are restored by the
+        caller)."""
+        for (step, _), rows in log.groupby(["step", "batch"], sort=True):
+            self.steps = int(step)
+            new = {c: rows[c].to_numpy() for c in LOG_COLUMNS}
+            self._absorb(new)
+            self._append(new)
+
+
+def _dtype(col: str):
+    return np.int64 if col in ("robot", "cell", "batch", "step") else np.float64
