@@ -499,6 +499,18 @@ def _session_options(f):
     return f
 
 
+def _plan_options(team, starts, planner, seed, objective, lookahead_depth) -> dict:
+    """The session options as :meth:`Session.create` takes them."""
+    return {
+        "team": team,
+        "starts": [_parse_start(s) for s in starts],
+        "planner": planner,
+        "seed": seed,
+        "objective": objective,
+        "lookahead_depth": lookahead_depth,
+    }
+
+
 @cli.group()
 def session() -> None:
     """Live field sessions: readings in, waypoints out."""
@@ -522,14 +534,7 @@ def session_new(
     from aslap.field.store import new_session
 
     sess = new_session(
-        out,
-        model_dir,
-        team=team,
-        starts=[_parse_start(s) for s in starts],
-        planner=planner,
-        seed=seed,
-        objective=objective,
-        lookahead_depth=lookahead_depth,
+        out, model_dir, **_plan_options(team, starts, planner, seed, objective, lookahead_depth)
     )
     click.echo(
         f"session with {sess.team.n_robots} robot(s) in {out}; take readings at the "
@@ -623,15 +628,10 @@ def session_replay(
     table = replay(
         model_dir,
         out,
-        team=team,
-        starts=[_parse_start(s) for s in starts],
         steps=steps,
-        planner=planner,
-        seed=seed,
         truth=truth,
         nearest_sample=nearest_sample,
-        objective=objective,
-        lookahead_depth=lookahead_depth,
+        **_plan_options(team, starts, planner, seed, objective, lookahead_depth),
     )
     click.echo(
         f"rehearsal of {steps} step(s): MSE {table.mse.iloc[0]:.5f} → "
