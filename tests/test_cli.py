@@ -336,9 +336,9 @@ def test_ctrl_c_during_an_experiment_says_what_was_kept_and_how_to_resume(tmp_pa
         "--grid",
         "8x9",
         "--horizon",
-        "40",
+        "150",
         "--trials",
-        "400",
+        "4000",
         "--workers",
         "1",
         "--out",
@@ -349,13 +349,15 @@ def test_ctrl_c_during_an_experiment_says_what_was_kept_and_how_to_resume(tmp_pa
     while time.time() < deadline and not list(out.glob("units/*/trial-*.json")):
         time.sleep(0.2)
     assert list(out.glob("units/*/trial-*.json")), "no unit finished in time"
+    assert proc.poll() is None, "the experiment ended before it could be interrupted"
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=120)
     kept = len(list(out.glob("units/*/trial-*.json")))
+    assert 0 < kept < 4000
     assert proc.returncode == 130
     lines = [ln for ln in err.strip().splitlines() if ln.strip()]
     assert lines[-1] == (
-        f"interrupted: {kept} of 400 unit(s) are kept in {out}/units; run the same command "
+        f"interrupted: {kept} of 4000 unit(s) are kept in {out}/units; run the same command "
         "again to resume from there"
     )
     assert "Traceback" not in err
