@@ -23,11 +23,13 @@ COLUMNS = ("robot", "time", "lat", "lon", "value")
 def parse_times(raw: pd.Series, label: str) -> np.ndarray:
     """Seconds (float64) from numbers or ISO 8601 strings; an error names the first
     malformed one (by its file line, the header being line 1)."""
-    text = raw if pd.api.types.is_numeric_dtype(raw) else raw.astype(str).str.strip()
-    numeric = pd.to_numeric(text, errors="coerce")
-    if numeric.notna().all():
-        out = numeric.to_numpy(dtype=np.float64)
+    if pd.api.types.is_numeric_dtype(raw):  # numbers already (a DataFrame from Python)
+        text, out = raw, raw.to_numpy(dtype=np.float64)
     else:
+        text = raw.astype(str).str.strip()
+        numeric = pd.to_numeric(text, errors="coerce")
+        out = numeric.to_numpy(dtype=np.float64) if numeric.notna().all() else None
+    if out is None:
         text = text.astype(str)
         parsed = pd.to_datetime(text, format="ISO8601", utc=True, errors="coerce")
         bad = parsed.isna().to_numpy()
@@ -47,6 +49,11 @@ def parse_times(raw: pd.Series, label: str) -> np.ndarray:
 def to_frame(raw: pd.DataFrame, n_robots: int, label: str) -> pd.DataFrame:
     """Validate a table of strings or numbers with :data:`COLUMNS` (any case, any order,
     other columns ignored): robot (int), time (s), lat, lon, value (float64)."""
+    return pd.DataFrame(to_arrays(raw, n_robots, label))
+
+
+def to_arrays(raw: pd.DataFrame, n_robots: int, label: str) -> dict[str, np.ndarray]:
+    """:func:`to_frame`'s columns as arrays (what a session's hot path takes)."""
     names = {str(c).strip().lower(): c for c in raw.columns}
     missing = [c for c in COLUMNS if c not in names]
     if missing:
@@ -89,15 +96,13 @@ def to_frame(raw: pd.DataFrame, n_robots: int, label: str) -> pd.DataFrame:
         raise InputError(
             f"{label}: line {i + 2}: ({lat[i]}, {lon[i]}) is not a latitude, longitude fix"
         )
-    return pd.DataFrame(
-        {
-            "robot": robot.astype(np.int64),
-            "time": parse_times(df["time"], label),
-            "lat": lat,
-            "lon": lon,
-            "value": value,
-        }
-    )
+    return {
+        "robot": robot.astype(np.int64),
+        "time": parse_times(df["time"], label),
+        "lat": lat,
+        "lon": lon,
+        "value": value,
+    }
 
 
 def read_readings(path: str | Path, n_robots: int) -> tuple[pd.DataFrame, tuple[str, ...]]:

@@ -28,7 +28,7 @@ from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
 from aslap.field.model import Model
-from aslap.field.readings import to_frame
+from aslap.field.readings import to_arrays
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.registry import make_planner
 from aslap.sim.experiment import trial_rng
@@ -189,8 +189,7 @@ class Session:
         Readings with a fix outside the area, and repeats of a (robot, time) already
         taken, are dropped and counted; if every fix is outside the area nothing is
         taken and an InputError says so. Nothing changes on any error."""
-        frame = to_frame(readings, self.team.n_robots, label)
-        cols = {c: frame[c].to_numpy() for c in frame.columns}
+        cols = to_arrays(readings, self.team.n_robots, label)
         cells, inside = self.model.cells_of(cols["lat"], cols["lon"])
         if not inside.any():
             raise InputError(f"{label}: all {len(cells)} fixes are outside the area")
