@@ -98,8 +98,8 @@ class Session:
 
     Use :meth:`create`; then alternate :meth:`tell` (readings) and :meth:`ask`
     (waypoints). :attr:`log` holds every accepted reading (with its cell, the
-    :meth:`tell` call it came in and the step), from which :meth:`restore` rebuilds the
-    same session.
+    :meth:`tell` call it came in and the step), from which :meth:`replay_log` rebuilds
+    the same belief (:func:`aslap.field.store.open_session`).
     """
 
     def __init__(
@@ -135,7 +135,7 @@ class Session:
         self.position = self.start_cells.copy()
         self.waypoints = self.start_cells.copy()
         self.gains = np.zeros(N)
-        self._chunks: list[pd.DataFrame] = []
+        self._chunks: list[dict[str, np.ndarray]] = []
         self._log: pd.DataFrame | None = None
         self.n_readings = 0
         self._seen: set[tuple[int, float]] = set()
@@ -158,8 +158,9 @@ class Session:
     ) -> Session:
         """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
         in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
-        the planner by name. ``horizon``: the steps expected (only sizes the belief's
-        storage, which grows if needed)."""
+        the planner by name. ``horizon``: the steps expected (sizes the belief's storage,
+        which grows if needed, and so picks its GP form as a simulation of that horizon
+        would)."""
         pairs = parse_team(team, model.world.observables)
         N = sum(k for _, k in pairs)
         if len(starts) != N:
