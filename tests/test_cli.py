@@ -325,7 +325,6 @@ def test_ctrl_c_during_an_experiment_says_what_was_kept_and_how_to_resume(tmp_pa
     import signal
     import subprocess
     import sys
-    import time
 
     out = tmp_path / "run"
     cmd = [
@@ -344,7 +343,27 @@ def test_ctrl_c_during_an_experiment_says_what_was_kept_and_how_to_resume(tmp_pa
         "--out",
         str(out),
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C is SIGINT to the process. Restore its default disposition in the child: a
+    # shell running tests in the background has it ignored, and children inherit that.
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    try:
+        _interrupt_and_check(proc, out)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def _interrupt_and_check(proc, out):
+    import signal
+    import time
+
     deadline = time.time() + 240
     while time.time() < deadline and not list(out.glob("units/*/trial-*.json")):
         time.sleep(0.2)
