@@ -48,6 +48,11 @@ def test_simulate_writes_mission(tmp_path, capsys):
 
     assert doc["world"]["crs"] == CRS and CRS.startswith("+proj=tmerc")
     assert (tmp_path / "m" / "mission.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    maps = sorted(p.name for p in (tmp_path / "m" / "maps").iterdir())
+    assert maps == sorted(
+        ["belief.nc", "samples.geojson", "tracks.geojson"]
+        + [f"{q}-{w}.tif" for q in ("phi", "z1", "z2") for w in ("mean", "sd")]
+    )
     assert "wrote" in out
 
 

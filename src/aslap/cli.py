@@ -196,7 +196,8 @@ def cli() -> None:
 @click.option("--no-correlation", is_flag=True, help="Omit h_s (condition independent).")
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
 def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
-    """One mission: writes OUT/mission.json and OUT/mission.png."""
+    """One mission: writes OUT/mission.json, OUT/mission.png and OUT/maps/ (GeoTIFF
+    rasters of the final belief, tracks and samples as GeoJSON, belief.nc per step)."""
     import numpy as np
 
     from aslap.eval.plots import plot_mission
@@ -212,7 +213,7 @@ def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
         starts = np.full(N, world.grid.center_cell(), dtype=np.int64)
     else:
         starts = trial_starts(world.grid.n_cells, N, 1, scenario.seed)[0]
-    result = run_mission(world, mission, starts, trial_rng(scenario.seed, 0))
+    result = run_mission(world, mission, starts, trial_rng(scenario.seed, 0), record=True)
     g = world.grid
     robots = [
         {
@@ -237,6 +238,9 @@ def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
         f"{result.condition}, T={mission.horizon}, {', '.join(world.observables)} → {world.latent}"
     )
     atomic_write(out / "mission.png", lambda p: plot_mission(world, result, p, title))
+    from aslap.gis import write_mission_maps
+
+    write_mission_maps(out / "maps", world, result)
     write_json(out / "mission.json", doc)
     click.echo(
         f"{result.condition}: MSE {result.mse[0]:.5f} at step 0 → {result.mse[-1]:.5f} at step "
@@ -323,7 +327,7 @@ def experiment(
             f"interrupted: {kept} of {total} unit(s) are kept in {out}/units; run the same "
             "command again to resume from there"
         ) from None
-    _write_sweep_outputs(result, out)
+    _write_sweep_outputs(result, out, worlds)
     if result.failures:
         click.echo(
             f"error: {len(result.failures)} unit(s) failed; the others were written; see "
@@ -333,11 +337,16 @@ def experiment(
         ctx.exit(1)
 
 
-def _write_sweep_outputs(result, out: Path) -> None:
+def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
     """results.parquet, summary.json, and per setting the mse.csv / summary.json / mse.png
-    contract (in OUT itself for a single setting)."""
+    contract (in OUT itself for a single setting), and the maps of a representative
+    trial (OUT/maps/ or OUT/maps/<setting>/)."""
+    import json
+
     from aslap.eval.plots import plot_mse
+    from aslap.gis import write_experiment_maps
     from aslap.io import atomic_write, write_json
+    from aslap.world.scenario import build_world
 
     atomic_write(out / "results.parquet", lambda p: result.mse.to_parquet(p, index=False))
     write_json(out / "failures.json", result.failures)
@@ -349,6 +358,13 @@ def _write_sweep_outputs(result, out: Path) -> None:
         rows = result.mse[result.mse.setting == s.key]
         summary = {"aslap_version": __version__, **result.summaries[s.key], "setting": s.name}
         summary["runtime_s"] = result.runtime_s
+        if summary["trials_done"]:
+            sid = json.dumps(to_dict(s.config.scenario), sort_keys=True)
+            if sid not in worlds:
+                worlds[sid] = build_world(s.config.scenario)
+            maps = out / "maps" if single else out / "maps" / s.name
+            summary["maps"] = write_experiment_maps(maps, worlds[sid], s.config)
+            summary["maps"]["folder"] = str(maps.relative_to(out))
         for name, cols in (("mse.csv", ["mse"]), ("calibration.csv", ["coverage95", "z2"])):
             df = rows[["condition", "trial", "step", *cols]]
             atomic_write(
@@ -579,6 +595,9 @@ def session_status(folder: Path, as_json: bool) -> None:
     from aslap.field.store import open_session
 
     sess, _ = open_session(folder)
+    from aslap.gis import write_session_maps
+
+    write_session_maps(folder / "maps", sess)
     st = sess.status()
     if as_json:
         click.echo(json.dumps(st, indent=2))

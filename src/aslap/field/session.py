@@ -139,6 +139,9 @@ class Session:
         self._log: pd.DataFrame | None = None
         self.n_readings = 0
         self._seen: set[tuple[int, float]] = set()
+        # The belief each plan was made on, per step (for maps): step, Ẑ's means and
+        # variances (S, n), normalised units (φ̂ follows from them: latent_history).
+        self.history: list[tuple[int, np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -255,6 +258,7 @@ class Session:
         """Every robot's next waypoint: robot, sensor, lat, lon, cell, and the expected
         gain of its reading there (the expected fall of φ̂'s variance, averaged over the
         water cells, in the latent's physical units²)."""
+        self._snapshot()
         grid = self.model.world.grid
         nxt = self.planner.plan(
             self.belief, self.team, self.position[None, :], grid, [self.plan_rng]
@@ -263,6 +267,21 @@ class Session:
         self.gains = self._gains(self.waypoints)
         self.steps += 1
         return self.waypoint_table()
+
+    def _snapshot(self) -> None:
+        self.history.append((self.steps, self.belief.zmean()[0], self.belief.zvar()[0]))
+
+    def latent_history(self) -> dict[str, np.ndarray]:
+        """The belief per step (:attr:`history`), normalised units: ``steps`` (T,),
+        ``zmean``, ``zvar`` (T, S, n), φ̂'s ``mean`` and ``var`` (T, n) from g's
+        tables, as the session computes φ̂."""
+        from aslap.belief.latent import TabulatedLatent
+
+        steps = np.array([h[0] for h in self.history], dtype=np.int64)
+        zmean = np.stack([h[1] for h in self.history])
+        zvar = np.stack([h[2] for h in self.history])
+        now = TabulatedLatent(self.model.world.latent_map, zmean, np.sqrt(zvar)).everywhere()
+        return {"steps": steps, "zmean": zmean, "zvar": zvar, "mean": now.mean, "var": now.var}
 
     def _gains(self, cells: IntArray) -> np.ndarray:
         sites = SiteSet(self.belief, self.team.sensors[None, :], cells[None, :])
@@ -325,11 +344,14 @@ class Session:
         """Take the readings of a saved log again, in its batches and steps (the belief
         comes out as it was; the waypoints and the planner's stream are restored by the
         caller)."""
-        for (step, _), rows in log.groupby(["step", "batch"], sort=True):
+        groups = list(log.groupby(["step", "batch"], sort=True))
+        for i, ((step, _), rows) in enumerate(groups):
             self.steps = int(step)
             new = {c: rows[c].to_numpy() for c in LOG_COLUMNS}
             self._absorb(new)
             self._append(new)
+            if i + 1 == len(groups) or groups[i + 1][0][0] != step:
+                self._snapshot()  # the belief the step's plan was made on
 
 
 def _dtype(col: str):

@@ -10,6 +10,8 @@
                         many bytes of the log are committed (the commit point)
       next.geojson      each robot's next waypoint
       plans/robot-<i>.plan, plans/robot-<i>.waypoints
+      maps/             GeoTIFF rasters of the belief, tracks and readings as GeoJSON,
+                        belief.nc over the steps (aslap.gis)
 
 A step appends its readings to the log (and syncs it), then replaces ``state.json``
 atomically, then rewrites the derived files from the state. Interrupted before the state
@@ -211,3 +213,6 @@ def write_outputs(folder: Path, session: Session) -> None:
         _write_json(plans / f"robot-{i}.plan", qgc_plan(home, wp, acceptance, fence))
         text = qgc_wpl(home, wp, acceptance)
         atomic_write(plans / f"robot-{i}.waypoints", lambda p, t=text: p.write_text(t))
+    from aslap.gis import write_session_maps
+
+    write_session_maps(folder / "maps", session)

@@ -101,6 +101,9 @@ class MissionResult:
     observations : tuple of (X, y, noise) per field
         Everything each field's GP was conditioned on, in order (readings and h_s
         pseudo-observations): positions (m, 2), values (m,), noise variances (m,).
+    history : dict of str to ndarray, or None
+        With ``record``: the belief after every step, normalised units: ``zmean`` and
+        ``zvar`` (T+1, S, n), ``mean`` and ``var`` of φ̂ (T+1, n).
     """
 
     sensors: IntArray
@@ -114,6 +117,7 @@ class MissionResult:
     condition: str
     step_seconds: Array
     observations: tuple[tuple[Array, Array, Array], ...]
+    history: dict[str, Array] | None = None
 
 
 def run_mission(
@@ -123,6 +127,7 @@ def run_mission(
     rng: np.random.Generator,
     plan_rng: np.random.Generator | None = None,
     rule: FormRule = DEFAULT_RULE,
+    record: bool = False,
 ) -> MissionResult:
     """Run Algorithm 1 from the given start cells.
 
@@ -137,7 +142,7 @@ def run_mission(
     """
     starts = np.asarray(starts, dtype=np.int64)
     plan = None if plan_rng is None else [plan_rng]
-    return run_missions(world, config, starts[None, :], [rng], plan, rule)[0]
+    return run_missions(world, config, starts[None, :], [rng], plan, rule, record)[0]
 
 
 def default_plan_rng(rng: np.random.Generator) -> np.random.Generator:
@@ -164,6 +169,7 @@ def run_missions(
     rngs: list[np.random.Generator],
     plan_rngs: list[np.random.Generator] | None = None,
     rule: FormRule = DEFAULT_RULE,
+    record: bool = False,
 ) -> list[MissionResult]:
     """Run Algorithm 1 for B independent missions at once (one per row of ``starts``).
 
@@ -180,6 +186,8 @@ def run_missions(
     rngs, plan_rngs : lists of B numpy.random.Generator
     rule : FormRule
         Which GP form each field uses.
+    record : bool
+        Keep the belief after every step (:attr:`MissionResult.history`; for maps).
     """
     team = Team.of(world, config.robots_per_sensor)
     N = team.n_robots
@@ -210,6 +218,17 @@ def run_missions(
     paths = np.empty((T + 1, B, N), dtype=np.int64)
     readings = np.empty((T + 1, B, N))
     scores = np.empty((3, B, T + 1))  # MSE, coverage95, z2
+    S = team.n_sensors
+    hist = (
+        {
+            "zmean": np.empty((T + 1, B, S, n)),
+            "zvar": np.empty((T + 1, B, S, n)),
+            "mean": np.empty((T + 1, B, n)),
+            "var": np.empty((T + 1, B, n)),
+        }
+        if record
+        else None
+    )
     step_seconds = np.empty(T)
     everyone = np.arange(N, dtype=np.int64)
     # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
@@ -228,6 +247,9 @@ def run_missions(
         now = belief.latent().everywhere()
         scores[0, :, t] = mse_per_row(world.latent_truth, now.mean)
         scores[1:, :, t] = calibration(world.latent_truth, now.mean, now.var)
+        if hist is not None:
+            hist["zmean"][t], hist["zvar"][t] = belief.zmean(), belief.zvar()
+            hist["mean"][t], hist["var"][t] = now.mean, now.var
 
     with _at_step(0):
         belief.observe(everyone, pos, z, first=True)  # lines 3–4
@@ -265,6 +287,7 @@ def run_missions(
             config.condition,
             step_seconds.copy(),
             tuple(f.observations(b) for f in belief.fields),
+            None if hist is None else {k: v[:, b].copy() for k, v in hist.items()},
         )
         for b in range(B)
     ]

@@ -100,7 +100,8 @@ def run_sweep(
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://HOST:PORT``) to run the units on.
     worlds : dict, optional
-        Prebuilt worlds by scenario JSON (built here otherwise).
+        Prebuilt worlds by scenario JSON; the worlds built here are added to it (so a
+        caller can use them afterwards, e.g. for maps).
     """
     from tqdm.auto import tqdm
 
@@ -109,7 +110,7 @@ def run_sweep(
 
     t0 = time.perf_counter()
     out = prepare_out_dir(Path(out))
-    worlds = dict(worlds or {})
+    worlds = worlds if worlds is not None else {}
 
     def scenario_id(s: Setting) -> str:
         return json.dumps(to_dict(s.config.scenario), sort_keys=True)
