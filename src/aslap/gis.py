@@ -206,6 +206,21 @@ def write_netcdf(
     atomic_write(path, lambda p: ds.to_netcdf(p, engine="scipy", format="NETCDF3_64BIT"))
 
 
+def physical_history(world, h: dict[str, Array]) -> dict[str, tuple[Array, Array]]:
+    """The belief per step (normalised ``mean``, ``var`` of φ̂ (T, n), ``zmean``,
+    ``zvar`` (T, S, n)) as :func:`write_netcdf` takes it, in physical units."""
+    sc = world.scalers
+    out = {
+        world.latent: (
+            sc[world.latent].inverse(h["mean"]),
+            sc[world.latent].inverse_variance(h["var"]),
+        )
+    }
+    for s, name in enumerate(world.observables):
+        out[name] = (sc[name].inverse(h["zmean"][:, s]), sc[name].inverse_variance(h["zvar"][:, s]))
+    return out
+
+
 def write_mission_maps(folder: Path, world, result) -> list[Path]:
     """Every map of one simulated mission (``result`` run with ``record=True``) under
     ``folder``: the final belief's rasters, the tracks, the readings, and belief.nc."""
@@ -244,17 +259,7 @@ def write_mission_maps(folder: Path, world, result) -> list[Path]:
         for r, v, t in zip(robots, values, steps, strict=True)
     ]
     write_geojson(folder / "samples.geojson", samples_geojson(crs, g.centres[cells], props))
-    history = {
-        world.latent: (
-            sc[world.latent].inverse(h["mean"]),
-            sc[world.latent].inverse_variance(h["var"]),
-        )
-    }
-    for s, name in enumerate(world.observables):
-        history[name] = (
-            sc[name].inverse(h["zmean"][:, s]),
-            sc[name].inverse_variance(h["zvar"][:, s]),
-        )
+    history = physical_history(world, h)
     write_netcdf(folder / "belief.nc", g, crs, np.arange(T1), history)
     return [*paths, folder / "tracks.geojson", folder / "samples.geojson", folder / "belief.nc"]
 
@@ -312,17 +317,7 @@ def write_session_maps(folder: Path, session) -> None:
         now = session.belief.latent().everywhere()
         h = {"zmean": zmean[None], "zvar": zvar[None], "mean": now.mean, "var": now.var}
         steps = np.array([0])
-    history = {
-        world.latent: (
-            sc[world.latent].inverse(h["mean"]),
-            sc[world.latent].inverse_variance(h["var"]),
-        )
-    }
-    for s, name in enumerate(world.observables):
-        history[name] = (
-            sc[name].inverse(h["zmean"][:, s]),
-            sc[name].inverse_variance(h["zvar"][:, s]),
-        )
+    history = physical_history(world, h)
     write_netcdf(folder / "belief.nc", g, crs, steps, history)
 
 
