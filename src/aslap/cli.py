@@ -135,8 +135,9 @@ def _split(text: str | None) -> tuple[str, ...] | None:
     return names
 
 
-def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, MissionConfig]:
-    scenario = ScenarioConfig(
+def _scenario(kw: dict[str, Any]) -> ScenarioConfig:
+    """The world options (:func:`world_options`) as a ScenarioConfig."""
+    return ScenarioConfig(
         data=kw["data"],
         observables=_split(kw["observables"]),
         latent=kw["latent"],
@@ -147,6 +148,10 @@ def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, Missio
         lon_column=kw["lon_column"],
         fit_split=kw["fit_split"],
     )
+
+
+def _configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, MissionConfig]:
+    scenario = _scenario(kw)
     m = MissionConfig(
         horizon=kw["horizon"],
         robots_per_sensor=kw["robots_per_sensor"],
@@ -424,17 +429,7 @@ def fit(area: Path | None, out: Path, **kw: Any) -> None:
     from aslap.field.area import read_area
     from aslap.field.model import Model
 
-    scenario = ScenarioConfig(
-        data=kw["data"],
-        observables=_split(kw["observables"]),
-        latent=kw["latent"],
-        grid=parse_grid(kw["grid"]) if kw["grid"] else None,
-        cell_size=kw["cell_size"],
-        seed=kw["seed"],
-        lat_column=kw["lat_column"],
-        lon_column=kw["lon_column"],
-        fit_split=kw["fit_split"],
-    )
+    scenario = _scenario(kw)
     shape = read_area(area) if area is not None else None
     tic = time.perf_counter()
     from aslap.world.scenario import load_scenario_survey
