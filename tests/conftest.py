@@ -1,4 +1,5 @@
-"""Shared fixtures: a built synthetic world, and the Lac Hertel survey from ../shared."""
+"""Shared fixtures: a built synthetic world, a small field model fitted on it, and the
+Lac Hertel survey from ../shared."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from aslap.config import ScenarioConfig
 from aslap.world.scenario import build_world
 
 REPO = Path(__file__).resolve().parents[1]
+FIELD_SCENARIO = ScenarioConfig(data="synthetic", seed=3, grid=(14, 16))
 DEFAULT_LAC_HERTEL = (
     REPO.parent / "shared" / "data" / "lac-hertel" / "water_quality_measurments.csv"
 )
@@ -22,6 +24,23 @@ DEFAULT_LAC_HERTEL = (
 @pytest.fixture(scope="session")
 def synthetic_world():
     return build_world(ScenarioConfig(data="synthetic", seed=3, grid=(14, 16)))
+
+
+@pytest.fixture(scope="session")
+def model_dir(tmp_path_factory):
+    """A small synthetic model (the synthetic world's scenario), fitted and saved once."""
+    from aslap.field.model import Model
+
+    folder = tmp_path_factory.mktemp("model")
+    Model.fit(FIELD_SCENARIO).save(folder)
+    return folder
+
+
+@pytest.fixture(scope="session")
+def model(model_dir):
+    from aslap.field.model import Model
+
+    return Model.load(model_dir)
 
 
 @pytest.fixture(scope="session")

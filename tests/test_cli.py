@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from aslap.cli import main
@@ -32,7 +33,9 @@ def snapshot(folder: Path) -> dict[str, str]:
 
 
 def test_simulate_writes_mission(tmp_path, capsys):
-    code, out, err = run(["simulate", *FAST, "--seed", "2", "--out", tmp_path / "m"], capsys)
+    code, out, err = run(
+        ["simulate", *FAST, "--seed", "2", "--animate", "--out", tmp_path / "m"], capsys
+    )
     assert code == 0, err
     doc = json.loads((tmp_path / "m" / "mission.json").read_text())
     assert doc["config"]["mission"]["horizon"] == 6
@@ -53,7 +56,16 @@ def test_simulate_writes_mission(tmp_path, capsys):
         ["belief.nc", "samples.geojson", "tracks.geojson"]
         + [f"{q}-{w}.tif" for q in ("phi", "z1", "z2") for w in ("mean", "sd")]
     )
-    assert "wrote" in out
+    assert "wrote" in out and "mission.gif" in out
+    from PIL import Image
+
+    with Image.open(tmp_path / "m" / "mission.gif") as im:  # --animate: every step's frame
+        assert im.n_frames == len(doc["mse"])
+        frames = []
+        for k in (0, im.n_frames - 1):
+            im.seek(k)
+            frames.append(np.asarray(im.convert("RGB"), dtype=np.int64))
+    assert np.abs(frames[0] - frames[1]).sum() > 0  # the belief and the team moved
 
 
 def test_simulate_random_start_independent_three_sensors(tmp_path, capsys):

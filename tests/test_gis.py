@@ -98,7 +98,7 @@ def test_belief_nc_is_cf_and_matches_the_belief(mission):
         assert ds.attrs["Conventions"].startswith("CF-")
         assert ds["phi_mean"].attrs["grid_mapping"] == "crs"
         assert CRS.from_cf(ds["crs"].attrs) == CRS.from_user_input(world.survey.crs)
-        assert ds.sizes == {"step": 9, "y": g.shape[0], "x": g.shape[1]}
+        assert ds.sizes == {"step": 9, "y": g.shape[0], "x": g.shape[1], "robot": 2}
         np.testing.assert_allclose(
             ds["x"].values, g.origin[0] + (np.arange(g.shape[1]) + 0.5) * g.cell[0]
         )
@@ -111,6 +111,23 @@ def test_belief_nc_is_cf_and_matches_the_belief(mission):
                 ds["z2_var"].values[t][rr, g.rowcol[:, 1]],
                 sc["z2"].inverse_variance(h["zvar"][t, 1]),
             )
+        # What a report needs besides the belief: the truth and where the robots were.
+        np.testing.assert_array_equal(
+            ds["phi_truth"].values[rr, g.rowcol[:, 1]], sc["phi"].inverse(world.latent_truth)
+        )
+        np.testing.assert_array_equal(
+            ds["z1_truth"].values[rr, g.rowcol[:, 1]], sc["z1"].inverse(world.truth[:, 0])
+        )
+        assert np.isnan(ds["phi_truth"].values[~g.water[::-1]]).all()
+        for r in range(2):
+            np.testing.assert_array_equal(
+                ds["robot_x"].values[:, r], g.centres[result.paths[:, r], 0]
+            )
+            np.testing.assert_array_equal(
+                ds["robot_y"].values[:, r], g.centres[result.paths[:, r], 1]
+            )
+        sensors = [v.decode() for v in ds["robot_sensor"].values]
+        assert sensors == [world.observables[k] for k in result.sensors]
 
 
 def test_an_experiment_maps_a_seed_chosen_trial_and_records_it(tmp_path):

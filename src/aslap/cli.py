@@ -199,13 +199,17 @@ def cli() -> None:
     help="Every robot starts at the central cell, or at seeded random cells.",
 )
 @click.option("--no-correlation", is_flag=True, help="Omit h_s (condition independent).")
+@click.option(
+    "--animate", is_flag=True, help="Also write OUT/mission.gif: the team and the belief over time."
+)
 @click.option("--out", type=click.Path(path_type=Path), required=True, help="Output folder.")
-def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
+def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: Any) -> None:
     """One mission: writes OUT/mission.json, OUT/mission.png and OUT/maps/ (GeoTIFF
-    rasters of the final belief, tracks and samples as GeoJSON, belief.nc per step)."""
+    rasters of the final belief, tracks and samples as GeoJSON, belief.nc per step), and
+    with --animate OUT/mission.gif."""
     import numpy as np
 
-    from aslap.eval.plots import plot_mission
+    from aslap.eval.plots import animate_mission, plot_mission
     from aslap.io import atomic_write, prepare_out_dir, write_json
     from aslap.sim.experiment import trial_rng, trial_starts
     from aslap.sim.mission import run_mission, team_sensors
@@ -246,11 +250,14 @@ def simulate(start: str, no_correlation: bool, out: Path, **kw: Any) -> None:
     from aslap.gis import write_mission_maps
 
     write_mission_maps(out / "maps", world, result)
+    wrote = [f"{out}/mission.json", f"{out}/mission.png", f"{out}/maps/"]
+    if animate:
+        atomic_write(out / "mission.gif", lambda p: animate_mission(world, result, p, title))
+        wrote.append(f"{out}/mission.gif")
     write_json(out / "mission.json", doc)
     click.echo(
         f"{result.condition}: MSE {result.mse[0]:.5f} at step 0 → {result.mse[-1]:.5f} at step "
-        f"{mission.horizon} (oracle floor {doc['oracle_floor']:.5f}); wrote {out}/mission.json, "
-        f"{out}/mission.png"
+        f"{mission.horizon} (oracle floor {doc['oracle_floor']:.5f}); wrote {', '.join(wrote)}"
     )
 
 
@@ -651,6 +658,37 @@ def session_replay(
         f"rehearsal of {steps} step(s): MSE {table.mse.iloc[0]:.5f} → "
         f"{table.mse.iloc[-1]:.5f}; wrote {out}/replay.csv"
     )
+
+
+@cli.command()
+@click.argument("folder", type=click.Path(path_type=Path))
+@click.option(
+    "--maps",
+    type=click.Choice(["auto", "require", "none"]),
+    default="auto",
+    show_default=True,
+    help="Each setting's map where the run has one (auto), an error unless every setting "
+    "has one (require), or no maps: a smaller file (none).",
+)
+@click.option(
+    "--out",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="Where to write the report (default FOLDER/report.html).",
+)
+def report(folder: Path, maps: str, out: Path | None) -> None:
+    """One self-contained HTML report (no request leaves the file) of an experiment, a
+    sweep or a field session in FOLDER: error curves with bands and the oracle floor,
+    calibration, distinct cells, each setting's map with a step slider, the configuration
+    and the world; or a session's live map, tracks, readings and next waypoints."""
+    import time
+
+    from aslap.eval.report import write_report
+
+    t0 = time.perf_counter()
+    path = write_report(folder, out, maps)
+    size = path.stat().st_size / 1e6
+    click.echo(f"wrote {path} ({size:.1f} MB, {time.perf_counter() - t0:.1f} s)")
 
 
 @cli.group()

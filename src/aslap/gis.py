@@ -169,10 +169,21 @@ def write_geojson(path: Path, doc: dict) -> None:
 
 
 def write_netcdf(
-    path: Path, grid: Grid, crs: str, steps: NDArray[np.int64], history: dict[str, tuple]
+    path: Path,
+    grid: Grid,
+    crs: str,
+    steps: NDArray[np.int64],
+    history: dict[str, tuple],
+    truth: dict[str, Array] | None = None,
+    robots: tuple[Array, list[str]] | None = None,
 ) -> None:
     """``history``: name → (mean (T, n), variance (T, n)), physical units; written as
-    ``<name>_mean`` and ``<name>_var`` over (step, y, x) with the CRS as grid mapping."""
+    ``<name>_mean`` and ``<name>_var`` over (step, y, x) with the CRS as grid mapping.
+
+    A simulated mission also knows ``truth`` (name → (n,), written as ``<name>_truth``
+    over (y, x)) and where its robots were: ``robots`` = (positions (T, N, 2) in the
+    CRS's metres, each robot's sensor), written as ``robot_x`` and ``robot_y`` over
+    (step, robot) with ``robot_sensor`` over (robot)."""
     import xarray as xr
 
     rows, cols = grid.shape
@@ -193,9 +204,27 @@ def write_netcdf(
                     "grid_mapping": "crs",
                 },
             )
+    for name, values in (truth or {}).items():
+        data[f"{name}_truth"] = (
+            ("y", "x"),
+            to_raster(grid, np.asarray(values, dtype=np.float64)),
+            {"long_name": f"{name} truth", "units": units_of(name), "grid_mapping": "crs"},
+        )
+    coords = {}
+    if robots is not None:
+        xy, sensors = robots
+        for k, axis in enumerate("xy"):
+            data[f"robot_{axis}"] = (
+                ("step", "robot"),
+                np.asarray(xy[..., k], dtype=np.float64),
+                {"long_name": f"robot position, {axis}", "units": "m"},
+            )
+        data["robot_sensor"] = (("robot",), np.array(sensors, dtype="S"), {})
+        coords["robot"] = ("robot", np.arange(len(sensors), dtype=np.int32))
     ds = xr.Dataset(
         data,
         coords={
+            **coords,
             "step": ("step", np.asarray(steps, dtype=np.int32), {"long_name": "mission step"}),
             "x": ("x", x, {"standard_name": "projection_x_coordinate", "units": "m"}),
             "y": ("y", y, {"standard_name": "projection_y_coordinate", "units": "m"}),
@@ -260,7 +289,11 @@ def write_mission_maps(folder: Path, world, result) -> list[Path]:
     ]
     write_geojson(folder / "samples.geojson", samples_geojson(crs, g.centres[cells], props))
     history = physical_history(world, h)
-    write_netcdf(folder / "belief.nc", g, crs, np.arange(T1), history)
+    truth = {world.latent: sc[world.latent].inverse(world.latent_truth)} | {
+        name: sc[name].inverse(world.truth[:, s]) for s, name in enumerate(world.observables)
+    }
+    robots = (g.centres[result.paths], names)
+    write_netcdf(folder / "belief.nc", g, crs, np.arange(T1), history, truth, robots)
     return [*paths, folder / "tracks.geojson", folder / "samples.geojson", folder / "belief.nc"]
 
 

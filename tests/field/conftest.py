@@ -1,27 +1,12 @@
-"""A small synthetic model, fitted once, and helpers to build readings."""
+"""Helpers to build readings (the model fixtures are in tests/conftest.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
-import pytest
 
-from aslap.config import ScenarioConfig
 from aslap.field.model import Model
-
-SCENARIO = ScenarioConfig(data="synthetic", seed=3, grid=(14, 16))
-
-
-@pytest.fixture(scope="session")
-def model_dir(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("model")
-    Model.fit(SCENARIO).save(folder)
-    return folder
-
-
-@pytest.fixture(scope="session")
-def model(model_dir):
-    return Model.load(model_dir)
+from tests.conftest import FIELD_SCENARIO as SCENARIO  # noqa: F401  (the field tests import it here)
 
 
 def centre_start(model: Model) -> tuple[float, float]:

@@ -108,3 +108,100 @@ def plot_mse(summary: dict[str, Any], path: Path, title: str = "") -> None:
         fig.suptitle(title)
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+GIF_FRAMES = 60  # enough to follow a 150-step mission, small enough to mail
+
+
+def animate_mission(world: World, result: MissionResult, path: Path, title: str = "") -> int:
+    """``mission.gif``: belief mean and sd with the robots' tracks, step by step (at most
+    GIF_FRAMES frames, evenly spread, the last step included). ``result`` must be run with
+    ``record=True``. Returns the number of frames."""
+    from PIL import Image  # matplotlib's own dependency
+
+    if result.history is None:
+        raise ValueError("the mission was run without record=True")
+    grid, sc = world.grid, world.scalers[world.latent]
+    mean = sc.inverse(result.history["mean"])
+    sd = np.sqrt(sc.inverse_variance(result.history["var"]))
+    truth = sc.inverse(world.latent_truth)
+    T1 = len(mean)
+    at = np.unique(np.round(np.linspace(0, T1 - 1, min(T1, GIF_FRAMES))).astype(np.int64))
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2), constrained_layout=True)
+    lo, hi = float(np.nanmin(truth)), float(np.nanmax(truth))
+    ext = grid.extent
+    ims = [
+        axes[0].imshow(grid.to_image(mean[0]), origin="lower", extent=ext, vmin=lo, vmax=hi),
+        axes[1].imshow(
+            grid.to_image(sd[0]),
+            origin="lower",
+            extent=ext,
+            cmap="magma",
+            vmin=0.0,
+            vmax=float(sd.max()),
+        ),
+    ]
+    for ax, im, name in zip(axes, ims, ("belief mean φ̂", "belief sd"), strict=True):
+        fig.colorbar(im, ax=ax, shrink=0.8, label=world.latent)
+        ax.set_title(name)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+    lines = []
+    for r, s in enumerate(result.sensors):
+        colour = _COLOURS[r % len(_COLOURS)]
+        for ax in axes:
+            (line,) = ax.plot([], [], "-", color=colour, lw=1.2)
+            (dot,) = ax.plot(
+                [],
+                [],
+                _MARKERS[s % len(_MARKERS)],
+                color=colour,
+                mec="k",
+                ms=7,
+                label=f"robot {r} ({world.observables[s]})",
+            )
+            lines.append((r, line, dot))
+    # Outside the axes: the still background is drawn once, the maps over it each frame.
+    fig.legend(
+        *axes[0].get_legend_handles_labels(),
+        loc="outside lower center",
+        ncol=len(result.sensors),
+        fontsize=8,
+    )
+    head = fig.suptitle(title)
+
+    def draw(k: int):
+        t = int(at[k])
+        ims[0].set_data(grid.to_image(mean[t]))
+        ims[1].set_data(grid.to_image(sd[t]))
+        for r, line, dot in lines:
+            xy = grid.centres[result.paths[: t + 1, r]]
+            line.set_data(xy[:, 0], xy[:, 1])
+            dot.set_data(xy[-1:, 0], xy[-1:, 1])
+        head.set_text(f"{title}  step {t}" if title else f"step {t}")
+        return [*ims, *(a for _, line, dot in lines for a in (line, dot)), head]
+
+    # Frames by blitting rather than through matplotlib.animation: its writers redraw the
+    # whole figure (axes, ticks, colour bars, the constrained layout) twice per frame,
+    # 50 s for 60 frames. Here the still parts are drawn once and each frame redraws only
+    # the artists that move, onto a copy of that background.
+    fig.set_dpi(80)
+    moving = draw(len(at) - 1)
+    for a in moving:
+        a.set_animated(True)
+    canvas = fig.canvas
+    canvas.draw()
+    fig.set_layout_engine("none")
+    background = canvas.copy_from_bbox(fig.bbox)
+    images = []
+    for k in range(len(at)):
+        canvas.restore_region(background)
+        for a in draw(k):
+            fig.draw_artist(a)
+        rgb = Image.frombuffer("RGBA", canvas.get_width_height(), canvas.buffer_rgba())
+        images.append(rgb.convert("RGB").convert("P", palette=Image.Palette.ADAPTIVE))
+    plt.close(fig)
+    images[0].save(
+        path, format="GIF", save_all=True, append_images=images[1:], duration=125, loop=0
+    )
+    return len(at)

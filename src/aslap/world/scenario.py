@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import gc
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -19,7 +20,7 @@ import shapely
 from numpy.typing import NDArray
 
 from aslap.config import ScenarioConfig
-from aslap.data.fetch import DATASETS, cached_path
+from aslap.data.fetch import DATASETS, cached_path, sha256_of
 from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import synthetic_survey
 from aslap.errors import InputError
@@ -134,6 +135,7 @@ class World:
         return {
             "source": self.survey.source,
             "crs": self.survey.crs,
+            "source_sha256": self.source_checksum(),
             "samples": self.survey.n_samples,
             "dropped_rows": self.survey.dropped,
             "observables": list(self.observables),
@@ -146,6 +148,16 @@ class World:
             },
             "units": {k: {"low": s.low, "high": s.high} for k, s in self.scalers.items()},
         }
+
+    def source_checksum(self) -> str:
+        """SHA-256 of the survey file the world was built from; for a generated survey
+        (no file), of its samples: positions then values, float64 bytes."""
+        src = Path(self.survey.source)
+        if src.is_file():
+            return sha256_of(src)
+        h = hashlib.sha256(np.ascontiguousarray(self.survey.xy, dtype=np.float64).tobytes())
+        h.update(np.ascontiguousarray(self.survey.values.to_numpy(np.float64)).tobytes())
+        return h.hexdigest()
 
     def oracle_floor(self) -> float:
         """MSE of g's mean applied to the true observables at every cell: the error no
