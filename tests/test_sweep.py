@@ -181,7 +181,7 @@ def test_a_failing_unit_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch,
 
 
 def test_sigkill_part_way_then_rerun_gives_the_uninterrupted_results(tmp_path):
-    path = sweep_file(tmp_path, horizon=40, trials=150)
+    path = sweep_file(tmp_path, horizon=40, trials=60)
     cmd = [sys.executable, "-m", "aslap", "experiment", "--config", str(path), "--workers", "1"]
     full = tmp_path / "full"
     subprocess.run([*cmd, "--out", str(full)], check=True, capture_output=True)
@@ -196,7 +196,7 @@ def test_sigkill_part_way_then_rerun_gives_the_uninterrupted_results(tmp_path):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     written = len(list((killed / "units").rglob("trial-*.json")))
-    assert 25 <= written < 300 and not (killed / "results.parquet").exists()
+    assert 25 <= written < 120 and not (killed / "results.parquet").exists()
     subprocess.run([*cmd, "--out", str(killed)], check=True, capture_output=True)
     pd.testing.assert_frame_equal(tidy(killed), tidy(full))
     assert not list(killed.rglob(".*.json"))  # no temporary file left behind

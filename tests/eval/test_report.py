@@ -13,9 +13,11 @@ from aslap.eval.report import (
     frame_indices,
     map_figure,
     mse_figure,
+    packed_figures,
     read_map,
     read_settings,
     session_figure,
+    unpack,
     write_report,
 )
 
@@ -74,7 +76,7 @@ def test_map_figure_is_the_belief_nc_of_the_recorded_trial(experiment_run):
             # Each track ends where its robot is at that step.
             for r in range(2):
                 tr = f.data[2 + r]
-                assert tr.x[-1] == ds["robot_x"].values[t, r]
+                assert tr.x[-1] == np.float32(ds["robot_x"].values[t, r])  # float32 as the maps
                 assert len(tr.x) == t + 1
         np.testing.assert_array_equal(fig.data[0].z, truth.astype(np.float32))
     # Off the water nothing is drawn.
@@ -107,19 +109,25 @@ def test_session_figure_puts_each_waypoint_on_its_cell(session_run):
 
 
 def test_report_is_one_file_that_asks_for_nothing_outside(sweep_run, tmp_path):
-    path = write_report(sweep_run, tmp_path / "r.html")
     from plotly.offline import get_plotlyjs
 
+    path = write_report(sweep_run, tmp_path / "r.html")
     text = path.read_text(encoding="utf-8")
-    assert text.count(get_plotlyjs()) == 1  # plotly.js inline, once
-    text = text.replace(get_plotlyjs(), "")  # its source names URLs it never fetches here
     assert not re.search(r"<script[^>]+src=", text) and "<link" not in text
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", text)
-    for fid in ("fig-mse", "fig-coverage", "fig-cells", "fig-map-0", "fig-map-3"):
-        assert f'id="{fid}"' in text
-    assert "fig-map-4" not in text  # two settings × two conditions
+    (lib,) = re.findall(r"<script type='application/x-gzip-base64' id='plotly-js'>([^<]+)<", text)
+    assert unpack(lib) == get_plotlyjs()  # plotly.js itself, packed once
+    figures = packed_figures(text)
+    assert sorted(figures) == sorted(
+        ["fig-mse", "fig-coverage", "fig-cells"] + [f"fig-map-{k}" for k in range(4)]
+    )  # two settings × two conditions
+    # The packed figure is the figure: the first map's frames, values as float32.
     settings, _ = read_settings(sweep_run)
+    nc = sweep_run / settings[0].summary["maps"]["folder"] / "correlation" / "belief.nc"
+    fig = map_figure(read_map(nc, "phi", "correlation"), "phi", "t")
+    assert [f["name"] for f in figures["fig-map-0"]["frames"]] == [f.name for f in fig.frames]
     assert settings[0].summary["world"]["source_sha256"] in text
+    assert write_report(sweep_run, tmp_path / "again.html").read_bytes() == path.read_bytes()
 
 
 def _run(args, capsys):

@@ -57,10 +57,8 @@ class Opened:
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))
         self.page.on("request", lambda r: self.requests.append(r.url))
         self.page.goto(path.resolve().as_uri(), wait_until="load")
-        self.page.wait_for_function(
-            "Array.from(document.querySelectorAll('.js-plotly-plot'))"
-            ".every(g => g._fullLayout && g._fullData)"
-        )
+        self.page.wait_for_function("document.body.dataset.ready")  # the loader is done
+        assert self.page.evaluate("document.body.dataset.ready") == "yes", self.errors
 
     def outside(self) -> list[str]:
         return [u for u in self.requests if not u.startswith("file://")]

@@ -20,9 +20,12 @@ Every figure's traces carry ``meta`` (what the trace is: ``median``, ``band``, `
 
 from __future__ import annotations
 
+import base64
+import gzip
 import html
 import json
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -399,16 +402,22 @@ def map_figure(m: MapData, latent: str, title: str):
     fig.add_trace(heat(m.sd[last], "coloraxis2", "sd"), 1, 3)
     N = m.robot_xy.shape[1]
 
-    def track(r, t, panel):
+    def path(r, t):
+        """A track up to step t: positions (float32, as the maps) and a marker only at
+        the robot's current position (sizes as bytes)."""
         xy = m.robot_xy[: t + 1, r]
-        size = np.zeros(len(xy))
-        size[-1] = 10.0
+        size = np.zeros(len(xy), dtype=np.uint8)
+        size[-1] = 10
+        return {"x": _f32(xy[:, 0]), "y": _f32(xy[:, 1]), "marker": {"size": size}}
+
+    def track(r, t, panel):
+        pts = path(r, t)
         return go.Scatter(
-            x=xy[:, 0],
-            y=xy[:, 1],
+            x=pts["x"],
+            y=pts["y"],
             mode="lines+markers",
             line={"color": PALETTE[r % len(PALETTE)], "width": 2},
-            marker={"size": size, "color": PALETTE[r % len(PALETTE)], "line": {"width": 0}},
+            marker={**pts["marker"], "color": PALETTE[r % len(PALETTE)], "line": {"width": 0}},
             name=f"robot {r} ({m.sensors[r]})",
             legendgroup=f"robot-{r}",
             showlegend=panel == 1,
@@ -422,9 +431,11 @@ def map_figure(m: MapData, latent: str, title: str):
             fig.add_trace(track(r, last, panel), 1, panel)
     moving = [1, 2] + list(range(3, 3 + 3 * N))
     frames = []
+    # A frame carries only what changes (the two maps' values, the tracks' points); the
+    # rest of each trace (axes, colours, hover text) stays as first drawn.
     for t in frames_at:
-        data = [heat(m.mean[t], "coloraxis", "mean"), heat(m.sd[t], "coloraxis2", "sd")]
-        data += [track(r, int(t), p) for p in (1, 2, 3) for r in range(N)]
+        data = [go.Heatmap(z=_f32(m.mean[t])), go.Heatmap(z=_f32(m.sd[t]))]
+        data += [go.Scatter(**path(r, int(t))) for _ in (1, 2, 3) for r in range(N)]
         frames.append(go.Frame(name=str(int(m.steps[t])), data=data, traces=moving))
     fig.frames = frames
     anim = {
@@ -491,8 +502,10 @@ def map_figure(m: MapData, latent: str, title: str):
     )
     for k in (1, 2, 3):
         suffix = "" if k == 1 else str(k)
-        fig.layout[f"yaxis{suffix}"].update(scaleanchor=f"x{suffix}", showticklabels=k == 1)
-        fig.layout[f"xaxis{suffix}"].update(constrain="domain")
+        fig.layout[f"yaxis{suffix}"].update(
+            scaleanchor=f"x{suffix}", showticklabels=k == 1, tickformat=".0f"
+        )
+        fig.layout[f"xaxis{suffix}"].update(constrain="domain", tickformat=".0f")
     fig.layout.yaxis.title = "y (m)"
     fig.layout.xaxis.title = "x (m)"
     return fig
@@ -501,19 +514,73 @@ def map_figure(m: MapData, latent: str, title: str):
 # ---------------------------------------------------------------------------- HTML
 
 
-def _figure_html(fig, div_id: str) -> str:
-    import plotly.io as pio
+FIGURE_TYPE = "application/x-aslap-figure"  # a packed figure's <script> type
 
-    return pio.to_html(
-        fig,
-        include_plotlyjs=False,
-        include_mathjax=False,
-        full_html=False,
-        div_id=div_id,
-        config=PLOT_CONFIG,
-        auto_play=False,
-        validate=True,
+
+def pack(text: str) -> str:
+    """gzip (no timestamp: the same run gives the same file) then base64."""
+    return base64.b64encode(gzip.compress(text.encode("utf-8"), 9, mtime=0)).decode("ascii")
+
+
+def unpack(blob: str) -> str:
+    return gzip.decompress(base64.b64decode(blob)).decode("utf-8")
+
+
+def _figure_html(fig, div_id: str) -> str:
+    """A figure's place and its packed JSON (data, layout, frames; numpy arrays as
+    plotly's base64 typed arrays), drawn by the page's loader."""
+    fig.to_dict()  # validates
+    return (
+        f"<div id='{div_id}' class='figure'></div>"
+        f"<script type='{FIGURE_TYPE}' data-target='{div_id}'>{pack(fig.to_json())}</script>"
     )
+
+
+def packed_figures(page: str) -> dict[str, dict]:
+    """The figures of a report, by div id, as plotly JSON (for tests and scripts)."""
+    found = re.findall(
+        rf"<script type='{FIGURE_TYPE}' data-target='([^']+)'>([A-Za-z0-9+/=]+)</script>", page
+    )
+    return {target: json.loads(unpack(blob)) for target, blob in found}
+
+
+# The page's loader. Packed, plotly.js and the figures' data take a third of the bytes
+# (the report is mailed); browsers unpack gzip natively (DecompressionStream: Chrome 80,
+# Firefox 113, Safari 16.4), so the loader is a few lines and makes no request.
+LOADER = """
+(async () => {
+  const unpack = async (b64) => {
+    const bin = atob(b64.trim());
+    const bytes = new Uint8Array(bin.length);
+    for (let i = 0; i < bin.length; i++) bytes[i] = bin.charCodeAt(i);
+    const stream = new Blob([bytes]).stream().pipeThrough(new DecompressionStream("gzip"));
+    return await new Response(stream).text();
+  };
+  const status = document.getElementById("aslap-status");
+  try {
+    if (typeof DecompressionStream === "undefined") {
+      throw new Error("this browser cannot unpack the report (it needs Chrome 80, " +
+                      "Firefox 113, Safari 16.4 or later)");
+    }
+    const lib = document.createElement("script");
+    lib.textContent = await unpack(document.getElementById("plotly-js").textContent);
+    document.head.appendChild(lib);
+    const config = CONFIG;
+    for (const el of document.querySelectorAll("script[type='FIGURE_TYPE']")) {
+      const fig = JSON.parse(await unpack(el.textContent));
+      const div = document.getElementById(el.dataset.target);
+      await Plotly.newPlot(div, fig.data, fig.layout, config);
+      if (fig.frames) await Plotly.addFrames(div, fig.frames);
+    }
+    status.remove();
+    document.body.dataset.ready = "yes";
+  } catch (err) {
+    status.textContent = "The figures could not be drawn: " + err.message;
+    document.body.dataset.ready = "failed";
+    console.error("aslap report: " + err.message);
+  }
+})();
+"""
 
 
 def _table(rows: list[tuple[str, Any]]) -> str:
@@ -553,7 +620,7 @@ pre{background:#f6f8fa;padding:8px;font-size:12px;overflow:auto;max-height:420px
 
 
 def render(title: str, subtitle: str, sections: list[Section]) -> str:
-    """The page: plotly.js inline once, then each section."""
+    """The page: plotly.js packed once, each section, and the loader that draws."""
     from plotly.offline import get_plotlyjs
 
     nav = "".join(f"<a href='#{s.anchor}'>{html.escape(s.title)}</a>" for s in sections)
@@ -561,13 +628,18 @@ def render(title: str, subtitle: str, sections: list[Section]) -> str:
         f"<section id='{s.anchor}'><h2>{html.escape(s.title)}</h2>{''.join(s.parts)}</section>"
         for s in sections
     )
+    loader = LOADER.replace("CONFIG", json.dumps(PLOT_CONFIG)).replace("FIGURE_TYPE", FIGURE_TYPE)
     return (
         "<!DOCTYPE html>\n<html lang='en'><head><meta charset='utf-8'>"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>"
-        f"<title>{html.escape(title)}</title><style>{CSS}</style>"
-        f"<script type='text/javascript'>{get_plotlyjs()}</script></head><body>"
+        f"<title>{html.escape(title)}</title><style>{CSS}</style></head><body>"
         f"<header><h1>{html.escape(title)}</h1><p>{html.escape(subtitle)}</p></header>"
-        f"<nav>{nav}</nav><main>{body}</main></body></html>\n"
+        f"<nav>{nav}</nav><p id='aslap-status' class='note'>Drawing the figures…</p>"
+        "<noscript><p class='note'>The figures need JavaScript; the tables below do "
+        "not.</p></noscript>"
+        f"<main>{body}</main>"
+        f"<script type='application/x-gzip-base64' id='plotly-js'>{pack(get_plotlyjs())}</script>"
+        f"<script>{loader}</script></body></html>\n"
     )
 
 
@@ -944,8 +1016,8 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str, unit: str):
     )
     for k in (1, 2):
         suffix = "" if k == 1 else str(k)
-        fig.layout[f"yaxis{suffix}"].update(scaleanchor=f"x{suffix}")
-        fig.layout[f"xaxis{suffix}"].update(constrain="domain", title="x (m)")
+        fig.layout[f"yaxis{suffix}"].update(scaleanchor=f"x{suffix}", tickformat=".0f")
+        fig.layout[f"xaxis{suffix}"].update(constrain="domain", title="x (m)", tickformat=".0f")
     fig.layout.yaxis.title = "y (m)"
     return fig
 
