@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pyproj import CRS, Transformer
 
-from aslap.io import atomic_write
+from aslap.io import atomic_write, clear_temporaries
 from aslap.world.grid import Grid
 
 Array = NDArray[np.float64]
@@ -256,6 +256,7 @@ def write_mission_maps(folder: Path, world, result) -> list[Path]:
     if result.history is None:
         raise ValueError("the mission was run without record=True")
     folder.mkdir(parents=True, exist_ok=True)
+    clear_temporaries(folder)  # left by an earlier write killed part way
     g, crs, h = world.grid, world.survey.crs, result.history
     sc = world.scalers
     layers = [

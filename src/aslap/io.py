@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -40,6 +41,30 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+_TEMPORARY = re.compile(r"\.(?P<name>.+)\.[a-z0-9_]{8}(?P<suffix>\.[^.]+)?")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether ``name`` is one of :func:`atomic_write`'s temporary files
+    (``.<name>.<8 random characters><suffix>``)."""
+    m = _TEMPORARY.fullmatch(name)
+    return bool(m) and m["name"].endswith(m["suffix"] or "")
+
+
+def clear_temporaries(folder: Path) -> list[Path]:
+    """Remove the temporary files that writes killed part way (``kill -9``, a power cut)
+    left in ``folder`` (not below it); their targets were never replaced, so nothing
+    else is lost. Returns what was removed."""
+    folder = Path(folder)
+    gone = []
+    if folder.is_dir():
+        for p in folder.iterdir():
+            if p.is_file() and is_temporary(p.name):
+                p.unlink(missing_ok=True)
+                gone.append(p)
+    return gone
 
 
 def _jsonable(obj: Any) -> Any:

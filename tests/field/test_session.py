@@ -1,7 +1,9 @@
 import json
+import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -290,6 +292,13 @@ def test_kill_9_during_a_step_leaves_the_previous_state_and_the_rerun_matches(
         step_session(folder, f)
     with open(folder / "readings.csv", "a") as fh:
         fh.write("0,99.0,45.6,-73.2,1.0,3,7,7\n1,99.0,45.6")
+    # So are the half-written temporaries of writes killed part way, named as
+    # atomic_write names them.
+    for target in ("state.json", "plans/robot-0.plan", "maps/phi-mean.tif", "maps/belief.nc"):
+        where = folder / target
+        fd, tmp = tempfile.mkstemp(dir=where.parent, prefix=f".{where.name}.", suffix=where.suffix)
+        os.write(fd, b"half")
+        os.close(fd)
     assert open_session(folder)[0].steps == 2
     step_session(folder, frames[-1])
     assert snapshot(folder) == expected

@@ -43,7 +43,7 @@ from aslap.field.formats import dumps, fence_polygons, qgc_plan, qgc_wpl, waypoi
 from aslap.field.model import MANIFEST, Model
 from aslap.field.readings import read_readings
 from aslap.field.session import LOG_COLUMNS, Session, TellReport, _dtype
-from aslap.io import atomic_write
+from aslap.io import atomic_write, clear_temporaries
 
 SCHEMA = 1
 KIND = "aslap-session"
@@ -198,7 +198,10 @@ def _commit(folder: Path, session: Session, log_bytes: int) -> dict:
 
 
 def write_outputs(folder: Path, session: Session) -> None:
-    """next.geojson and the per-robot Plan and WPL files, from the session's state."""
+    """next.geojson, the per-robot Plan and WPL files and the maps, from the session's
+    state (first clearing what writes killed part way left behind)."""
+    for place in (folder, folder / "plans", folder / "maps"):
+        clear_temporaries(place)
     model = session.model
     rows = session.waypoint_table().to_dict("records")
     _write_json(folder / "next.geojson", waypoints_geojson(rows, session.steps))

@@ -1,0 +1,339 @@
+"""The experiment's figures (plotly): error curves with their bands and the oracle floor,
+coverage over steps, distinct cells, and a setting's map with its step slider. Every
+trace carries ``meta`` saying what it is, so tests and scripts can find it."""
+
+from __future__ import annotations
+
+import html
+import math
+
+import numpy as np
+import plotly.graph_objects as go
+from plotly.subplots import make_subplots
+
+from aslap.eval.report.runs import MapData, Setting
+from aslap.gis import units_of
+
+MAX_FRAMES = 51  # slider positions of a map: enough to follow a mission, small to mail
+
+
+TEMPLATE = "plotly_white"
+
+
+PALETTE = (
+    "#1f77b4",
+    "#d62728",
+    "#2ca02c",
+    "#9467bd",
+    "#ff7f0e",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#7f7f7f",
+    "#bcbd22",
+)
+
+
+DASHES = ("solid", "dash", "dot", "dashdot")
+
+
+def _rgba(hex_colour: str, alpha: float) -> str:
+    r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
+    return f"rgba({r},{g},{b},{alpha})"
+
+
+def _curve_label(s: Setting, cond: str, many: bool) -> str:
+    return f"{s.name} · {cond}" if many else cond
+
+
+def mse_figure(settings: list[Setting]):
+    """MSE median per setting and condition, its 25–75 % band, the oracle floor."""
+    fig = go.Figure()
+    many = len(settings) > 1
+    for i, s in enumerate(settings):
+        for j, cond in enumerate(s.conditions):
+            c = s.summary[cond]
+            steps = np.arange(len(c["median"]))
+            label = _curve_label(s, cond, many)
+            group = f"{s.name}/{cond}"
+            tint = PALETTE[(i if many else j) % len(PALETTE)]
+            fig.add_trace(
+                go.Scatter(
+                    x=np.r_[steps, steps[::-1]],
+                    y=np.r_[c["q75"], c["q25"][::-1]],
+                    fill="toself",
+                    fillcolor=_rgba(tint, 0.15),
+                    line={"width": 0},
+                    hoverinfo="skip",
+                    showlegend=False,
+                    legendgroup=group,
+                    name=f"{label} 25–75 %",
+                    meta={"kind": "band", "setting": s.name, "condition": cond},
+                )
+            )
+            fig.add_trace(
+                go.Scatter(
+                    x=steps,
+                    y=np.asarray(c["median"], dtype=np.float64),
+                    mode="lines",
+                    line={"color": tint, "dash": DASHES[j % len(DASHES)] if many else "solid"},
+                    name=label,
+                    legendgroup=group,
+                    hovertemplate=f"{html.escape(label)}<br>step %{{x}}<br>median MSE "
+                    "%{y:.4g}<extra></extra>",
+                    meta={"kind": "median", "setting": s.name, "condition": cond},
+                )
+            )
+    floors: dict[float, list[Setting]] = {}  # settings on one world share one floor
+    for s in settings:
+        floors.setdefault(float(s.summary["oracle_floor"]), []).append(s)
+    horizon = max(len(s.summary[c]["median"]) for s in settings for c in s.conditions) - 1
+    for k, (floor, owners) in enumerate(floors.items()):
+        label = "oracle floor" if len(floors) == 1 else f"oracle floor ({owners[0].name}…)"
+        fig.add_trace(
+            go.Scatter(
+                x=[0, horizon],
+                y=[floor, floor],
+                mode="lines",
+                line={"color": "black", "dash": "dot", "width": 1.5},
+                name=label,
+                hovertemplate=f"{label} %{{y:.4g}}<extra></extra>",
+                meta={"kind": "floor", "settings": [s.name for s in owners], "index": k},
+            )
+        )
+    fig.update_layout(
+        template=TEMPLATE,
+        height=460,
+        margin={"l": 60, "r": 20, "t": 30, "b": 50},
+        xaxis_title="step",
+        yaxis={"title": "MSE of φ̂ (normalised units)", "type": "log"},
+        legend={"orientation": "v"},
+    )
+    return fig
+
+
+def coverage_figure(settings: list[Setting]):
+    """The median over trials of the 95 % intervals' coverage at every step."""
+    fig = go.Figure()
+    many = len(settings) > 1
+    horizon = 0
+    for i, s in enumerate(settings):
+        for j, cond in enumerate(s.conditions):
+            cov = np.asarray(s.summary[cond]["coverage95_median"], dtype=np.float64)
+            horizon = max(horizon, len(cov) - 1)
+            label = _curve_label(s, cond, many)
+            tint = PALETTE[(i if many else j) % len(PALETTE)]
+            fig.add_trace(
+                go.Scatter(
+                    x=np.arange(len(cov)),
+                    y=cov,
+                    mode="lines",
+                    line={"color": tint, "dash": DASHES[j % len(DASHES)] if many else "solid"},
+                    name=label,
+                    hovertemplate=f"{html.escape(label)}<br>step %{{x}}<br>95 % coverage "
+                    "%{y:.3f}<extra></extra>",
+                    meta={"kind": "coverage", "setting": s.name, "condition": cond},
+                )
+            )
+    lowest = min(min(t.y) for t in fig.data) if fig.data else 0.95
+    low = max(0.0, math.floor(min(lowest, 0.9) * 20) / 20 - 0.05)
+    fig.add_trace(
+        go.Scatter(
+            x=[0, horizon],
+            y=[0.95, 0.95],
+            mode="lines",
+            line={"color": "black", "dash": "dot", "width": 1.5},
+            name="nominal 0.95",
+            hoverinfo="skip",
+            meta={"kind": "nominal"},
+        )
+    )
+    fig.update_layout(
+        template=TEMPLATE,
+        height=380,
+        margin={"l": 60, "r": 20, "t": 30, "b": 50},
+        xaxis_title="step",
+        yaxis={"title": "share of cells inside φ̂'s 95 % interval", "range": [low, 1.01]},
+    )
+    return fig
+
+
+def cells_figure(settings: list[Setting]):
+    """Median distinct cells visited by the team, one bar trace per condition."""
+    fig = go.Figure()
+    conditions: list[str] = []
+    for s in settings:
+        conditions += [c for c in s.conditions if c not in conditions]
+    for j, cond in enumerate(conditions):
+        have = [s for s in settings if cond in s.conditions]
+        fig.add_trace(
+            go.Bar(
+                x=[s.name for s in have],
+                y=[float(s.summary[cond]["distinct_cells_median"]) for s in have],
+                name=cond,
+                marker_color=PALETTE[j % len(PALETTE)],
+                hovertemplate=f"{cond}<br>%{{x}}: %{{y:.0f}} cells<extra></extra>",
+                meta={"kind": "cells", "condition": cond},
+            )
+        )
+    fig.update_layout(
+        template=TEMPLATE,
+        height=320,
+        barmode="group",
+        margin={"l": 60, "r": 20, "t": 30, "b": 50},
+        yaxis_title="distinct cells visited (median)",
+    )
+    return fig
+
+
+def frame_indices(n_steps: int, most: int = MAX_FRAMES) -> np.ndarray:
+    """Evenly spread positions of a step slider, the first and the last step included."""
+    if n_steps <= most:
+        return np.arange(n_steps)
+    return np.unique(np.round(np.linspace(0, n_steps - 1, most)).astype(np.int64))
+
+
+def f32(a: np.ndarray) -> np.ndarray:
+    """Maps travel as float32 (half the bytes; far below what a colour scale shows)."""
+    return np.asarray(a, dtype=np.float32)
+
+
+def map_figure(m: MapData, latent: str, title: str):
+    """Truth, belief mean and belief sd side by side, the robots' tracks over each, and
+    a step slider (with play) that moves the belief and the tracks through the mission."""
+    unit = units_of(latent)
+    frames_at = frame_indices(len(m.steps))
+    last = int(frames_at[-1])
+    fig = make_subplots(
+        rows=1,
+        cols=3,
+        subplot_titles=("truth", "belief mean", "belief sd"),
+        horizontal_spacing=0.04,
+    )
+    lo = float(np.nanmin([np.nanmin(m.truth), np.nanmin(m.mean[frames_at])]))
+    hi = float(np.nanmax([np.nanmax(m.truth), np.nanmax(m.mean[frames_at])]))
+    sd_hi = float(np.nanmax(m.sd[frames_at]))
+
+    def heat(z, axis, what):
+        return go.Heatmap(
+            x=m.x,
+            y=m.y,
+            z=f32(z),
+            coloraxis=axis,
+            hovertemplate=f"x %{{x:.0f}} m<br>y %{{y:.0f}} m<br>{latent} {what} "
+            f"%{{z:.4g}} {unit}<extra></extra>",
+            meta={"kind": "map", "layer": what},
+        )
+
+    fig.add_trace(heat(m.truth, "coloraxis", "truth"), 1, 1)
+    fig.add_trace(heat(m.mean[last], "coloraxis", "mean"), 1, 2)
+    fig.add_trace(heat(m.sd[last], "coloraxis2", "sd"), 1, 3)
+    N = m.robot_xy.shape[1]
+
+    def path(r, t):
+        """A track up to step t: positions (float32, as the maps) and a marker only at
+        the robot's current position (sizes as bytes)."""
+        xy = m.robot_xy[: t + 1, r]
+        size = np.zeros(len(xy), dtype=np.uint8)
+        size[-1] = 10
+        return {"x": f32(xy[:, 0]), "y": f32(xy[:, 1]), "marker": {"size": size}}
+
+    def track(r, t, panel):
+        pts = path(r, t)
+        return go.Scatter(
+            x=pts["x"],
+            y=pts["y"],
+            mode="lines+markers",
+            line={"color": PALETTE[r % len(PALETTE)], "width": 2},
+            marker={**pts["marker"], "color": PALETTE[r % len(PALETTE)], "line": {"width": 0}},
+            name=f"robot {r} ({m.sensors[r]})",
+            legendgroup=f"robot-{r}",
+            showlegend=panel == 1,
+            hovertemplate=f"robot {r} ({m.sensors[r]})<br>x %{{x:.0f}} m<br>y %{{y:.0f}} m"
+            "<extra></extra>",
+            meta={"kind": "track", "robot": r, "panel": panel},
+        )
+
+    for panel in (1, 2, 3):
+        for r in range(N):
+            fig.add_trace(track(r, last, panel), 1, panel)
+    moving = [1, 2] + list(range(3, 3 + 3 * N))
+    frames = []
+    # A frame carries only what changes (the two maps' values, the tracks' points); the
+    # rest of each trace (axes, colours, hover text) stays as first drawn.
+    for t in frames_at:
+        data = [go.Heatmap(z=f32(m.mean[t])), go.Heatmap(z=f32(m.sd[t]))]
+        data += [go.Scatter(**path(r, int(t))) for _ in (1, 2, 3) for r in range(N)]
+        frames.append(go.Frame(name=str(int(m.steps[t])), data=data, traces=moving))
+    fig.frames = frames
+    anim = {
+        "mode": "immediate",
+        "frame": {"duration": 0, "redraw": True},
+        "transition": {"duration": 0},
+    }
+    play = {"frame": {"duration": 120, "redraw": True}, "transition": {"duration": 0}}
+    fig.update_layout(
+        template=TEMPLATE,
+        title={"text": html.escape(title), "x": 0.01, "y": 0.98, "font": {"size": 14}},
+        height=520,
+        margin={"l": 50, "r": 20, "t": 90, "b": 40},
+        coloraxis={
+            "colorscale": "Viridis",
+            "cmin": lo,
+            "cmax": hi,
+            "colorbar": {
+                "title": {"text": f"{latent} ({unit})"},
+                "x": 0.64,
+                "len": 0.6,
+                "thickness": 12,
+            },
+        },
+        coloraxis2={
+            "colorscale": "Magma",
+            "cmin": 0.0,
+            "cmax": sd_hi,
+            "colorbar": {"title": {"text": f"sd ({unit})"}, "x": 1.0, "len": 0.6, "thickness": 12},
+        },
+        legend={"orientation": "h", "x": 0.3, "y": 1.17, "yanchor": "bottom"},
+        sliders=[
+            {
+                "active": len(frames_at) - 1,
+                "currentvalue": {"prefix": "step "},
+                "pad": {"t": 50},
+                "x": 0.12,
+                "len": 0.88,
+                "font": {"size": 9},
+                "steps": [
+                    {"label": f.name, "method": "animate", "args": [[f.name], anim]} for f in frames
+                ],
+            }
+        ],
+        updatemenus=[
+            {
+                "type": "buttons",
+                "showactive": False,
+                "direction": "left",
+                "x": 0.0,
+                "y": -0.2,
+                "xanchor": "left",
+                "yanchor": "top",
+                "buttons": [
+                    {
+                        "label": "play",
+                        "method": "animate",
+                        "args": [None, {**play, "fromcurrent": True}],
+                    },
+                    {"label": "pause", "method": "animate", "args": [[None], anim]},
+                ],
+            }
+        ],
+    )
+    for k in (1, 2, 3):
+        suffix = "" if k == 1 else str(k)
+        fig.layout[f"yaxis{suffix}"].update(
+            scaleanchor=f"x{suffix}", showticklabels=k == 1, tickformat=".0f"
+        )
+        fig.layout[f"xaxis{suffix}"].update(constrain="domain", tickformat=".0f")
+    fig.layout.yaxis.title = "y (m)"
+    fig.layout.xaxis.title = "x (m)"
+    return fig
