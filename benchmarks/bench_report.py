@@ -21,16 +21,7 @@ from pathlib import Path
 from plotly.offline import get_plotlyjs
 
 from aslap.eval.report import pack, write_report
-
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-]
+from aslap.eval.report.browser import launch, unavailable
 
 
 def measure(folder: Path, repeat: int, maps: str) -> tuple[int, float, float | None]:
@@ -47,15 +38,13 @@ def measure(folder: Path, repeat: int, maps: str) -> tuple[int, float, float | N
 
 def open_time(path: Path) -> float | None:
     """Seconds from navigating to the file to the loader's last figure (median of 3)."""
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
+    if unavailable():
         return None
-    if not CHROMIUM.is_file():
-        return None
+    from playwright.sync_api import sync_playwright
+
     times = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        browser = launch(p)
         for _ in range(3):
             page = browser.new_page(viewport={"width": 1400, "height": 1000})
             t0 = time.perf_counter()

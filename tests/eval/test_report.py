@@ -94,7 +94,7 @@ def test_session_figure_puts_each_waypoint_on_its_cell(session_run):
     x = g.origin[0] + (np.arange(cols) + 0.5) * g.cell[0]
     y = g.origin[1] + (np.arange(rows) + 0.5) * g.cell[1]
     mean, sd = session.latent()
-    fig = session_figure(session, x, y, g.to_image(mean), g.to_image(sd), "phi", "units")
+    fig = session_figure(session, x, y, g.to_image(mean), g.to_image(sd), "phi")
     wps = [t for t in fig.data if t.meta["kind"] == "waypoint" and t.meta["panel"] == 1]
     for t in wps:
         cell = session.waypoints[t.meta["robot"]]

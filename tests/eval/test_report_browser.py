@@ -14,34 +14,20 @@ import numpy as np
 import pytest
 
 from aslap.eval.report import frame_indices, write_report
-
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--no-first-run",
-]
-
-
-def _unavailable(reason: str):
-    if os.environ.get("CI"):
-        pytest.fail(f"{reason}; .ci/run must install it")
-    pytest.skip(reason)
+from aslap.eval.report.browser import launch, unavailable
 
 
 @pytest.fixture(scope="module")
 def browser():
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        _unavailable("Playwright for Python is not installed (pip install -e '.[test]')")
-    if not CHROMIUM.is_file():
-        _unavailable(f"no chromium at {CHROMIUM} (apt-get install chromium)")
+    why = unavailable()
+    if why:
+        if os.environ.get("CI"):
+            pytest.fail(f"{why}; .ci/run must install it")
+        pytest.skip(why)
+    from playwright.sync_api import sync_playwright
+
     with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=FLAGS)
+        b = launch(p)
         yield b
         b.close()
 

@@ -198,10 +198,74 @@ def f32(a: np.ndarray) -> np.ndarray:
     return np.asarray(a, dtype=np.float32)
 
 
+def heatmap(x, y, z, axis: str, latent: str, what: str):
+    """One panel of a map: values per cell (NaN off the water), hover in physical units."""
+    unit = units_of(latent)
+    return go.Heatmap(
+        x=x,
+        y=y,
+        z=f32(z),
+        coloraxis=axis,
+        hovertemplate=f"x %{{x:.0f}} m<br>y %{{y:.0f}} m<br>{latent} {what} "
+        f"%{{z:.4g}} {unit}<extra></extra>",
+        meta={"kind": "map", "layer": what},
+    )
+
+
+def colour_axes(latent: str, bar_x: float, bar_len: float, **ranges) -> dict:
+    """The value axis (viridis) and the sd axis (magma, from 0) of a map's panels;
+    ``ranges``: ``cmin``, ``cmax`` of the first, ``sd_max`` of the second."""
+    unit = units_of(latent)
+    bar = {"len": bar_len, "thickness": 12}
+    value = {
+        "colorscale": "Viridis",
+        "colorbar": {"title": {"text": f"{latent} ({unit})"}, "x": bar_x, **bar},
+    }
+    value.update({k: ranges[k] for k in ("cmin", "cmax") if k in ranges})
+    sd = {
+        "colorscale": "Magma",
+        "cmin": 0.0,
+        "colorbar": {"title": {"text": f"sd ({unit})"}, "x": 1.0, **bar},
+    }
+    if "sd_max" in ranges:
+        sd["cmax"] = ranges["sd_max"]
+    return {"coloraxis": value, "coloraxis2": sd}
+
+
+def metric_axes(fig, panels: int, y_labels_everywhere: bool) -> None:
+    """Panels in metres, one metre as long across as up, plain numbers on the ticks."""
+    for k in range(1, panels + 1):
+        suffix = "" if k == 1 else str(k)
+        fig.layout[f"yaxis{suffix}"].update(
+            scaleanchor=f"x{suffix}",
+            showticklabels=y_labels_everywhere or k == 1,
+            tickformat=".0f",
+        )
+        fig.layout[f"xaxis{suffix}"].update(constrain="domain", tickformat=".0f", title="x (m)")
+    fig.layout.yaxis.title = "y (m)"
+
+
+def track_trace(r: int, label: str, x, y, panel: int, marker: dict, hover: str, **extra):
+    """Robot r's track on one panel, in its colour; the legend shows it once (panel 1)."""
+    colour = PALETTE[r % len(PALETTE)]
+    return go.Scatter(
+        x=x,
+        y=y,
+        mode="lines+markers",
+        line={"color": colour, "width": 2},
+        marker={**marker, "color": colour},
+        name=label,
+        legendgroup=f"robot-{r}",
+        showlegend=panel == 1,
+        hovertemplate=hover,
+        meta={"kind": "track", "robot": r, "panel": panel},
+        **extra,
+    )
+
+
 def map_figure(m: MapData, latent: str, title: str):
     """Truth, belief mean and belief sd side by side, the robots' tracks over each, and
     a step slider (with play) that moves the belief and the tracks through the mission."""
-    unit = units_of(latent)
     frames_at = frame_indices(len(m.steps))
     last = int(frames_at[-1])
     fig = make_subplots(
@@ -214,20 +278,9 @@ def map_figure(m: MapData, latent: str, title: str):
     hi = float(np.nanmax([np.nanmax(m.truth), np.nanmax(m.mean[frames_at])]))
     sd_hi = float(np.nanmax(m.sd[frames_at]))
 
-    def heat(z, axis, what):
-        return go.Heatmap(
-            x=m.x,
-            y=m.y,
-            z=f32(z),
-            coloraxis=axis,
-            hovertemplate=f"x %{{x:.0f}} m<br>y %{{y:.0f}} m<br>{latent} {what} "
-            f"%{{z:.4g}} {unit}<extra></extra>",
-            meta={"kind": "map", "layer": what},
-        )
-
-    fig.add_trace(heat(m.truth, "coloraxis", "truth"), 1, 1)
-    fig.add_trace(heat(m.mean[last], "coloraxis", "mean"), 1, 2)
-    fig.add_trace(heat(m.sd[last], "coloraxis2", "sd"), 1, 3)
+    fig.add_trace(heatmap(m.x, m.y, m.truth, "coloraxis", latent, "truth"), 1, 1)
+    fig.add_trace(heatmap(m.x, m.y, m.mean[last], "coloraxis", latent, "mean"), 1, 2)
+    fig.add_trace(heatmap(m.x, m.y, m.sd[last], "coloraxis2", latent, "sd"), 1, 3)
     N = m.robot_xy.shape[1]
 
     def path(r, t):
@@ -240,19 +293,10 @@ def map_figure(m: MapData, latent: str, title: str):
 
     def track(r, t, panel):
         pts = path(r, t)
-        return go.Scatter(
-            x=pts["x"],
-            y=pts["y"],
-            mode="lines+markers",
-            line={"color": PALETTE[r % len(PALETTE)], "width": 2},
-            marker={**pts["marker"], "color": PALETTE[r % len(PALETTE)], "line": {"width": 0}},
-            name=f"robot {r} ({m.sensors[r]})",
-            legendgroup=f"robot-{r}",
-            showlegend=panel == 1,
-            hovertemplate=f"robot {r} ({m.sensors[r]})<br>x %{{x:.0f}} m<br>y %{{y:.0f}} m"
-            "<extra></extra>",
-            meta={"kind": "track", "robot": r, "panel": panel},
-        )
+        label = f"robot {r} ({m.sensors[r]})"
+        hover = f"{label}<br>x %{{x:.0f}} m<br>y %{{y:.0f}} m<extra></extra>"
+        marker = {**pts["marker"], "line": {"width": 0}}
+        return track_trace(r, label, pts["x"], pts["y"], panel, marker, hover)
 
     for panel in (1, 2, 3):
         for r in range(N):
@@ -277,23 +321,7 @@ def map_figure(m: MapData, latent: str, title: str):
         title={"text": html.escape(title), "x": 0.01, "y": 0.98, "font": {"size": 14}},
         height=520,
         margin={"l": 50, "r": 20, "t": 90, "b": 40},
-        coloraxis={
-            "colorscale": "Viridis",
-            "cmin": lo,
-            "cmax": hi,
-            "colorbar": {
-                "title": {"text": f"{latent} ({unit})"},
-                "x": 0.64,
-                "len": 0.6,
-                "thickness": 12,
-            },
-        },
-        coloraxis2={
-            "colorscale": "Magma",
-            "cmin": 0.0,
-            "cmax": sd_hi,
-            "colorbar": {"title": {"text": f"sd ({unit})"}, "x": 1.0, "len": 0.6, "thickness": 12},
-        },
+        **colour_axes(latent, 0.64, 0.6, cmin=lo, cmax=hi, sd_max=sd_hi),
         legend={"orientation": "h", "x": 0.3, "y": 1.17, "yanchor": "bottom"},
         sliders=[
             {
@@ -328,12 +356,5 @@ def map_figure(m: MapData, latent: str, title: str):
             }
         ],
     )
-    for k in (1, 2, 3):
-        suffix = "" if k == 1 else str(k)
-        fig.layout[f"yaxis{suffix}"].update(
-            scaleanchor=f"x{suffix}", showticklabels=k == 1, tickformat=".0f"
-        )
-        fig.layout[f"xaxis{suffix}"].update(constrain="domain", tickformat=".0f")
-    fig.layout.yaxis.title = "y (m)"
-    fig.layout.xaxis.title = "x (m)"
+    metric_axes(fig, 3, y_labels_everywhere=False)
     return fig

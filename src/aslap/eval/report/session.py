@@ -10,7 +10,14 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from aslap import __version__
-from aslap.eval.report.figures import PALETTE, TEMPLATE, f32
+from aslap.eval.report.figures import (
+    PALETTE,
+    TEMPLATE,
+    colour_axes,
+    heatmap,
+    metric_axes,
+    track_trace,
+)
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table, render
 from aslap.gis import units_of
 
@@ -28,7 +35,7 @@ def session_report(folder: Path) -> str:
     rows, cols = g.shape
     x = g.origin[0] + (np.arange(cols) + 0.5) * g.cell[0]
     y = g.origin[1] + (np.arange(rows) + 0.5) * g.cell[1]
-    fig = session_figure(session, x, y, g.to_image(mean), g.to_image(sd), latent, unit)
+    fig = session_figure(session, x, y, g.to_image(mean), g.to_image(sd), latent)
     status = session.status()
     robots = [
         [
@@ -123,7 +130,7 @@ def session_report(folder: Path) -> str:
     )
 
 
-def session_figure(session, x, y, mean_img, sd_img, latent: str, unit: str):
+def session_figure(session, x, y, mean_img, sd_img, latent: str):
     """The session's φ̂ mean and sd with tracks, readings and next waypoints."""
     model = session.model
     fig = make_subplots(
@@ -132,19 +139,7 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str, unit: str):
     for panel, (img, what, axis) in enumerate(
         ((mean_img, "mean", "coloraxis"), (sd_img, "sd", "coloraxis2")), start=1
     ):
-        fig.add_trace(
-            go.Heatmap(
-                x=x,
-                y=y,
-                z=f32(img),
-                coloraxis=axis,
-                hovertemplate=f"x %{{x:.0f}} m<br>y %{{y:.0f}} m<br>{latent} {what} "
-                f"%{{z:.4g}} {unit}<extra></extra>",
-                meta={"kind": "map", "layer": what},
-            ),
-            1,
-            panel,
-        )
+        fig.add_trace(heatmap(x, y, img, axis, latent, what), 1, panel)
     log = session.log
     slat, slon = model.cell_degrees(session.start_cells)
     wlat, wlon = model.cell_degrees(session.waypoints)
@@ -159,24 +154,21 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str, unit: str):
             values = np.r_[np.nan, mine["value"].to_numpy()]
             times = np.r_[np.nan, mine["time"].to_numpy()]
             colour = PALETTE[r % len(PALETTE)]
-            fig.add_trace(
-                go.Scatter(
-                    x=tx,
-                    y=ty,
-                    mode="lines+markers",
-                    line={"color": colour, "width": 2},
-                    marker={"size": 6, "color": colour},
-                    customdata=np.c_[values, times],
-                    name=f"robot {r} ({name})",
-                    legendgroup=f"robot-{r}",
-                    showlegend=panel == 1,
-                    hovertemplate=f"robot {r}: {name} %{{customdata[0]:.4g}} "
-                    f"{units_of(name)}<br>time %{{customdata[1]:.0f}} s<extra></extra>",
-                    meta={"kind": "track", "robot": r, "panel": panel},
-                ),
-                1,
-                panel,
+            hover = (
+                f"robot {r}: {name} %{{customdata[0]:.4g}} {units_of(name)}"
+                "<br>time %{customdata[1]:.0f} s<extra></extra>"
             )
+            trace = track_trace(
+                r,
+                f"robot {r} ({name})",
+                tx,
+                ty,
+                panel,
+                {"size": 6},
+                hover,
+                customdata=np.c_[values, times],
+            )
+            fig.add_trace(trace, 1, panel)
             fig.add_trace(
                 go.Scatter(
                     x=[wx[r]],
@@ -202,25 +194,8 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str, unit: str):
         template=TEMPLATE,
         height=500,
         margin={"l": 50, "r": 20, "t": 40, "b": 40},
-        coloraxis={
-            "colorscale": "Viridis",
-            "colorbar": {
-                "title": {"text": f"{latent} ({unit})"},
-                "x": 0.46,
-                "len": 0.7,
-                "thickness": 12,
-            },
-        },
-        coloraxis2={
-            "colorscale": "Magma",
-            "cmin": 0.0,
-            "colorbar": {"title": {"text": f"sd ({unit})"}, "x": 1.0, "len": 0.7, "thickness": 12},
-        },
+        **colour_axes(latent, 0.46, 0.7),
         legend={"orientation": "h", "y": -0.12},
     )
-    for k in (1, 2):
-        suffix = "" if k == 1 else str(k)
-        fig.layout[f"yaxis{suffix}"].update(scaleanchor=f"x{suffix}", tickformat=".0f")
-        fig.layout[f"xaxis{suffix}"].update(constrain="domain", title="x (m)", tickformat=".0f")
-    fig.layout.yaxis.title = "y (m)"
+    metric_axes(fig, 2, y_labels_everywhere=True)
     return fig
