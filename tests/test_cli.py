@@ -268,6 +268,7 @@ def test_lac_hertel_csv_end_to_end(tmp_path, capsys, lac_hertel_csv):
         w["crs"] == "EPSG:32618" and w["observables"] == ["temp_c", "ph"] and w["latent"] == "orp"
     )
     assert w["samples"] == 4514
+    assert w["source_sha256"] == hashlib.sha256(Path(lac_hertel_csv).read_bytes()).hexdigest()
     # 25 cells on the long (≈250 m) side: ≈10 m cells.
     assert 9.0 < w["grid"]["cell_m"][0] < 11.0
     assert doc["mse"][-1] < doc["mse"][0]

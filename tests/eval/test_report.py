@@ -190,3 +190,21 @@ def test_maps_requested_of_a_run_without_them(experiment_run, tmp_path, capsys):
     assert "has no map for this setting" in (run / "report.html").read_text()
     assert main(["report", str(run), "--maps", "none", "--out", str(tmp_path / "x.html")]) == 0
     assert 'id="fig-map-0"' not in (tmp_path / "x.html").read_text()
+
+
+def test_a_run_from_before_calibration_and_maps_is_still_reported(experiment_run, tmp_path):
+    run = tmp_path / "old"
+    shutil.copytree(experiment_run, run, ignore=shutil.ignore_patterns("units", "maps"))
+    doc = json.loads((run / "summary.json").read_text())
+    for cond in ("correlation", "independent"):
+        del doc[cond]["coverage95_median"], doc[cond]["distinct_cells_median"]
+    del doc["maps"], doc["world"]["source_sha256"]
+    (run / "summary.json").write_text(json.dumps(doc))
+    assert main(["report", str(run)]) == 0
+    text = (run / "report.html").read_text()
+    figures = packed_figures(text)
+    assert [t["meta"]["kind"] for t in figures["fig-coverage"]["data"]] == ["nominal"]
+    assert figures["fig-cells"]["data"] == []
+    assert "not recorded (older aslap)" in text and "has no map for this setting" in text
+    medians = [t for t in figures["fig-mse"]["data"] if t["meta"]["kind"] == "median"]
+    assert len(medians) == 2

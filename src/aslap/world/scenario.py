@@ -153,7 +153,7 @@ class World:
         """SHA-256 of the survey file the world was built from; for a generated survey
         (no file), of its samples: positions then values, float64 bytes."""
         src = Path(self.survey.source)
-        if src.is_file():
+        if self.survey.source != "synthetic" and src.is_file():
             return sha256_of(src)
         h = hashlib.sha256(np.ascontiguousarray(self.survey.xy, dtype=np.float64).tobytes())
         h.update(np.ascontiguousarray(self.survey.values.to_numpy(np.float64)).tobytes())

@@ -26,7 +26,7 @@ def _steps_table(settings: list[Setting]) -> str:
         floor = float(s.summary["oracle_floor"])
         for cond in s.conditions:
             med = s.summary[cond]["median"]
-            cov = s.summary[cond]["coverage95_median"]
+            cov = s.summary[cond].get("coverage95_median") or [math.nan]
             cells = [f"{med[t]:.5f}" if t < len(med) else "" for t in steps]
             rows.append(
                 [
@@ -167,9 +167,10 @@ def _maps_section(folder: Path, settings: list[Setting], latent: str, maps: str)
             raise damaged(
                 folder / "summary.json", f"setting {s.name!r}: its 'maps' entry"
             ) from None
+        own = str(s.summary["world"]["latent"])  # a sweep may change the latent
         for cond in conds:
-            m = read_map(base / cond / "belief.nc", latent, cond)
+            m = read_map(base / cond / "belief.nc", own, cond)
             title = f"{s.name} · {cond} · trial {trial}"
-            sec.parts.append(figure_html(map_figure(m, latent, title), f"fig-map-{k}"))
+            sec.parts.append(figure_html(map_figure(m, own, title), f"fig-map-{k}"))
             k += 1
     return sec

@@ -119,6 +119,8 @@ def coverage_figure(settings: list[Setting]):
     horizon = 0
     for i, s in enumerate(settings):
         for j, cond in enumerate(s.conditions):
+            if "coverage95_median" not in s.summary[cond]:
+                continue  # a run from before calibration was scored
             cov = np.asarray(s.summary[cond]["coverage95_median"], dtype=np.float64)
             horizon = max(horizon, len(cov) - 1)
             label = _curve_label(s, cond, many)
@@ -165,7 +167,13 @@ def cells_figure(settings: list[Setting]):
     for s in settings:
         conditions += [c for c in s.conditions if c not in conditions]
     for j, cond in enumerate(conditions):
-        have = [s for s in settings if cond in s.conditions]
+        have = [
+            s
+            for s in settings
+            if cond in s.conditions and "distinct_cells_median" in s.summary[cond]
+        ]
+        if not have:
+            continue
         fig.add_trace(
             go.Bar(
                 x=[s.name for s in have],

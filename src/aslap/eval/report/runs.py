@@ -79,6 +79,8 @@ def _check_summary(path: Path, s: Setting) -> None:
             continue
         for key in ("median", "q25", "q75", "coverage95_median"):
             values = sm[cond].get(key) if isinstance(sm[cond], dict) else None
+            if key == "coverage95_median" and values is None:
+                continue  # runs from before calibration was scored have none
             if not isinstance(values, list) or not values:
                 raise damaged(path, f"setting {s.name!r}, {cond}: no {key!r} curve")
             try:
