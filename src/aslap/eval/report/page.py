@@ -16,6 +16,9 @@ from plotly.offline import get_plotlyjs
 
 @dataclass
 class Section:
+    """One part of the page: its heading, its anchor in the page's navigation, and its
+    HTML pieces (paragraphs, tables, figures) in order."""
+
     title: str
     anchor: str
     parts: list[str] = field(default_factory=list)
@@ -39,7 +42,6 @@ def unpack(blob: str) -> str:
 def figure_html(fig, div_id: str) -> str:
     """A figure's place and its packed JSON (data, layout, frames; numpy arrays as
     plotly's base64 typed arrays), drawn by the page's loader."""
-    fig.to_dict()  # validates
     return (
         f"<div id='{div_id}' class='figure'></div>"
         f"<script type='{FIGURE_TYPE}' data-target='{div_id}'>{pack(fig.to_json())}</script>"
