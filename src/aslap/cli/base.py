@@ -1,0 +1,188 @@
+"""What every command shares: the ``aslap`` group, the world and scenario options,
+and turning them into configurations and worlds."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import click
+
+from aslap import __version__
+from aslap.config import (
+    PROPAGATIONS,
+    PSEUDO_ERRORS,
+    TEAM_UPDATES,
+    MissionConfig,
+    ScenarioConfig,
+    parse_grid,
+)
+from aslap.errors import InputError
+from aslap.planning.registry import OBJECTIVES, PLANNERS
+
+
+def apply_options(f, opts):
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+def world_options(f):
+    """Options that shape a world: the survey, the grid, the fit."""
+    opts = [
+        click.option(
+            "--data",
+            default="synthetic",
+            show_default=True,
+            help="synthetic | lac-hertel | PATH to a survey CSV.",
+        ),
+        click.option(
+            "--observables",
+            default=None,
+            help="Comma-separated sensor columns, one sensor type each.",
+        ),
+        click.option("--latent", default=None, help="The latent column."),
+        click.option(
+            "--grid",
+            "grid",
+            default=None,
+            metavar="ROWSxCOLS",
+            help="Grid over the survey's bounding box.",
+        ),
+        click.option(
+            "--cell-size",
+            type=float,
+            default=None,
+            metavar="METRES",
+            help="Square cells of this side (default: 25 cells on the long side).",
+        ),
+        click.option("--seed", type=int, default=0, show_default=True),
+        click.option(
+            "--fit-split",
+            default="none",
+            show_default=True,
+            help="Learn the models from part of the survey: none | legs (every other leg) | "
+            "halves (one half of the lake); the truth uses all of it.",
+        ),
+        click.option("--lat-column", default=None, help="Latitude column (detected if omitted)."),
+        click.option("--lon-column", default=None, help="Longitude column (detected if omitted)."),
+    ]
+    return apply_options(f, opts)
+
+
+def scenario_options(f):
+    """Options shared by every command that builds a world and a team."""
+    opts = [
+        click.option("--robots-per-sensor", type=int, default=1, show_default=True),
+        click.option(
+            "--horizon", type=int, default=150, show_default=True, help="T, moves per robot."
+        ),
+        click.option(
+            "--planner",
+            default=MissionConfig.planner,
+            show_default=True,
+            help=f"How the team chooses its moves: {' | '.join(PLANNERS)}.",
+        ),
+        click.option(
+            "--objective",
+            default=None,
+            help=f"The paper planner's score: {' | '.join(OBJECTIVES)} latent variance "
+            "(default total).",
+        ),
+        click.option(
+            "--lookahead-depth",
+            type=int,
+            default=None,
+            metavar="K",
+            help="Moves per plan of the lookahead planner (default 2).",
+        ),
+        click.option(
+            "--propagation",
+            type=click.Choice(PROPAGATIONS),
+            default="quadrature",
+            show_default=True,
+            help="Push Ẑ's uncertainty through g deterministically, or by sampling (paper).",
+        ),
+        click.option(
+            "--team-update",
+            type=click.Choice(TEAM_UPDATES),
+            default="simultaneous",
+            show_default=True,
+            help="Robots choose from one shared belief per step, or one after another.",
+        ),
+        click.option(
+            "--pseudo-errors",
+            type=click.Choice(PSEUDO_ERRORS),
+            default="place",
+            show_default=True,
+            help="Where an h_s pseudo-reading's error belongs: its place (shared by "
+            "revisits and neighbours) or each visit (the paper read literally).",
+        ),
+    ]
+    return world_options(apply_options(f, opts))
+
+
+def split_names(text: str | None) -> tuple[str, ...] | None:
+    if text is None:
+        return None
+    names = tuple(p.strip() for p in text.split(",") if p.strip())
+    if not names:
+        raise InputError("--observables needs at least one column name")
+    return names
+
+
+def scenario_config(kw: dict[str, Any]) -> ScenarioConfig:
+    """The world options (:func:`world_options`) as a ScenarioConfig."""
+    return ScenarioConfig(
+        data=kw["data"],
+        observables=split_names(kw["observables"]),
+        latent=kw["latent"],
+        grid=parse_grid(kw["grid"]) if kw["grid"] else None,
+        cell_size=kw["cell_size"],
+        seed=kw["seed"],
+        lat_column=kw["lat_column"],
+        lon_column=kw["lon_column"],
+        fit_split=kw["fit_split"],
+    )
+
+
+def mission_configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig, MissionConfig]:
+    scenario = scenario_config(kw)
+    m = MissionConfig(
+        horizon=kw["horizon"],
+        robots_per_sensor=kw["robots_per_sensor"],
+        planner=kw["planner"],
+        objective=kw["objective"],
+        lookahead_depth=kw["lookahead_depth"],
+        propagation=kw["propagation"],
+        team_update=kw["team_update"],
+        pseudo_errors=kw["pseudo_errors"],
+        **mission,
+    )
+    return scenario, m
+
+
+def echo_survey_notes(survey) -> None:
+    for reason, count in survey.dropped.items():
+        click.echo(f"note: dropped {count} row(s) of {survey.source}: {reason}", err=True)
+    for what, count in survey.notes.items():
+        click.echo(f"note: {count} row(s) of {survey.source}: {what}", err=True)
+    for remark in survey.remarks:
+        click.echo(f"note: {survey.source}: {remark}", err=True)
+
+
+def world_of(scenario: ScenarioConfig):
+    from aslap.world.scenario import build_world
+
+    world = build_world(scenario)
+    echo_survey_notes(world.survey)
+    return world
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="aslap")
+def cli() -> None:
+    """Adaptive sampling of latent phenomena with heterogeneous robot teams (ASLaP-HR)."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C, with what was kept and how to go on."""

@@ -1,0 +1,263 @@
+"""The field commands: learn a model once (``fit``) and run a session on it
+(``session new|step|status|replay``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from aslap.cli.base import (
+    cli,
+    echo_survey_notes,
+    scenario_config,
+    world_options,
+)
+from aslap.config import (
+    MissionConfig,
+)
+from aslap.errors import InputError
+from aslap.planning.registry import PLANNERS
+
+
+@cli.command()
+@world_options
+@click.option(
+    "--area",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="The survey area (GeoJSON Polygon/MultiPolygon, or a QGroundControl .plan with a "
+    "geoFence) instead of the concave hull of the track; exclusion polygons are never "
+    "entered.",
+)
+@click.option("--out", type=click.Path(path_type=Path), required=True, help="Model folder.")
+def fit(area: Path | None, out: Path, **kw: Any) -> None:
+    """Learn a model for field sessions from a survey: writes OUT/model.json + arrays."""
+    import time
+
+    from aslap.field.area import read_area
+    from aslap.field.model import Model
+
+    scenario = scenario_config(kw)
+    shape = read_area(area) if area is not None else None
+    tic = time.perf_counter()
+    from aslap.world.scenario import load_scenario_survey
+
+    survey = load_scenario_survey(scenario)
+    echo_survey_notes(survey)
+    model = Model.fit(scenario, area=shape, survey=survey)
+    path = model.save(out)
+    g = model.world.grid
+    size = sum(p.stat().st_size for p in out.iterdir() if p.is_file())
+    click.echo(
+        f"model of {', '.join(model.world.observables)} → {model.world.latent}: "
+        f"{g.n_cells} water cells of {g.cell[0]:.3g} m × {g.cell[1]:.3g} m in {model.crs}; "
+        f"fitted in {time.perf_counter() - tic:.1f} s; wrote {path} ({size / 1e6:.2f} MB)"
+    )
+
+
+def _parse_start(text: str) -> tuple[float, float]:
+    parts = text.split(",")
+    try:
+        lat, lon = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(
+            f"--start must be LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
+        ) from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180):
+        raise InputError(f"--start {text}: latitude must be within ±90° and longitude ±180°")
+    return lat, lon
+
+
+def _session_options(f):
+    opts = [
+        click.option(
+            "--model",
+            "model_dir",
+            type=click.Path(path_type=Path),
+            required=True,
+            help="A model folder made by aslap fit.",
+        ),
+        click.option(
+            "--team",
+            required=True,
+            metavar="SENSOR:K,…",
+            help="Robots per sensor, in robot order (e.g. temp_c:1,ph:1).",
+        ),
+        click.option(
+            "--start",
+            "starts",
+            multiple=True,
+            required=True,
+            metavar="LAT,LON",
+            help="One per robot, in robot order.",
+        ),
+        click.option(
+            "--planner",
+            default=MissionConfig.planner,
+            show_default=True,
+            help=f"{' | '.join(PLANNERS)}.",
+        ),
+        click.option("--objective", default=None, help="The paper planner's score."),
+        click.option("--lookahead-depth", type=int, default=None, metavar="K"),
+        click.option(
+            "--seed",
+            type=int,
+            default=0,
+            show_default=True,
+            help="Seeds the planner's tie-breaking (and a rehearsal's noise).",
+        ),
+        click.option(
+            "--out",
+            type=click.Path(path_type=Path),
+            required=True,
+            help="The session folder (new).",
+        ),
+    ]
+    for opt in reversed(opts):
+        f = opt(f)
+    return f
+
+
+def _plan_options(team, starts, planner, seed, objective, lookahead_depth) -> dict:
+    """The session options as :meth:`Session.create` takes them."""
+    return {
+        "team": team,
+        "starts": [_parse_start(s) for s in starts],
+        "planner": planner,
+        "seed": seed,
+        "objective": objective,
+        "lookahead_depth": lookahead_depth,
+    }
+
+
+@cli.group()
+def session() -> None:
+    """Live field sessions: readings in, waypoints out."""
+
+
+def _print_waypoints(sess) -> None:
+    latent = sess.model.world.latent
+    for r in sess.waypoint_table().itertuples():
+        click.echo(
+            f"robot {r.robot} ({r.sensor}): go to {r.lat:.7f}, {r.lon:.7f} (cell {r.cell}); "
+            f"expected gain {r.expected_gain:.4g} ({latent} units², mean over the area)"
+        )
+
+
+@session.command("new")
+@_session_options
+def session_new(
+    model_dir: Path, team: str, starts, planner, objective, lookahead_depth, seed, out: Path
+) -> None:
+    """Start a session: OUT holds the model, the readings log and the waypoints."""
+    from aslap.field.store import new_session
+
+    sess = new_session(
+        out, model_dir, **_plan_options(team, starts, planner, seed, objective, lookahead_depth)
+    )
+    click.echo(
+        f"session with {sess.team.n_robots} robot(s) in {out}; take readings at the "
+        "starts, then run aslap session step"
+    )
+    _print_waypoints(sess)
+
+
+@session.command("step")
+@click.argument("folder", type=click.Path(path_type=Path))
+@click.option(
+    "--readings",
+    type=click.Path(path_type=Path),
+    required=True,
+    help="CSV with robot,time,lat,lon,value (time: seconds or ISO 8601).",
+)
+def session_step(folder: Path, readings: Path) -> None:
+    """Take in readings, plan, and write next.geojson and plans/robot-<i>.plan|.waypoints."""
+    from aslap.field.store import step_session
+
+    sess, report, notes = step_session(folder, readings)
+    for n in notes:
+        click.echo(f"note: {readings}: {n}", err=True)
+    for n in report.notes():
+        click.echo(f"note: {n}", err=True)
+    if not report.accepted:
+        click.echo("note: no new readings; the waypoints stand", err=True)
+    click.echo(
+        f"step {sess.steps}: {report.accepted} reading(s) taken, "
+        f"{len(sess.log)} in all; wrote {folder}/next.geojson and {folder}/plans/"
+    )
+    _print_waypoints(sess)
+
+
+@session.command("status")
+@click.argument("folder", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON.")
+def session_status(folder: Path, as_json: bool) -> None:
+    """Readings so far, current waypoints, and the latent's mean and max sd."""
+    import json
+
+    from aslap.field.store import open_session
+
+    sess, _ = open_session(folder)
+    from aslap.gis import write_session_maps
+
+    write_session_maps(folder / "maps", sess)
+    st = sess.status()
+    if as_json:
+        click.echo(json.dumps(st, indent=2))
+        return
+    click.echo(
+        f"step {st['step']}, {st['readings']} reading(s); {st['latent']} sd: mean "
+        f"{st['latent_sd_mean']:.4g}, max {st['latent_sd_max']:.4g}"
+    )
+    for r in st["robots"]:
+        w = r["waypoint"]
+        click.echo(
+            f"robot {r['robot']} ({r['sensor']}): {r['readings']} reading(s); next "
+            f"{w['lat']:.7f}, {w['lon']:.7f} (cell {w['cell']})"
+        )
+
+
+@session.command("replay")
+@_session_options
+@click.option("--steps", type=int, required=True, help="Steps to rehearse.")
+@click.option(
+    "--truth",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="A survey CSV to read the truth from (default: the model's survey).",
+)
+@click.option(
+    "--nearest-sample",
+    is_flag=True,
+    help="Read the survey's nearest real sample instead of truth + noise.",
+)
+def session_replay(
+    model_dir: Path,
+    team,
+    starts,
+    planner,
+    objective,
+    lookahead_depth,
+    seed,
+    out: Path,
+    steps: int,
+    truth,
+    nearest_sample: bool,
+) -> None:
+    """Rehearse a session on a world's truth; writes the session and OUT/replay.csv."""
+    from aslap.field.replay import replay
+
+    table = replay(
+        model_dir,
+        out,
+        steps=steps,
+        truth=truth,
+        nearest_sample=nearest_sample,
+        **_plan_options(team, starts, planner, seed, objective, lookahead_depth),
+    )
+    click.echo(
+        f"rehearsal of {steps} step(s): MSE {table.mse.iloc[0]:.5f} → "
+        f"{table.mse.iloc[-1]:.5f}; wrote {out}/replay.csv"
+    )
