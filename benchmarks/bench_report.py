@@ -7,6 +7,11 @@ it is the packed plotly.js, the median wall time to build and write it over ``--
 runs (reports go to a temporary folder; the run folders are only read), and, where
 Debian's chromium and Playwright are installed, the time from opening the file to every
 figure drawn. Prints a Markdown table (docs/benchmarks.md, "Reports").
+
+    python benchmarks/bench_report.py --gif
+
+times ``mission.gif`` instead: one default mission on the synthetic lake (T = 150, from
+the centre, as ``aslap simulate``), then ``animate_mission`` alone, 3 times.
 """
 
 from __future__ import annotations
@@ -65,11 +70,46 @@ def describe(folder: Path) -> str:
     return f"{len(entries)} setting(s), T = {T}, {cells} water cells"
 
 
+def gif(repeat: int) -> None:
+    import numpy as np
+    from PIL import Image
+
+    from aslap.config import MissionConfig, ScenarioConfig
+    from aslap.eval.plots import animate_mission
+    from aslap.sim.experiment import trial_rng
+    from aslap.sim.mission import run_mission
+    from aslap.world.scenario import build_world
+
+    world = build_world(ScenarioConfig())
+    starts = np.full(world.n_sensors, world.grid.center_cell())
+    result = run_mission(world, MissionConfig(), starts, trial_rng(0, 0), record=True)
+    times = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "mission.gif"
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            animate_mission(world, result, path)
+            times.append(time.perf_counter() - t0)
+        with Image.open(path) as im:
+            frames, size = im.n_frames, im.size
+        mb = path.stat().st_size / 1e6
+    print(
+        f"mission.gif: {frames} frames at {size[0]} × {size[1]}, {mb:.2f} MB, "
+        f"{statistics.median(times):.2f} s (median of {repeat})"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("folders", nargs="+", type=Path)
+    ap.add_argument("folders", nargs="*", type=Path)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--gif", action="store_true", help="Time mission.gif instead.")
     args = ap.parse_args()
+    if args.gif:
+        gif(args.repeat)
+        return
+    if not args.folders:
+        ap.error("name the run folders to report on (or --gif)")
     js = len(pack(get_plotlyjs()))
     print(f"plotly.js: {len(get_plotlyjs()) / 1e6:.2f} MB, packed {js / 1e6:.2f} MB\n")
     print(

@@ -121,11 +121,9 @@ def test_report_is_one_file_that_asks_for_nothing_outside(sweep_run, tmp_path):
     assert sorted(figures) == sorted(
         ["fig-mse", "fig-coverage", "fig-cells"] + [f"fig-map-{k}" for k in range(4)]
     )  # two settings × two conditions
-    # The packed figure is the figure: the first map's frames, values as float32.
+    # The packed map carries one frame per step of the 12-step missions.
+    assert [f["name"] for f in figures["fig-map-0"]["frames"]] == [str(t) for t in range(13)]
     settings, _ = read_settings(sweep_run)
-    nc = sweep_run / settings[0].summary["maps"]["folder"] / "correlation" / "belief.nc"
-    fig = map_figure(read_map(nc, "phi", "correlation"), "phi", "t")
-    assert [f["name"] for f in figures["fig-map-0"]["frames"]] == [f.name for f in fig.frames]
     assert settings[0].summary["world"]["source_sha256"] in text
     assert write_report(sweep_run, tmp_path / "again.html").read_bytes() == path.read_bytes()
 
