@@ -1,4 +1,5 @@
-"""Writing results without ever leaving a half-written file behind."""
+"""Writing results without ever leaving a half-written file behind, and reading names
+from files that others wrote without letting them point anywhere else."""
 
 from __future__ import annotations
 
@@ -29,18 +30,76 @@ def prepare_out_dir(path: Path) -> Path:
     return path
 
 
+def current_umask() -> int:
+    """The process's umask, read without changing it where the system tells it
+    (``/proc/self/status`` on Linux); elsewhere set and restored at once."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def fsync_path(path: Path) -> None:
+    """Flush a file, or a folder's entries, to the disk."""
+    flags = os.O_RDONLY | (os.O_DIRECTORY if Path(path).is_dir() else 0)
+    fd = os.open(path, flags)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into
-    place, so ``path`` is either its old content or the complete new one."""
+    place, so ``path`` is either its old content or the complete new one, across a
+    crash or a power cut too.
+
+    The order that makes it durable: the new file's data is synced, then its folder
+    (so the temporary name is on disk), then the rename, then the folder again (so the
+    new name is). The file gets the mode ``open()`` would give it (0666 less the
+    umask), not ``mkstemp``'s 0600.
+    """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~current_umask())
+        fsync_path(Path(tmp))
+        fsync_path(path.parent)
         os.replace(tmp, path)
+        fsync_path(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def inside(folder: Path, name: Any, what: str, pattern: str | None = None) -> Path:
+    """``folder / name`` for a ``name`` read from a file in ``folder`` (data, never a
+    path to follow): an InputError unless it is a string, matches ``pattern`` (a regular
+    expression for the whole name) if given, is relative, and resolves (links followed)
+    inside ``folder``."""
+    if not isinstance(name, str) or not name:
+        raise InputError(f"{what}: expected a file name, got {name!r}")
+    if pattern is not None and not re.fullmatch(pattern, name):
+        raise InputError(f"{what}: {name!r} is not a valid name (expected {pattern})")
+    folder = Path(folder)
+    if Path(name).is_absolute() or "\x00" in name:
+        raise InputError(f"{what}: {name!r} must be a name inside {folder}")
+    target = folder / name
+    try:
+        ok = target.resolve().is_relative_to(folder.resolve())
+    except (OSError, RuntimeError):  # a loop of links
+        ok = False
+    if not ok:
+        raise InputError(f"{what}: {name!r} points outside {folder}")
+    return target
 
 
 _TEMPORARY = re.compile(r"\.(?P<name>.+)\.[a-z0-9_]{8}(?P<suffix>\.[^.]+)?")
