@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from aslap.data.geodesy import project
 from aslap.data.tables import read_table
+from aslap.data.times import epoch_scale
 from aslap.errors import InputError
 
 Array = NDArray[np.float64]
@@ -231,8 +232,10 @@ def load_survey(
 def _gps_jumps(xy: Array, t: Array | None) -> NDArray[np.bool_]:
     """Isolated GPS spikes: fixes far from both neighbours while the neighbours are close
     to each other (the track jumps out and back). "Far" is more than 20 median steps and
-    50 m and, when times are known (seconds, or ns / µs / ms recognised by the sampling
-    step), also faster than MAX_SPEED_M_S."""
+    50 m and, when times are known, also faster than MAX_SPEED_M_S. Epoch stamps in
+    ms / µs / ns are recognised by their magnitude (:func:`~aslap.data.times.epoch_scale`,
+    the rule of every time column); other numbers (seconds, or stamps counted from a
+    start) by the sampling step."""
     out = np.zeros(len(xy), dtype=bool)
     if len(xy) < 3:
         return out
@@ -242,7 +245,9 @@ def _gps_jumps(xy: Array, t: Array | None) -> NDArray[np.bool_]:
     if t is not None and np.isfinite(t).all():
         dt = np.diff(t.astype(np.float64))
         step = float(np.median(dt[dt > 0])) if (dt > 0).any() else 0.0
-        scale = next((f for f in (1e9, 1e6, 1e3) if step >= f / 100), 1.0)  # to seconds
+        scale = float(epoch_scale(t))  # to seconds
+        if scale == 1.0:  # not an epoch stamp: a unit's typical step tells it
+            scale = next((f for f in (1e9, 1e6, 1e3) if step >= f / 100), 1.0)
         dt = np.maximum(dt / scale, 1e-9)
         v_prev = np.r_[np.inf, d_prev[1:] / dt]
         v_next = np.r_[v_prev[1:], np.inf]
