@@ -1,9 +1,13 @@
 """Readings as they come off the boats: ``robot,time,lat,lon,value`` tables.
 
-``time`` is seconds (any epoch) or ISO 8601 (converted to seconds since 1970-01-01 UTC;
-a time without a zone is taken as UTC); ``value`` is the robot's own sensor reading in
-physical units. Anything that makes the whole table unusable (a missing column, an
-unknown robot, a NaN or inf value, a malformed time, an impossible fix) is an
+``time`` is read by :func:`aslap.data.times.parse_times`: plain numbers are seconds on
+any epoch; epoch stamps in ms, µs or ns (recognised by their magnitude) and ISO 8601
+times become seconds since 1970-01-01 UTC. An ISO time without a zone is refused unless
+the session's time zone (``timezone``, an IANA name) is given, in which case it is that
+zone's wall time. ``value`` is the robot's own sensor reading in physical units.
+
+Anything that makes the whole table unusable (a missing column, an unknown robot, a NaN
+or inf value, a malformed or zone-less time, an impossible fix) is an
 :class:`~aslap.errors.InputError` naming the first offending line.
 """
 
@@ -15,44 +19,27 @@ import numpy as np
 import pandas as pd
 
 from aslap.data.tables import read_table
+from aslap.data.times import parse_times
 from aslap.errors import InputError
 
 COLUMNS = ("robot", "time", "lat", "lon", "value")
 
 
-def parse_times(raw: pd.Series, label: str) -> np.ndarray:
-    """Seconds (float64) from numbers or ISO 8601 strings; an error names the first
-    malformed one (by its file line, the header being line 1)."""
-    if pd.api.types.is_numeric_dtype(raw):  # numbers already (a DataFrame from Python)
-        text, out = raw, raw.to_numpy(dtype=np.float64)
-    else:
-        text = raw.astype(str).str.strip()
-        numeric = pd.to_numeric(text, errors="coerce")
-        out = numeric.to_numpy(dtype=np.float64) if numeric.notna().all() else None
-    if out is None:
-        text = text.astype(str)
-        parsed = pd.to_datetime(text, format="ISO8601", utc=True, errors="coerce")
-        bad = parsed.isna().to_numpy()
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise InputError(
-                f"{label}: line {i + 2}: malformed time {text.iloc[i]!r} "
-                "(expected seconds or ISO 8601, e.g. 2026-06-01T14:03:07Z)"
-            )
-        out = (parsed - pd.Timestamp("1970-01-01", tz="UTC")).dt.total_seconds().to_numpy()
-    if not np.isfinite(out).all():
-        i = int(np.flatnonzero(~np.isfinite(out))[0])
-        raise InputError(f"{label}: line {i + 2}: time {text.iloc[i]!r} is not finite")
-    return out
-
-
-def to_frame(raw: pd.DataFrame, n_robots: int, label: str) -> pd.DataFrame:
+def to_frame(
+    raw: pd.DataFrame, n_robots: int, label: str, timezone: str | None = None
+) -> pd.DataFrame:
     """Validate a table of strings or numbers with :data:`COLUMNS` (any case, any order,
-    other columns ignored): robot (int), time (s), lat, lon, value (float64)."""
-    return pd.DataFrame(to_arrays(raw, n_robots, label))
+    other columns ignored): robot (int), time (s), lat, lon, value (float64).
+
+    ``timezone`` (an IANA name) is the zone of ISO times written without one; without it
+    such a time is an :class:`~aslap.errors.InputError`.
+    """
+    return pd.DataFrame(to_arrays(raw, n_robots, label, timezone))
 
 
-def to_arrays(raw: pd.DataFrame, n_robots: int, label: str) -> dict[str, np.ndarray]:
+def to_arrays(
+    raw: pd.DataFrame, n_robots: int, label: str, timezone: str | None = None
+) -> dict[str, np.ndarray]:
     """:func:`to_frame`'s columns as arrays (what a session's hot path takes)."""
     names = {str(c).strip().lower(): c for c in raw.columns}
     missing = [c for c in COLUMNS if c not in names]
@@ -98,16 +85,18 @@ def to_arrays(raw: pd.DataFrame, n_robots: int, label: str) -> dict[str, np.ndar
         )
     return {
         "robot": robot.astype(np.int64),
-        "time": parse_times(df["time"], label),
+        "time": parse_times(df["time"], label, timezone),
         "lat": lat,
         "lon": lon,
         "value": value,
     }
 
 
-def read_readings(path: str | Path, n_robots: int) -> tuple[pd.DataFrame, tuple[str, ...]]:
+def read_readings(
+    path: str | Path, n_robots: int, timezone: str | None = None
+) -> tuple[pd.DataFrame, tuple[str, ...]]:
     """A readings CSV (delimiter, decimal mark and encoding detected), validated; and
-    the notes on how it was read."""
+    the notes on how it was read. ``timezone`` as in :func:`to_frame`."""
     label = str(path)
     table = read_table(path)
-    return to_frame(table.frame, n_robots, label), table.notes
+    return to_frame(table.frame, n_robots, label, timezone), table.notes
