@@ -95,6 +95,14 @@ class FormRule:
 DEFAULT_RULE = FormRule()
 
 
+FORMS = {"whitened": BatchGP, "covariance": BatchCovarianceGP, "sparse": BatchSparseGP}
+
+
+def form_of(field: FieldPosterior) -> str:
+    """The name of a field's form (a key of :data:`FORMS`)."""
+    return next(name for name, cls in FORMS.items() if type(field) is cls)
+
+
 def field_posterior(
     world: World,
     s: int,
@@ -114,18 +122,47 @@ def field_posterior(
     inducing cells: it pays once the readings outnumber twice the inducing cells, or
     when V would not fit in memory).
     """
-    model, n = world.spatial[s], world.grid.n_cells
+    n = world.grid.n_cells
     size = n * (1 + len(sources))
+    form = "covariance" if _covariance_pays(capacity, size, batch, rule) else "whitened"
     if n >= rule.sparse_from_cells:
         bases = [world.inducing_basis(s)] + [world.inducing_basis(s, j) for j in sources]
         u = sum(len(b.inducing) for b in bases)
         if 4 * u <= size and (
             capacity > 2 * u or batch * capacity * size * 8 > rule.covariance_bytes
         ):
-            return BatchSparseGP(bases, model.mean, batch, capacity)
+            form = "sparse"
+    return make_form(world, s, batch, capacity, sources, form)
+
+
+def _covariance_pays(observations: int, size: int, batch: int, rule: FormRule) -> bool:
+    return (
+        observations > rule.covariance_ratio * size
+        and batch * size * size * 8 <= rule.covariance_bytes
+    )
+
+
+def make_form(
+    world: World, s: int, batch: int, capacity: int, sources: tuple[int, ...], form: str
+) -> BatchGP | BatchCovarianceGP | BatchSparseGP:
+    """Field s's prior in the form named ``form`` (a key of :data:`FORMS`)."""
+    model = world.spatial[s]
+    if form == "sparse":
+        bases = [world.inducing_basis(s)] + [world.inducing_basis(s, j) for j in sources]
+        return BatchSparseGP(bases, model.mean, batch, capacity)
     prior = StatePrior(
         world.kernel_rows[s], [world.residual_rows(j, s) for j in sources], model.mean
     )
-    if capacity > rule.covariance_ratio * size and batch * size * size * 8 <= rule.covariance_bytes:
-        return BatchCovarianceGP(prior, batch, capacity)
-    return BatchGP(prior, batch, capacity)
+    return FORMS[form](prior, batch, capacity)
+
+
+def settle(field: FieldPosterior, rule: FormRule = DEFAULT_RULE) -> FieldPosterior:
+    """The field in the form the rule picks for the observations it holds now: V turns
+    into Σ once they outnumber ``rule.covariance_ratio`` times the state's size (the
+    same posterior; what a simulation that knew its horizon would have chosen at the
+    start). A field session, whose length nobody knows, grows into it."""
+    if isinstance(field, BatchGP) and _covariance_pays(
+        field.n_observations, field.prior.size, field.batch, rule
+    ):
+        return field.to_covariance()
+    return field

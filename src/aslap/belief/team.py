@@ -24,7 +24,15 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from aslap.belief.fields import DEFAULT_RULE, FieldPosterior, FormRule, field_posterior
+from aslap.belief.fields import (
+    DEFAULT_RULE,
+    FieldPosterior,
+    FormRule,
+    field_posterior,
+    form_of,
+    make_form,
+    settle,
+)
 from aslap.belief.latent import MonteCarloLatent, TabulatedLatent, tabulated_moments
 from aslap.config import MissionConfig
 from aslap.gp.sites import Sites
@@ -108,6 +116,10 @@ class TeamBelief:
         One per mission; only Monte Carlo propagation draws from them.
     rule : FormRule
         Which GP form each field uses.
+    settle_forms : bool
+        Let each field change form as its observations grow (:func:`~aslap.belief.
+        fields.settle`; a field session, whose length is unknown), instead of keeping
+        the form the horizon picked (a simulation: its results stay as they were).
     """
 
     def __init__(
@@ -118,9 +130,11 @@ class TeamBelief:
         batch: int,
         rngs: list[np.random.Generator] | None = None,
         rule: FormRule = DEFAULT_RULE,
+        settle_forms: bool = False,
     ):
         self.world, self.team, self.config = world, team, config
         self.batch = batch
+        self.rule, self.settle_forms = rule, settle_forms
         self.rngs = rngs
         S = team.n_sensors
         self.use_h = config.correlation and S > 1
@@ -207,22 +221,36 @@ class TeamBelief:
         return self.zmean()[bi, kinds, cells]
 
     def observations(
-        self, kinds: IntArray, cells: IntArray, readings: Array | None, with_h: bool = True
+        self,
+        kinds: IntArray,
+        cells: IntArray,
+        readings: Array | None,
+        with_h: bool = True,
+        counts: IntArray | None = None,
     ) -> list[FieldObservations]:
         """What readings of sensors ``kinds`` at ``cells`` (B, k) tell each field (lines
         11–12): their own sensor's field a reading with the sensor's noise; with h_s
         (condition ``correlation``, ``with_h``) every other field a pseudo-reading.
         ``readings`` None: the readings expected (:meth:`expected_readings`), for
-        planning (only the noise and the sites then matter)."""
+        planning (only the noise and the sites then matter).
+
+        ``counts`` (k,): each reading is the mean of that many readings of its sensor at
+        its cell (default 1). Its noise is the sensor's over the count: the exact update
+        for k readings with independent noise at one place. Its pseudo-reading is h_s's
+        at the mean reading, with the part of its error that belongs to each visit over
+        the count too (the place part stays whole); exact where h_s is linear with a
+        constant variance over the readings' spread, which the sensor's noise keeps
+        small."""
         B, k = cells.shape
         if readings is None:
             readings = self.expected_readings(kinds, cells)
+        per = np.ones(k) if counts is None else np.asarray(counts, dtype=np.float64)
         noise = self.team.noise
         out = []
         for t in range(self.team.n_sensors):
             own = kinds == t
             values = np.where(own, readings, 0.0)
-            var = np.where(own, noise[t], 1.0)
+            var = np.where(own, noise[t] / per, 1.0)
             block = np.zeros((B, k), dtype=np.int64)
             weight = np.zeros((B, k))
             active = own.copy()
@@ -239,33 +267,44 @@ class TeamBelief:
                         rho = self.world.residuals[(s, t)].place_fraction
                         block[mine] = 1 + self.sources[t].index(s)
                         weight = np.where(mine, np.sqrt(rho * tau2), weight)
-                        var = np.where(mine, (1.0 - rho) * tau2, var)
+                        var = np.where(mine, (1.0 - rho) * tau2 / per, var)
                     else:
-                        var = np.where(mine, tau2, var)
+                        var = np.where(mine, tau2 / per, var)
             out.append(FieldObservations(Sites(cells, block, weight), values, var, active))
         return out
 
     # ------------------------------------------------------------------ conditioning it
-    def observe(self, robots: IntArray, cells: IntArray, readings: Array, first: bool = False):
+    def observe(
+        self,
+        robots: IntArray,
+        cells: IntArray,
+        readings: Array,
+        first: bool = False,
+        counts: IntArray | None = None,
+    ):
         """Condition on the readings (B, k) of ``robots`` (k,) at ``cells`` (B, k).
 
         Algorithm 1, lines 9–12 (``first``: line 3, the first readings, without h_s):
         refine each mission's h_s with co-located readings, turn every reading of sensor
         s into pseudo-readings of the other fields (condition ``correlation``), and
         condition each field on its robots' readings and its pseudo-readings, one block
-        update per field for all missions.
+        update per field for all missions. ``counts``: readings that are means of
+        several (:meth:`observations`).
         """
         robots = np.asarray(robots, dtype=np.int64)
         kinds = self.team.sensors[robots]
         if not first and self.use_h and self.config.refine:
             self._refine(kinds, cells, readings)  # line 9
         grid_kinds = np.broadcast_to(kinds, cells.shape)
-        for t, obs in enumerate(self.observations(grid_kinds, cells, readings, not first)):
+        observed = self.observations(grid_kinds, cells, readings, not first, counts)
+        for t, obs in enumerate(observed):
             cols = np.flatnonzero(obs.active[0])
             if not len(cols):
                 continue
             cols = cols[np.argsort(kinds[cols] == t, kind="stable")]  # pseudo-readings first
             self.fields[t].add(obs.sites.take(cols), obs.values[:, cols], obs.noise[:, cols])
+            if self.settle_forms:
+                self.fields[t] = settle(self.fields[t], self.rule)
         if first:
             for b in range(self.batch):
                 for s, c, z in zip(
@@ -274,6 +313,77 @@ class TeamBelief:
                     for key, waiting in self._unpaired[b].items():
                         if key[0] == s:
                             waiting[c] = z
+        self._latent = None
+
+    # ------------------------------------------------------------------ saving it
+    def state(self) -> tuple[dict, dict[str, Array]]:
+        """Everything that conditioning has changed, as a JSON-able document and arrays
+        (no pickle): each field's form and posterior, each mission's h_s, and the
+        co-located readings not yet paired. :meth:`restore` on a belief built the same
+        way gives one whose every later update has the same bits."""
+        meta: dict = {"forms": [form_of(f) for f in self.fields], "h": []}
+        arrays: dict[str, Array] = {}
+        for t, f in enumerate(self.fields):
+            arrays |= {f"f{t}.{k}": v for k, v in f.state_arrays().items()}
+        for b in range(self.batch):
+            metas = []
+            for s, h in enumerate(self.h[b]):
+                m, a = h.to_state()
+                metas.append(m)
+                arrays |= {f"h{b}.{s}.{k}": v for k, v in a.items()}
+            meta["h"].append(metas)
+            for (s, s2), waiting in self._unpaired[b].items():
+                arrays[f"u{b}.{s}.{s2}.cell"] = np.fromiter(waiting, np.int64, len(waiting))
+                arrays[f"u{b}.{s}.{s2}.z"] = np.fromiter(waiting.values(), np.float64)
+        return meta, arrays
+
+    def restore(self, meta: dict, arrays: dict[str, Array]) -> None:
+        """Take the state :meth:`state` gave (a ValueError, KeyError or TypeError names
+        what does not fit this belief)."""
+        forms = meta["forms"]
+        if len(forms) != len(self.fields) or len(meta["h"]) != self.batch:
+            raise ValueError("the saved belief has another number of fields or missions")
+        fields = []
+        for t, (f, form) in enumerate(zip(self.fields, forms, strict=True)):
+            if form != form_of(f):
+                cap = int(np.shape(arrays[f"f{t}._cells"])[1])
+                f = make_form(self.world, t, self.batch, cap, self.sources[t], form)
+            f.load_state(
+                {k[len(f"f{t}.") :]: v for k, v in arrays.items() if k.startswith(f"f{t}.")}
+            )
+            fields.append(f)
+        h = []
+        for b, metas in enumerate(meta["h"]):
+            if len(metas) != len(self.h[b]):
+                raise ValueError("the saved belief has another number of h_s models")
+            h.append(
+                [
+                    CorrelationModel.from_state(
+                        m,
+                        {
+                            k[len(f"h{b}.{s}.") :]: v
+                            for k, v in arrays.items()
+                            if k.startswith(f"h{b}.{s}.")
+                        },
+                    )
+                    for s, m in enumerate(metas)
+                ]
+            )
+        unpaired = []
+        for b in range(self.batch):
+            unpaired.append(
+                {
+                    key: dict(
+                        zip(
+                            arrays[f"u{b}.{key[0]}.{key[1]}.cell"].tolist(),
+                            arrays[f"u{b}.{key[0]}.{key[1]}.z"].tolist(),
+                            strict=True,
+                        )
+                    )
+                    for key in self._unpaired[b]
+                }
+            )
+        self.fields, self.h, self._unpaired = fields, h, unpaired
         self._latent = None
 
     def _refine(self, kinds: IntArray, cells: IntArray, readings: Array) -> None:

@@ -55,6 +55,8 @@ class BatchPosterior:
 
     #: Attributes whose second axis runs over the observations (grown together).
     _per_observation: tuple[str, ...] = ("_cells", "_y", "_noise")
+    #: The other arrays that, with the prior, are the whole posterior (checkpoints).
+    _fixed: tuple[str, ...] = ("mean", "var")
 
     def __init__(self, prior: StatePrior, batch: int, capacity: int):
         self.prior = prior
@@ -81,6 +83,38 @@ class BatchPosterior:
         m = self._m
         cells = self._cells[b, :m]
         return self.prior.points[cells].copy(), self._y[b, :m].copy(), self._noise[b, :m].copy()
+
+    def state_arrays(self) -> dict[str, Array]:
+        """The posterior as arrays (copies), for :meth:`load_state`: the observations'
+        record up to the last one and the form's own state. Restored on a form built
+        from the same prior, every later update gives the same bits as if the form had
+        never been saved."""
+        m = self._m
+        out = {name: getattr(self, name)[:, :m].copy() for name in self._per_observation}
+        return out | {name: getattr(self, name).copy() for name in self._fixed}
+
+    def load_state(self, arrays: dict[str, Array]) -> None:
+        """Take the posterior :meth:`state_arrays` gave (a ValueError names an array
+        that is missing or of the wrong shape or type)."""
+        m = np.shape(arrays.get("_cells", ()))[1:2]
+        m = int(m[0]) if m else -1
+        if m < 0:
+            raise ValueError("the field's state has no observation record")
+        if m > self._cells.shape[1]:
+            self._grow(m)
+        for name in (*self._per_observation, *self._fixed):
+            if name not in arrays:
+                raise ValueError(f"the field's state has no {name}")
+            a = np.asarray(arrays[name])
+            target = getattr(self, name)
+            want = target[:, :m] if name in self._per_observation else target
+            if a.shape != want.shape or a.dtype != want.dtype:
+                raise ValueError(
+                    f"the field's {name} has shape {a.shape} ({a.dtype}); expected "
+                    f"{want.shape} ({want.dtype})"
+                )
+            want[...] = a  # in place: views such as the covariance form's mean stay views
+        self._m = m
 
     def _start(self, sites: Sites | IntArray, y: Array, noise: Array) -> Sites:
         """Checks common to every update; returns the sites."""
@@ -157,6 +191,23 @@ class BatchGP(BatchPosterior):
     cross-covariance V = L⁻¹ K(observations, state) (m × size per mission)."""
 
     _per_observation = (*BatchPosterior._per_observation, "_V", "_w")
+
+    def to_covariance(self) -> BatchCovarianceGP:
+        """The same posterior kept as Σ (:class:`BatchCovarianceGP`), for when the
+        observations have come to outnumber the state's size: Σ = K − VᵀV, the residual
+        blocks' mean Vᵀw; the field's mean and variance and the record carried over as
+        they are."""
+        m, n = self._m, self.prior.n
+        out = BatchCovarianceGP(self.prior, self.batch, self._cells.shape[1])
+        V = self._V[:, :m]
+        out._cov -= V.transpose(0, 2, 1) @ V
+        out._state_mean[:, n:] = np.einsum("bm,bms->bs", self._w[:, :m], V[:, :, n:])
+        out.mean[...] = self.mean
+        out.var[...] = self.var
+        for name in BatchPosterior._per_observation:
+            getattr(out, name)[:, :m] = getattr(self, name)[:, :m]
+        out._m = m
+        return out
 
     def __init__(self, prior: StatePrior, batch: int, capacity: int):
         super().__init__(prior, batch, capacity)
@@ -246,6 +297,8 @@ class BatchCovarianceGP(BatchPosterior):
     O(k·m·size) for the whitened cross-covariance of :class:`BatchGP`: the cheaper form
     once m > size (many robots or long horizons), at size² memory per mission.
     """
+
+    _fixed = ("_state_mean", "var", "_cov")
 
     def __init__(self, prior: StatePrior, batch: int, capacity: int):
         super().__init__(prior, batch, capacity)

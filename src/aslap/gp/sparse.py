@@ -80,6 +80,8 @@ class BatchSparseGP(BatchPosterior):
         The field's prior mean.
     """
 
+    _fixed = ("mean", "var", "_cov_u", "_mean_u")
+
     def __init__(self, bases: list[InducingBasis], prior_mean: float, batch: int, capacity: int):
         prior = StatePrior(bases[0].rows, [b.rows for b in bases[1:]], prior_mean)
         super().__init__(prior, batch, capacity)
