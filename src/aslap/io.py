@@ -3,10 +3,12 @@ from files that others wrote without letting them point anywhere else."""
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
 import tempfile
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -139,3 +141,17 @@ def _jsonable(obj: Any) -> Any:
 def write_json(path: Path, data: Any) -> None:
     text = json.dumps(data, indent=2, default=_jsonable, allow_nan=False)
     atomic_write(path, lambda p: p.write_text(text + "\n", encoding="utf-8"))
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """Arrays as an ``.npz`` (read back with ``np.load(..., allow_pickle=False)``) whose
+    bytes depend on the arrays alone: stored uncompressed with a fixed date, where
+    ``np.savez`` stamps each member with the time of writing. So a file named by its
+    hash is the same file whenever the same state is saved."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as zf:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            with zf.open(info, "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    return buf.getvalue()

@@ -364,8 +364,14 @@ def test_a_session_from_a_newer_aslap_is_refused_untouched(tmp_path, model_dir, 
 def test_soft_faults_are_dropped_counted_and_noted(tmp_path, model_dir, model, capsys):
     sess = _session(tmp_path, model_dir, model)
     frame = readings_at(model, sess, 0.0)
+    # outside the area; the very same reading again (dropped); another reading in the
+    # same second (a fast sonde: kept)
     extra = pd.DataFrame(
-        [(0, 5.0, 10.0, 10.0, 0.3), (1, 0.0, frame.lat[1], frame.lon[1], 0.2)],
+        [
+            (0, 5.0, 10.0, 10.0, 0.3),
+            tuple(frame.iloc[1]),
+            (1, 0.0, frame.lat[1], frame.lon[1], 0.2),
+        ],
         columns=frame.columns,
     )
     path = _write(pd.concat([frame, extra]), tmp_path / "r.csv")
@@ -374,7 +380,7 @@ def test_soft_faults_are_dropped_counted_and_noted(tmp_path, model_dir, model, c
     err = capsys.readouterr().err
     assert "note: dropped 1 reading(s) with a fix outside the area" in err
     assert "note: dropped 1 duplicate reading(s)" in err
-    assert len(pd.read_csv(tmp_path / "s" / "readings.csv")) == 2
+    assert len(pd.read_csv(tmp_path / "s" / "readings.csv")) == 3
 
 
 def test_excel_exports_are_read(tmp_path, model_dir, model, capsys):

@@ -114,13 +114,35 @@ def _session_options(f):
             required=True,
             help="The session folder (new).",
         ),
+        _timezone_option("The zone of reading times written without one, for the whole session"),
     ]
     for opt in reversed(opts):
         f = opt(f)
     return f
 
 
-def _plan_options(team, starts, planner, seed, objective, lookahead_depth) -> dict:
+def _timezone_option(what: str):
+    return click.option(
+        "--timezone",
+        default=None,
+        metavar="ZONE",
+        help=f"{what} (an IANA name such as America/Toronto, or UTC); without it such "
+        "times are refused.",
+    )
+
+
+def _wait_option(f):
+    return click.option(
+        "--wait",
+        type=float,
+        default=0.0,
+        show_default=True,
+        metavar="SECONDS",
+        help="How long to wait for another command writing the session to finish.",
+    )(f)
+
+
+def _plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone) -> dict:
     """The session options as :meth:`Session.create` takes them."""
     return {
         "team": team,
@@ -129,6 +151,7 @@ def _plan_options(team, starts, planner, seed, objective, lookahead_depth) -> di
         "seed": seed,
         "objective": objective,
         "lookahead_depth": lookahead_depth,
+        "timezone": timezone,
     }
 
 
@@ -149,14 +172,21 @@ def _print_waypoints(sess) -> None:
 @session.command("new")
 @_session_options
 def session_new(
-    model_dir: Path, team: str, starts, planner, objective, lookahead_depth, seed, out: Path
+    model_dir: Path,
+    team: str,
+    starts,
+    planner,
+    objective,
+    lookahead_depth,
+    seed,
+    out: Path,
+    timezone: str | None,
 ) -> None:
     """Start a session: OUT holds the model, the readings log and the waypoints."""
     from aslap.field.store import new_session
 
-    sess = new_session(
-        out, model_dir, **_plan_options(team, starts, planner, seed, objective, lookahead_depth)
-    )
+    options = _plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone)
+    sess = new_session(out, model_dir, **options)
     click.echo(
         f"session with {sess.team.n_robots} robot(s) in {out}; take readings at the "
         "starts, then run aslap session step"
@@ -170,13 +200,15 @@ def session_new(
     "--readings",
     type=click.Path(path_type=Path),
     required=True,
-    help="CSV with robot,time,lat,lon,value (time: seconds or ISO 8601).",
+    help="CSV with robot,time,lat,lon,value (time: seconds, epoch ms/µs/ns, or ISO 8601).",
 )
-def session_step(folder: Path, readings: Path) -> None:
+@_timezone_option("The zone of this file's times written without one")
+@_wait_option
+def session_step(folder: Path, readings: Path, timezone: str | None, wait: float) -> None:
     """Take in readings, plan, and write next.geojson and plans/robot-<i>.plan|.waypoints."""
     from aslap.field.store import step_session
 
-    sess, report, notes = step_session(folder, readings)
+    sess, report, notes = step_session(folder, readings, wait=wait, timezone=timezone)
     for n in notes:
         click.echo(f"note: {readings}: {n}", err=True)
     for n in report.notes():
@@ -194,15 +226,13 @@ def session_step(folder: Path, readings: Path) -> None:
 @click.argument("folder", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def session_status(folder: Path, as_json: bool) -> None:
-    """Readings so far, current waypoints, and the latent's mean and max sd."""
+    """Readings so far, current waypoints, and the latent's mean and max sd (reads the
+    last committed step; writes nothing, waits for nobody)."""
     import json
 
     from aslap.field.store import open_session
 
     sess, _ = open_session(folder)
-    from aslap.gis import write_session_maps
-
-    write_session_maps(folder / "maps", sess)
     st = sess.status()
     if as_json:
         click.echo(json.dumps(st, indent=2))
@@ -217,6 +247,21 @@ def session_status(folder: Path, as_json: bool) -> None:
             f"robot {r['robot']} ({r['sensor']}): {r['readings']} reading(s); next "
             f"{w['lat']:.7f}, {w['lon']:.7f} (cell {w['cell']})"
         )
+
+
+@session.command("recover")
+@click.argument("folder", type=click.Path(path_type=Path))
+@_wait_option
+def session_recover(folder: Path, wait: float) -> None:
+    """Rebuild state.json, the checkpoint and every derived file from the readings log
+    and session.json (after a lost or damaged state.json)."""
+    from aslap.field.store import recover
+
+    sess = recover(folder, wait)
+    click.echo(
+        f"recovered {folder}: step {sess.steps}, {sess.n_readings} reading(s) from the log"
+    )
+    _print_waypoints(sess)
 
 
 @session.command("replay")
@@ -242,6 +287,7 @@ def session_replay(
     lookahead_depth,
     seed,
     out: Path,
+    timezone: str | None,
     steps: int,
     truth,
     nearest_sample: bool,
@@ -255,7 +301,7 @@ def session_replay(
         steps=steps,
         truth=truth,
         nearest_sample=nearest_sample,
-        **_plan_options(team, starts, planner, seed, objective, lookahead_depth),
+        **_plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone),
     )
     click.echo(
         f"rehearsal of {steps} step(s): MSE {table.mse.iloc[0]:.5f} → "

@@ -18,6 +18,7 @@ from scipy.spatial import cKDTree
 from aslap.data.survey import Survey, load_survey
 from aslap.errors import InputError
 from aslap.eval.metrics import calibration, mse_per_row
+from aslap.field.lock import writer_lock
 from aslap.field.model import Model
 from aslap.field.session import Session
 from aslap.field.store import advance, new_session, open_session
@@ -57,6 +58,7 @@ def replay(
     nearest_sample: bool = False,
     lookahead_depth: int | None = None,
     objective: str | None = None,
+    timezone: str | None = None,
 ) -> pd.DataFrame:
     """Run a rehearsal into a new session folder; returns (and writes ``replay.csv``)
     the MSE and calibration of φ̂ against the truth at steps 0..``steps``."""
@@ -73,6 +75,7 @@ def replay(
         horizon=steps,
         lookahead_depth=lookahead_depth,
         objective=objective,
+        timezone=timezone,
     )
     model = session.model
     w = model.world
@@ -112,9 +115,10 @@ def replay(
         cov, z2 = calibration(phi, now.mean, now.var)
         rows.append((t, float(mse_per_row(phi, now.mean)[0]), float(cov[0]), float(z2[0])))
 
-    for t in range(steps + 1):
-        advance(folder, session, state, readings(t), f"replay step {t}")
-        score(t, session)
+    with writer_lock(folder, "aslap session replay"):
+        for t in range(steps + 1):
+            advance(folder, session, state, readings(t), f"replay step {t}")
+            score(t, session)
     table = pd.DataFrame(rows, columns=["step", "mse", "coverage95", "z2"])
     table.to_csv(folder / "replay.csv", index=False, float_format="%.10g")
     write_json(

@@ -24,6 +24,7 @@ import pandas as pd
 from numpy.typing import NDArray
 
 from aslap.belief.fields import DEFAULT_RULE, FormRule
+from aslap.belief.latent import TabulatedLatent
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
@@ -37,6 +38,9 @@ from aslap.sim.mission import default_plan_rng
 IntArray = NDArray[np.int64]
 
 LOG_COLUMNS = ("robot", "time", "lat", "lon", "value", "cell", "batch", "step")
+#: What makes a reading the same reading (a re-fed file changes nothing; distinct
+#: readings in the same second of a fast sonde all count).
+READING_KEY = ("robot", "time", "lat", "lon", "value")
 
 
 def parse_team(spec: str | dict[str, int] | list[tuple[str, int]], names: tuple[str, ...]):
@@ -80,6 +84,7 @@ class TellReport:
     accepted: int
     outside: int
     duplicates: int
+    stale: int = 0
 
     def notes(self) -> list[str]:
         out = []
@@ -87,8 +92,13 @@ class TellReport:
             out.append(f"dropped {self.outside} reading(s) with a fix outside the area")
         if self.duplicates:
             out.append(
-                f"dropped {self.duplicates} duplicate reading(s) (same robot and time as one "
-                "already taken)"
+                f"dropped {self.duplicates} duplicate reading(s) (the same robot, time, fix "
+                "and value as one already taken)"
+            )
+        if self.stale:
+            out.append(
+                f"took {self.stale} reading(s) older than their robot's latest one: they "
+                "count in the belief but cannot move the robot (a clock reset?)"
             )
         return out
 
@@ -110,6 +120,7 @@ class Session:
         config: MissionConfig,
         seed: int,
         rule: FormRule = DEFAULT_RULE,
+        timezone: str | None = None,
     ):
         world = model.world
         self.model, self.config, self.seed, self.rule = model, config, seed, rule
@@ -125,7 +136,8 @@ class Session:
             raise InputError(f"{N} robots but only {world.grid.n_cells} water cells")
         if config.propagation != "quadrature" or config.team_update != "simultaneous":
             raise InputError("a session plans with quadrature propagation and simultaneous moves")
-        self.belief = TeamBelief(world, self.team, config, 1, None, rule)
+        self.timezone = timezone
+        self.belief = TeamBelief(world, self.team, config, 1, None, rule, settle_forms=True)
         self.planner = make_planner(config)
         # The planner's stream is the one `aslap simulate` gives a mission of this seed.
         self.plan_rng = default_plan_rng(trial_rng(seed, 0))
@@ -138,10 +150,14 @@ class Session:
         self._chunks: list[dict[str, np.ndarray]] = []
         self._log: pd.DataFrame | None = None
         self.n_readings = 0
-        self._seen: set[tuple[int, float]] = set()
+        self._seen: set[tuple] | None = set()
         # The belief each plan was made on, per step (for maps): step, Ẑ's means and
         # variances (S, n), normalised units (φ̂ follows from them: latent_history).
-        self.history: list[tuple[int, np.ndarray, np.ndarray]] = []
+        # Those already saved are read back only when asked for (history_reader).
+        self._history_saved: list | None = []
+        self.history_reader = None
+        self._history_saved_here: list = []
+        self._history_new: list[tuple[int, np.ndarray, np.ndarray]] = []
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -158,12 +174,13 @@ class Session:
         objective: str | None = None,
         lookahead_depth: int | None = None,
         rule: FormRule = DEFAULT_RULE,
+        timezone: str | None = None,
     ) -> Session:
         """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
         in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
         the planner by name. ``horizon``: the steps expected (sizes the belief's storage,
-        which grows if needed, and so picks its GP form as a simulation of that horizon
-        would)."""
+        which grows if needed, and the GP form to start in; each field changes form as
+        its readings grow). ``timezone``: the zone of readings whose times carry none."""
         pairs = parse_team(team, model.world.observables)
         N = sum(k for _, k in pairs)
         if len(starts) != N:
@@ -181,28 +198,37 @@ class Session:
             objective=objective,
             lookahead_depth=lookahead_depth,
         )
-        return cls(model, pairs, cells, config, seed, rule)
+        return cls(model, pairs, cells, config, seed, rule, timezone)
 
     # ------------------------------------------------------------------ readings
     def robot_sensor(self, r: int) -> str:
         return self.team.names[int(self.team.sensors[r])]
 
-    def tell(self, readings: pd.DataFrame, label: str = "readings") -> TellReport:
-        """Take in readings (columns ``robot, time, lat, lon, value``, physical units).
+    def tell(
+        self, readings: pd.DataFrame, label: str = "readings", timezone: str | None = None
+    ) -> TellReport:
+        """Take in readings (columns ``robot, time, lat, lon, value``, physical units;
+        times without a zone are in ``timezone``, else the session's, else refused).
 
-        Readings with a fix outside the area, and repeats of a (robot, time) already
-        taken, are dropped and counted; if every fix is outside the area nothing is
-        taken and an InputError says so. Nothing changes on any error."""
-        cols = to_arrays(readings, self.team.n_robots, label)
+        Readings with a fix outside the area, and repeats of a whole reading already
+        taken (robot, time, fix and value), are dropped and counted; readings older than
+        their robot's latest one are taken and counted (they cannot move it). If every
+        fix is outside the area nothing is taken and an InputError says so. Nothing
+        changes on any error."""
+        cols = to_arrays(readings, self.team.n_robots, label, timezone or self.timezone)
         cells, inside = self.model.cells_of(cols["lat"], cols["lon"])
         if not inside.any():
             raise InputError(f"{label}: all {len(cells)} fixes are outside the area")
-        fresh, dup = set(), np.zeros(len(cells), dtype=bool)
-        for i, key in enumerate(zip(cols["robot"].tolist(), cols["time"].tolist(), strict=True)):
-            dup[i] = key in self._seen or key in fresh
+        seen, fresh = self.seen, set()
+        dup = np.zeros(len(cells), dtype=bool)
+        for i, key in enumerate(zip(*(cols[c].tolist() for c in READING_KEY), strict=True)):
+            dup[i] = key in seen or key in fresh
             fresh.add(key)
         keep = inside & ~dup
-        report = TellReport(int(keep.sum()), int((~inside).sum()), int((inside & dup).sum()))
+        stale = keep & (cols["time"] < self.last_time[cols["robot"]])
+        report = TellReport(
+            int(keep.sum()), int((~inside).sum()), int((inside & dup).sum()), int(stale.sum())
+        )
         if keep.any():
             order = np.flatnonzero(keep)[np.argsort(cols["time"][keep], kind="stable")]
             new = {c: v[order] for c, v in cols.items()}
@@ -214,9 +240,20 @@ class Session:
         return report
 
     def _append(self, new: dict[str, np.ndarray]) -> None:
-        self._chunks.append({c: np.asarray(new[c], dtype=_dtype(c)) for c in LOG_COLUMNS})
+        chunk = {c: np.asarray(new[c], dtype=_dtype(c)) for c in LOG_COLUMNS}
+        self._chunks.append(chunk)
         self.n_readings += len(new["robot"])
         self._log = None
+        if self._seen is not None:
+            self._seen.update(zip(*(chunk[c].tolist() for c in READING_KEY), strict=True))
+
+    @property
+    def seen(self) -> set[tuple]:
+        """The readings taken, as (robot, time, lat, lon, value) (for deduplication)."""
+        if self._seen is None:
+            log = self.log
+            self._seen = set(zip(*(log[c].tolist() for c in READING_KEY), strict=True))
+        return self._seen
 
     @property
     def log(self) -> pd.DataFrame:
@@ -235,7 +272,12 @@ class Session:
 
     def _absorb(self, new: dict[str, np.ndarray]) -> None:
         """Condition the belief on accepted readings (sorted by time) and move the robots
-        to their latest fixes."""
+        to their latest fixes.
+
+        The readings of one sensor in one cell are one observation of their mean with
+        the sensor's noise over their count (the exact GP update for independent noise
+        at one place; see :meth:`TeamBelief.observations` for their pseudo-readings), so
+        a step costs the same whether a sonde logged once or a hundred times per cell."""
         world = self.model.world
         robots = np.asarray(new["robot"], dtype=np.int64)
         kinds = self.team.sensors[robots]
@@ -245,10 +287,24 @@ class Session:
             name = world.observables[s]
             z[kinds == s] = world.scalers[name].transform(values[kinds == s])
         cells = np.asarray(new["cell"], dtype=np.int64)
-        self.belief.observe(robots, cells[None, :], z[None, :], first=self.steps == 0)
+        _, first, group, counts = np.unique(
+            kinds * world.grid.n_cells + cells,
+            return_index=True,
+            return_inverse=True,
+            return_counts=True,
+        )
+        order = np.argsort(first, kind="stable")  # groups in the order of their first reading
+        means = np.bincount(group, weights=z) / counts
+        at = first[order]
+        self.belief.observe(
+            robots[at],
+            cells[at][None, :],
+            means[order][None, :],
+            first=self.steps == 0,
+            counts=counts[order],
+        )
         times = np.asarray(new["time"], dtype=np.float64)
         for r, t, c in zip(robots.tolist(), times.tolist(), cells.tolist(), strict=True):
-            self._seen.add((r, t))
             if t >= self.last_time[r]:
                 self.last_time[r], self.position[r] = t, c
         self.batches += 1
@@ -269,17 +325,39 @@ class Session:
         return self.waypoint_table()
 
     def _snapshot(self) -> None:
-        self.history.append((self.steps, self.belief.zmean()[0], self.belief.zvar()[0]))
+        self._history_new.append((self.steps, self.belief.zmean()[0], self.belief.zvar()[0]))
 
-    def latent_history(self) -> dict[str, np.ndarray]:
-        """The belief per step (:attr:`history`), normalised units: ``steps`` (T,),
-        ``zmean``, ``zvar`` (T, S, n), φ̂'s ``mean`` and ``var`` (T, n) from g's
-        tables, as the session computes φ̂."""
-        from aslap.belief.latent import TabulatedLatent
+    @property
+    def history(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """The belief each plan was made on: (step, Ẑ's means, variances (S, n))."""
+        if self._history_saved is None:
+            self._history_saved = list(self.history_reader()) + self._history_saved_here
+            self._history_saved_here = []
+        return self._history_saved + self._history_new
 
-        steps = np.array([h[0] for h in self.history], dtype=np.int64)
-        zmean = np.stack([h[1] for h in self.history])
-        zvar = np.stack([h[2] for h in self.history])
+    def history_saved_in(self, reader) -> None:
+        """The snapshots saved so far are ``reader()``'s, read when first asked for."""
+        self.history_reader, self._history_saved = reader, None
+
+    def unsaved_history(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
+        """The snapshots taken since :meth:`mark_history_saved`."""
+        return self._history_new
+
+    def mark_history_saved(self) -> None:
+        if self._history_saved is None:  # not read back: keep them for when it is
+            self._history_saved_here += self._history_new
+        else:
+            self._history_saved += self._history_new
+        self._history_new = []
+
+    def latent_history(self, history: list | None = None) -> dict[str, np.ndarray]:
+        """The belief per step (:attr:`history`, or the snapshots given), normalised
+        units: ``steps`` (T,), ``zmean``, ``zvar`` (T, S, n), φ̂'s ``mean`` and ``var``
+        (T, n) from g's tables, as the session computes φ̂."""
+        history = self.history if history is None else history
+        steps = np.array([h[0] for h in history], dtype=np.int64)
+        zmean = np.stack([h[1] for h in history])
+        zvar = np.stack([h[2] for h in history])
         now = TabulatedLatent(self.model.world.latent_map, zmean, np.sqrt(zvar)).everywhere()
         return {"steps": steps, "zmean": zmean, "zvar": zvar, "mean": now.mean, "var": now.var}
 
@@ -340,10 +418,11 @@ class Session:
         }
 
     # ------------------------------------------------------------------ restoring it
-    def replay_log(self, log: pd.DataFrame) -> None:
-        """Take the readings of a saved log again, in its batches and steps (the belief
-        comes out as it was; the waypoints and the planner's stream are restored by the
-        caller)."""
+    def replay_log(self, log: pd.DataFrame, plan: bool = False) -> None:
+        """Take the readings of a saved log again, in its batches and steps: the belief
+        comes out as it was. With ``plan``, also ask after every step, as the session
+        did, which restores the waypoints and the planner's stream (recovery); without,
+        the caller restores them."""
         groups = list(log.groupby(["step", "batch"], sort=True))
         for i, ((step, _), rows) in enumerate(groups):
             self.steps = int(step)
@@ -351,7 +430,42 @@ class Session:
             self._absorb(new)
             self._append(new)
             if i + 1 == len(groups) or groups[i + 1][0][0] != step:
-                self._snapshot()  # the belief the step's plan was made on
+                if plan:
+                    self.ask()
+                else:
+                    self._snapshot()  # the belief the step's plan was made on
+
+    # ------------------------------------------------------------------ checkpoints
+    def state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """The session between steps as a JSON-able document and arrays (no pickle):
+        the belief (:meth:`TeamBelief.state`), the log and where each robot is. With
+        the waypoints and the planner's stream (``state.json``), :meth:`restore` gives
+        back a session whose next steps have the same bits."""
+        meta, arrays = self.belief.state()
+        log = self.log
+        arrays |= {f"log.{c}": log[c].to_numpy() for c in LOG_COLUMNS}
+        arrays |= {"last_time": self.last_time.copy(), "position": self.position.copy()}
+        meta |= {"steps": self.steps, "batches": self.batches}
+        return meta, arrays
+
+    def restore(self, meta: dict, arrays: dict[str, np.ndarray]) -> None:
+        """Take the state :meth:`state` gave, on a session made the same way (a
+        ValueError, KeyError or TypeError names what does not fit)."""
+        N = self.team.n_robots
+        cols = {c: np.asarray(arrays[f"log.{c}"]) for c in LOG_COLUMNS}
+        if len({len(v) for v in cols.values()}) != 1 or any(
+            v.dtype != _dtype(c) or v.ndim != 1 for c, v in cols.items()
+        ):
+            raise ValueError("the saved log's columns do not fit together")
+        last_time, position = np.asarray(arrays["last_time"]), np.asarray(arrays["position"])
+        if last_time.shape != (N,) or position.shape != (N,) or position.dtype != np.int64:
+            raise ValueError("the saved positions do not fit the team")
+        self.belief.restore(meta, arrays)
+        self._chunks, self._log, self._seen = [cols], None, None
+        self.n_readings = len(cols["robot"])
+        self.last_time = last_time.astype(np.float64)
+        self.position = position.copy()
+        self.steps, self.batches = int(meta["steps"]), int(meta["batches"])
 
 
 def _dtype(col: str):

@@ -1,35 +1,54 @@
-"""A session as a folder that survives ``kill -9`` and reboots.
+"""A session as a folder that survives ``kill -9``, power cuts and a second writer.
 
 ::
 
     SESSION_DIR/
-      session.json      what the session is (schema, team, starts, planner, seed); fixed
+      session.json      what the session is (schema, team, starts, planner, seed, zone)
       model/            a copy of the model it plans on
       readings.csv      append-only log of the accepted readings
-      state.json        derived state: step, waypoints, the planner's stream, and how
-                        many bytes of the log are committed (the commit point)
+      history.f64       append-only: the belief each plan was made on (Ẑ's means and
+                        variances per step, float64 records), for belief.nc
+      belief-<hash>.npz checkpoint of the session after the last step (arrays, no
+                        pickle; named by its SHA-256)
+      state.json        the commit point: step, waypoints, the planner's stream, how
+                        many bytes of the log and rows of the history are committed,
+                        and the checkpoint's name and hash
       next.geojson      each robot's next waypoint
       plans/robot-<i>.plan, plans/robot-<i>.waypoints
-      maps/             GeoTIFF rasters of the belief, tracks and readings as GeoJSON,
-                        belief.nc over the steps (aslap.gis)
+      maps/             rasters of the current belief, tracks and readings as GeoJSON,
+                        belief.nc over the steps (:mod:`aslap.field.maps`)
+      .lock             the writers' lock (:mod:`aslap.field.lock`)
 
-A step appends its readings to the log (and syncs it), then replaces ``state.json``
-atomically, then rewrites the derived files from the state. Interrupted before the state
-is replaced, the step leaves the log longer than the committed length: the tail is
-ignored and cut off by the next step, so the previous state stands and the same command
-gives the same result. Interrupted after, every reading of the rerun is a duplicate, and
-the rerun only rewrites the derived files from the state. The belief is rebuilt on open
-by taking the logged readings again in their original batches (identical arithmetic),
-so nothing but the log needs to be kept to resume.
+A step, under the writers' lock: the log's uncommitted tail (a step interrupted before
+its commit) is cut and the new readings appended and synced; the history likewise; the
+checkpoint is written (synced, its folder synced, renamed, the folder synced again); then
+``state.json`` is replaced the same way, which commits the step; then the old
+checkpoint goes and the derived files are rewritten from the session. Interrupted before
+the commit, the previous state stands and the same command gives the same result.
+Interrupted after, every reading of the rerun is a duplicate, and the rerun only rewrites
+the derived files.
+
+A command opens a session from its checkpoint (no replay of the log; the same bits as a
+replay, tested) or, where the checkpoint is missing or damaged, by taking the logged
+readings again in their original batches. ``aslap session recover`` rebuilds
+``state.json``, the checkpoint, the history and every derived file from the log and
+``session.json`` alone, asking the planner again after every step: the same files as the
+uninterrupted session.
+
+Readers take no lock and write nothing: they read ``state.json`` and what it names (the
+log and history up to their committed lengths, the checkpoint, which a writer removes
+only after naming its successor; a reader that loses that race reads again).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import io
 import json
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -38,74 +57,119 @@ import pandas as pd
 from aslap import __version__
 from aslap.belief.fields import FormRule
 from aslap.config import MissionConfig, to_dict
+from aslap.data.times import validate_timezone
 from aslap.errors import InputError
 from aslap.field.formats import dumps, fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
-from aslap.field.model import MANIFEST, Model
+from aslap.field.lock import writer_lock
+from aslap.field.maps import write_session_maps
+from aslap.field.model import MANIFEST, Model, arrays_file
 from aslap.field.readings import read_readings
 from aslap.field.session import LOG_COLUMNS, Session, TellReport, _dtype
-from aslap.io import atomic_write, clear_temporaries
+from aslap.io import atomic_write, clear_temporaries, current_umask, fsync_path, inside, npz_bytes
 
 SCHEMA = 1
+STATE_SCHEMA = 1
 KIND = "aslap-session"
+STATE_KIND = "aslap-session-state"
 LOG = "readings.csv"
+HISTORY = "history.f64"
 STATE = "state.json"
 META = "session.json"
+CHECKPOINT = r"belief-[0-9a-f]{16}\.npz"
+
+_DAMAGED = (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError)
 
 
 def _write_json(path: Path, doc: dict) -> None:
     atomic_write(path, lambda p: p.write_text(dumps(doc), encoding="utf-8"))
 
 
+def _recover_hint(folder: Path) -> str:
+    return f"rebuild it from the log with: aslap session recover {folder}"
+
+
+# ---------------------------------------------------------------------- making one
 def new_session(folder: str | Path, model_dir: str | Path, **create) -> Session:
     """Create ``folder`` (absent or empty) holding a new session on the model in
-    ``model_dir``; ``create``: :meth:`Session.create`'s arguments but the model."""
+    ``model_dir``; ``create``: :meth:`Session.create`'s arguments but the model.
+
+    The folder is built as a hidden sibling and renamed into place, so a failure at any
+    point leaves nothing behind (and the same command can be run again)."""
     folder = Path(folder)
+    if create.get("timezone") is not None:
+        create["timezone"] = validate_timezone(create["timezone"])
     model = Model.load(model_dir)
     session = Session.create(model, **create)
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         raise InputError(f"--out {folder}: exists and is not an empty folder; choose another")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.new-"))
     except OSError as exc:
         raise InputError(f"--out {folder}: cannot create the folder ({exc.strerror})") from None
+    try:
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp's is 0700
+        _build(tmp, session, Path(model_dir))
+        try:
+            os.rename(tmp, folder)  # atomic; onto an empty folder too
+        except OSError as exc:
+            raise InputError(
+                f"--out {folder}: cannot create the session there ({exc.strerror}); is "
+                "another one being made?"
+            ) from None
+        fsync_path(folder.parent)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return session
+
+
+def _build(folder: Path, session: Session, model_dir: Path) -> None:
     dest = folder / "model"
     dest.mkdir()
-    manifest = json.loads((Path(model_dir) / MANIFEST).read_text(encoding="utf-8"))
-    shutil.copyfile(Path(model_dir) / manifest["arrays"]["file"], dest / manifest["arrays"]["file"])
-    shutil.copyfile(Path(model_dir) / MANIFEST, dest / MANIFEST)
+    manifest = json.loads((model_dir / MANIFEST).read_text(encoding="utf-8"))
+    source = arrays_file(model_dir, manifest)
+    for src, name in ((source, source.name), (model_dir / MANIFEST, MANIFEST)):
+        blob = src.read_bytes()
+        atomic_write(dest / name, lambda p, b=blob: p.write_bytes(b))
     meta = {
         "kind": KIND,
         "schema": SCHEMA,
         "aslap_version": __version__,
-        "model_source": str(Path(model_dir).resolve()),
+        "model_source": str(model_dir.resolve()),
         "team": [[name, k] for name, k in session.team_spec],
         "start_cells": session.start_cells.tolist(),
         "seed": session.seed,
         "mission": to_dict(session.config),
         "form_rule": dataclasses.asdict(session.rule),
+        "timezone": session.timezone,
     }
     _write_json(folder / META, meta)
-    atomic_write(folder / LOG, lambda p: p.write_text(",".join(LOG_COLUMNS) + "\n"))
-    _commit(folder, session, (folder / LOG).stat().st_size)
-    return session
+    header = (",".join(LOG_COLUMNS) + "\n").encode()
+    atomic_write(folder / LOG, lambda p: p.write_bytes(header))
+    atomic_write(folder / HISTORY, lambda p: p.write_bytes(b""))
+    _commit(folder, session, len(header), 0)
+    write_outputs(folder, session, full=True)
 
 
-def _load_json(path: Path, what: str) -> dict:
+# ---------------------------------------------------------------------- reading one
+def _load_json(path: Path, what: str, hint: str = "") -> dict:
+    hint = f"; {hint}" if hint else ""
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
+        if hint:
+            raise InputError(f"{path.parent}: no {path.name}{hint}") from None
         raise InputError(f"{path.parent}: not a session folder (no {path.name})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: damaged {what} ({exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, OSError) as exc:
+        raise InputError(f"{path}: damaged {what} ({exc}){hint}") from None
     if not isinstance(doc, dict):
-        raise InputError(f"{path}: damaged {what}")
+        raise InputError(f"{path}: damaged {what} (not a JSON object){hint}")
     return doc
 
 
-def open_session(folder: str | Path) -> tuple[Session, dict]:
-    """The session saved in ``folder``, as it was after its last complete step, and its
-    state document."""
-    folder = Path(folder)
+def _session_of(folder: Path) -> Session:
+    """The session ``session.json`` describes, before any reading."""
     if not folder.is_dir():
         raise InputError(f"{folder}: no such session folder")
     meta = _load_json(folder / META, "session file")
@@ -116,90 +180,301 @@ def open_session(folder: str | Path) -> tuple[Session, dict]:
             f"{folder}: written by a newer aslap (session schema {meta['schema']}; this aslap "
             f"{__version__} reads up to {SCHEMA}); upgrade aslap"
         )
-    state = _load_json(folder / STATE, "session state")
     model = Model.load(folder / "model")
     try:
-        mission = dict(meta["mission"])
-        config = MissionConfig(**mission)
+        config = MissionConfig(**dict(meta["mission"]))
         team = [(str(a), int(b)) for a, b in meta["team"]]
         rule = FormRule(**meta["form_rule"])
-        session = Session(
-            model, team, np.array(meta["start_cells"]), config, int(meta["seed"]), rule
+        zone = meta.get("timezone")
+        zone = None if zone is None else validate_timezone(str(zone))
+        return Session(
+            model, team, np.array(meta["start_cells"], dtype=np.int64), config,
+            _whole(meta["seed"], "seed"), rule, zone,
+        )  # fmt: skip
+    except (*_DAMAGED, InputError) as exc:
+        raise InputError(f"{folder}: damaged {META} ({type(exc).__name__}: {exc})") from None
+
+
+def _whole(value, what: str, low: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{what} must be a whole number ≥ {low}, got {value!r}")
+    return value
+
+
+def _load_state(folder: Path) -> dict:
+    hint = _recover_hint(folder)
+    state = _load_json(folder / STATE, "session state", hint)
+    schema = state.get("schema", 0)
+    if not isinstance(schema, int) or state.get("kind") != STATE_KIND:
+        raise InputError(f"{folder / STATE}: damaged session state; {hint}")
+    if schema > STATE_SCHEMA:
+        raise InputError(
+            f"{folder}: written by a newer aslap (state schema {schema}; this aslap "
+            f"{__version__} reads up to {STATE_SCHEMA}); upgrade aslap"
         )
-        with open(folder / LOG, "rb") as fh:
-            committed = fh.read(int(state["log_bytes"]))
-        log = pd.read_csv(io.BytesIO(committed), dtype={c: _dtype(c) for c in LOG_COLUMNS})
-        if list(log.columns) != list(LOG_COLUMNS) or len(log) != int(state["log_rows"]):
-            raise ValueError(f"{LOG} does not match {STATE}")
-        session.replay_log(log)
-        session.steps = int(state["step"])
-        session.waypoints = np.array(state["waypoints"], dtype=np.int64)
-        session.gains = np.array(state["gains"], dtype=np.float64)
-        session.plan_rng.bit_generator.state = state["plan_rng"]
-    except (KeyError, TypeError, ValueError, OSError, pd.errors.ParserError) as exc:
-        raise InputError(f"{folder}: damaged session ({type(exc).__name__}: {exc})") from None
+    return state
+
+
+def open_session(folder: str | Path) -> tuple[Session, dict]:
+    """The session saved in ``folder``, as it was after its last committed step, and
+    its state document; reads only (see the module notes)."""
+    folder = Path(folder)
+    session = _session_of(folder)
+    for attempt in range(5):
+        state = _load_state(folder)
+        try:
+            _restore(folder, session, state, from_checkpoint=True)
+            return session, state
+        except FileNotFoundError:  # a writer replaced the checkpoint meanwhile
+            if attempt < 4 and _load_state(folder) != state:
+                session = _session_of(folder)
+                continue
+        except _CheckpointUnusable:
+            pass
+        break
+    session = _session_of(folder)
+    _restore(folder, session, state, from_checkpoint=False)
     return session, state
 
 
+class _CheckpointUnusable(Exception):
+    """The checkpoint is damaged or absent from the state: rebuild from the log."""
+
+
+def _restore(folder: Path, session: Session, state: dict, from_checkpoint: bool) -> None:
+    try:
+        log_bytes = _whole(state["log_bytes"], "log_bytes", 1)
+        log_rows = _whole(state["log_rows"], "log_rows")
+        step = _whole(state["step"], "step")
+        N = session.team.n_robots
+        waypoints = np.array(state["waypoints"], dtype=np.int64)
+        gains = np.array(state["gains"], dtype=np.float64)
+        if waypoints.shape != (N,) or gains.shape != (N,):
+            raise ValueError(f"waypoints and gains must list the {N} robot(s)")
+        if ((waypoints < 0) | (waypoints >= session.model.world.grid.n_cells)).any():
+            raise ValueError("a waypoint is not a water cell")
+        rng = state["plan_rng"]
+        if from_checkpoint:
+            _load_checkpoint(folder, session, state, log_rows, step)
+        else:
+            with open(folder / LOG, "rb") as fh:
+                committed = fh.read(log_bytes)
+            log = _parse_log(committed)
+            if len(log) != log_rows:
+                raise ValueError(f"{LOG} does not match {STATE}")
+            session.replay_log(log)
+        session.steps = step
+        session.waypoints = waypoints
+        session.gains = gains
+        session.plan_rng.bit_generator.state = rng
+        rows = _whole(state.get("history_rows", 0), "history_rows")
+        if from_checkpoint:  # the history is read when something asks for it
+            session.history_saved_in(lambda: _read_history(folder, session, rows))
+        else:  # the replay has taken every snapshot again
+            session.mark_history_saved()
+    except (_CheckpointUnusable, FileNotFoundError):
+        raise
+    except (*_DAMAGED, OSError, pd.errors.ParserError) as exc:
+        raise InputError(
+            f"{folder}: damaged session ({type(exc).__name__}: {exc}); {_recover_hint(folder)}"
+        ) from None
+
+
+def _parse_log(data: bytes) -> pd.DataFrame:
+    log = pd.read_csv(io.BytesIO(data), dtype={c: _dtype(c) for c in LOG_COLUMNS})
+    if list(log.columns) != list(LOG_COLUMNS):
+        raise ValueError(f"{LOG} has columns {list(log.columns)}; expected {list(LOG_COLUMNS)}")
+    return log
+
+
+def _load_checkpoint(folder: Path, session: Session, state: dict, rows: int, step: int) -> None:
+    ref = state.get("checkpoint")
+    if not isinstance(ref, dict):
+        raise _CheckpointUnusable
+    try:
+        path = inside(folder, ref.get("file"), f"{folder / STATE}: checkpoint", CHECKPOINT)
+    except InputError:
+        raise _CheckpointUnusable from None
+    blob = path.read_bytes()  # FileNotFoundError: a writer's race (open_session retries)
+    if hashlib.sha256(blob).hexdigest() != ref.get("sha256"):
+        raise _CheckpointUnusable
+    try:
+        with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+        meta = json.loads(bytes(arrays.pop("meta")).decode("utf-8"))
+        session.restore(meta, arrays)
+    except (*_DAMAGED, OSError, UnicodeDecodeError) as exc:
+        raise _CheckpointUnusable from exc
+    if session.n_readings != rows or session.steps != step:
+        raise _CheckpointUnusable
+
+
+def _record(session: Session) -> int:
+    """Floats per history record: the step, then Ẑ's means and variances (S, n)."""
+    S, n = session.team.n_sensors, session.model.world.grid.n_cells
+    return 1 + 2 * S * n
+
+
+def _history_bytes(session: Session, snapshots) -> bytes:
+    S, n = session.team.n_sensors, session.model.world.grid.n_cells
+    out = np.empty((len(snapshots), _record(session)), dtype="<f8")
+    for i, (step, zmean, zvar) in enumerate(snapshots):
+        out[i, 0] = step
+        out[i, 1 : 1 + S * n] = zmean.reshape(-1)
+        out[i, 1 + S * n :] = zvar.reshape(-1)
+    return out.tobytes()
+
+
+def _read_history(folder: Path, session: Session, rows: int) -> list:
+    S, n = session.team.n_sensors, session.model.world.grid.n_cells
+    width = _record(session)
+    with open(folder / HISTORY, "rb") as fh:
+        data = fh.read(rows * width * 8)
+    if len(data) != rows * width * 8:
+        raise InputError(
+            f"{folder / HISTORY} is shorter than {STATE} says; {_recover_hint(folder)}"
+        )
+    recs = np.frombuffer(data, dtype="<f8").reshape(rows, width)
+    return [
+        (int(r[0]), r[1 : 1 + S * n].reshape(S, n).copy(), r[1 + S * n :].reshape(S, n).copy())
+        for r in recs
+    ]
+
+
+# ---------------------------------------------------------------------- writing one
 def step_session(
-    folder: str | Path, readings: str | Path | pd.DataFrame
+    folder: str | Path,
+    readings: str | Path | pd.DataFrame,
+    *,
+    wait: float = 0.0,
+    timezone: str | None = None,
 ) -> tuple[Session, TellReport, tuple[str, ...]]:
     """Take in readings (a CSV file, or a table) and plan the next waypoints (see the
-    module notes); returns the session, what was done with the readings, and notes on
-    how the file was read. Bad input raises before anything is written."""
+    module notes), holding the writers' lock (waiting up to ``wait`` seconds for it);
+    ``timezone``: the zone of times that carry none (else the session's). Returns the
+    session, what was done with the readings, and notes on how the file was read. Bad
+    input raises before anything is written."""
     folder = Path(folder)
-    session, state = open_session(folder)
-    if isinstance(readings, pd.DataFrame):
-        frame, notes, label = readings, (), "readings"
-    else:
-        frame, notes = read_readings(readings, session.team.n_robots)
-        label = str(readings)
-    report = advance(folder, session, state, frame, label)
+    if timezone is not None:
+        timezone = validate_timezone(timezone)
+    with writer_lock(folder, "aslap session step", wait):
+        session, state = open_session(folder)
+        if isinstance(readings, pd.DataFrame):
+            frame, notes, label = readings, (), "readings"
+        else:
+            frame, notes = read_readings(
+                readings, session.team.n_robots, timezone or session.timezone
+            )
+            label = str(readings)
+        report = advance(folder, session, state, frame, label, timezone)
     return session, report, notes
 
 
 def advance(
-    folder: Path, session: Session, state: dict, frame: pd.DataFrame, label: str
+    folder: Path,
+    session: Session,
+    state: dict,
+    frame: pd.DataFrame,
+    label: str,
+    timezone: str | None = None,
 ) -> TellReport:
-    """One step of an open session: tell, ask and commit (``state`` is updated)."""
-    report = session.tell(frame, label)
+    """One step of an open session, by a caller that holds the writers' lock: tell, ask
+    and commit (``state`` is updated), then the derived files."""
+    report = session.tell(frame, label, timezone)
     if report.accepted:
         session.ask()
         new = session.log.iloc[-report.accepted :]
-        size = int(state["log_bytes"])
-        with open(folder / LOG, "r+b") as fh:
-            fh.truncate(size)  # an interrupted step's uncommitted tail
-            fh.seek(size)
-            fh.write(new.to_csv(header=False, index=False).encode())
-            fh.flush()
-            os.fsync(fh.fileno())
-            size = fh.tell()
-        state.update(_commit(folder, session, size))
-    else:
-        write_outputs(folder, session)
+        log_bytes = _append(
+            folder / LOG, int(state["log_bytes"]), new.to_csv(header=False, index=False).encode()
+        )
+        width = _record(session) * 8
+        rows = int(state.get("history_rows", 0))
+        pending = session.unsaved_history()
+        _append(folder / HISTORY, rows * width, _history_bytes(session, pending))
+        state.clear()
+        state.update(_commit(folder, session, log_bytes, rows + len(pending)))
+    write_outputs(folder, session)
     return report
 
 
-def _commit(folder: Path, session: Session, log_bytes: int) -> dict:
+def _append(path: Path, committed: int, data: bytes) -> int:
+    """Cut ``path`` to its committed length (an interrupted step's tail), append
+    ``data`` and sync it; returns the new length."""
+    with open(path, "r+b") as fh:
+        fh.truncate(committed)
+        fh.seek(committed)
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+        return fh.tell()
+
+
+def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -> dict:
+    """Write the checkpoint, then ``state.json`` naming it (the commit), then remove the
+    checkpoints it replaced."""
+    meta, arrays = session.state()
+    arrays["meta"] = np.frombuffer(json.dumps(meta, allow_nan=False).encode(), dtype=np.uint8)
+    blob = npz_bytes(arrays)
+    digest = hashlib.sha256(blob).hexdigest()
+    name = f"belief-{digest[:16]}.npz"
+    atomic_write(folder / name, lambda p: p.write_bytes(blob))
     state = {
-        "kind": "aslap-session-state",
+        "kind": STATE_KIND,
+        "schema": STATE_SCHEMA,
         "step": session.steps,
         "batches": session.batches,
         "log_rows": session.n_readings,
         "log_bytes": int(log_bytes),
+        "history_rows": int(history_rows),
+        "checkpoint": {"file": name, "sha256": digest},
         "waypoints": session.waypoints.tolist(),
         "gains": session.gains.tolist(),
         "position": session.position.tolist(),
         "plan_rng": session.plan_rng.bit_generator.state,
     }
     _write_json(folder / STATE, state)
-    write_outputs(folder, session)
+    session.mark_history_saved()
+    for old in folder.glob("belief-*.npz"):
+        if old.name != name:
+            old.unlink(missing_ok=True)
     return state
 
 
-def write_outputs(folder: Path, session: Session) -> None:
+def recover(folder: str | Path, wait: float = 0.0) -> Session:
+    """Rebuild ``state.json``, the checkpoint, the history and the derived files of the
+    session in ``folder`` from its log and ``session.json`` (see the module notes):
+    every complete line of the log counts, each step planned again."""
+    folder = Path(folder)
+    with writer_lock(folder, "aslap session recover", wait):
+        session = _session_of(folder)
+        try:
+            data = (folder / LOG).read_bytes()
+        except OSError as exc:
+            raise InputError(f"{folder}: cannot read its log {LOG} ({exc.strerror})") from None
+        whole = data[: data.rfind(b"\n") + 1]  # a line cut by the crash is not a reading
+        try:
+            log = _parse_log(whole)
+        except (*_DAMAGED, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            raise InputError(
+                f"{folder / LOG}: damaged log ({exc}); nothing to recover from"
+            ) from None
+        if len(whole) < len(data):
+            _append(folder / LOG, len(whole), b"")
+        session.replay_log(log, plan=True)
+        atomic_write(
+            folder / HISTORY, lambda p: p.write_bytes(_history_bytes(session, session.history))
+        )
+        _commit(folder, session, len(whole), len(session.history))
+        for place in (folder, folder / "plans", folder / "maps"):
+            clear_temporaries(place)
+        write_outputs(folder, session, full=True)
+    return session
+
+
+def write_outputs(folder: Path, session: Session, full: bool = False) -> None:
     """next.geojson, the per-robot Plan and WPL files and the maps, from the session's
-    state (first clearing what writes killed part way left behind)."""
+    state (first clearing what writes killed part way left behind); ``full``: rewrite
+    what is otherwise appended to."""
     for place in (folder, folder / "plans", folder / "maps"):
         clear_temporaries(place)
     model = session.model
@@ -216,6 +491,4 @@ def write_outputs(folder: Path, session: Session) -> None:
         _write_json(plans / f"robot-{i}.plan", qgc_plan(home, wp, acceptance, fence))
         text = qgc_wpl(home, wp, acceptance)
         atomic_write(plans / f"robot-{i}.waypoints", lambda p, t=text: p.write_text(t))
-    from aslap.gis import write_session_maps
-
-    write_session_maps(folder / "maps", session)
+    write_session_maps(folder / "maps", session, full)
