@@ -37,7 +37,11 @@ def test_session_maps_show_the_belief_tracks_and_readings(tmp_path, model_dir, m
         coords = np.array(f["geometry"]["coordinates"])
         np.testing.assert_allclose(coords[0], start[::-1])  # from the start, [lon, lat]
         mine = log[log.robot == r].sort_values("time")
-        np.testing.assert_array_equal(coords[1:], mine[["lon", "lat"]].to_numpy())
+        # one vertex per cell entered: the fixes whose cell differs from the one before
+        cells = [sess.start_cells[r], *mine["cell"]]
+        entered = mine[[a != b for a, b in zip(cells[1:], cells[:-1], strict=True)]]
+        assert 0 < len(entered) < len(mine)
+        np.testing.assert_array_equal(coords[1:], entered[["lon", "lat"]].to_numpy())
     with xr.open_dataset(maps / "belief.nc") as ds:
         assert ds["step"].values.tolist() == [0, 1, 2]  # the beliefs the plans were made on
         last = ds["phi_mean"].values[-1][rr, g.rowcol[:, 1]]

@@ -3,7 +3,8 @@
 Under ``SESSION_DIR/maps/`` (formats in :mod:`aslap.gis`):
 
 - the current belief's rasters, rewritten every step (their size is the grid's);
-- ``tracks.geojson``: each robot's track from its start through its fixes;
+- ``tracks.geojson``: each robot's track from its start through its fixes, one vertex
+  per cell entered (the first fix there), so it grows with the moves, not the readings;
 - ``samples.geojson``: one Point per reading, one feature per line. A step appends its
   readings (the file is copied with the new lines and renamed into place, so a reader
   never sees half a file); each feature carries its ``reading`` index, so a file that
@@ -54,12 +55,15 @@ def write_session_maps(folder: Path, session, full: bool = False) -> None:
     log = session.log
     names = [session.robot_sensor(r) for r in range(session.team.n_robots)]
     slat, slon = model.cell_degrees(session.start_cells)
-    robots = log["robot"].to_numpy()
     order = np.argsort(log["time"].to_numpy(), kind="stable")
+    robots, cells = log["robot"].to_numpy()[order], log["cell"].to_numpy()[order]
     lon_all, lat_all = log["lon"].to_numpy()[order], log["lat"].to_numpy()[order]
     feats = []
     for r, name in enumerate(names):
-        mine = robots[order] == r
+        mine = np.flatnonzero(robots == r)
+        # one vertex per cell entered: the track grows with the moves, not the readings
+        path = np.r_[session.start_cells[r], cells[mine]]
+        mine = mine[path[1:] != path[:-1]]
         lon = np.r_[slon[r], lon_all[mine]]
         lat = np.r_[slat[r], lat_all[mine]]
         coords = np.c_[lon, lat] if len(lon) > 1 else np.c_[[lon[0]] * 2, [lat[0]] * 2]
