@@ -1,7 +1,10 @@
 """GIS outputs (issue 11A): rasters checked with rasterio, vectors by parsing and
-reprojecting them, the NetCDF with xarray, all against the mission's own belief."""
+reprojecting them, the NetCDF with xarray, all against the mission's own belief; and
+(issue 16) a sonde's own column names (``Temp °C``) inside every file, slugs outside."""
 
+import hashlib
 import json
+import re
 
 import numpy as np
 import pytest
@@ -126,8 +129,9 @@ def test_belief_nc_is_cf_and_matches_the_belief(mission):
             np.testing.assert_array_equal(
                 ds["robot_y"].values[:, r], g.centres[result.paths[:, r], 1]
             )
-        sensors = [v.decode() for v in ds["robot_sensor"].values]
+        sensors = ds["robot_sensor"].values.tolist()
         assert sensors == [world.observables[k] for k in result.sensors]
+        assert all(type(v) is str for v in sensors)
 
 
 def test_an_experiment_maps_a_seed_chosen_trial_and_records_it(tmp_path):
@@ -162,3 +166,109 @@ def test_an_experiment_maps_a_seed_chosen_trial_and_records_it(tmp_path):
         rr = g.shape[0] - 1 - g.rowcol[:, 0]
         expected = world.scalers["phi"].inverse(res.history["mean"][-1])
         np.testing.assert_array_equal(img[rr, g.rowcol[:, 1]], expected)
+
+
+def _hash6(name: str) -> str:
+    return hashlib.sha256(name.encode("utf-8")).hexdigest()[:6]
+
+
+# A sonde log as Windows writes it (cp1252: ° and µ are single bytes), and one in UTF-8
+# with O₂ (not in cp1252) whose slug clashes with a column called o2.
+LOGS = {
+    "cp1252": (
+        {"field.temp_c": "Temp °C", "field.spcond_u": "Cond µS/cm", "field.orp": "orp"},
+        ["Temp °C", "Cond µS/cm"],
+        "orp",
+        {
+            "Temp °C": ("temp-c", "temp_c"),
+            "Cond µS/cm": ("cond-us-cm", "cond_us_cm"),
+            "orp": ("orp", "orp"),
+        },
+    ),
+    "utf-8": (
+        {"field.odo_percsat": "O₂ %", "field.odo_m": "o2", "field.temp_c": "Temp °C"},
+        ["O₂ %", "o2"],
+        "Temp °C",
+        {
+            "O₂ %": (f"o2-{_hash6('O₂ %')}", f"o2_{_hash6('O₂ %')}"),
+            "o2": ("o2", "o2"),
+            "Temp °C": ("temp-c", "temp_c"),
+        },
+    ),
+}
+
+
+@pytest.mark.parametrize("encoding", list(LOGS))
+def test_a_sonde_log_with_unit_symbols_in_its_names_is_mapped_under_slugs(
+    encoding, lac_hertel_csv, tmp_path, capsys
+):
+    import pandas as pd
+
+    from aslap.cli import main
+    from aslap.gis import units_of
+
+    renames, observables, latent, expected = LOGS[encoding]
+    log = tmp_path / "log.txt"
+    frame = pd.read_csv(lac_hertel_csv).iloc[::8].rename(columns=renames)
+    frame.to_csv(log, index=False, encoding=encoding)
+    out = tmp_path / "run"
+    args = ["--observables", ",".join(observables), "--latent", latent]
+    args += ["--grid", "8x9", "--horizon", "4", "--out", str(out)]
+    assert main(["simulate", "--data", str(log), *args]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    maps = out / "maps"
+    names = [latent, *observables]
+    files = {f"{expected[n][0]}-{w}.tif" for n in names for w in ("mean", "sd")}
+    assert sorted(p.name for p in maps.iterdir()) == sorted(
+        files | {"belief.nc", "tracks.geojson", "samples.geojson"}
+    )
+    assert sorted(p.name for p in out.iterdir()) == ["maps", "mission.json", "mission.png"]
+    for name in names:
+        for what, stat in (("mean", "mean"), ("sd", "standard deviation")):
+            with rasterio.open(maps / f"{expected[name][0]}-{what}.tif") as src:
+                assert src.descriptions == (f"{name} {stat}",)
+                assert src.tags(1)["quantity"] == name
+                assert src.units == (units_of(name),)
+    doc = json.loads((out / "mission.json").read_text(encoding="utf-8"))
+    team = [r["sensor"] for r in doc["robots"]]
+    assert sorted(team) == sorted(observables)
+    assert doc["world"]["latent"] == latent
+    with xr.open_dataset(maps / "belief.nc", engine="scipy") as ds:
+        assert ds["robot_sensor"].values.tolist() == team
+        for name in names:
+            stem = expected[name][1]
+            assert re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", stem)
+            for what, stat in (("mean", "mean"), ("var", "variance"), ("truth", "truth")):
+                attrs = ds[f"{stem}_{what}"].attrs
+                assert attrs["long_name"] == f"{name} {stat}" and attrs["quantity"] == name
+            assert ds[f"{stem}_mean"].attrs["units"] == units_of(name)
+    tracks = json.loads((maps / "tracks.geojson").read_text(encoding="utf-8"))
+    assert [f["properties"]["sensor"] for f in tracks["features"]] == team
+    samples = json.loads((maps / "samples.geojson").read_text(encoding="utf-8"))["features"]
+    assert [f["properties"]["sensor"] for f in samples[: len(team)]] == team
+
+
+def test_a_simulate_that_fails_writing_maps_leaves_the_run_before_as_it_was(tmp_path, monkeypatch):
+    import aslap.gis
+    from aslap.cli import main
+
+    out = tmp_path / "run"
+    (out / "maps").mkdir(parents=True)  # a run before: its maps, figure and mission.json
+    for name in ("maps/phi-mean.tif", "maps/belief.nc", "mission.png", "mission.json"):
+        (out / name).write_bytes(f"the run before: {name}".encode())
+
+    def snapshot():
+        return {
+            str(p.relative_to(tmp_path)): p.is_file() and p.read_bytes()
+            for p in tmp_path.rglob("*")
+        }
+
+    before = snapshot()
+
+    def broken(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(aslap.gis, "write_netcdf", broken)
+    with pytest.raises(OSError, match="No space left"):  # after the rasters and GeoJSON
+        main(["simulate", "--grid", "8x9", "--horizon", "3", "--out", str(out)])
+    assert snapshot() == before  # no stage beside maps/, nothing of the new run

@@ -8,6 +8,11 @@ reading (``samples.geojson``); the belief over steps goes to ``belief.nc`` (CF-1
 the CRS as a grid mapping). rasterio (its wheels carry GDAL) writes the rasters, xarray
 the NetCDF.
 
+Quantities keep the names people gave them (``Temp °C``, ``O₂ %``) inside every file: a
+band's description and ``quantity`` tag, a variable's ``long_name`` and ``quantity``
+attribute, ``robot_sensor`` (UTF-8 characters), the GeoJSON properties. File and variable
+names are slugs of them (:mod:`aslap.names`): ``temp-c-mean.tif``, ``temp_c_mean``.
+
 The grid's row 0 is its southern row; a raster's row 0 is its northern one, so rows are
 flipped on the way out.
 """
@@ -15,6 +20,11 @@ flipped on the way out.
 from __future__ import annotations
 
 import json
+import os
+import re
+import shutil
+import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +32,8 @@ import numpy as np
 from numpy.typing import NDArray
 from pyproj import CRS, Transformer
 
-from aslap.io import atomic_write, clear_temporaries
+from aslap.io import atomic_write, current_umask
+from aslap.names import slugs, variable_stems
 from aslap.world.grid import Grid
 
 Array = NDArray[np.float64]
@@ -45,7 +56,8 @@ UNITS = {
 
 
 def units_of(name: str) -> str:
-    return UNITS.get(name.lower(), f"units of {name}")
+    """The unit of a quantity by its name (any text), ``units of <name>`` if unknown."""
+    return UNITS.get(str(name).lower(), f"units of {name}")
 
 
 @dataclass(frozen=True)
@@ -71,9 +83,18 @@ def to_raster(grid: Grid, values: Array) -> Array:
     return grid.to_image(values)[::-1].copy()
 
 
-def write_geotiff(path: Path, grid: Grid, crs: str, values: Array, description: str, unit: str):
+def write_geotiff(
+    path: Path,
+    grid: Grid,
+    crs: str,
+    values: Array,
+    description: str,
+    unit: str,
+    tags: dict[str, str] | None = None,
+):
     """One band, float64, NaN nodata, as a Cloud-Optimized GeoTIFF (written to a
-    temporary file and renamed into place)."""
+    temporary file and renamed into place); ``description``, ``unit`` and the band's
+    ``tags`` are any text (GDAL stores UTF-8)."""
     import rasterio
     from rasterio.io import MemoryFile
 
@@ -99,6 +120,8 @@ def write_geotiff(path: Path, grid: Grid, crs: str, values: Array, description: 
                 dst.write(src.read(1), 1)
                 dst.set_band_description(1, description)
                 dst.units = (unit,)
+                if tags:
+                    dst.update_tags(1, **tags)
 
         atomic_write(path, write)
 
@@ -112,14 +135,18 @@ def _cog_profile(src) -> dict:
 
 
 def write_rasters(folder: Path, grid: Grid, crs: str, layers: list[Layer]) -> list[Path]:
-    """``<name>-mean.tif`` and ``<name>-sd.tif`` for each layer."""
+    """``<slug>-mean.tif`` and ``<slug>-sd.tif`` for each layer (:func:`aslap.names.slugs`
+    of the layers' names); the true name is the band's description (``Temp °C mean``)
+    and its ``quantity`` tag."""
     out = []
+    slug = slugs(layer.name for layer in layers)
     for layer in layers:
         unit = units_of(layer.name)
         for what, values in (("mean", layer.mean), ("sd", layer.sd)):
-            path = folder / f"{layer.name}-{what}.tif"
-            desc = f"{layer.name} {'mean' if what == 'mean' else 'standard deviation'}"
-            write_geotiff(path, grid, crs, values, desc, unit)
+            path = folder / f"{slug[layer.name]}-{what}.tif"
+            stat = "mean" if what == "mean" else "standard deviation"
+            tags = {"quantity": layer.name, "statistic": stat}
+            write_geotiff(path, grid, crs, values, f"{layer.name} {stat}", unit, tags)
             out.append(path)
     return out
 
@@ -178,37 +205,51 @@ def write_netcdf(
     robots: tuple[Array, list[str]] | None = None,
 ) -> None:
     """``history``: name → (mean (T, n), variance (T, n)), physical units; written as
-    ``<name>_mean`` and ``<name>_var`` over (step, y, x) with the CRS as grid mapping.
+    ``<stem>_mean`` and ``<stem>_var`` over (step, y, x) with the CRS as grid mapping,
+    where the stem is the name's :func:`aslap.names.variable_stems` (CF's variable
+    names) and the true name is each variable's ``quantity`` attribute and begins its
+    ``long_name``.
 
-    A simulated mission also knows ``truth`` (name → (n,), written as ``<name>_truth``
+    A simulated mission also knows ``truth`` (name → (n,), written as ``<stem>_truth``
     over (y, x)) and where its robots were: ``robots`` = (positions (T, N, 2) in the
     CRS's metres, each robot's sensor), written as ``robot_x`` and ``robot_y`` over
-    (step, robot) with ``robot_sensor`` over (robot)."""
+    (step, robot) with ``robot_sensor`` (the sensors' true names, as UTF-8 characters)
+    over (robot)."""
     import xarray as xr
 
     rows, cols = grid.shape
     x = grid.origin[0] + (np.arange(cols) + 0.5) * grid.cell[0]
     y = (grid.origin[1] + (np.arange(rows) + 0.5) * grid.cell[1])[::-1]  # north first
     cf = CRS.from_user_input(crs).to_cf()
+    stem = variable_stems([*history, *(truth or {})])
     data = {}
     for name, (mean, var) in history.items():
         unit = units_of(name)
         for what, values, u in (("mean", mean, unit), ("var", var, f"({unit})^2")):
             cube = np.stack([to_raster(grid, v) for v in np.asarray(values)])
-            data[f"{name}_{what}"] = (
+            stat = "mean" if what == "mean" else "variance"
+            data[f"{stem[name]}_{what}"] = (
                 ("step", "y", "x"),
                 cube,
                 {
-                    "long_name": f"{name} {'mean' if what == 'mean' else 'variance'}",
+                    "long_name": f"{name} {stat}",
+                    "quantity": name,
+                    "statistic": stat,
                     "units": u,
                     "grid_mapping": "crs",
                 },
             )
     for name, values in (truth or {}).items():
-        data[f"{name}_truth"] = (
+        data[f"{stem[name]}_truth"] = (
             ("y", "x"),
             to_raster(grid, np.asarray(values, dtype=np.float64)),
-            {"long_name": f"{name} truth", "units": units_of(name), "grid_mapping": "crs"},
+            {
+                "long_name": f"{name} truth",
+                "quantity": name,
+                "statistic": "truth",
+                "units": units_of(name),
+                "grid_mapping": "crs",
+            },
         )
     coords = {}
     if robots is not None:
@@ -219,7 +260,12 @@ def write_netcdf(
                 np.asarray(xy[..., k], dtype=np.float64),
                 {"long_name": f"robot position, {axis}", "units": "m"},
             )
-        data["robot_sensor"] = (("robot",), np.array(sensors, dtype="S"), {})
+        # Unicode, not bytes: xarray writes it as UTF-8 characters (``_Encoding``).
+        data["robot_sensor"] = (
+            ("robot",),
+            np.array([str(s) for s in sensors], dtype=np.str_),
+            {"long_name": "sensor of each robot"},
+        )
         coords["robot"] = ("robot", np.arange(len(sensors), dtype=np.int32))
     ds = xr.Dataset(
         data,
@@ -250,13 +296,55 @@ def physical_history(world, h: dict[str, Array]) -> dict[str, tuple[Array, Array
     return out
 
 
+def _staged(folder: Path) -> re.Pattern:
+    return re.compile(rf"\.{re.escape(folder.name)}\.(new|old)-[A-Za-z0-9_]{{8}}")
+
+
+def replace_folder(folder: Path, write: Callable[[Path], None]) -> None:
+    """Call ``write(stage)`` on a new folder beside ``folder``, then put it in
+    ``folder``'s place: if ``write`` fails, ``folder`` keeps what it held (the maps of
+    the run before) and the stage is removed. The swap is two renames; a crash between
+    them leaves ``folder`` missing and both copies beside it as ``.<name>.old-…`` and
+    ``.<name>.new-…``, which the next call removes."""
+    folder = Path(folder)
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    for p in folder.parent.iterdir():  # left by a call killed part way
+        if p.is_dir() and not p.is_symlink() and _staged(folder).fullmatch(p.name):
+            shutil.rmtree(p)
+    stage = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.new-"))
+    try:
+        os.chmod(stage, 0o777 & ~current_umask())  # as mkdir would, not mkdtemp's 0700
+        write(stage)
+        if folder.exists():
+            old = folder.parent / f".{folder.name}.old-{stage.name[-8:]}"
+            os.replace(folder, old)
+            try:
+                os.replace(stage, folder)
+            except BaseException:
+                os.replace(old, folder)
+                raise
+            shutil.rmtree(old)
+        else:
+            os.replace(stage, folder)
+    finally:
+        if stage.exists():
+            shutil.rmtree(stage)
+
+
 def write_mission_maps(folder: Path, world, result) -> list[Path]:
     """Every map of one simulated mission (``result`` run with ``record=True``) under
-    ``folder``: the final belief's rasters, the tracks, the readings, and belief.nc."""
+    ``folder``: the final belief's rasters, the tracks, the readings, and belief.nc.
+    They are written beside it and replace the folder whole (:func:`replace_folder`),
+    so a failure leaves the maps of the run before as they were."""
     if result.history is None:
         raise ValueError("the mission was run without record=True")
-    folder.mkdir(parents=True, exist_ok=True)
-    clear_temporaries(folder)  # left by an earlier write killed part way
+    folder = Path(folder)
+    written: list[Path] = []
+    replace_folder(folder, lambda stage: written.extend(_write_mission_maps(stage, world, result)))
+    return [folder / p.name for p in written]
+
+
+def _write_mission_maps(folder: Path, world, result) -> list[Path]:
     g, crs, h = world.grid, world.survey.crs, result.history
     sc = world.scalers
     layers = [
@@ -298,71 +386,17 @@ def write_mission_maps(folder: Path, world, result) -> list[Path]:
     return [*paths, folder / "tracks.geojson", folder / "samples.geojson", folder / "belief.nc"]
 
 
-def write_session_maps(folder: Path, session) -> None:
-    """A field session's maps under ``folder``: the current belief's rasters, each
-    robot's track through its fixes (from its start), every reading, and belief.nc over
-    the steps planned so far."""
-    folder.mkdir(parents=True, exist_ok=True)
-    model, world = session.model, session.model.world
-    g, crs, sc = world.grid, world.survey.crs, world.scalers
-    zmean, zvar = session.belief.zmean()[0], session.belief.zvar()[0]
-    lmean, lsd = session.latent()
-    layers = [Layer(world.latent, lmean, lsd)] + [
-        Layer(name, sc[name].inverse(zmean[s]), np.sqrt(sc[name].inverse_variance(zvar[s])))
-        for s, name in enumerate(world.observables)
-    ]
-    write_rasters(folder, g, crs, layers)
-    log = session.log
-    names = [session.robot_sensor(r) for r in range(session.team.n_robots)]
-    slat, slon = model.cell_degrees(session.start_cells)
-    feats = []
-    for r, name in enumerate(names):
-        mine = log[log["robot"] == r].sort_values("time", kind="stable")
-        lon = np.r_[slon[r], mine["lon"].to_numpy()]
-        lat = np.r_[slat[r], mine["lat"].to_numpy()]
-        coords = np.c_[lon, lat] if len(lon) > 1 else np.c_[[lon[0]] * 2, [lat[0]] * 2]
-        feats.append(
-            {
-                "type": "Feature",
-                "geometry": {"type": "LineString", "coordinates": coords.tolist()},
-                "properties": {"robot": r, "sensor": name},
-            }
-        )
-    write_geojson(folder / "tracks.geojson", {"type": "FeatureCollection", "features": feats})
-    points = [
-        {
-            "type": "Feature",
-            "geometry": {"type": "Point", "coordinates": [float(row.lon), float(row.lat)]},
-            "properties": {
-                "robot": int(row.robot),
-                "sensor": names[int(row.robot)],
-                "value": float(row.value),
-                "step": int(row.step),
-                "time": float(row.time),
-            },
-        }
-        for row in log.itertuples()
-    ]
-    write_geojson(folder / "samples.geojson", {"type": "FeatureCollection", "features": points})
-    if session.history:
-        h = session.latent_history()
-        steps = h["steps"]
-    else:  # nothing planned yet: the prior
-        now = session.belief.latent().everywhere()
-        h = {"zmean": zmean[None], "zvar": zvar[None], "mean": now.mean, "var": now.var}
-        steps = np.array([0])
-    history = physical_history(world, h)
-    write_netcdf(folder / "belief.nc", g, crs, steps, history)
-
-
 MAP_TRIAL_KEY = 0x3A95  # the representative trial's draw, apart from every other stream
 
 
-def write_experiment_maps(folder: Path, world, config) -> dict:
+def write_experiment_maps(folder: Path, world, config, root: Path | None = None) -> dict:
     """Maps of one representative trial of an experiment setting, each condition under
-    ``folder/<condition>/``: the trial is drawn from the setting's seed (and recorded in
-    what this returns, for summary.json), then run again with its starts, noise and
-    planner streams, as the experiment ran it."""
+    ``folder/<condition>/``: the trial is drawn from the setting's seed, then run again
+    with its starts, noise and planner streams, as the experiment ran it.
+
+    Returns what summary.json records of them: the trial, the conditions, and
+    ``folder`` relative to ``root`` (the experiment's folder; by default ``folder``'s
+    parent), in ``/`` form (``maps``, ``maps/<setting>``)."""
     import dataclasses
 
     from aslap.sim.experiment import plan_rng, trial_rng, trial_starts
@@ -378,4 +412,6 @@ def write_experiment_maps(folder: Path, world, config) -> dict:
             world, cfg, starts, trial_rng(seed, trial), plan_rng(seed, trial), record=True
         )
         write_mission_maps(folder / cond, world, result)
-    return {"trial": trial, "conditions": list(config.conditions), "folder": str(folder)}
+    folder = Path(folder)
+    rel = folder.name if root is None else folder.resolve().relative_to(Path(root).resolve())
+    return {"trial": trial, "conditions": list(config.conditions), "folder": Path(rel).as_posix()}

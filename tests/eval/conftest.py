@@ -1,5 +1,6 @@
 """Finished runs to report on, made once per test session: a one-setting experiment, a
-two-setting sweep (the planner swept) and a field session three steps in."""
+two-setting sweep (the planner swept), a field session three steps in, and a small
+experiment on a survey whose column names are HTML (issue 16)."""
 
 from __future__ import annotations
 
@@ -74,3 +75,34 @@ def session_run(tmp_path_factory, model_dir, model):
         frame.to_csv(base / f"r{t}.csv", index=False)
         sess, _, _ = step_session(base / "s", base / f"r{t}.csv")
     return base / "s"
+
+
+# Column names a person could type that HTML would read as markup: a link, an image whose
+# onerror would run, bold, an entity and a plotly hover-template field.
+HOSTILE_OBSERVABLES = ('<a href="http://x">bad</a>', "<img src=x onerror=window.__pwned=1>")
+HOSTILE_LATENT = "phi & <b>bold</b> 100% %{x}"
+
+
+@pytest.fixture(scope="session")
+def hostile_run(tmp_path_factory):
+    """A 2-trial, 4-step experiment on the synthetic survey (every 4th sample) written as
+    a CSV whose observables and latent are :data:`HOSTILE_OBSERVABLES` and
+    :data:`HOSTILE_LATENT`."""
+    from pyproj import Transformer
+
+    from aslap.data.synthetic import CRS, synthetic_survey
+
+    base = tmp_path_factory.mktemp("hostile")
+    sv = synthetic_survey(3)
+    to_deg = Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
+    lon, lat = to_deg.transform(sv.xy[:, 0], sv.xy[:, 1])
+    columns = dict(zip([*HOSTILE_OBSERVABLES, HOSTILE_LATENT], ["z1", "z2", "phi"], strict=True))
+    frame = pd.DataFrame(
+        {"latitude": lat, "longitude": lon} | {k: sv.values[v] for k, v in columns.items()}
+    )
+    frame.iloc[::4].to_csv(base / "log.csv", index=False)
+    out = base / "exp"
+    args = ["experiment", "--data", str(base / "log.csv"), "--grid", "8x9", "--workers", "1"]
+    args += ["--observables", ",".join(HOSTILE_OBSERVABLES), "--latent", HOSTILE_LATENT]
+    assert main([*args, "--trials", "2", "--horizon", "4", "--out", str(out)]) == 0
+    return out

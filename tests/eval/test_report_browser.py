@@ -1,4 +1,5 @@
-"""The report in a real browser (issue 11C): Debian's chromium driven by Playwright.
+"""The report in a real browser (issue 11C): Debian's chromium driven by Playwright; and
+(issue 16) names from a survey drawn as text, never as markup.
 
 Outside CI a missing chromium (or Playwright) skips these tests with the reason; in CI
 (``CI`` set) it is a failure, since .ci/run installs both.
@@ -183,5 +184,69 @@ def test_session_report_shows_the_live_map_tracks_and_waypoints(browser, session
         assert f["heatmaps"] == 2 and f["scatter"] == 8
         page.page.screenshot(path=str(tmp_path / "session.png"), full_page=True)
         assert (tmp_path / "session.png").stat().st_size > 20_000
+    finally:
+        page.close()
+
+
+HOVER_AT = """([fig, k]) => {
+    // Where trace k's first water cell (a heatmap) or last point (a track) is on screen.
+    const gd = document.getElementById(fig), t = gd._fullData[k], L = gd._fullLayout;
+    let x, y;
+    if (t.type === 'heatmap') {
+        outer: for (let i = 0; i < t.z.length; i++) for (let j = 0; j < t.z[i].length; j++)
+            if (Number.isFinite(t.z[i][j])) { x = t.x[j]; y = t.y[i]; break outer; }
+    } else { x = t.x[t.x.length - 1]; y = t.y[t.y.length - 1]; }
+    const box = gd.getBoundingClientRect();
+    return [box.left + L.xaxis._offset + L.xaxis.l2p(x),
+            box.top + L.yaxis._offset + L.yaxis.l2p(y)];
+}"""
+
+
+def test_names_from_a_survey_show_as_text_never_as_markup(browser, hostile_run, tmp_path):
+    """Column names that are HTML (a link, an image with onerror, bold, %{x}) are drawn as
+    those characters in the legend, the colour bar, the hover labels and the tables."""
+    xr = pytest.importorskip("xarray")
+    from aslap.gis import units_of
+
+    world = json.loads((hostile_run / "summary.json").read_text(encoding="utf-8"))["world"]
+    observables, latent = world["observables"], world["latent"]
+    assert any("<a href" in n for n in observables) and any("<img" in n for n in observables)
+    with xr.open_dataset(hostile_run / "maps" / "correlation" / "belief.nc") as ds:
+        team = ds["robot_sensor"].values.tolist()  # the true names, read back
+    assert sorted(team) == sorted(observables)
+    path = write_report(hostile_run, tmp_path / "hostile.html")
+    page = Opened(browser, path)
+    try:
+        p = page.page
+        assert page.errors == [] and page.outside() == []
+        assert p.locator(".js-plotly-plot svg a").count() == 0  # plotly's <a href> is SVG
+        assert p.locator(".js-plotly-plot tspan[style*='bold']").count() == 0
+        assert p.locator("main a:not(.modebar-btn), header a").count() == 0
+        assert p.locator("img").count() == 0
+        assert p.evaluate("window.__pwned") is None
+        fig = "#fig-map-0"
+        assert p.locator(f"{fig} .legendtext").all_text_contents() == [
+            f"robot {r} ({name})" for r, name in enumerate(team)
+        ]
+        unit = units_of(latent)
+        assert p.locator(f"{fig} .cbtitle").all_text_contents() == [
+            f"{latent} ({unit})",
+            f"sd ({unit})",
+        ]
+        p.locator(fig).scroll_into_view_if_needed()
+        hovers = []
+        shown = f"document.querySelectorAll('{fig} .hoverlayer .hovertext').length"
+        for k in (0, 3):  # the truth panel, robot 0's track on it
+            p.mouse.move(0, 0)
+            p.wait_for_function(f"{shown} === 0")
+            x, y = p.evaluate(HOVER_AT, [fig[1:], k])
+            p.mouse.move(x, y)
+            p.wait_for_function(f"{shown} > 0")
+            hovers += p.locator(f"{fig} .hoverlayer .hovertext").all_text_contents()
+            assert p.locator(f"{fig} .hoverlayer a").count() == 0
+        assert f"{latent} truth" in hovers[0] and hovers[0].endswith(f" {unit}")
+        assert hovers[1].startswith(f"robot 0 ({team[0]})")
+        cell = p.locator("td", has_text=f"{', '.join(observables)} → {latent}")
+        assert cell.count() == 1 and cell.is_visible()
     finally:
         page.close()

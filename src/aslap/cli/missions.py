@@ -42,7 +42,11 @@ from aslap.errors import InputError
 def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: Any) -> None:
     """One mission: writes OUT/mission.json, OUT/mission.png and OUT/maps/ (GeoTIFF
     rasters of the final belief, tracks and samples as GeoJSON, belief.nc per step), and
-    with --animate OUT/mission.gif."""
+    with --animate OUT/mission.gif.
+
+    The maps come first (staged beside OUT/maps and swapped in whole) and mission.json
+    last, so a failure part way leaves the run before in place, or at worst new
+    figures beside the old mission.json."""
     import numpy as np
 
     from aslap.eval.plots import animate_mission, plot_mission
@@ -82,10 +86,10 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
     title = (
         f"{result.condition}, T={mission.horizon}, {', '.join(world.observables)} → {world.latent}"
     )
-    atomic_write(out / "mission.png", lambda p: plot_mission(world, result, p, title))
     from aslap.gis import write_mission_maps
 
     write_mission_maps(out / "maps", world, result)
+    atomic_write(out / "mission.png", lambda p: plot_mission(world, result, p, title))
     wrote = [f"{out}/mission.json", f"{out}/mission.png", f"{out}/maps/"]
     if animate:
         atomic_write(out / "mission.gif", lambda p: animate_mission(world, result, p, title))
@@ -211,8 +215,7 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
             if sid not in worlds:
                 worlds[sid] = build_world(s.config.scenario)
             maps = out / "maps" if single else out / "maps" / s.name
-            summary["maps"] = write_experiment_maps(maps, worlds[sid], s.config)
-            summary["maps"]["folder"] = str(maps.relative_to(out))
+            summary["maps"] = write_experiment_maps(maps, worlds[sid], s.config, root=out)
         for name, cols in (("mse.csv", ["mse"]), ("calibration.csv", ["coverage95", "z2"])):
             df = rows[["condition", "trial", "step", *cols]]
             atomic_write(

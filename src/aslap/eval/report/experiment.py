@@ -12,8 +12,16 @@ from aslap import __version__
 from aslap.errors import InputError
 from aslap.eval.report.figures import cells_figure, coverage_figure, map_figure, mse_figure
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table, pre_json, render
-from aslap.eval.report.runs import Setting, damaged, read_map, read_settings
+from aslap.eval.report.runs import (
+    DAMAGE,
+    Setting,
+    damaged,
+    maps_folder,
+    read_map,
+    read_settings,
+)
 from aslap.gis import units_of
+from aslap.io import inside
 
 
 def _steps_table(settings: list[Setting]) -> str:
@@ -33,7 +41,7 @@ def _steps_table(settings: list[Setting]) -> str:
                     s.name,
                     cond,
                     *cells,
-                    f"{med[-1] / floor:.2f}×",
+                    f"{med[-1] / floor:.2f}×" if floor > 0 else "",
                     f"{cov[-1]:.2f}",
                     f"{s.summary[cond].get('distinct_cells_median', float('nan')):.0f}",
                 ]
@@ -69,7 +77,20 @@ def _world_rows(world: dict[str, Any]) -> list[tuple[str, Any]]:
 
 
 def experiment_report(folder: Path, maps: str = "auto") -> str:
-    """The HTML report of the experiment or sweep whose results are in ``folder``."""
+    """The HTML report of the experiment or sweep whose results are in ``folder``.
+
+    summary.json is checked where the report needs a shape (:func:`read_settings`);
+    whatever else a damaged one makes the report's code raise (:data:`DAMAGE`) is turned
+    here, once, into one InputError naming the file."""
+    try:
+        return _experiment_report(folder, maps)
+    except InputError:
+        raise
+    except DAMAGE as exc:
+        raise damaged(folder / "summary.json", f"{type(exc).__name__}: {exc}") from None
+
+
+def _experiment_report(folder: Path, maps: str) -> str:
     settings, top = read_settings(folder)
     settings = [s for s in settings if s.conditions]
     latent = settings[0].summary["world"]["latent"]
@@ -160,16 +181,18 @@ def _maps_section(folder: Path, settings: list[Setting], latent: str, maps: str)
             )
             continue
         try:
-            base = folder / str(info["folder"])
+            recorded = info["folder"]
             trial = int(info["trial"])
             conds = [str(c) for c in info["conditions"]]
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError, OverflowError):
             raise damaged(
                 folder / "summary.json", f"setting {s.name!r}: its 'maps' entry"
             ) from None
+        base = maps_folder(folder, s.name, recorded)
         own = str(s.summary["world"]["latent"])  # a sweep may change the latent
         for cond in conds:
-            m = read_map(base / cond / "belief.nc", own, cond)
+            what = f"{folder / 'summary.json'}: setting {s.name!r}, maps condition"
+            m = read_map(inside(base, cond, what) / "belief.nc", own, cond)
             title = f"{s.name} · {cond} · trial {trial}"
             sec.parts.append(figure_html(map_figure(m, own, title), f"fig-map-{k}"))
             k += 1

@@ -1,6 +1,9 @@
 """The experiment's figures (plotly): error curves with their bands and the oracle floor,
 coverage over steps, distinct cells, and a setting's map with its step slider. Every
-trace carries ``meta`` saying what it is, so tests and scripts can find it."""
+trace carries ``meta`` saying what it is, so tests and scripts can find it.
+
+Names people chose (columns, sensors, settings, conditions) reach plotly's text only
+through :func:`as_text`; ``meta`` keeps them as they are."""
 
 from __future__ import annotations
 
@@ -37,13 +40,23 @@ PALETTE = (
 DASHES = ("solid", "dash", "dot", "dashdot")
 
 
+def as_text(name) -> str:
+    """A person's string as plotly text. plotly draws a subset of HTML (``<a href>``,
+    ``<b>``, ``<br>``…) in trace names, titles, tick labels and hover labels, and reads
+    ``%{…}`` in hover templates; so ``&``, ``<``, ``>`` and ``%`` go as the entities its
+    text decoder turns back into those characters (``&amp;``, ``&lt;``, ``&gt;``,
+    ``&#37;``: it knows no ``&quot;``, and quotes need none outside a tag)."""
+    return html.escape(str(name), quote=False).replace("%", "&#37;")
+
+
 def _rgba(hex_colour: str, alpha: float) -> str:
     r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
     return f"rgba({r},{g},{b},{alpha})"
 
 
 def _curve_label(s: Setting, cond: str, many: bool) -> str:
-    return f"{s.name} · {cond}" if many else cond
+    """The legend's text of a curve (escaped, :func:`as_text`)."""
+    return as_text(f"{s.name} · {cond}" if many else cond)
 
 
 def mse_figure(settings: list[Setting]):
@@ -79,8 +92,7 @@ def mse_figure(settings: list[Setting]):
                     line={"color": tint, "dash": DASHES[j % len(DASHES)] if many else "solid"},
                     name=label,
                     legendgroup=group,
-                    hovertemplate=f"{html.escape(label)}<br>step %{{x}}<br>median MSE "
-                    "%{y:.4g}<extra></extra>",
+                    hovertemplate=f"{label}<br>step %{{x}}<br>median MSE %{{y:.4g}}<extra></extra>",
                     meta={"kind": "median", "setting": s.name, "condition": cond},
                 )
             )
@@ -89,7 +101,7 @@ def mse_figure(settings: list[Setting]):
         floors.setdefault(float(s.summary["oracle_floor"]), []).append(s)
     horizon = max(len(s.summary[c]["median"]) for s in settings for c in s.conditions) - 1
     for k, (floor, owners) in enumerate(floors.items()):
-        label = "oracle floor" if len(floors) == 1 else f"oracle floor ({owners[0].name}…)"
+        label = "oracle floor" if len(floors) == 1 else f"oracle floor ({as_text(owners[0].name)}…)"
         fig.add_trace(
             go.Scatter(
                 x=[0, horizon],
@@ -132,7 +144,7 @@ def coverage_figure(settings: list[Setting]):
                     mode="lines",
                     line={"color": tint, "dash": DASHES[j % len(DASHES)] if many else "solid"},
                     name=label,
-                    hovertemplate=f"{html.escape(label)}<br>step %{{x}}<br>95 % coverage "
+                    hovertemplate=f"{label}<br>step %{{x}}<br>95 % coverage "
                     "%{y:.3f}<extra></extra>",
                     meta={"kind": "coverage", "setting": s.name, "condition": cond},
                 )
@@ -176,11 +188,11 @@ def cells_figure(settings: list[Setting]):
             continue
         fig.add_trace(
             go.Bar(
-                x=[s.name for s in have],
+                x=[as_text(s.name) for s in have],
                 y=[float(s.summary[cond]["distinct_cells_median"]) for s in have],
-                name=cond,
+                name=as_text(cond),
                 marker_color=PALETTE[j % len(PALETTE)],
-                hovertemplate=f"{cond}<br>%{{x}}: %{{y:.0f}} cells<extra></extra>",
+                hovertemplate=f"{as_text(cond)}<br>%{{x}}: %{{y:.0f}} cells<extra></extra>",
                 meta={"kind": "cells", "condition": cond},
             )
         )
@@ -208,14 +220,13 @@ def f32(a: np.ndarray) -> np.ndarray:
 
 def heatmap(x, y, z, axis: str, latent: str, what: str):
     """One panel of a map: values per cell (NaN off the water), hover in physical units."""
-    unit = units_of(latent)
     return go.Heatmap(
         x=x,
         y=y,
         z=f32(z),
         coloraxis=axis,
-        hovertemplate=f"x %{{x:.0f}} m<br>y %{{y:.0f}} m<br>{latent} {what} "
-        f"%{{z:.4g}} {unit}<extra></extra>",
+        hovertemplate=f"x %{{x:.0f}} m<br>y %{{y:.0f}} m<br>{as_text(latent)} {what} "
+        f"%{{z:.4g}} {as_text(units_of(latent))}<extra></extra>",
         meta={"kind": "map", "layer": what},
     )
 
@@ -223,11 +234,11 @@ def heatmap(x, y, z, axis: str, latent: str, what: str):
 def colour_axes(latent: str, bar_x: float, bar_len: float, **ranges) -> dict:
     """The value axis (viridis) and the sd axis (magma, from 0) of a map's panels;
     ``ranges``: ``cmin``, ``cmax`` of the first, ``sd_max`` of the second."""
-    unit = units_of(latent)
+    unit = as_text(units_of(latent))
     bar = {"len": bar_len, "thickness": 12}
     value = {
         "colorscale": "Viridis",
-        "colorbar": {"title": {"text": f"{latent} ({unit})"}, "x": bar_x, **bar},
+        "colorbar": {"title": {"text": f"{as_text(latent)} ({unit})"}, "x": bar_x, **bar},
     }
     value.update({k: ranges[k] for k in ("cmin", "cmax") if k in ranges})
     sd = {
@@ -254,7 +265,8 @@ def metric_axes(fig, panels: int, y_labels_everywhere: bool) -> None:
 
 
 def track_trace(r: int, label: str, x, y, panel: int, marker: dict, hover: str, **extra):
-    """Robot r's track on one panel, in its colour; the legend shows it once (panel 1)."""
+    """Robot r's track on one panel, in its colour; the legend shows it once (panel 1).
+    ``label`` and ``hover`` are plotly text: names in them already :func:`as_text`."""
     colour = PALETTE[r % len(PALETTE)]
     return go.Scatter(
         x=x,
@@ -301,7 +313,7 @@ def map_figure(m: MapData, latent: str, title: str):
 
     def track(r, t, panel):
         pts = path(r, t)
-        label = f"robot {r} ({m.sensors[r]})"
+        label = f"robot {r} ({as_text(m.sensors[r])})"
         hover = f"{label}<br>x %{{x:.0f}} m<br>y %{{y:.0f}} m<extra></extra>"
         marker = {**pts["marker"], "line": {"width": 0}}
         return track_trace(r, label, pts["x"], pts["y"], panel, marker, hover)
@@ -326,7 +338,7 @@ def map_figure(m: MapData, latent: str, title: str):
     play = {"frame": {"duration": 120, "redraw": True}, "transition": {"duration": 0}}
     fig.update_layout(
         template=TEMPLATE,
-        title={"text": html.escape(title), "x": 0.01, "y": 0.98, "font": {"size": 14}},
+        title={"text": as_text(title), "x": 0.01, "y": 0.98, "font": {"size": 14}},
         height=520,
         margin={"l": 50, "r": 20, "t": 90, "b": 40},
         **colour_axes(latent, 0.64, 0.6, cmin=lo, cmax=hi, sd_max=sd_hi),

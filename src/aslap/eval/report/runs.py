@@ -11,6 +11,12 @@ from typing import Any
 import numpy as np
 
 from aslap.errors import InputError
+from aslap.io import inside
+
+# What a damaged summary.json makes the report's code raise as it reads it (a list where
+# a number was, a missing key, an inf where an int was, ...): experiment_report turns
+# these into one InputError naming the file.
+DAMAGE = (KeyError, TypeError, ValueError, IndexError, AttributeError, ArithmeticError, OSError)
 
 
 @dataclass
@@ -109,6 +115,28 @@ class MapData:
     sensors: list[str]
 
 
+def maps_folder(folder: Path, setting: str, recorded: Any) -> Path:
+    """The folder of a setting's maps from the ``folder`` its summary.json records: a
+    name relative to the experiment ``folder`` (``maps``, ``maps/<setting>``), checked
+    to stay inside it; an absolute path (older runs) only where it lies inside too."""
+    what = f"{folder / 'summary.json'}: setting {setting!r}, maps folder"
+    if isinstance(recorded, str) and Path(recorded).is_absolute() and "\x00" not in recorded:
+        try:
+            recorded = Path(recorded).resolve().relative_to(folder.resolve()).as_posix()
+        except (OSError, RuntimeError, ValueError):
+            raise InputError(f"{what}: {recorded!r} points outside {folder}") from None
+    return inside(folder, recorded, what)
+
+
+def _stem(ds, name: str) -> str:
+    """The variable stem of quantity ``name`` in a belief.nc: the one whose ``_mean``
+    has it as ``quantity``; files from before aslap slugged names used the name."""
+    for v in ds.data_vars:
+        if str(v).endswith("_mean") and ds[v].attrs.get("quantity") == name:
+            return str(v)[: -len("_mean")]
+    return name
+
+
 def read_map(path: Path, latent: str, condition: str) -> MapData:
     """The latent's truth, mean and sd per step and the robots' positions."""
     import xarray as xr
@@ -120,7 +148,8 @@ def read_map(path: Path, latent: str, condition: str) -> MapData:
         raise InputError(f"{path}: missing (summary.json records a map here)") from None
     except Exception as exc:  # netCDF readers raise many kinds; all mean the same here
         raise InputError(f"{path}: damaged belief.nc ({type(exc).__name__}: {exc})") from None
-    need = [f"{latent}_mean", f"{latent}_var", f"{latent}_truth", "robot_x", "robot_y"]
+    stem = _stem(ds, latent)
+    need = [f"{stem}_mean", f"{stem}_var", f"{stem}_truth", "robot_x", "robot_y", "robot_sensor"]
     missing = [v for v in need if v not in ds]
     if missing:
         raise InputError(
@@ -135,9 +164,9 @@ def read_map(path: Path, latent: str, condition: str) -> MapData:
         steps=ds["step"].values.astype(np.int64),
         x=ds["x"].values.astype(np.float64),
         y=ds["y"].values[flip].astype(np.float64),
-        truth=ds[f"{latent}_truth"].values[flip],
-        mean=ds[f"{latent}_mean"].values[:, flip],
-        sd=np.sqrt(np.maximum(ds[f"{latent}_var"].values[:, flip], 0.0)),
+        truth=ds[f"{stem}_truth"].values[flip],
+        mean=ds[f"{stem}_mean"].values[:, flip],
+        sd=np.sqrt(np.maximum(ds[f"{stem}_var"].values[:, flip], 0.0)),
         robot_xy=np.stack([ds["robot_x"].values, ds["robot_y"].values], axis=-1),
-        sensors=[v.decode() if isinstance(v, bytes) else str(v) for v in sensors],
+        sensors=[v.decode("utf-8", "replace") if isinstance(v, bytes) else str(v) for v in sensors],
     )

@@ -13,6 +13,7 @@ from aslap import __version__
 from aslap.eval.report.figures import (
     PALETTE,
     TEMPLATE,
+    as_text,
     colour_axes,
     heatmap,
     metric_axes,
@@ -155,12 +156,12 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str):
             times = np.r_[np.nan, mine["time"].to_numpy()]
             colour = PALETTE[r % len(PALETTE)]
             hover = (
-                f"robot {r}: {name} %{{customdata[0]:.4g}} {units_of(name)}"
+                f"robot {r}: {as_text(name)} %{{customdata[0]:.4g}} {as_text(units_of(name))}"
                 "<br>time %{customdata[1]:.0f} s<extra></extra>"
             )
             trace = track_trace(
                 r,
-                f"robot {r} ({name})",
+                f"robot {r} ({as_text(name)})",
                 tx,
                 ty,
                 panel,
