@@ -166,6 +166,7 @@ def _write_belief(path: Path, session, steps: int) -> None:
         h = session.latent_history(history)
         when = h["steps"]
     else:  # nothing planned yet: the prior
-        h = session.latent_history([(0, session.belief.zmean()[0], session.belief.zvar()[0])])
+        b, now = session.belief, session.belief.latent().everywhere()
+        h = session.latent_history([(0, b.zmean()[0], b.zvar()[0], now.mean[0], now.var[0])])
         when = h["steps"]
     write_netcdf(path, world.grid, world.survey.crs, when, physical_history(world, h))

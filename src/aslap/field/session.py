@@ -17,14 +17,14 @@ it is.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import numbers
+from dataclasses import dataclass, fields
 
 import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
 from aslap.belief.fields import DEFAULT_RULE, FormRule
-from aslap.belief.latent import TabulatedLatent
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
@@ -132,6 +132,14 @@ class Session:
         self.start_cells = np.asarray(start_cells, dtype=np.int64)
         if self.start_cells.shape != (N,):
             raise InputError(f"the team has {N} robot(s) but {len(self.start_cells)} start(s)")
+        n = world.grid.n_cells
+        if ((self.start_cells < 0) | (self.start_cells >= n)).any():
+            got = self.start_cells.tolist()
+            raise InputError(f"start cells must be water cells 0 to {n - 1}, got {got}")
+        for f in fields(rule):  # a rule read from session.json would fail steps later
+            v = getattr(rule, f.name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not v >= 0:
+                raise InputError(f"the form rule's {f.name} must be a number ≥ 0, got {v!r}")
         if N > world.grid.n_cells:
             raise InputError(f"{N} robots but only {world.grid.n_cells} water cells")
         if config.propagation != "quadrature" or config.team_update != "simultaneous":
@@ -152,12 +160,12 @@ class Session:
         self.n_readings = 0
         self._seen: set[tuple] | None = set()
         # The belief each plan was made on, per step (for maps): step, Ẑ's means and
-        # variances (S, n), normalised units (φ̂ follows from them: latent_history).
+        # variances (S, n) and φ̂'s mean and variance (n,), normalised units.
         # Those already saved are read back only when asked for (history_reader).
         self._history_saved: list | None = []
         self.history_reader = None
         self._history_saved_here: list = []
-        self._history_new: list[tuple[int, np.ndarray, np.ndarray]] = []
+        self._history_new: list[tuple] = []
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -325,11 +333,15 @@ class Session:
         return self.waypoint_table()
 
     def _snapshot(self) -> None:
-        self._history_new.append((self.steps, self.belief.zmean()[0], self.belief.zvar()[0]))
+        now = self.belief.latent().everywhere()  # the planner's, computed once per state
+        self._history_new.append(
+            (self.steps, self.belief.zmean()[0], self.belief.zvar()[0], now.mean[0], now.var[0])
+        )
 
     @property
-    def history(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
-        """The belief each plan was made on: (step, Ẑ's means, variances (S, n))."""
+    def history(self) -> list[tuple]:
+        """The belief each plan was made on: (step, Ẑ's means, variances (S, n), φ̂'s
+        mean, variance (n,)), normalised units."""
         if self._history_saved is None:
             self._history_saved = list(self.history_reader()) + self._history_saved_here
             self._history_saved_here = []
@@ -339,7 +351,7 @@ class Session:
         """The snapshots saved so far are ``reader()``'s, read when first asked for."""
         self.history_reader, self._history_saved = reader, None
 
-    def unsaved_history(self) -> list[tuple[int, np.ndarray, np.ndarray]]:
+    def unsaved_history(self) -> list[tuple]:
         """The snapshots taken since :meth:`mark_history_saved`."""
         return self._history_new
 
@@ -353,13 +365,11 @@ class Session:
     def latent_history(self, history: list | None = None) -> dict[str, np.ndarray]:
         """The belief per step (:attr:`history`, or the snapshots given), normalised
         units: ``steps`` (T,), ``zmean``, ``zvar`` (T, S, n), φ̂'s ``mean`` and ``var``
-        (T, n) from g's tables, as the session computes φ̂."""
+        (T, n) as the session computed φ̂ at each step."""
         history = self.history if history is None else history
         steps = np.array([h[0] for h in history], dtype=np.int64)
-        zmean = np.stack([h[1] for h in history])
-        zvar = np.stack([h[2] for h in history])
-        now = TabulatedLatent(self.model.world.latent_map, zmean, np.sqrt(zvar)).everywhere()
-        return {"steps": steps, "zmean": zmean, "zvar": zvar, "mean": now.mean, "var": now.var}
+        zmean, zvar, mean, var = (np.stack([h[i] for h in history]) for i in range(1, 5))
+        return {"steps": steps, "zmean": zmean, "zvar": zvar, "mean": mean, "var": var}
 
     def _gains(self, cells: IntArray) -> np.ndarray:
         sites = SiteSet(self.belief, self.team.sensors[None, :], cells[None, :])

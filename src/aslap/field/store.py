@@ -161,7 +161,8 @@ def _load_json(path: Path, what: str, hint: str = "") -> dict:
         if hint:
             raise InputError(f"{path.parent}: no {path.name}{hint}") from None
         raise InputError(f"{path.parent}: not a session folder (no {path.name})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError, OSError) as exc:
+    except (UnicodeDecodeError, ValueError, RecursionError, OSError) as exc:
+        # ValueError: JSON's own errors, and an integer of more digits than Python reads
         raise InputError(f"{path}: damaged {what} ({exc}){hint}") from None
     if not isinstance(doc, dict):
         raise InputError(f"{path}: damaged {what} (not a JSON object){hint}")
@@ -191,7 +192,7 @@ def _session_of(folder: Path) -> Session:
             model, team, np.array(meta["start_cells"], dtype=np.int64), config,
             _whole(meta["seed"], "seed"), rule, zone,
         )  # fmt: skip
-    except (*_DAMAGED, InputError) as exc:
+    except (*_DAMAGED, MemoryError, InputError) as exc:  # MemoryError: a huge horizon
         raise InputError(f"{folder}: damaged {META} ({type(exc).__name__}: {exc})") from None
 
 
@@ -254,20 +255,33 @@ def _restore(folder: Path, session: Session, state: dict, from_checkpoint: bool)
         if ((waypoints < 0) | (waypoints >= session.model.world.grid.n_cells)).any():
             raise ValueError("a waypoint is not a water cell")
         rng = state["plan_rng"]
+        rows = _whole(state.get("history_rows", 0), "history_rows")
+        # The next step cuts the log and the history to what this state committed, so
+        # that must be there: whole lines of the log, whole records of the history.
+        try:
+            if os.path.getsize(folder / LOG) < log_bytes:
+                raise ValueError(f"{LOG} is shorter than {STATE} says")
+            if rows > step or os.path.getsize(folder / HISTORY) < rows * _record(session) * 8:
+                raise ValueError(f"{HISTORY} does not match {STATE}")
+            with open(folder / LOG, "rb") as fh:
+                committed = fh.read(log_bytes)
+        except FileNotFoundError as exc:  # not a writer's race: only checkpoints go
+            raise ValueError(f"no {Path(exc.filename).name}") from None
+        if not committed.endswith(b"\n") or committed.count(b"\n") != log_rows + 1:
+            raise ValueError(f"{LOG} does not match {STATE}")
         if from_checkpoint:
             _load_checkpoint(folder, session, state, log_rows, step)
         else:
-            with open(folder / LOG, "rb") as fh:
-                committed = fh.read(log_bytes)
             log = _parse_log(committed)
             if len(log) != log_rows:
                 raise ValueError(f"{LOG} does not match {STATE}")
             session.replay_log(log)
+            if step != (session.steps + 1 if log_rows else 0):  # each step ends in a plan
+                raise ValueError(f"the step in {STATE} does not follow {LOG}")
         session.steps = step
         session.waypoints = waypoints
         session.gains = gains
         session.plan_rng.bit_generator.state = rng
-        rows = _whole(state.get("history_rows", 0), "history_rows")
         if from_checkpoint:  # the history is read when something asks for it
             session.history_saved_in(lambda: _read_history(folder, session, rows))
         else:  # the replay has taken every snapshot again
@@ -310,18 +324,17 @@ def _load_checkpoint(folder: Path, session: Session, state: dict, rows: int, ste
 
 
 def _record(session: Session) -> int:
-    """Floats per history record: the step, then Ẑ's means and variances (S, n)."""
+    """Floats per history record: the step, Ẑ's means and variances (S, n), φ̂'s mean
+    and variance (n,)."""
     S, n = session.team.n_sensors, session.model.world.grid.n_cells
-    return 1 + 2 * S * n
+    return 1 + 2 * S * n + 2 * n
 
 
 def _history_bytes(session: Session, snapshots) -> bytes:
-    S, n = session.team.n_sensors, session.model.world.grid.n_cells
     out = np.empty((len(snapshots), _record(session)), dtype="<f8")
-    for i, (step, zmean, zvar) in enumerate(snapshots):
+    for i, (step, *parts) in enumerate(snapshots):
         out[i, 0] = step
-        out[i, 1 : 1 + S * n] = zmean.reshape(-1)
-        out[i, 1 + S * n :] = zvar.reshape(-1)
+        out[i, 1:] = np.concatenate([np.ravel(p) for p in parts])
     return out.tobytes()
 
 
@@ -335,10 +348,12 @@ def _read_history(folder: Path, session: Session, rows: int) -> list:
             f"{folder / HISTORY} is shorter than {STATE} says; {_recover_hint(folder)}"
         )
     recs = np.frombuffer(data, dtype="<f8").reshape(rows, width)
-    return [
-        (int(r[0]), r[1 : 1 + S * n].reshape(S, n).copy(), r[1 + S * n :].reshape(S, n).copy())
-        for r in recs
-    ]
+    cuts = np.cumsum([1, S * n, S * n, n])
+    out = []
+    for r in recs:
+        _, zmean, zvar, lmean, lvar = np.split(r, cuts)
+        out.append((int(r[0]), zmean.reshape(S, n), zvar.reshape(S, n), lmean, lvar))
+    return out
 
 
 # ---------------------------------------------------------------------- writing one
@@ -393,6 +408,8 @@ def advance(
         _append(folder / HISTORY, rows * width, _history_bytes(session, pending))
         state.clear()
         state.update(_commit(folder, session, log_bytes, rows + len(pending)))
+    elif isinstance(state.get("checkpoint"), dict):
+        _clear_checkpoints(folder, state)
     write_outputs(folder, session)
     return report
 
@@ -434,10 +451,17 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
     }
     _write_json(folder / STATE, state)
     session.mark_history_saved()
+    _clear_checkpoints(folder, state)
+    return state
+
+
+def _clear_checkpoints(folder: Path, state: dict) -> None:
+    """Remove the checkpoints ``state`` does not name (replaced ones, and one a step
+    killed before its commit, or after it but before this, left behind)."""
+    name = state["checkpoint"]["file"]
     for old in folder.glob("belief-*.npz"):
         if old.name != name:
             old.unlink(missing_ok=True)
-    return state
 
 
 def recover(folder: str | Path, wait: float = 0.0) -> Session:
