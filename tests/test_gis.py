@@ -248,7 +248,9 @@ def test_a_sonde_log_with_unit_symbols_in_its_names_is_mapped_under_slugs(
     assert [f["properties"]["sensor"] for f in samples[: len(team)]] == team
 
 
-def test_a_simulate_that_fails_writing_maps_leaves_the_run_before_as_it_was(tmp_path, monkeypatch):
+def test_a_simulate_that_fails_writing_maps_leaves_the_run_before_as_it_was(
+    tmp_path, monkeypatch, capsys
+):
     import aslap.gis
     from aslap.cli import main
 
@@ -269,6 +271,8 @@ def test_a_simulate_that_fails_writing_maps_leaves_the_run_before_as_it_was(tmp_
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(aslap.gis, "write_netcdf", broken)
-    with pytest.raises(OSError, match="No space left"):  # after the rasters and GeoJSON
-        main(["simulate", "--grid", "8x9", "--horizon", "3", "--out", str(out)])
+    capsys.readouterr()
+    # after the rasters and GeoJSON: one error line, exit 1 (the system's fault)
+    assert main(["simulate", "--grid", "8x9", "--horizon", "3", "--out", str(out)]) == 1
+    assert capsys.readouterr().err.strip().splitlines() == ["error: No space left on device"]
     assert snapshot() == before  # no stage beside maps/, nothing of the new run
