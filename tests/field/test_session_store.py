@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ from aslap.field.store import new_session, open_session, recover, step_session
 from aslap.gp.batch import BatchCovarianceGP, BatchGP
 
 from .conftest import centre_start, readings_at
+from .test_session import _interrupted_step
 
 TEAM = "z1:1,z2:1"
 
@@ -474,23 +474,7 @@ def test_kill_9_mid_step_then_recover(tmp_path, model_dir, model):
     _run(model, folder, 2)
     readings = tmp_path / "r.csv"
     _leg(model, folder, 500.0).to_csv(readings, index=False)
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "aslap",
-            "session",
-            "step",
-            str(folder),
-            "--readings",
-            str(readings),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    time.sleep(1.5)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
+    _interrupted_step(folder, readings, 1.5)
     (folder / "state.json").unlink(missing_ok=True)
     sess = recover(folder)
     assert sess.steps in (2, 3)

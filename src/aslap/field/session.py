@@ -28,6 +28,7 @@ from aslap.belief.fields import DEFAULT_RULE, FormRule
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
+from aslap.field.history import History
 from aslap.field.model import Model
 from aslap.field.readings import to_arrays
 from aslap.planning.gain import SiteSet, latent_slopes
@@ -159,13 +160,8 @@ class Session:
         self._log: pd.DataFrame | None = None
         self.n_readings = 0
         self._seen: set[tuple] | None = set()
-        # The belief each plan was made on, per step (for maps): step, Ẑ's means and
-        # variances (S, n) and φ̂'s mean and variance (n,), normalised units.
-        # Those already saved are read back only when asked for (history_reader).
-        self._history_saved: list | None = []
-        self.history_reader = None
-        self._history_saved_here: list = []
-        self._history_new: list[tuple] = []
+        # The belief each plan was made on, per step (for maps).
+        self.snapshots = History(self.team.n_sensors, world.grid.n_cells)
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -248,7 +244,7 @@ class Session:
         return report
 
     def _append(self, new: dict[str, np.ndarray]) -> None:
-        chunk = {c: np.asarray(new[c], dtype=_dtype(c)) for c in LOG_COLUMNS}
+        chunk = {c: np.asarray(new[c], dtype=log_dtype(c)) for c in LOG_COLUMNS}
         self._chunks.append(chunk)
         self.n_readings += len(new["robot"])
         self._log = None
@@ -271,7 +267,7 @@ class Session:
             cols = {
                 c: np.concatenate([ch[c] for ch in self._chunks])
                 if self._chunks
-                else np.empty(0, dtype=_dtype(c))
+                else np.empty(0, dtype=log_dtype(c))
                 for c in LOG_COLUMNS
             }
             self._chunks = [cols] if self._chunks else []
@@ -334,33 +330,13 @@ class Session:
 
     def _snapshot(self) -> None:
         now = self.belief.latent().everywhere()  # the planner's, computed once per state
-        self._history_new.append(
-            (self.steps, self.belief.zmean()[0], self.belief.zvar()[0], now.mean[0], now.var[0])
-        )
+        b = self.belief
+        self.snapshots.append((self.steps, b.zmean()[0], b.zvar()[0], now.mean[0], now.var[0]))
 
     @property
     def history(self) -> list[tuple]:
-        """The belief each plan was made on: (step, Ẑ's means, variances (S, n), φ̂'s
-        mean, variance (n,)), normalised units."""
-        if self._history_saved is None:
-            self._history_saved = list(self.history_reader()) + self._history_saved_here
-            self._history_saved_here = []
-        return self._history_saved + self._history_new
-
-    def history_saved_in(self, reader) -> None:
-        """The snapshots saved so far are ``reader()``'s, read when first asked for."""
-        self.history_reader, self._history_saved = reader, None
-
-    def unsaved_history(self) -> list[tuple]:
-        """The snapshots taken since :meth:`mark_history_saved`."""
-        return self._history_new
-
-    def mark_history_saved(self) -> None:
-        if self._history_saved is None:  # not read back: keep them for when it is
-            self._history_saved_here += self._history_new
-        else:
-            self._history_saved += self._history_new
-        self._history_new = []
+        """The belief each plan was made on (:mod:`aslap.field.history`)."""
+        return self.snapshots.all()
 
     def latent_history(self, history: list | None = None) -> dict[str, np.ndarray]:
         """The belief per step (:attr:`history`, or the snapshots given), normalised
@@ -464,7 +440,7 @@ class Session:
         N = self.team.n_robots
         cols = {c: np.asarray(arrays[f"log.{c}"]) for c in LOG_COLUMNS}
         if len({len(v) for v in cols.values()}) != 1 or any(
-            v.dtype != _dtype(c) or v.ndim != 1 for c, v in cols.items()
+            v.dtype != log_dtype(c) or v.ndim != 1 for c, v in cols.items()
         ):
             raise ValueError("the saved log's columns do not fit together")
         last_time, position = np.asarray(arrays["last_time"]), np.asarray(arrays["position"])
@@ -478,5 +454,5 @@ class Session:
         self.steps, self.batches = int(meta["steps"]), int(meta["batches"])
 
 
-def _dtype(col: str):
+def log_dtype(col: str):
     return np.int64 if col in ("robot", "cell", "batch", "step") else np.float64

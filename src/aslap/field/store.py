@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import io
 import json
 import os
 import shutil
@@ -55,37 +54,34 @@ import numpy as np
 import pandas as pd
 
 from aslap import __version__
-from aslap.belief.fields import FormRule
-from aslap.config import MissionConfig, to_dict
+from aslap.config import to_dict
 from aslap.data.times import validate_timezone
 from aslap.errors import InputError
+from aslap.field.folder import (
+    DAMAGED,
+    HISTORY,
+    KIND,
+    LOG,
+    META,
+    SCHEMA,
+    STATE,
+    STATE_KIND,
+    STATE_SCHEMA,
+    open_session,
+    parse_log,
+    session_of,
+)
 from aslap.field.formats import dumps, fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
 from aslap.field.lock import writer_lock
 from aslap.field.maps import write_session_maps
 from aslap.field.model import MANIFEST, Model, arrays_file
 from aslap.field.readings import read_readings
-from aslap.field.session import LOG_COLUMNS, Session, TellReport, _dtype
-from aslap.io import atomic_write, clear_temporaries, current_umask, fsync_path, inside, npz_bytes
-
-SCHEMA = 1
-STATE_SCHEMA = 1
-KIND = "aslap-session"
-STATE_KIND = "aslap-session-state"
-LOG = "readings.csv"
-HISTORY = "history.f64"
-STATE = "state.json"
-META = "session.json"
-CHECKPOINT = r"belief-[0-9a-f]{16}\.npz"
-
-_DAMAGED = (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError)
+from aslap.field.session import LOG_COLUMNS, Session, TellReport
+from aslap.io import atomic_write, clear_temporaries, current_umask, fsync_path, npz_bytes
 
 
 def _write_json(path: Path, doc: dict) -> None:
     atomic_write(path, lambda p: p.write_text(dumps(doc), encoding="utf-8"))
-
-
-def _recover_hint(folder: Path) -> str:
-    return f"rebuild it from the log with: aslap session recover {folder}"
 
 
 # ---------------------------------------------------------------------- making one
@@ -152,210 +148,6 @@ def _build(folder: Path, session: Session, model_dir: Path) -> None:
     write_outputs(folder, session, full=True)
 
 
-# ---------------------------------------------------------------------- reading one
-def _load_json(path: Path, what: str, hint: str = "") -> dict:
-    hint = f"; {hint}" if hint else ""
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        if hint:
-            raise InputError(f"{path.parent}: no {path.name}{hint}") from None
-        raise InputError(f"{path.parent}: not a session folder (no {path.name})") from None
-    except (UnicodeDecodeError, ValueError, RecursionError, OSError) as exc:
-        # ValueError: JSON's own errors, and an integer of more digits than Python reads
-        raise InputError(f"{path}: damaged {what} ({exc}){hint}") from None
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: damaged {what} (not a JSON object){hint}")
-    return doc
-
-
-def _session_of(folder: Path) -> Session:
-    """The session ``session.json`` describes, before any reading."""
-    if not folder.is_dir():
-        raise InputError(f"{folder}: no such session folder")
-    meta = _load_json(folder / META, "session file")
-    if meta.get("kind") != KIND or not isinstance(meta.get("schema"), int):
-        raise InputError(f"{folder}: {META} is not an aslap session")
-    if meta["schema"] > SCHEMA:
-        raise InputError(
-            f"{folder}: written by a newer aslap (session schema {meta['schema']}; this aslap "
-            f"{__version__} reads up to {SCHEMA}); upgrade aslap"
-        )
-    model = Model.load(folder / "model")
-    try:
-        config = MissionConfig(**dict(meta["mission"]))
-        team = [(str(a), int(b)) for a, b in meta["team"]]
-        rule = FormRule(**meta["form_rule"])
-        zone = meta.get("timezone")
-        zone = None if zone is None else validate_timezone(str(zone))
-        return Session(
-            model, team, np.array(meta["start_cells"], dtype=np.int64), config,
-            _whole(meta["seed"], "seed"), rule, zone,
-        )  # fmt: skip
-    except (*_DAMAGED, MemoryError, InputError) as exc:  # MemoryError: a huge horizon
-        raise InputError(f"{folder}: damaged {META} ({type(exc).__name__}: {exc})") from None
-
-
-def _whole(value, what: str, low: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{what} must be a whole number ≥ {low}, got {value!r}")
-    return value
-
-
-def _load_state(folder: Path) -> dict:
-    hint = _recover_hint(folder)
-    state = _load_json(folder / STATE, "session state", hint)
-    schema = state.get("schema", 0)
-    if not isinstance(schema, int) or state.get("kind") != STATE_KIND:
-        raise InputError(f"{folder / STATE}: damaged session state; {hint}")
-    if schema > STATE_SCHEMA:
-        raise InputError(
-            f"{folder}: written by a newer aslap (state schema {schema}; this aslap "
-            f"{__version__} reads up to {STATE_SCHEMA}); upgrade aslap"
-        )
-    return state
-
-
-def open_session(folder: str | Path) -> tuple[Session, dict]:
-    """The session saved in ``folder``, as it was after its last committed step, and
-    its state document; reads only (see the module notes)."""
-    folder = Path(folder)
-    session = _session_of(folder)
-    for attempt in range(5):
-        state = _load_state(folder)
-        try:
-            _restore(folder, session, state, from_checkpoint=True)
-            return session, state
-        except FileNotFoundError:  # a writer replaced the checkpoint meanwhile
-            if attempt < 4 and _load_state(folder) != state:
-                session = _session_of(folder)
-                continue
-        except _CheckpointUnusable:
-            pass
-        break
-    session = _session_of(folder)
-    _restore(folder, session, state, from_checkpoint=False)
-    return session, state
-
-
-class _CheckpointUnusable(Exception):
-    """The checkpoint is damaged or absent from the state: rebuild from the log."""
-
-
-def _restore(folder: Path, session: Session, state: dict, from_checkpoint: bool) -> None:
-    try:
-        log_bytes = _whole(state["log_bytes"], "log_bytes", 1)
-        log_rows = _whole(state["log_rows"], "log_rows")
-        step = _whole(state["step"], "step")
-        N = session.team.n_robots
-        waypoints = np.array(state["waypoints"], dtype=np.int64)
-        gains = np.array(state["gains"], dtype=np.float64)
-        if waypoints.shape != (N,) or gains.shape != (N,):
-            raise ValueError(f"waypoints and gains must list the {N} robot(s)")
-        if ((waypoints < 0) | (waypoints >= session.model.world.grid.n_cells)).any():
-            raise ValueError("a waypoint is not a water cell")
-        rng = state["plan_rng"]
-        rows = _whole(state.get("history_rows", 0), "history_rows")
-        # The next step cuts the log and the history to what this state committed, so
-        # that must be there: whole lines of the log, whole records of the history.
-        try:
-            if os.path.getsize(folder / LOG) < log_bytes:
-                raise ValueError(f"{LOG} is shorter than {STATE} says")
-            if rows > step or os.path.getsize(folder / HISTORY) < rows * _record(session) * 8:
-                raise ValueError(f"{HISTORY} does not match {STATE}")
-            with open(folder / LOG, "rb") as fh:
-                committed = fh.read(log_bytes)
-        except FileNotFoundError as exc:  # not a writer's race: only checkpoints go
-            raise ValueError(f"no {Path(exc.filename).name}") from None
-        if not committed.endswith(b"\n") or committed.count(b"\n") != log_rows + 1:
-            raise ValueError(f"{LOG} does not match {STATE}")
-        if from_checkpoint:
-            _load_checkpoint(folder, session, state, log_rows, step)
-        else:
-            log = _parse_log(committed)
-            if len(log) != log_rows:
-                raise ValueError(f"{LOG} does not match {STATE}")
-            session.replay_log(log)
-            if step != (session.steps + 1 if log_rows else 0):  # each step ends in a plan
-                raise ValueError(f"the step in {STATE} does not follow {LOG}")
-        session.steps = step
-        session.waypoints = waypoints
-        session.gains = gains
-        session.plan_rng.bit_generator.state = rng
-        if from_checkpoint:  # the history is read when something asks for it
-            session.history_saved_in(lambda: _read_history(folder, session, rows))
-        else:  # the replay has taken every snapshot again
-            session.mark_history_saved()
-    except (_CheckpointUnusable, FileNotFoundError):
-        raise
-    except (*_DAMAGED, OSError, pd.errors.ParserError) as exc:
-        raise InputError(
-            f"{folder}: damaged session ({type(exc).__name__}: {exc}); {_recover_hint(folder)}"
-        ) from None
-
-
-def _parse_log(data: bytes) -> pd.DataFrame:
-    log = pd.read_csv(io.BytesIO(data), dtype={c: _dtype(c) for c in LOG_COLUMNS})
-    if list(log.columns) != list(LOG_COLUMNS):
-        raise ValueError(f"{LOG} has columns {list(log.columns)}; expected {list(LOG_COLUMNS)}")
-    return log
-
-
-def _load_checkpoint(folder: Path, session: Session, state: dict, rows: int, step: int) -> None:
-    ref = state.get("checkpoint")
-    if not isinstance(ref, dict):
-        raise _CheckpointUnusable
-    try:
-        path = inside(folder, ref.get("file"), f"{folder / STATE}: checkpoint", CHECKPOINT)
-    except InputError:
-        raise _CheckpointUnusable from None
-    blob = path.read_bytes()  # FileNotFoundError: a writer's race (open_session retries)
-    if hashlib.sha256(blob).hexdigest() != ref.get("sha256"):
-        raise _CheckpointUnusable
-    try:
-        with np.load(io.BytesIO(blob), allow_pickle=False) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-        meta = json.loads(bytes(arrays.pop("meta")).decode("utf-8"))
-        session.restore(meta, arrays)
-    except (*_DAMAGED, OSError, UnicodeDecodeError) as exc:
-        raise _CheckpointUnusable from exc
-    if session.n_readings != rows or session.steps != step:
-        raise _CheckpointUnusable
-
-
-def _record(session: Session) -> int:
-    """Floats per history record: the step, Ẑ's means and variances (S, n), φ̂'s mean
-    and variance (n,)."""
-    S, n = session.team.n_sensors, session.model.world.grid.n_cells
-    return 1 + 2 * S * n + 2 * n
-
-
-def _history_bytes(session: Session, snapshots) -> bytes:
-    out = np.empty((len(snapshots), _record(session)), dtype="<f8")
-    for i, (step, *parts) in enumerate(snapshots):
-        out[i, 0] = step
-        out[i, 1:] = np.concatenate([np.ravel(p) for p in parts])
-    return out.tobytes()
-
-
-def _read_history(folder: Path, session: Session, rows: int) -> list:
-    S, n = session.team.n_sensors, session.model.world.grid.n_cells
-    width = _record(session)
-    with open(folder / HISTORY, "rb") as fh:
-        data = fh.read(rows * width * 8)
-    if len(data) != rows * width * 8:
-        raise InputError(
-            f"{folder / HISTORY} is shorter than {STATE} says; {_recover_hint(folder)}"
-        )
-    recs = np.frombuffer(data, dtype="<f8").reshape(rows, width)
-    cuts = np.cumsum([1, S * n, S * n, n])
-    out = []
-    for r in recs:
-        _, zmean, zvar, lmean, lvar = np.split(r, cuts)
-        out.append((int(r[0]), zmean.reshape(S, n), zvar.reshape(S, n), lmean, lvar))
-    return out
-
-
 # ---------------------------------------------------------------------- writing one
 def step_session(
     folder: str | Path,
@@ -402,10 +194,10 @@ def advance(
         log_bytes = _append(
             folder / LOG, int(state["log_bytes"]), new.to_csv(header=False, index=False).encode()
         )
-        width = _record(session) * 8
+        width = session.snapshots.width * 8
         rows = int(state.get("history_rows", 0))
-        pending = session.unsaved_history()
-        _append(folder / HISTORY, rows * width, _history_bytes(session, pending))
+        pending = session.snapshots.unsaved()
+        _append(folder / HISTORY, rows * width, session.snapshots.to_bytes(pending))
         state.clear()
         state.update(_commit(folder, session, log_bytes, rows + len(pending)))
     elif isinstance(state.get("checkpoint"), dict):
@@ -450,7 +242,7 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
         "plan_rng": session.plan_rng.bit_generator.state,
     }
     _write_json(folder / STATE, state)
-    session.mark_history_saved()
+    session.snapshots.mark_saved()
     _clear_checkpoints(folder, state)
     return state
 
@@ -470,15 +262,15 @@ def recover(folder: str | Path, wait: float = 0.0) -> Session:
     every complete line of the log counts, each step planned again."""
     folder = Path(folder)
     with writer_lock(folder, "aslap session recover", wait):
-        session = _session_of(folder)
+        session = session_of(folder)
         try:
             data = (folder / LOG).read_bytes()
         except OSError as exc:
             raise InputError(f"{folder}: cannot read its log {LOG} ({exc.strerror})") from None
         whole = data[: data.rfind(b"\n") + 1]  # a line cut by the crash is not a reading
         try:
-            log = _parse_log(whole)
-        except (*_DAMAGED, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+            log = parse_log(whole)
+        except (*DAMAGED, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
             raise InputError(
                 f"{folder / LOG}: damaged log ({exc}); nothing to recover from"
             ) from None
@@ -486,7 +278,7 @@ def recover(folder: str | Path, wait: float = 0.0) -> Session:
             _append(folder / LOG, len(whole), b"")
         session.replay_log(log, plan=True)
         atomic_write(
-            folder / HISTORY, lambda p: p.write_bytes(_history_bytes(session, session.history))
+            folder / HISTORY, lambda p: p.write_bytes(session.snapshots.to_bytes(session.history))
         )
         _commit(folder, session, len(whole), len(session.history))
         for place in (folder, folder / "plans", folder / "maps"):
