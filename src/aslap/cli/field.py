@@ -258,9 +258,7 @@ def session_recover(folder: Path, wait: float) -> None:
     from aslap.field.store import recover
 
     sess = recover(folder, wait)
-    click.echo(
-        f"recovered {folder}: step {sess.steps}, {sess.n_readings} reading(s) from the log"
-    )
+    click.echo(f"recovered {folder}: step {sess.steps}, {sess.n_readings} reading(s) from the log")
     _print_waypoints(sess)
 
 
