@@ -479,3 +479,25 @@ def test_kill_9_mid_step_then_recover(tmp_path, model_dir, model):
     sess = recover(folder)
     assert sess.steps in (2, 3)
     step_session(folder, readings)
+
+
+def test_a_session_from_before_checkpoints_is_brought_up_to_date(
+    tmp_path, model_dir, model, capsys
+):
+    """A folder as the previous aslap wrote it (no schema in state.json, no checkpoint,
+    no history.f64): one line naming recover, which brings it up to date."""
+    folder = _new(tmp_path, model_dir, model)
+    _run(model, folder, 3)
+    expected = snapshot(folder)
+    state = json.loads((folder / "state.json").read_text())
+    for key in ("schema", "checkpoint", "history_rows"):
+        del state[key]
+    (folder / "state.json").write_text(json.dumps(state))
+    for p in [*folder.glob("belief-*.npz"), folder / "history.f64"]:
+        p.unlink()
+    capsys.readouterr()
+    assert main(["session", "status", str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "older aslap" in err[0] and "aslap session recover" in err[0]
+    assert main(["session", "recover", str(folder)]) == 0
+    assert snapshot(folder) == expected

@@ -105,6 +105,11 @@ def _load_state(folder: Path) -> dict:
             f"{folder}: written by a newer aslap (state schema {schema}; this aslap "
             f"{__version__} reads up to {STATE_SCHEMA}); upgrade aslap"
         )
+    if schema < 1:  # before checkpoints and history.f64: the log says everything
+        raise InputError(
+            f"{folder}: a session from an older aslap; bring it up to date from its log "
+            f"with: aslap session recover {folder}"
+        )
     return state
 
 
