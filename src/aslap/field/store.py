@@ -76,7 +76,8 @@ from aslap.field.lock import writer_lock
 from aslap.field.maps import write_session_maps
 from aslap.field.model import MANIFEST, Model, arrays_file
 from aslap.field.readings import read_readings
-from aslap.field.session import LOG_COLUMNS, Session, TellReport
+from aslap.field.session import LOG_COLUMNS, Session
+from aslap.field.team import TellReport
 from aslap.io import atomic_write, clear_temporaries, current_umask, fsync_path, npz_bytes
 
 
