@@ -74,7 +74,7 @@ from aslap.field.folder import (
 from aslap.field.formats import dumps, fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
 from aslap.field.lock import writer_lock
 from aslap.field.maps import write_session_maps
-from aslap.field.model import MANIFEST, Model, arrays_file
+from aslap.field.model import MANIFEST, Model, arrays_file, read_manifest
 from aslap.field.readings import read_readings
 from aslap.field.session import LOG_COLUMNS, Session
 from aslap.field.team import TellReport
@@ -124,8 +124,7 @@ def new_session(folder: str | Path, model_dir: str | Path, **create) -> Session:
 def _build(folder: Path, session: Session, model_dir: Path) -> None:
     dest = folder / "model"
     dest.mkdir()
-    manifest = json.loads((model_dir / MANIFEST).read_text(encoding="utf-8"))
-    source = arrays_file(model_dir, manifest)
+    source = arrays_file(model_dir, read_manifest(model_dir))
     for src, name in ((source, source.name), (model_dir / MANIFEST, MANIFEST)):
         blob = src.read_bytes()
         atomic_write(dest / name, lambda p, b=blob: p.write_bytes(b))
