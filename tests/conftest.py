@@ -21,6 +21,26 @@ DEFAULT_LAC_HERTEL = (
 )
 
 
+def renamed_synthetic_log(path: Path, observables, latent: str):
+    """The synthetic survey (every 4th sample) as a sonde log at ``path`` whose two
+    observables and latent are named ``observables`` and ``latent``; returns the
+    samples' (lat, lon)."""
+    import pandas as pd
+    from pyproj import Transformer
+
+    from aslap.data.synthetic import CRS, synthetic_survey
+
+    sv = synthetic_survey(3)
+    to_deg = Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
+    lon, lat = to_deg.transform(sv.xy[:, 0], sv.xy[:, 1])
+    columns = dict(zip([*observables, latent], ["z1", "z2", "phi"], strict=True))
+    frame = pd.DataFrame(
+        {"latitude": lat, "longitude": lon} | {k: sv.values[v] for k, v in columns.items()}
+    )
+    frame.iloc[::4].to_csv(path, index=False, encoding="utf-8")
+    return lat, lon
+
+
 @pytest.fixture(scope="session")
 def synthetic_world():
     return build_world(ScenarioConfig(data="synthetic", seed=3, grid=(14, 16)))

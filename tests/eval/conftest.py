@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from tests.conftest import renamed_synthetic_log
 
 from aslap.cli import main
 
@@ -88,19 +89,8 @@ def hostile_run(tmp_path_factory):
     """A 2-trial, 4-step experiment on the synthetic survey (every 4th sample) written as
     a CSV whose observables and latent are :data:`HOSTILE_OBSERVABLES` and
     :data:`HOSTILE_LATENT`."""
-    from pyproj import Transformer
-
-    from aslap.data.synthetic import CRS, synthetic_survey
-
     base = tmp_path_factory.mktemp("hostile")
-    sv = synthetic_survey(3)
-    to_deg = Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
-    lon, lat = to_deg.transform(sv.xy[:, 0], sv.xy[:, 1])
-    columns = dict(zip([*HOSTILE_OBSERVABLES, HOSTILE_LATENT], ["z1", "z2", "phi"], strict=True))
-    frame = pd.DataFrame(
-        {"latitude": lat, "longitude": lon} | {k: sv.values[v] for k, v in columns.items()}
-    )
-    frame.iloc[::4].to_csv(base / "log.csv", index=False)
+    renamed_synthetic_log(base / "log.csv", HOSTILE_OBSERVABLES, HOSTILE_LATENT)
     out = base / "exp"
     args = ["experiment", "--data", str(base / "log.csv"), "--grid", "8x9", "--workers", "1"]
     args += ["--observables", ",".join(HOSTILE_OBSERVABLES), "--latent", HOSTILE_LATENT]

@@ -8,25 +8,17 @@ import json
 import pandas as pd
 import rasterio
 import xarray as xr
-from pyproj import Transformer
 
 from aslap.cli import main
-from aslap.data.synthetic import CRS, synthetic_survey
 from aslap.field.store import open_session
+from tests.conftest import renamed_synthetic_log
 
 NAMES = ("Temp °C", "Cond µS/cm")
 LATENT = "O₂ %"
 
 
 def test_a_session_on_sonde_names(tmp_path, capsys):
-    sv = synthetic_survey(3)
-    to_deg = Transformer.from_crs(CRS, "EPSG:4326", always_xy=True)
-    lon, lat = to_deg.transform(sv.xy[:, 0], sv.xy[:, 1])
-    cols = dict(zip([*NAMES, LATENT], ["z1", "z2", "phi"], strict=True))
-    frame = pd.DataFrame(
-        {"latitude": lat, "longitude": lon} | {k: sv.values[v] for k, v in cols.items()}
-    )
-    frame.iloc[::4].to_csv(tmp_path / "log.csv", index=False, encoding="utf-8")
+    lat, lon = renamed_synthetic_log(tmp_path / "log.csv", NAMES, LATENT)
     model = tmp_path / "model"
     args = ["fit", "--data", str(tmp_path / "log.csv"), "--grid", "8x9", "--out", str(model)]
     assert main([*args, "--observables", ",".join(NAMES), "--latent", LATENT]) == 0
