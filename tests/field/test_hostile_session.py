@@ -206,13 +206,19 @@ FOUND = {
     "a form rule of words": ("session.json", ("form_rule", "covariance_bytes"), "x"),
     "a horizon beyond memory": ("session.json", ("mission", "horizon"), 2**40),
 }
+# Damage a session survives (the log is the truth), which once made a step that
+# accepts nothing raise; it must not remove the checkpoints either.
+DELETE = object()
+SURVIVED = {
+    "a checkpoint with no file": ("state.json", ("checkpoint", "file"), DELETE),
+    "a checkpoint named outside": ("state.json", ("checkpoint", "file"), "../sibling/x.npz"),
+    "a checkpoint named by a link": ("state.json", ("checkpoint", "file"), LINKED),
+}
 
 
-@pytest.mark.parametrize("case", sorted(FOUND))
-def test_damage_found_before_is_refused_untouched(session_source, tmp_path, case):
-    source, readings = session_source
-    name, *changes = FOUND[case]
-    folder, _ = hostile_tree(tmp_path, source, readings)
+def damage(folder: Path, name: str, changes: list) -> None:
+    """Apply ``changes`` to ``folder/name``: a key path and its new value (or DELETE),
+    or the name of a file to remove."""
     doc = json.loads((folder / name).read_text())
     while changes:
         if isinstance(changes[0], str):  # a file to remove
@@ -222,7 +228,30 @@ def test_damage_found_before_is_refused_untouched(session_source, tmp_path, case
         node = doc
         for key in keys:
             node = node[key]
-        node[last] = value
+        if value is DELETE:
+            del node[last]
+        else:
+            node[last] = value
     (folder / name).write_text(json.dumps(doc))
+
+
+@pytest.mark.parametrize("case", sorted(FOUND))
+def test_damage_found_before_is_refused_untouched(session_source, tmp_path, case):
+    source, readings = session_source
+    name, *changes = FOUND[case]
+    folder, _ = hostile_tree(tmp_path, source, readings)
+    damage(folder, name, changes)
     status, step = check_commands(tmp_path, folder, tmp_path / readings[0].name)
     assert status != "works" and step != "works", (status, step)
+
+
+@pytest.mark.parametrize("case", sorted(SURVIVED))
+def test_damage_survived_keeps_the_checkpoints(session_source, tmp_path, case):
+    source, readings = session_source
+    name, *changes = SURVIVED[case]
+    folder, _ = hostile_tree(tmp_path, source, readings)
+    damage(folder, name, changes)
+    kept = sorted(p.name for p in folder.glob("belief-*.npz"))
+    status, step = check_commands(tmp_path, folder, tmp_path / "taken.csv")
+    assert (status, step) == ("works", "works")
+    assert sorted(p.name for p in folder.glob("belief-*.npz")) == kept

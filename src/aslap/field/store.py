@@ -46,6 +46,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -58,6 +59,7 @@ from aslap.config import to_dict
 from aslap.data.times import validate_timezone
 from aslap.errors import InputError
 from aslap.field.folder import (
+    CHECKPOINT,
     DAMAGED,
     HISTORY,
     KIND,
@@ -200,7 +202,7 @@ def advance(
         _append(folder / HISTORY, rows * width, session.snapshots.to_bytes(pending))
         state.clear()
         state.update(_commit(folder, session, log_bytes, rows + len(pending)))
-    elif isinstance(state.get("checkpoint"), dict):
+    else:
         _clear_checkpoints(folder, state)
     write_outputs(folder, session)
     return report
@@ -249,8 +251,14 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
 
 def _clear_checkpoints(folder: Path, state: dict) -> None:
     """Remove the checkpoints ``state`` does not name (replaced ones, and one a step
-    killed before its commit, or after it but before this, left behind)."""
-    name = state["checkpoint"]["file"]
+    killed before its commit, or after it but before this, left behind); none unless
+    ``state`` names one of its own, present (a damaged state may name anything)."""
+    ref = state.get("checkpoint")
+    name = ref.get("file") if isinstance(ref, dict) else None
+    if not (isinstance(name, str) and re.fullmatch(CHECKPOINT, name)):
+        return
+    if not (folder / name).is_file() or (folder / name).is_symlink():
+        return
     for old in folder.glob("belief-*.npz"):
         if old.name != name:
             old.unlink(missing_ok=True)
