@@ -39,9 +39,13 @@ def netcdf_steps(steps: int) -> int:
     return steps if steps < NETCDF_EVERY else steps - steps % NETCDF_EVERY
 
 
-def write_session_maps(folder: Path, session, full: bool = False) -> None:
+def write_session_maps(
+    folder: Path, session, full: bool = False, since: int | None = None
+) -> None:
     """The maps of ``session`` under ``folder`` (see the module notes); ``full``:
-    rewrite the appended and the every-few-steps files too."""
+    rewrite the appended and the every-few-steps files too; ``since``: the step of the
+    last maps written, where that was not the step before (maps refreshed every few
+    seconds, by ``aslap fly``)."""
     folder.mkdir(parents=True, exist_ok=True)
     model, world = session.model, session.model.world
     g, crs, sc = world.grid, world.survey.crs, world.scalers
@@ -77,7 +81,8 @@ def write_session_maps(folder: Path, session, full: bool = False) -> None:
     write_geojson(folder / "tracks.geojson", {"type": "FeatureCollection", "features": feats})
     _write_samples(folder / SAMPLES, log, names, full)
     steps = session.steps
-    if full or steps < NETCDF_EVERY or steps % NETCDF_EVERY == 0:
+    since = steps - 1 if since is None else since
+    if full or netcdf_steps(steps) != netcdf_steps(since):
         _write_belief(folder / "belief.nc", session, netcdf_steps(steps))
 
 

@@ -255,16 +255,25 @@ class Session:
         self.batches += 1
 
     # ------------------------------------------------------------------ planning
-    def ask(self) -> pd.DataFrame:
+    def ask(self, robots=None) -> pd.DataFrame:
         """Every robot's next waypoint: robot, sensor, lat, lon, cell, and the expected
         gain of its reading there (the expected fall of φ̂'s variance, averaged over the
-        water cells, in the latent's physical units²)."""
+        water cells, in the latent's physical units²).
+
+        ``robots``: only these robots get a new waypoint (a live team, whose boats
+        arrive one at a time); the others keep theirs. The plan is the team's all the
+        same, made from every robot's latest fix."""
         self._snapshot()
         grid = self.model.world.grid
         nxt = self.planner.plan(
             self.belief, self.team, self.position[None, :], grid, [self.plan_rng]
         )
-        self.waypoints = nxt[0].copy()
+        if robots is None:
+            self.waypoints = nxt[0].copy()
+        else:
+            new = np.asarray(sorted(set(int(r) for r in robots)), dtype=np.int64)
+            self.waypoints = self.waypoints.copy()
+            self.waypoints[new] = nxt[0][new]
         self.gains = self._gains(self.waypoints)
         self.steps += 1
         return self.waypoint_table()

@@ -192,20 +192,27 @@ def advance(
     report = session.tell(frame, label, timezone)
     if report.accepted:
         session.ask()
-        new = session.log.iloc[-report.accepted :]
-        log_bytes = _append(
-            folder / LOG, int(state["log_bytes"]), new.to_csv(header=False, index=False).encode()
-        )
-        width = session.snapshots.width * 8
-        rows = int(state.get("history_rows", 0))
-        pending = session.snapshots.unsaved()
-        _append(folder / HISTORY, rows * width, session.snapshots.to_bytes(pending))
-        state.clear()
-        state.update(_commit(folder, session, log_bytes, rows + len(pending)))
+        commit(folder, session, state)
     else:
         _clear_checkpoints(folder, state)
     write_outputs(folder, session)
     return report
+
+
+def commit(folder: Path, session: Session, state: dict) -> None:
+    """Commit what ``session`` took in and planned since ``state`` (its last commit, by
+    a caller that holds the writers' lock): the new log lines, the new history rows, the
+    checkpoint, then ``state.json``; ``state`` is updated."""
+    new = session.log.iloc[int(state["log_rows"]) :]
+    log_bytes = _append(
+        folder / LOG, int(state["log_bytes"]), new.to_csv(header=False, index=False).encode()
+    )
+    width = session.snapshots.width * 8
+    rows = int(state.get("history_rows", 0))
+    pending = session.snapshots.unsaved()
+    _append(folder / HISTORY, rows * width, session.snapshots.to_bytes(pending))
+    state.clear()
+    state.update(_commit(folder, session, log_bytes, rows + len(pending)))
 
 
 def _append(path: Path, committed: int, data: bytes) -> int:
@@ -295,10 +302,13 @@ def recover(folder: str | Path, wait: float = 0.0) -> Session:
     return session
 
 
-def write_outputs(folder: Path, session: Session, full: bool = False) -> None:
-    """next.geojson, the per-robot Plan and WPL files and the maps, from the session's
-    state (first clearing what writes killed part way left behind); ``full``: rewrite
-    what is otherwise appended to."""
+def write_outputs(
+    folder: Path, session: Session, full: bool = False, maps: bool = True, since=None
+) -> None:
+    """next.geojson, the per-robot Plan and WPL files and (``maps``) the maps, from the
+    session's state (first clearing what writes killed part way left behind); ``full``:
+    rewrite what is otherwise appended to; ``since``: the step the maps were last
+    written at, if not the step before."""
     for place in (folder, folder / "plans", folder / "maps"):
         clear_temporaries(place)
     model = session.model
@@ -315,4 +325,5 @@ def write_outputs(folder: Path, session: Session, full: bool = False) -> None:
         _write_json(plans / f"robot-{i}.plan", qgc_plan(home, wp, acceptance, fence))
         text = qgc_wpl(home, wp, acceptance)
         atomic_write(plans / f"robot-{i}.waypoints", lambda p, t=text: p.write_text(t))
-    write_session_maps(folder / "maps", session, full)
+    if maps:
+        write_session_maps(folder / "maps", session, full, since)

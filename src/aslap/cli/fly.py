@@ -1,0 +1,177 @@
+"""``aslap fly``: command a session's boats over MAVLink (:mod:`aslap.field.live.fly`)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from aslap.cli.base import cli
+from aslap.errors import InputError
+
+
+def _robots(text: str | None) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        out = [int(t) for t in text.split(",") if t.strip()]
+    except ValueError:
+        raise InputError(f"--robots {text!r}: expected robot numbers such as 0,2") from None
+    if not out or len(set(out)) != len(out):
+        raise InputError(f"--robots {text!r}: expected distinct robot numbers such as 0,2")
+    return out
+
+
+@cli.command()
+@click.argument("folder", type=click.Path(path_type=Path))
+@click.option(
+    "--vehicle",
+    "vehicles",
+    multiple=True,
+    metavar="ROBOT=CONNECTION[@SYSID]",
+    help="A boat: the session's robot, a pymavlink connection (udpin:0.0.0.0:14551, "
+    "udpout:, tcp:, tcpin:, /dev/ttyUSB0,57600) and the boat's system id where several "
+    "share the link (else the first boat heard on it). Repeatable.",
+)
+@click.option(
+    "--fleet",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="The boats as a TOML file of [[vehicle]] tables (robot, connection, sysid, "
+    "value_name, readings_log).",
+)
+@click.option("--robots", default=None, help="Fly only these robots (e.g. 0,2).")
+@click.option(
+    "--value-name",
+    "value_names",
+    multiple=True,
+    metavar="ROBOT=NAME",
+    help="The NAMED_VALUE_FLOAT name of a robot's readings (default: its sensor's name cut "
+    "to 10 characters).",
+)
+@click.option(
+    "--readings-log",
+    "readings_logs",
+    multiple=True,
+    metavar="ROBOT=PATH",
+    help="Follow a CSV (time,value) that the robot's sonde logger appends to, instead of "
+    "NAMED_VALUE_FLOAT.",
+)
+@click.option(
+    "--command",
+    type=click.Choice(["guided", "mission"]),
+    default="guided",
+    show_default=True,
+    help="GUIDED position targets, or one-item missions flown in AUTO.",
+)
+@click.option(
+    "--resend",
+    type=float,
+    default=3.0,
+    show_default=True,
+    help="Seconds between re-sends of a target.",
+)
+@click.option(
+    "--radius", type=float, default=None, help="Acceptance radius, metres (default half a cell)."
+)
+@click.option(
+    "--source-system",
+    type=int,
+    default=250,
+    show_default=True,
+    help="aslap's MAVLink system id (never 255, the GCS's).",
+)
+@click.option(
+    "--link-timeout",
+    type=float,
+    default=5.0,
+    show_default=True,
+    help="Seconds without a heartbeat before a boat is lost.",
+)
+@click.option(
+    "--connect-timeout",
+    type=float,
+    default=15.0,
+    show_default=True,
+    help="Seconds to wait for each boat at the start.",
+)
+@click.option(
+    "--maps-every",
+    type=float,
+    default=30.0,
+    show_default=True,
+    help="Seconds between refreshes of the maps.",
+)
+@click.option("--no-fence", is_flag=True, help="Upload no geofence (the boats' own stand).")
+@click.option(
+    "--dry-run",
+    is_flag=True,
+    help="Connect, read, plan and write, but send no command and no fence.",
+)
+@click.option(
+    "--take-control", is_flag=True, help="Switch armed boats to GUIDED at the start (only then)."
+)
+@click.option(
+    "--steps", type=int, default=None, help="Stop once every boat made this many decisions."
+)
+@click.option("--until-sd", type=float, default=None, help="Stop once φ̂'s mean sd is below this.")
+@click.option(
+    "--timezone", default=None, help="The zone of --readings-log times written without one."
+)
+def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw) -> None:
+    """Fly the session in FOLDER: read each boat's readings and position over MAVLink,
+    decide on arrival, send the next waypoint, commit every step. The crew stays in
+    charge: only armed boats in GUIDED are commanded. Ctrl-C stops commanding and
+    commits."""
+    from aslap.data.times import validate_timezone
+    from aslap.field.folder import session_of
+    from aslap.field.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
+    from aslap.field.live.fly import Flight, FlyConfig
+    from aslap.field.live.view import Table
+
+    if kw["timezone"] is not None:
+        kw["timezone"] = validate_timezone(kw["timezone"])
+    config = FlyConfig(
+        command=kw["command"],
+        resend=kw["resend"],
+        radius=kw["radius"],
+        source_system=kw["source_system"],
+        link_timeout=kw["link_timeout"],
+        connect_timeout=kw["connect_timeout"],
+        maps_every=kw["maps_every"],
+        fence=not kw["no_fence"],
+        dry_run=kw["dry_run"],
+        take_control=kw["take_control"],
+        steps=kw["steps"],
+        until_sd=kw["until_sd"],
+        timezone=kw["timezone"],
+    )
+    entries = []
+    for text in vehicles:
+        robot, conn, sysid = parse_vehicle(text)
+        entries.append({"robot": robot, "connection": conn, "sysid": sysid})
+    if fleet is not None:
+        entries += read_fleet(fleet)
+    if not entries:
+        raise InputError("no boats: give --vehicle ROBOT=CONNECTION (repeatable) or --fleet")
+    session = session_of(Path(folder))
+    sensors = [session.robot_sensor(r) for r in range(session.team.n_robots)]
+    boats = build_fleet(
+        entries,
+        sensors,
+        _robots(robots),
+        parse_pairs(value_names, "--value-name"),
+        parse_pairs(readings_logs, "--readings-log"),
+    )
+    table = Table() if sys.stdout.isatty() else None
+    say = table.say if table is not None else (lambda line: click.echo(line))
+    summary = Flight(folder, boats, config, say=say, view=table).run()
+    if table is not None:
+        for line in table.events:
+            click.echo(line)
+    kept = ", ".join(f"robot {r}: {n}" for r, n in summary["readings"].items())
+    click.echo(
+        f"fly: step {summary['step']}, {summary['log_rows']} readings in the session; "
+        f"taken in this run: {kept}"
+    )

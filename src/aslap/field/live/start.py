@@ -1,0 +1,145 @@
+"""The start of a flight, before anything is written to the session: every boat heard
+and placed, asked for its position stream, checked to be in the area, fenced, and (with
+``--take-control``) switched to GUIDED. Each step waits for all boats at once; a boat
+that does not answer is named in one error."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from aslap.errors import InputError
+from aslap.field.formats import fence_polygons
+from aslap.field.live.link import CUSTOM, GUIDED, fence_items, mavlink
+from aslap.field.live.protocol import Upload
+
+#: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
+POSITION_HZ = 5.0
+#: Whole fence uploads tried per boat when one is cancelled or not answered.
+FENCE_TRIES = 3
+
+
+def connect(radio, config, say) -> None:
+    """Wait ``--connect-timeout`` for each boat's heartbeat and first fix, asking for
+    the streams (every second until both flow; not in a dry run)."""
+    deadline = time.monotonic() + config.connect_timeout
+    asked: dict[int, float] = {}
+    while True:
+        now = time.monotonic()
+        radio.heartbeat(time.time())
+        radio.poll(0.05)
+        for c in radio.contacts:
+            if c.heard is None:
+                continue
+            if config.dry_run:
+                if c.robot not in asked:
+                    say(
+                        f"dry run: would ask {c.spec.label} for GLOBAL_POSITION_INT at "
+                        f"{POSITION_HZ:g} Hz and SYSTEM_TIME at 1 Hz"
+                    )
+                    asked[c.robot] = now
+                continue
+            flowing = c.track.latest is not None and c.clock.system is not None
+            if (not flowing or c.robot not in asked) and now - asked.get(c.robot, -np.inf) > 1:
+                radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 1e6 / POSITION_HZ)
+                radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 2, 1e6)
+                asked[c.robot] = now
+        waiting = [c for c in radio.contacts if c.heard is None or c.track.latest is None]
+        if not waiting:
+            break
+        if now > deadline:
+            silent = [c.spec.label for c in waiting if c.heard is None]
+            fixless = [c.spec.label for c in waiting if c.heard is not None]
+            what = (
+                f"no heartbeat from {', '.join(silent)}"
+                if silent
+                else f"no position (GLOBAL_POSITION_INT) from {', '.join(fixless)}"
+            )
+            raise InputError(f"{what} within --connect-timeout {config.connect_timeout:g} s")
+    for c in radio.contacts:
+        say(
+            f"{c.spec.label}: system {c.sysid}, {c.mode_name}, {'armed' if c.armed else 'disarmed'}"
+        )
+
+
+def check_starts(radio, model) -> None:
+    for c in radio.contacts:
+        _, lat, lon = c.track.latest
+        _, inside = model.cells_of(np.array([lat]), np.array([lon]))
+        if not inside[0]:
+            raise InputError(
+                f"{c.spec.label}: its position ({lat:.7f}, {lon:.7f}) is outside the session's area"
+            )
+
+
+def upload_fences(radio, model, config, say) -> None:
+    """The session's area as every boat's geofence, all boats at once; a refusal is an
+    error naming ``--no-fence`` (a cancelled or unanswered upload is tried again)."""
+    if not config.fence:
+        say("note: --no-fence: no geofence uploaded; the boats' own fences stand")
+        return
+    fence = fence_polygons(model)
+    n = sum(len(p["polygon"]) for p in fence)
+    if config.dry_run:
+        say(f"dry run: would upload a geofence of {n} vertices to every boat")
+        return
+    tries = {}
+
+    def begin(c) -> None:
+        tries[c.robot] = tries.get(c.robot, 0) + 1
+        items = fence_items(c.sysid, c.compid, fence)
+        c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_FENCE)
+        c.upload.start(time.monotonic())
+
+    for c in radio.contacts:
+        begin(c)
+    while any(c.upload is not None for c in radio.contacts):
+        radio.heartbeat(time.time())
+        radio.poll(0.01)
+        now = time.monotonic()
+        for c in radio.contacts:
+            if c.upload is None:
+                continue
+            c.upload.tick(now)
+            if not c.upload.done:
+                continue
+            error, c.upload = c.upload.error, None
+            if error is None:
+                say(f"{c.spec.label}: geofence uploaded ({n} vertices)")
+                continue
+            retry = "CANCELLED" in error or error.startswith("did not answer")
+            if not retry or tries[c.robot] >= FENCE_TRIES:
+                raise InputError(
+                    f"{c.spec.label}: the geofence upload failed: the boat {error}; fly "
+                    "with --no-fence to go on without one"
+                )
+            begin(c)
+
+
+def take_control(radio, config, say) -> None:
+    """``--take-control``: switch armed boats to GUIDED, once, now; never arm one."""
+    if not config.take_control or config.command != "guided":
+        return
+    switch = []
+    for c in radio.contacts:
+        if not c.armed:
+            say(f"note: {c.spec.label} is disarmed; aslap never arms a boat")
+        elif c.mode != GUIDED:
+            if config.dry_run:
+                say(f"dry run: would switch {c.spec.label} from {c.mode_name} to GUIDED")
+            else:
+                switch.append((c, c.mode_name))
+    deadline, sent = time.monotonic() + 3.0, -np.inf
+    while switch and time.monotonic() < deadline:  # until the heartbeat says GUIDED
+        if time.monotonic() - sent > 0.5:
+            for c, _ in switch:
+                radio.command(c, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, GUIDED)
+            sent = time.monotonic()
+        radio.heartbeat(time.time())
+        radio.poll(0.02)
+        for c, was in [s for s in switch if s[0].mode == GUIDED]:
+            say(f"{c.spec.label}: switched from {was} to GUIDED (--take-control)")
+        switch = [s for s in switch if s[0].mode != GUIDED]
+    for c, _ in switch:
+        say(f"note: {c.spec.label} stays in {c.mode_name}: it did not take GUIDED")
