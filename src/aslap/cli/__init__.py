@@ -4,6 +4,7 @@ report. No modelling logic lives here.
 - :mod:`.base`: the ``aslap`` group, the shared world and scenario options, configs;
 - :mod:`.missions`: ``simulate`` and ``experiment`` (one setting or a sweep);
 - :mod:`.field`: ``fit`` and ``session new|step|status|replay``;
+- :mod:`.boats`: ``boats``, simulated ArduPilot boats to rehearse ``fly`` with;
 - here: ``report``, ``data fetch`` and the entry point, where every failure becomes one
   ``error:`` line and an exit status."""
 
@@ -14,7 +15,7 @@ from pathlib import Path
 
 import click
 
-from aslap.cli import field, missions  # noqa: F401  (they register their commands)
+from aslap.cli import boats, field, fly, missions  # noqa: F401  (they register their commands)
 from aslap.cli.base import Interrupted, cli
 from aslap.errors import InputError, NumericalError
 

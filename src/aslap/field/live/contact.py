@@ -101,9 +101,9 @@ class Contact:
         if self.arrived_at is None and d is not None and d <= self.reach:
             self.arrived_at = time.perf_counter()
 
-    def value(self, msg, wall: float) -> str | None:
-        """A NAMED_VALUE_FLOAT of this boat's sensor: kept to be placed, or a note on why
-        not (None: kept, or a repeat, or another name)."""
+    def value(self, msg, wall: float) -> tuple[str, str] | None:
+        """A NAMED_VALUE_FLOAT of this boat's sensor: kept to be placed, or why not, as
+        :meth:`take` says (None: kept, or a repeat, or another name)."""
         name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
         if name.rstrip("\x00") != self.spec.value_name:
             return None
@@ -117,14 +117,16 @@ class Contact:
         self._recent_set.add(key)
         return self.take("boot", msg.time_boot_ms / 1e3, float(msg.value))
 
-    def take(self, kind: str, t: float, value: float) -> str | None:
+    def take(self, kind: str, t: float, value: float) -> tuple[str, str] | None:
+        """Keep a reading (``kind`` "boot": ``t`` on the boat's clock; "utc") to be
+        placed, or say why not: (the reason, a line)."""
         if not math.isfinite(value):
             self.dropped["nan"] += 1
-            return f"robot {self.robot}: a reading of {value} dropped (not a number)"
+            return "nan", f"robot {self.robot}: a reading of {value} dropped (not a number)"
         lo, hi = self.bounds
         if not lo <= value <= hi:
             self.dropped["range"] += 1
-            return (
+            return "range", (
                 f"robot {self.robot}: a reading of {value:g} dropped (outside {lo:g}..{hi:g}, "
                 "±10 sd of the survey)"
             )

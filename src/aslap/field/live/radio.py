@@ -83,7 +83,7 @@ class Radio:
                 for t, v in rows:
                     why = c.take("utc", t, v)
                     if why:
-                        self.note(why, once=("range", c.robot))
+                        self.note(why[1], once=(why[0], c.robot))
 
     def _route(self, key: str, msg, wall: float) -> None:
         src = msg.get_srcSystem()
@@ -106,7 +106,10 @@ class Radio:
 
     def _hear(self, c: Contact, kind: str, msg, wall: float) -> None:
         if kind == "HEARTBEAT":
+            first = c.heard is None
             c.heartbeat(msg, wall)
+            if first and c.heard is not None:
+                self._beat = -float("inf")  # a udpin link could not answer it before
         elif kind == "GLOBAL_POSITION_INT":
             c.position(msg, wall)
         elif kind == "SYSTEM_TIME":
@@ -114,7 +117,7 @@ class Radio:
         elif kind == "NAMED_VALUE_FLOAT" and c.tail is None:
             why = c.value(msg, wall)
             if why:
-                self.note(why, once=("range", c.robot))
+                self.note(why[1], once=(why[0], c.robot))
         elif kind == "MISSION_ITEM_REACHED":
             c.reached()
         if c.upload is not None and kind in MISSION_REPLIES:

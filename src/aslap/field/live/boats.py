@@ -1,0 +1,381 @@
+"""Simulated boats to rehearse ``aslap fly`` with (``aslap boats``): one ArduPilot Rover
+boat per robot of the team (:mod:`.boat`), each on its own pymavlink link
+``udpout:HOST:PORT+i`` as system ``sysid_base + i``, component MAV_COMP_ID_AUTOPILOT1,
+reading its sensor from a model's truth.
+
+**Readings** are drawn as rehearsals draw them (:mod:`aslap.field.replay`): the truth at
+the boat's cell (the model's own gridded survey, or another survey through
+:func:`~aslap.field.replay.truth_from_survey`) plus the sensor's noise (sd
+``sqrt(team.noise)`` in normalised units), back in the model's physical units. A boat
+outside the area reads nothing.
+
+**Clocks**: simulated time runs ``speedup`` times faster than the wall clock and starts
+at 0 when the fleet does; ``time_boot_ms`` is simulated, and SYSTEM_TIME gives the UTC
+time at the start plus the simulated time elapsed. Rates, outages and mode switches are
+in simulated seconds.
+
+**Randomness** comes only from ``seed``: one ``numpy.random.Generator`` per boat, spawned
+from one SeedSequence, so the same seed and the same messages give the same run.
+
+**The loop** (:meth:`Fleet.run`) sleeps in ``select`` on the boats' sockets (10 ms at
+most), then hands each boat what it heard and steps it to the current time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aslap.belief.team import Team
+from aslap.errors import InputError
+from aslap.field.live.boat import Boat, BoatSpec
+from aslap.field.live.link import MODE_NUMBERS, MODES, drain, mavlink, open_link, parse_connection
+from aslap.field.model import Model
+from aslap.field.team import parse_team
+
+TICK_S = 0.01  # the longest wait in select (wall seconds)
+AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
+
+
+@dataclass(frozen=True)
+class Outage:
+    """Robot ``robot`` sends and hears nothing for ``seconds`` from ``start``."""
+
+    robot: int
+    start: float
+    seconds: float
+
+
+@dataclass(frozen=True)
+class ModeSwitch:
+    """At ``time`` the crew sets robot ``robot``'s mode to ``mode`` (a Rover mode name)."""
+
+    robot: int
+    time: float
+    mode: str
+
+
+def _fields(text: str, option: str, form: str, n: int) -> list[str]:
+    parts = str(text).split(":")
+    if len(parts) != n or not all(p.strip() for p in parts):
+        raise InputError(f"{option} {text!r}: expected {form}")
+    return [p.strip() for p in parts]
+
+
+def _number(text: str, option: str, what: str, integer: bool = False) -> float:
+    try:
+        value = int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise InputError(f"{option}: {what} must be {kind}, got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise InputError(f"{option}: {what} must be finite and at least 0, got {text}")
+    return value
+
+
+def parse_outage(text: str) -> Outage:
+    """``ROBOT:START:SECONDS`` (simulated seconds)."""
+    r, a, d = _fields(text, "--outage", "ROBOT:START:SECONDS, e.g. 0:30:10", 3)
+    return Outage(
+        int(_number(r, "--outage", "ROBOT", True)),
+        _number(a, "--outage", "START"),
+        _number(d, "--outage", "SECONDS"),
+    )
+
+
+def parse_mode_switch(text: str) -> ModeSwitch:
+    """``ROBOT:TIME:MODE``, MODE a Rover mode name (MANUAL, HOLD, GUIDED …)."""
+    r, t, mode = _fields(text, "--mode-switch", "ROBOT:TIME:MODE, e.g. 0:20:MANUAL", 3)
+    return ModeSwitch(
+        int(_number(r, "--mode-switch", "ROBOT", True)),
+        _number(t, "--mode-switch", "TIME"),
+        check_mode(mode, "--mode-switch"),
+    )
+
+
+def check_mode(name: str, option: str) -> str:
+    """A Rover mode name, upper-cased; an InputError lists the valid ones."""
+    mode = str(name).strip().upper()
+    if mode not in MODE_NUMBERS:
+        raise InputError(
+            f"{option}: unknown mode {name!r}; Rover modes are {', '.join(MODES.values())}"
+        )
+    return mode
+
+
+def parse_start(text: str) -> tuple[float, float]:
+    """``LAT,LON`` in degrees."""
+    try:
+        lat, lon = (float(p) for p in str(text).split(","))
+    except ValueError:
+        raise InputError(
+            f"--start must be LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
+        ) from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180):
+        raise InputError(f"--start {text}: latitude must be within ±90° and longitude ±180°")
+    return lat, lon
+
+
+@dataclass(frozen=True)
+class BoatsConfig:
+    """The fleet's settings (``aslap boats``'s options): see :class:`~.boat.BoatSpec`
+    for what each boat does with them. ``duration``: stop after this many simulated
+    seconds (None: run until stopped)."""
+
+    host: str = "127.0.0.1"
+    port: int = 14551
+    speed: float = 1.5
+    rate: float = 1.0
+    loss: float = 0.0
+    outages: tuple[Outage, ...] = ()
+    mode_switches: tuple[ModeSwitch, ...] = ()
+    gps_noise: float = 0.0
+    speedup: float = 1.0
+    mode: str = "GUIDED"
+    armed: bool = True
+    sysid_base: int = 1
+    wp_radius: float = 2.0
+    fence_capacity: int | None = None
+    fence_union: bool = False
+    seed: int = 0
+    duration: float | None = None
+
+    def __post_init__(self):
+        positive = {"--speed": self.speed, "--rate": self.rate, "--speedup": self.speedup}
+        positive["--wp-radius"] = self.wp_radius
+        for option, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"{option} must be a positive number, got {value}")
+        if not 0 <= self.loss < 1:
+            raise InputError(f"--loss must be a probability in [0, 1), got {self.loss}")
+        if not (math.isfinite(self.gps_noise) and self.gps_noise >= 0):
+            raise InputError(f"--gps-noise must be metres ≥ 0, got {self.gps_noise}")
+        if self.duration is not None and not (self.duration >= 0 and math.isfinite(self.duration)):
+            raise InputError(f"--duration must be simulated seconds ≥ 0, got {self.duration}")
+        if self.fence_capacity is not None and self.fence_capacity < 0:
+            raise InputError(f"--fence-capacity must be at least 0, got {self.fence_capacity}")
+        if not 1 <= self.sysid_base <= 255:
+            raise InputError(
+                f"--sysid-base must be a MAVLink system id 1..255, got {self.sysid_base}"
+            )
+        if not 0 < self.port < 65536:
+            raise InputError(f"--port must be 1..65535, got {self.port}")
+        object.__setattr__(self, "mode", check_mode(self.mode, "--mode"))
+
+    def spec(self, robot: int, start: tuple[float, float]) -> BoatSpec:
+        """Robot ``robot``'s boat."""
+        return BoatSpec(
+            robot=robot,
+            sysid=self.sysid_base + robot,
+            start=start,
+            speed=self.speed,
+            wp_radius=self.wp_radius,
+            rate=self.rate,
+            gps_noise=self.gps_noise,
+            loss=self.loss,
+            outages=tuple((o.start, o.start + o.seconds) for o in self.outages if o.robot == robot),
+            mode_switches=tuple(
+                (m.time, MODE_NUMBERS[m.mode]) for m in self.mode_switches if m.robot == robot
+            ),
+            mode=MODE_NUMBERS[self.mode],
+            armed=self.armed,
+            fence_capacity=self.fence_capacity,
+            fence_union=self.fence_union,
+            speedup=self.speedup,
+        )
+
+
+@dataclass(frozen=True)
+class TruthProbe:
+    """A sensor reading ``truth[:, sensor]`` (normalised, shape (n,)) at the boat's cell
+    plus Gaussian noise of sd ``noise_sd`` (normalised), in physical units; None outside
+    the area. ``name``: the observable's name."""
+
+    model: Model
+    truth: np.ndarray = field(repr=False)
+    sensor: int
+    noise_sd: float
+
+    @property
+    def name(self) -> str:
+        return self.model.world.observables[self.sensor]
+
+    def read(self, lat: float, lon: float, rng: np.random.Generator) -> float | None:
+        cells, inside = self.model.cells_of([lat], [lon])
+        if not inside[0]:
+            return None
+        z = self.truth[cells[0], self.sensor] + self.noise_sd * rng.standard_normal()
+        return float(self.model.world.scalers[self.name].inverse(z))
+
+
+def team_of(model: Model, team) -> Team:
+    """The team ``team`` (``"temp_c:1,ph:1"``, a dict or pairs) on ``model``, robots
+    numbered as a session numbers them."""
+    w = model.world
+    index = {n: i for i, n in enumerate(w.observables)}
+    pairs = parse_team(team, w.observables)
+    sensors = np.concatenate([np.full(k, index[n], dtype=np.int64) for n, k in pairs])
+    return Team(sensors, np.array([m.noise for m in w.spatial]), w.observables)
+
+
+def build_boats(
+    model: Model,
+    team,
+    starts: list[tuple[float, float]],
+    config: BoatsConfig,
+    links: list,
+    *,
+    truth: np.ndarray | None = None,
+    unix_start: float = 0.0,
+    log: Callable[[dict], None] | None = None,
+) -> list[Boat]:
+    """One :class:`~.boat.Boat` per robot of ``team``, on ``links`` (one each: anything
+    with ``write(bytes)``); ``starts``: one (lat, lon) per robot or one for all;
+    ``truth``: (n, S) normalised (default the model's own)."""
+    t = team_of(model, team)
+    N = t.n_robots
+    if len(starts) == 1:
+        starts = list(starts) * N
+    if len(starts) != N:
+        raise InputError(
+            f"the team has {N} robot(s); give one --start each or one for all, got {len(starts)}"
+        )
+    for what, robots in (("--outage", config.outages), ("--mode-switch", config.mode_switches)):
+        for item in robots:
+            if not 0 <= item.robot < N:
+                raise InputError(f"{what}: no robot {item.robot}; the team's robots are 0..{N - 1}")
+    if not 1 <= config.sysid_base + N - 1 <= 255:
+        raise InputError(f"--sysid-base {config.sysid_base}: {N} boats need ids up to 255")
+    if len(links) != N:
+        raise ValueError(f"expected {N} links, got {len(links)}")
+    truth = model.world.truth if truth is None else truth
+    if truth.shape != model.world.truth.shape:
+        raise ValueError(f"truth must have shape {model.world.truth.shape}, got {truth.shape}")
+    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(N)]
+    boats = []
+    for r in range(N):
+        k = int(t.sensors[r])
+        probe = TruthProbe(model, truth, k, float(np.sqrt(t.noise[k])))
+        spec = config.spec(r, starts[r])
+        boats.append(Boat(spec, links[r], probe, rngs[r], unix_start=unix_start, log=log))
+    return boats
+
+
+class Fleet:
+    """Boats on their links, stepped by one clock (see the module notes)."""
+
+    def __init__(self, boats: list[Boat], links: list, speedup: float, clock=time.monotonic):
+        self.boats, self.links, self.speedup, self.clock = boats, links, speedup, clock
+        self.t0 = clock()
+
+    def sim_time(self) -> float:
+        """Simulated seconds since the fleet started."""
+        return (self.clock() - self.t0) * self.speedup
+
+    def tick(self) -> float:
+        """Hand each boat what its link holds and step it; returns the simulated time."""
+        now = self.sim_time()
+        for boat, link in zip(self.boats, self.links, strict=True):
+            for msg in drain(link):
+                boat.handle(msg, now)
+            boat.step(now)
+        return now
+
+    def run(self, duration: float | None = None, stop: Callable[[], bool] = lambda: False) -> None:
+        """Until ``stop()`` or ``duration`` simulated seconds."""
+        socks = [link.port for link in self.links if hasattr(link, "port")]
+        while not stop():
+            if self.tick() >= (math.inf if duration is None else duration):
+                return
+            if socks:
+                select.select(socks, [], [], TICK_S)
+            else:
+                time.sleep(TICK_S)
+
+    def close(self) -> None:
+        for link in self.links:
+            link.close()
+
+
+def open_fleet(
+    model: Model,
+    team,
+    starts: list[tuple[float, float]],
+    config: BoatsConfig,
+    *,
+    truth: np.ndarray | None = None,
+    log: Callable[[dict], None] | None = None,
+) -> Fleet:
+    """The boats on their own ``udpout:HOST:PORT+i`` links, started now."""
+    N = team_of(model, team).n_robots
+    if config.port + N - 1 > 65535:
+        raise InputError(f"--port {config.port}: {N} boats need ports up to 65535")
+    conns = [
+        parse_connection(f"udpout:{config.host}:{config.port + r}", "--host/--port")
+        for r in range(N)
+    ]
+    links = []
+    try:
+        for r, conn in enumerate(conns):
+            links.append(open_link(conn, config.sysid_base + r, AUTOPILOT))
+        boats = build_boats(
+            model, team, starts, config, links, truth=truth, unix_start=time.time(), log=log
+        )
+    except BaseException:
+        for link in links:
+            link.close()
+        raise
+    return Fleet(boats, links, config.speedup)
+
+
+class Recorder:
+    """``--record``: one JSON line per dict, flushed at once (others read it live)."""
+
+    def __init__(self, path):
+        self.file = open(path, "a", encoding="utf-8")  # closed by close()
+
+    def __call__(self, entry: dict) -> None:
+        self.file.write(json.dumps(entry, default=_plain) + "\n")
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _plain(value):
+    if isinstance(value, bytes | bytearray):
+        return value.decode("latin-1")
+    if isinstance(value, np.generic):
+        return value.item()
+    return str(value)
+
+
+def describe(entry: dict) -> str | None:
+    """The line ``aslap boats`` prints for a log entry, or None (a message received, a
+    reading, a target sent again unchanged)."""
+    e, kind = entry, entry.get("event")
+    if kind is None or kind == "reading" or (kind == "target" and e.get("repeat")):
+        return None
+    if kind == "mode":
+        text = f"mode {e['mode']} ({'crew switch' if e['reason'] == 'switch' else 'commanded'})"
+    elif kind == "mode-refused":
+        text = f"mode {e['mode']} refused"
+    elif kind == "target":
+        text = f"target accepted {e['lat']:.7f},{e['lon']:.7f}"
+    elif kind == "reached":
+        text = f"reached ({e['mode']}, seq {e['seq']}) at {e['lat']:.7f},{e['lon']:.7f}"
+    elif kind == "fence":
+        text = f"fence accepted: {len(e['polygons'])} polygon(s), {len(e['circles'])} circle(s)"
+    elif kind == "fence-refused":
+        text = f"fence of {e['items']} item(s) refused ({e['result']})"
+    elif kind == "mission":
+        text = f"mission of {e['items']} item(s) accepted"
+    else:
+        text = kind
+    return f"boats: {e['sim_time']:9.2f} s robot {e['robot']}: {text}"

@@ -1,0 +1,135 @@
+"""Flights for the tests: ``aslap boats`` and ``aslap fly``, each in its own process, over
+loopback UDP; helpers to read what the boats recorded and what the session kept."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from aslap.field.store import new_session
+from tests.field.conftest import centre_start
+
+ENTRY = "from aslap.cli import console_main; console_main()"
+#: Boats fast enough that a leg of a cell (≈ 41 m) takes a fraction of a second.
+FAST = ["--speed", "5", "--speedup", "20", "--rate", "1"]
+
+
+def command(*args) -> list[str]:
+    return [sys.executable, "-c", ENTRY, *map(str, args)]
+
+
+def free_ports(n: int = 2) -> int:
+    """A first port of ``n`` consecutive free UDP ports on loopback."""
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            first = s.getsockname()[1]
+        if first + n >= 65535:
+            continue
+        socks = []
+        try:
+            for p in range(first, first + n):
+                t = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(t)
+                t.bind(("127.0.0.1", p))
+            return first
+        except OSError:
+            continue
+        finally:
+            for t in socks:
+                t.close()
+    raise RuntimeError("no free UDP ports")
+
+
+class Boats:
+    """``aslap boats`` in its own process, recording to ``record``."""
+
+    def __init__(self, tmp: Path, model_dir: Path, port: int, *extra, start=None, team="z1:1,z2:1"):
+        self.record = tmp / f"boats-{port}.jsonl"
+        self.out = open(tmp / f"boats-{port}.log", "w")  # noqa: SIM115
+        lat, lon = start
+        self.proc = subprocess.Popen(
+            command(
+                "boats",
+                "--model",
+                model_dir,
+                "--team",
+                team,
+                "--start",
+                f"{lat},{lon}",
+                "--port",
+                port,
+                "--record",
+                self.record,
+                *FAST,
+                *extra,
+            ),
+            stdout=self.out,
+            stderr=subprocess.STDOUT,
+        )
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.out.close()
+
+    def lines(self) -> list[dict]:
+        if not self.record.exists():
+            return []
+        out = []
+        for text in self.record.read_text().splitlines():
+            try:
+                out.append(json.loads(text))
+            except json.JSONDecodeError:  # a line being written
+                pass
+        return out
+
+
+def fly(
+    folder: Path, vehicles: list[str], *extra, timeout: float = 120
+) -> subprocess.CompletedProcess:
+    args = ["fly", folder]
+    for v in vehicles:
+        args += ["--vehicle", v]
+    return subprocess.run(
+        command(*args, *extra),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def log_of(folder: Path) -> pd.DataFrame:
+    return pd.read_csv(folder / "readings.csv")
+
+
+@pytest.fixture
+def session_dir(tmp_path, model_dir, model):
+    """A new two-boat session (z1 and z2) starting at the centre cell."""
+    start = centre_start(model)
+    folder = tmp_path / "s"
+    new_session(folder, model_dir, team="z1:1,z2:1", starts=[start, start])
+    return folder
+
+
+def wait_for(predicate, timeout: float, every: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(every)
+    raise AssertionError("timed out")

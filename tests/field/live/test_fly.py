@@ -1,0 +1,237 @@
+"""``aslap fly`` flying two boats of ``aslap boats`` over loopback UDP, each in its own
+process (issue 17, C): the readings, the waypoints, the fence, a crew taking over and
+handing back, a lost link, 20 % loss each way, kill -9 and the resume, and a dry run."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+
+import numpy as np
+
+from aslap.field.folder import open_session
+from aslap.field.formats import fence_polygons
+from aslap.field.live.link import POSITION_ONLY, degrees_e7, mavlink
+from tests.field.conftest import centre_start
+
+from .conftest import Boats, command, fly, free_ports, log_of, wait_for
+
+STEP = re.compile(r"step (\d+): robot (\d) → \(([-\d.]+), ([-\d.]+)\) cell (\d+)")
+
+
+def decided(out: str) -> dict[int, list[tuple[int, int]]]:
+    """Each robot's decided targets, as (lat, lon) in int32 degrees × 1e7, in order."""
+    got: dict[int, list] = {0: [], 1: []}
+    for m in STEP.finditer(out):
+        got[int(m.group(2))].append(int(m.group(5)))
+    return got
+
+
+def targets(lines: list[dict], robot: int) -> list[dict]:
+    return [
+        d
+        for d in lines
+        if d.get("robot") == robot and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
+    ]
+
+
+def distinct(seq: list) -> list:
+    return [v for i, v in enumerate(seq) if i == 0 or v != seq[i - 1]]
+
+
+def is_subsequence(small: list, big: list) -> bool:
+    it = iter(big)
+    return all(any(x == y for y in it) for x in small)
+
+
+def check_readings(folder, lines: list[dict]) -> None:
+    """Every reading kept was sent by its boat, once."""
+    log = log_of(folder)
+    assert not log.duplicated(["robot", "time"]).any()
+    for r in (0, 1):
+        sent = {d["value"] for d in lines if d.get("robot") == r and d.get("event") == "reading"}
+        kept = set(log.loc[log["robot"] == r, "value"].astype(np.float32).astype(float))
+        assert kept and kept <= sent, (r, sorted(kept - sent)[:5])
+
+
+def test_a_flight_under_loss_with_a_crew_takeover_an_outage_and_ctrl_c(
+    tmp_path, model_dir, model, session_dir
+):
+    """20 % loss each way; the crew takes boat 0 at 100 s and hands it back at 140 s
+    (simulated, ×20); boat 1's link is silent from 180 s for 80 s; then Ctrl-C. (The
+    fence goes up under loss in test_link; here it would only add time.)"""
+    port = free_ports(2)
+    vehicles = [f"--vehicle=0=udpin:127.0.0.1:{port}", f"--vehicle=1=udpin:127.0.0.1:{port + 1}"]
+    flight = subprocess.Popen(
+        command(
+            "fly",
+            session_dir,
+            *vehicles,
+            "--resend",
+            "1",
+            "--link-timeout",
+            "1",
+            "--maps-every",
+            "2",
+            "--no-fence",
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    boats = Boats(
+        tmp_path,
+        model_dir,
+        port,
+        "--loss",
+        "0.2",
+        "--seed",
+        "4",
+        "--mode-switch",
+        "0:100:MANUAL",
+        "--mode-switch",
+        "0:140:GUIDED",
+        "--outage",
+        "1:180:80",
+        start=centre_start(model),
+    )
+
+    def done() -> bool:
+        late = [d for d in boats.lines() if d.get("sim_time", 0) > 280]
+        return all(
+            any(d["robot"] == r and d.get("event") == "target" for d in late) for r in (0, 1)
+        )
+
+    try:
+        wait_for(lambda: done() or flight.poll() is not None, 90, every=0.2)
+        flight.send_signal(signal.SIGINT)
+        out, err = flight.communicate(timeout=30)
+    finally:
+        if flight.poll() is None:
+            flight.kill()
+        boats.stop()
+    assert flight.returncode == 0, err + out
+    assert "stopped:" in out
+    lines = boats.lines()
+
+    # The waypoints: what the boats were sent is what the session decided, position only.
+    plans = decided(out)
+    lat, lon = model.cell_degrees(np.arange(model.world.grid.n_cells))
+    for r in (0, 1):
+        assert len(plans[r]) >= 3
+        sent = targets(lines, r)
+        assert all(d["fields"]["type_mask"] == POSITION_ONLY for d in sent)
+        assert all(d["fields"]["coordinate_frame"] == mavlink.MAV_FRAME_GLOBAL_INT for d in sent)
+        cells = []
+        for d in sent:
+            at = (d["fields"]["lat_int"], d["fields"]["lon_int"])
+            c = [i for i in plans[r] if (degrees_e7(lat[i]), degrees_e7(lon[i])) == at]
+            assert c, (r, at)
+            cells.append(c[0])
+        assert is_subsequence(distinct(cells), plans[r])
+        assert len(distinct(cells)) >= len(plans[r]) - 3
+
+    # The crew takes boat 0 over and hands it back.
+    modes = [d for d in lines if d.get("robot") == 0 and d.get("event") == "mode"]
+    t_manual = next(d["sim_time"] for d in modes if d["mode"] == "MANUAL")
+    t_guided = next(
+        d["sim_time"] for d in modes if d["mode"] == "GUIDED" and d["sim_time"] > t_manual
+    )
+    during = [d["sim_time"] for d in targets(lines, 0) if t_manual + 10 < d["sim_time"] < t_guided]
+    assert during == [], "aslap commanded a boat the crew had taken over"
+    assert any(d["sim_time"] > t_guided for d in targets(lines, 0)), "no resume"
+    took = re.search(r"robot 0 \(.*\): MANUAL: aslap stopped commanding it", out)
+    assert took, out
+    assert re.search(r"robot 0 \(.*\): GUIDED: commanding it from", out[took.end() :])
+
+    # Boat 1's link goes silent; boat 0 goes on meanwhile; boat 1 comes back.
+    lost = out.index(f"robot 1 (udpin:127.0.0.1:{port + 1}): link lost")
+    back = out.index(f"robot 1 (udpin:127.0.0.1:{port + 1}): link back")
+    assert lost < back
+    assert re.search(r"step \d+: robot 0 →", out[lost:back]), "boat 0 waited for boat 1"
+
+    # Ctrl-C: everything taken in is committed.
+    check_readings(session_dir, lines)
+    session, state = open_session(session_dir)
+    kept = re.search(r"stopped: (\d+) readings kept, step (\d+)", out)
+    assert (session.n_readings, session.steps) == (int(kept.group(1)), int(kept.group(2)))
+    assert (session_dir / "maps" / "phi-mean.tif").exists()
+
+
+def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, session_dir):
+    port = free_ports(2)
+    start = centre_start(model)
+    boats = Boats(tmp_path, model_dir, port, start=start)
+    vehicles = [
+        "--vehicle",
+        f"0=udpin:127.0.0.1:{port}",
+        "--vehicle",
+        f"1=udpin:127.0.0.1:{port + 1}",
+    ]
+    try:
+        proc = subprocess.Popen(
+            command("fly", session_dir, *vehicles, "--steps", "1000"),
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        state = session_dir / "state.json"
+        wait_for(lambda: json.loads(state.read_text()).get("step", 0) >= 5, 60)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        first = json.loads(state.read_text())
+        committed = (session_dir / "readings.csv").read_bytes()[: first["log_bytes"]]
+        res = fly(session_dir, [v for v in vehicles if v != "--vehicle"], "--steps", "2")
+    finally:
+        boats.stop()
+    assert res.returncode == 0, res.stderr + res.stdout
+    # The fence: the session's area, vertex for vertex (int32 degrees × 1e7).
+    want = [
+        [[degrees_e7(a) / 1e7, degrees_e7(b) / 1e7] for a, b in p["polygon"]]
+        for p in fence_polygons(model)
+    ]
+    for r in (0, 1):
+        assert f"robot {r} (udpin:127.0.0.1:{port + r}): geofence uploaded" in res.stdout
+        fences = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "fence"]
+        assert len(fences) == 2, r  # once per run
+        for g, w in zip(fences[-1]["polygons"], want, strict=True):
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
+    after = json.loads(state.read_text())
+    assert after["step"] > first["step"]
+    assert (session_dir / "readings.csv").read_bytes().startswith(committed)
+    log = log_of(session_dir)
+    assert not log.duplicated(["robot", "time"]).any()
+    assert len(log) == after["log_rows"] > first["log_rows"]
+    check_readings(session_dir, boats.lines())
+
+
+def test_a_dry_run_reads_and_plans_but_sends_nothing(tmp_path, model_dir, model, session_dir):
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, start=centre_start(model))
+    try:
+        res = fly(
+            session_dir,
+            [f"0=udpin:127.0.0.1:{port}", f"1=udpin:127.0.0.1:{port + 1}"],
+            "--dry-run",
+            "--steps",
+            "1",
+        )
+    finally:
+        boats.stop()
+    assert res.returncode == 0, res.stderr + res.stdout
+    assert "dry run: would upload a geofence" in res.stdout
+    assert "dry run: would send robot 0" in res.stdout
+    heard = {d["type"] for d in boats.lines() if "type" in d}
+    assert heard == {"HEARTBEAT"}, heard
+    assert all(  # who aslap is on the link: never the crew's GCS (255)
+        d["src"] == [250, 191]
+        and d["fields"]["type"] == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
+        and d["fields"]["autopilot"] == mavlink.MAV_AUTOPILOT_INVALID
+        for d in boats.lines()
+        if d.get("type") == "HEARTBEAT"
+    )
+    session, _ = open_session(session_dir)
+    assert session.steps >= 1 and session.n_readings > 0
+    assert (session_dir / "next.geojson").exists()
