@@ -39,9 +39,7 @@ def netcdf_steps(steps: int) -> int:
     return steps if steps < NETCDF_EVERY else steps - steps % NETCDF_EVERY
 
 
-def write_session_maps(
-    folder: Path, session, full: bool = False, since: int | None = None
-) -> None:
+def write_session_maps(folder: Path, session, full: bool = False, since: int | None = None) -> None:
     """The maps of ``session`` under ``folder`` (see the module notes); ``full``:
     rewrite the appended and the every-few-steps files too; ``since``: the step of the
     last maps written, where that was not the step before (maps refreshed every few

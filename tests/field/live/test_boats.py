@@ -331,6 +331,7 @@ def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge
         got = boat.fence.polygons
         assert [inc for inc, _ in got] == [True]
         assert np.allclose(got[0][1], fence[0]["polygon"], atol=1.5e-7)
+        ground.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_FENCE_ENABLE, 0, 1, 0, 0, 0, 0, 0, 0)
         position_target(ground, 1, 1, *boat.to_latlon(200.0, 0.0), 0)  # 200 m east: outside
         t_end = fleet.sim_time() + 60.0  # 50 m at 1.5 m/s is 33 s
         while fleet.sim_time() < t_end:
@@ -342,7 +343,7 @@ def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge
         ground.close()
     assert boat.x == pytest.approx(50.0, abs=0.05) and boat.y == pytest.approx(0.0, abs=0.05)
     assert boat.fence.region(boat.to_xy, union=False).allows(boat.x, boat.y)
-    assert kinds(events) == ["fence", "target"]  # and never reached
+    assert kinds(events) == ["fence", "fence-enabled", "target"]  # and never reached
     fence_event = [e for e in events if e.get("event") == "fence"][0]
     assert np.allclose(fence_event["polygons"][0], fence[0]["polygon"], atol=1.5e-7)
     kept = Counter(e["type"] for e in events if "type" in e)

@@ -1,6 +1,7 @@
 """``aslap fly`` flying two boats of ``aslap boats`` over loopback UDP, each in its own
 process (issue 17, C): the readings, the waypoints, the fence, a crew taking over and
-handing back, a lost link, 20 % loss each way, kill -9 and the resume, and a dry run."""
+handing back, a lost link, 20 % loss each way, Ctrl-C, kill -9 and the resume, a dry
+run, and the same mission through MAVProxy."""
 
 from __future__ import annotations
 
@@ -9,8 +10,11 @@ import os
 import re
 import signal
 import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from aslap.field.folder import open_session
 from aslap.field.formats import fence_polygons
@@ -193,7 +197,12 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         for p in fence_polygons(model)
     ]
     for r in (0, 1):
-        assert f"robot {r} (udpin:127.0.0.1:{port + r}): geofence uploaded" in res.stdout
+        n = sum(len(p) for p in want)
+        assert (
+            f"robot {r} (udpin:127.0.0.1:{port + r}): geofence uploaded ({n} vertices) and enabled"
+            in res.stdout
+        )
+        assert any(d.get("robot") == r and d.get("event") == "fence-enabled" for d in boats.lines())
         fences = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "fence"]
         assert len(fences) == 2, r  # once per run
         for g, w in zip(fences[-1]["polygons"], want, strict=True):
@@ -235,3 +244,66 @@ def test_a_dry_run_reads_and_plans_but_sends_nothing(tmp_path, model_dir, model,
     session, _ = open_session(session_dir)
     assert session.steps >= 1 and session.n_readings > 0
     assert (session_dir / "next.geojson").exists()
+
+
+def mavproxy() -> str:
+    """MAVProxy's script beside this interpreter (the test extra installs it)."""
+    path = Path(sys.executable).with_name("mavproxy.py")
+    if not path.exists():
+        if os.environ.get("CI"):
+            pytest.fail("mavproxy.py is not installed (the test extra installs MAVProxy)")
+        pytest.skip("MAVProxy is not installed (pip install -e '.[test]')")
+    return str(path)
+
+
+def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_dir):
+    """A real ground-station router between aslap and the boat (not posing as a GCS:
+    its own system id, no heartbeat): the fence, the targets and the readings come
+    through as they would directly."""
+    router = mavproxy()
+    boat_port, fly_port = free_ports(2), free_ports(1)
+    proxy = subprocess.Popen(
+        [
+            sys.executable,
+            router,
+            f"--master=udpin:127.0.0.1:{boat_port}",
+            f"--out=udpout:127.0.0.1:{fly_port}",
+            "--source-system=240",
+            "--heartbeat-rate=0",
+            "--daemon",
+            "--non-interactive",
+            f"--state-basedir={tmp_path}",
+        ],
+        cwd=tmp_path,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    boats = Boats(tmp_path, model_dir, boat_port, start=centre_start(model))
+    try:
+        res = fly(session_dir, [f"0=udpin:127.0.0.1:{fly_port}"], "--robots", "0", "--steps", "3")
+    finally:
+        boats.stop()
+        proxy.terminate()
+        try:
+            proxy.wait(10)
+        except subprocess.TimeoutExpired:
+            proxy.kill()
+    assert res.returncode == 0, res.stderr + res.stdout
+    lines = [d for d in boats.lines() if d.get("robot") == 0]
+    fences = [d for d in lines if d.get("event") == "fence"]
+    want = [
+        [[degrees_e7(a) / 1e7, degrees_e7(b) / 1e7] for a, b in p["polygon"]]
+        for p in fence_polygons(model)
+    ]
+    assert len(fences) == 1
+    for g, w in zip(fences[0]["polygons"], want, strict=True):
+        np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
+    lat, lon = model.cell_degrees(np.arange(model.world.grid.n_cells))
+    plans = decided(res.stdout)[0]
+    got = distinct([(d["fields"]["lat_int"], d["fields"]["lon_int"]) for d in targets(lines, 0)])
+    assert got == [(degrees_e7(lat[c]), degrees_e7(lon[c])) for c in plans]
+    beats = {tuple(d["src"]) for d in lines if d.get("type") == "HEARTBEAT"}
+    assert beats == {(250, 191)}, "only aslap's heartbeat: MAVProxy does not pose as a GCS"
+    log = log_of(session_dir)
+    assert set(log["robot"]) == {0} and len(log) > 0

@@ -157,6 +157,7 @@ class Boat:
         self.current = 0
         self.fence: Fence | None = None
         self._region: Region | None = None
+        self.fence_enabled = False  # Rover's FENCE_ENABLE defaults to 0 (AC_Fence.cpp)
         self._blocked: tuple | None = None  # (position, goal) where the fence holds it
         self.intervals: dict[int, float | None] = dict(STREAMS)
         self._due = dict.fromkeys(STREAMS, 0.0)
@@ -251,6 +252,12 @@ class Boat:
             return _result(int(p1) in STREAMS)
         if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             return _result(self._set_current(int(p1)))
+        if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:  # FENCE_ENABLE: 0 off, 1 on
+            if int(p1) not in (0, 1):
+                return mavlink.MAV_RESULT_UNSUPPORTED
+            self.fence_enabled = bool(p1)
+            self._event("fence-enabled" if self.fence_enabled else "fence-disabled")
+            return mavlink.MAV_RESULT_ACCEPTED
         return mavlink.MAV_RESULT_UNSUPPORTED
 
     def _set_mode_common(self, base_mode: int, custom_mode: int) -> int:
@@ -395,7 +402,7 @@ class Boat:
 
     def _fenced(self, x: float, y: float, goal) -> tuple[float, float]:
         """The end of the move from here to (x, y) that the fence allows."""
-        if self._region is None:
+        if self._region is None or not self.fence_enabled:
             return x, y
         here = (self.x, self.y)
         if self._blocked == (here, goal):  # held at the edge: the same cut again

@@ -61,6 +61,7 @@ class Contact:
         self.dropped = {"nan": 0, "range": 0, "old": 0}
         self.upload = None
         self.tail = None
+        self.acks: dict[int, int] = {}  # command → the latest COMMAND_ACK's result
 
     # ------------------------------------------------------------------ hearing it
     @property

@@ -120,5 +120,7 @@ class Radio:
                 self.note(why[1], once=(why[0], c.robot))
         elif kind == "MISSION_ITEM_REACHED":
             c.reached()
+        elif kind == "COMMAND_ACK":
+            c.acks[int(msg.command)] = int(msg.result)
         if c.upload is not None and kind in MISSION_REPLIES:
             c.upload.on_message(msg, time.monotonic())

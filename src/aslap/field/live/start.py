@@ -81,6 +81,12 @@ def upload_fences(radio, model, config, say) -> None:
         return
     fence = fence_polygons(model)
     n = sum(len(p["polygon"]) for p in fence)
+    parts = sum(p["inclusion"] for p in fence)
+    if parts > 1:
+        say(
+            f"note: the area has {parts} parts; ArduPilot keeps a boat inside every inclusion "
+            "polygon unless its FENCE_OPTIONS union bit is set (AC_PolyFence_loader)"
+        )
     if config.dry_run:
         say(f"dry run: would upload a geofence of {n} vertices to every boat")
         return
@@ -92,6 +98,7 @@ def upload_fences(radio, model, config, say) -> None:
         c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_FENCE)
         c.upload.start(time.monotonic())
 
+    enable: list = []
     for c in radio.contacts:
         begin(c)
     while any(c.upload is not None for c in radio.contacts):
@@ -106,7 +113,7 @@ def upload_fences(radio, model, config, say) -> None:
                 continue
             error, c.upload = c.upload.error, None
             if error is None:
-                say(f"{c.spec.label}: geofence uploaded ({n} vertices)")
+                enable.append(c)
                 continue
             retry = "CANCELLED" in error or error.startswith("did not answer")
             if not retry or tries[c.robot] >= FENCE_TRIES:
@@ -115,6 +122,32 @@ def upload_fences(radio, model, config, say) -> None:
                     "with --no-fence to go on without one"
                 )
             begin(c)
+    # FENCE_ENABLE defaults to 0 on Rover: a fence uploaded is kept, not enforced.
+    fence_on = mavlink.MAV_CMD_DO_FENCE_ENABLE
+    deadline, sent = time.monotonic() + 3.0, -np.inf
+    while enable and time.monotonic() < deadline:
+        if time.monotonic() - sent > 0.5:
+            for c in enable:
+                radio.command(c, fence_on, 1)
+            sent = time.monotonic()
+        radio.heartbeat(time.time())
+        radio.poll(0.02)
+        for c in [c for c in enable if fence_on in c.acks]:
+            ok = c.acks[fence_on] == mavlink.MAV_RESULT_ACCEPTED
+            say(
+                f"{c.spec.label}: geofence uploaded ({n} vertices) and "
+                + (
+                    "enabled"
+                    if ok
+                    else f"kept, but the boat did not enable it (result {c.acks[fence_on]})"
+                )
+            )
+        enable = [c for c in enable if fence_on not in c.acks]
+    for c in enable:
+        say(
+            f"{c.spec.label}: geofence uploaded ({n} vertices); the boat did not confirm "
+            "enabling it"
+        )
 
 
 def take_control(radio, config, say) -> None:
