@@ -217,14 +217,13 @@ class Flight:
             self._decide(deciding)
         for c in self.contacts:
             if c.commanding and c.target is not None and c.arrived_at is None:
-                if now - c.sent >= cfg.resend and (cfg.command == "guided" or c.upload is None):
-                    if cfg.command == "guided" or not getattr(c, "mission_set", False):
-                        self._send(c)
+                self._keep_sending(c, now)
         if self.view is not None and now - self._viewed >= 0.5:
             self._viewed = now
             self.view(self)
         if cfg.steps is not None and all(c.decisions >= cfg.steps for c in self.contacts):
             self.say(f"every boat made {cfg.steps} decision(s): stopping")
+            self._deliver()
             self.stop = True
 
     def _status(self, c: Contact, wall: float) -> None:
@@ -319,6 +318,7 @@ class Flight:
             sd = float(np.mean(session.latent()[1]))
             if sd < self.config.until_sd:
                 self.say(f"φ̂'s mean sd {sd:.4g} < --until-sd {self.config.until_sd:g}: stopping")
+                self._deliver()
                 self.stop = True
 
     def _commit(self, maps: bool) -> None:
@@ -331,11 +331,13 @@ class Flight:
             self._maps_at, self._maps_step = time.monotonic(), self.session.steps
 
     def _send(self, c: Contact) -> None:
+        """Send ``c`` its target: a position target, or (``--command mission``) the upload
+        of a one-waypoint mission, then making its waypoint current."""
         lat, lon, _ = c.target
         now = time.monotonic()
         c.sent = now
         if self.config.dry_run:
-            if c.arrived_at is None and not getattr(c, "announced", None) == c.target:
+            if getattr(c, "announced", None) != c.target:
                 c.announced = c.target
                 kind = "mission item" if self.config.command == "mission" else "position target"
                 self.say(f"dry run: would send {c.spec.label} a {kind} ({lat:.7f}, {lon:.7f})")
@@ -348,16 +350,63 @@ class Flight:
             items = waypoint_items(c.sysid, c.compid, (hlat, hlon), (lat, lon))
             c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_MISSION)
             c.upload.start(now)
-            c.mission_set = False
+            c.mission_state = "uploading"
         self.stats.commands += 1
+
+    def _keep_sending(self, c: Contact, now: float) -> None:
+        """Until arrival: re-send a position target every ``--resend`` s; a mission whose
+        upload failed is uploaded again after as long, and the making current is re-sent
+        every half second until its COMMAND_ACK."""
+        if self.config.command == "guided" or self.config.dry_run:
+            if now - c.sent >= self.config.resend:
+                self._send(c)
+            return
+        state = getattr(c, "mission_state", None)
+        if state == "failed" and now - c.sent >= self.config.resend:
+            self._send(c)
+        elif state == "current" and now - c.sent >= 0.5:
+            if mavlink.MAV_CMD_DO_SET_MISSION_CURRENT in c.acks:
+                c.mission_state = "flying"
+            else:
+                c.sent = now
+                self.radio.command(c, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 1)
 
     def _uploaded(self, c: Contact) -> None:
         error, c.upload = c.upload.error, None
         if error is not None:
             self.note(f"{c.spec.label}: mission upload failed (the boat {error}); retrying")
+            c.mission_state = "failed"
             return
+        c.acks.pop(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, None)
         self.radio.command(c, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 1)
-        c.mission_set = True
+        c.mission_state, c.sent = "current", time.monotonic()
+
+    def _deliver(self, seconds: float = 10.0) -> None:
+        """Before a planned stop: finish the mission uploads under way (no new decision)
+        for up to ``seconds``, so the last decision reaches its boat."""
+        deadline = time.monotonic() + seconds
+        while not self.stop and time.monotonic() < deadline:
+            busy = [
+                c
+                for c in self.contacts
+                if c.upload is not None
+                or (
+                    getattr(c, "mission_state", None) == "current"
+                    and mavlink.MAV_CMD_DO_SET_MISSION_CURRENT not in c.acks
+                )
+            ]
+            if not busy:
+                return
+            self.radio.heartbeat(time.time())
+            self.radio.poll(0.02)
+            now = time.monotonic()
+            for c in busy:
+                if c.upload is not None:
+                    c.upload.tick(now)
+                    if c.upload.done:
+                        self._uploaded(c)
+                else:
+                    self._keep_sending(c, now)
 
     def _finish(self) -> None:
         """Tell and commit what is left (a last plan that moves no boat), write the maps."""

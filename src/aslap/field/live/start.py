@@ -11,13 +11,13 @@ import numpy as np
 
 from aslap.errors import InputError
 from aslap.field.formats import fence_polygons
-from aslap.field.live.link import CUSTOM, GUIDED, fence_items, mavlink
+from aslap.field.live.link import AUTO, CUSTOM, GUIDED, MODES, fence_items, mavlink, waypoint_items
 from aslap.field.live.protocol import Upload
 
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0
-#: Whole fence uploads tried per boat when one is cancelled or not answered.
-FENCE_TRIES = 3
+#: Whole uploads tried per boat when one is cancelled or not answered.
+UPLOAD_TRIES = 3
 
 
 def connect(radio, config, say) -> None:
@@ -90,89 +90,114 @@ def upload_fences(radio, model, config, say) -> None:
     if config.dry_run:
         say(f"dry run: would upload a geofence of {n} vertices to every boat")
         return
-    tries = {}
+    errors = upload_all(
+        radio,
+        radio.contacts,
+        lambda c: fence_items(c.sysid, c.compid, fence),
+        mavlink.MAV_MISSION_TYPE_FENCE,
+    )
+    for c in radio.contacts:
+        if errors[c.robot] is not None:
+            raise InputError(
+                f"{c.spec.label}: the geofence upload failed: the boat {errors[c.robot]}; fly "
+                "with --no-fence to go on without one"
+            )
+    # FENCE_ENABLE defaults to 0 on Rover: a fence uploaded is kept, not enforced.
+    on = mavlink.MAV_CMD_DO_FENCE_ENABLE
+    command_until(radio, radio.contacts, (on, 1), lambda c: on in c.acks)
+    for c in radio.contacts:
+        if c.acks.get(on) == mavlink.MAV_RESULT_ACCEPTED:
+            say(f"{c.spec.label}: geofence uploaded ({n} vertices) and enabled")
+        else:
+            why = "did not answer" if on not in c.acks else f"answered {c.acks[on]}"
+            say(f"note: {c.spec.label}: geofence uploaded ({n} vertices), but enabling it {why}")
+
+
+def upload_all(radio, contacts, items_of, mission_type: int) -> dict[int, str | None]:
+    """Upload ``items_of(c)`` to every boat in ``contacts`` at once (:mod:`.protocol`);
+    an upload that is cancelled or not answered is tried again, :data:`UPLOAD_TRIES` in
+    all. Returns each robot's error (None: accepted)."""
+    tries, errors = {}, {}
 
     def begin(c) -> None:
         tries[c.robot] = tries.get(c.robot, 0) + 1
-        items = fence_items(c.sysid, c.compid, fence)
-        c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_FENCE)
+        c.upload = Upload(c.link, c.sysid, c.compid, items_of(c), mission_type)
         c.upload.start(time.monotonic())
 
-    enable: list = []
-    for c in radio.contacts:
+    for c in contacts:
         begin(c)
-    while any(c.upload is not None for c in radio.contacts):
+    while any(c.upload is not None for c in contacts):
         radio.heartbeat(time.time())
         radio.poll(0.01)
         now = time.monotonic()
-        for c in radio.contacts:
+        for c in contacts:
             if c.upload is None:
                 continue
             c.upload.tick(now)
             if not c.upload.done:
                 continue
             error, c.upload = c.upload.error, None
-            if error is None:
-                enable.append(c)
-                continue
-            retry = "CANCELLED" in error or error.startswith("did not answer")
-            if not retry or tries[c.robot] >= FENCE_TRIES:
-                raise InputError(
-                    f"{c.spec.label}: the geofence upload failed: the boat {error}; fly "
-                    "with --no-fence to go on without one"
-                )
-            begin(c)
-    # FENCE_ENABLE defaults to 0 on Rover: a fence uploaded is kept, not enforced.
-    fence_on = mavlink.MAV_CMD_DO_FENCE_ENABLE
-    deadline, sent = time.monotonic() + 3.0, -np.inf
-    while enable and time.monotonic() < deadline:
+            retry = error is not None and ("CANCELLED" in error or error.startswith("did not"))
+            if retry and tries[c.robot] < UPLOAD_TRIES:
+                begin(c)
+            else:
+                errors[c.robot] = error
+    return errors
+
+
+def command_until(radio, contacts, command: tuple, done, seconds: float = 3.0) -> None:
+    """Send COMMAND_LONG ``command`` (id, params…) to each boat in ``contacts`` every
+    half second until ``done(c)`` (its ACK, its heartbeat) or ``seconds`` have passed."""
+    pending = list(contacts)
+    deadline, sent = time.monotonic() + seconds, -np.inf
+    while pending and time.monotonic() < deadline:
         if time.monotonic() - sent > 0.5:
-            for c in enable:
-                radio.command(c, fence_on, 1)
+            for c in pending:
+                c.acks.pop(command[0], None)
+                radio.command(c, *command)
             sent = time.monotonic()
         radio.heartbeat(time.time())
         radio.poll(0.02)
-        for c in [c for c in enable if fence_on in c.acks]:
-            ok = c.acks[fence_on] == mavlink.MAV_RESULT_ACCEPTED
-            say(
-                f"{c.spec.label}: geofence uploaded ({n} vertices) and "
-                + (
-                    "enabled"
-                    if ok
-                    else f"kept, but the boat did not enable it (result {c.acks[fence_on]})"
-                )
-            )
-        enable = [c for c in enable if fence_on not in c.acks]
-    for c in enable:
-        say(
-            f"{c.spec.label}: geofence uploaded ({n} vertices); the boat did not confirm "
-            "enabling it"
-        )
+        pending = [c for c in pending if not done(c)]
 
 
 def take_control(radio, config, say) -> None:
-    """``--take-control``: switch armed boats to GUIDED, once, now; never arm one."""
-    if not config.take_control or config.command != "guided":
+    """``--take-control``: switch armed boats to GUIDED (with ``--command mission``: give
+    each a mission that holds it where it is, then AUTO), once, now; never arm one."""
+    if not config.take_control:
         return
+    mission = config.command == "mission"
+    wanted = AUTO if mission else GUIDED
     switch = []
     for c in radio.contacts:
         if not c.armed:
             say(f"note: {c.spec.label} is disarmed; aslap never arms a boat")
-        elif c.mode != GUIDED:
+        elif c.mode != wanted:
             if config.dry_run:
-                say(f"dry run: would switch {c.spec.label} from {c.mode_name} to GUIDED")
+                say(f"dry run: would switch {c.spec.label} from {c.mode_name} to {MODES[wanted]}")
             else:
                 switch.append((c, c.mode_name))
-    deadline, sent = time.monotonic() + 3.0, -np.inf
-    while switch and time.monotonic() < deadline:  # until the heartbeat says GUIDED
-        if time.monotonic() - sent > 0.5:
-            for c, _ in switch:
-                radio.command(c, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, GUIDED)
-            sent = time.monotonic()
-        radio.heartbeat(time.time())
-        radio.poll(0.02)
-        for c, was in [s for s in switch if s[0].mode == GUIDED]:
-            say(f"{c.spec.label}: switched from {was} to GUIDED (--take-control)")
-        switch = [s for s in switch if s[0].mode != GUIDED]
-    for c, _ in switch:
-        say(f"note: {c.spec.label} stays in {c.mode_name}: it did not take GUIDED")
+    if not switch:
+        return
+    boats = [c for c, _ in switch]
+    if mission:  # ArduPilot refuses AUTO without a mission
+
+        def hold(c):
+            _, lat, lon = c.track.latest
+            return waypoint_items(c.sysid, c.compid, (lat, lon), (lat, lon))
+
+        errors = upload_all(radio, boats, hold, mavlink.MAV_MISSION_TYPE_MISSION)
+        for c in boats:
+            if errors[c.robot] is not None:
+                say(f"note: {c.spec.label}: its holding mission failed ({errors[c.robot]})")
+        boats = [c for c in boats if errors[c.robot] is None]
+        current = mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
+        command_until(radio, boats, (current, 1), lambda c: current in c.acks)
+    command_until(
+        radio, boats, (mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, wanted), lambda c: c.mode == wanted
+    )
+    for c, was in switch:
+        if c.mode == wanted:
+            say(f"{c.spec.label}: switched from {was} to {MODES[wanted]} (--take-control)")
+        else:
+            say(f"note: {c.spec.label} stays in {c.mode_name}: it did not take {MODES[wanted]}")

@@ -1,0 +1,152 @@
+"""Who is in charge: ``--take-control`` (GUIDED, or a holding mission then AUTO with
+``--command mission``), a disarmed boat never armed nor commanded, missions flown
+through the mission protocol from a fleet file, and ``--until-sd``."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import time
+
+from aslap.field.live.link import GUIDED, mavlink
+from tests.field.conftest import centre_start
+
+from .conftest import Boats, command, fly, free_ports
+from .test_fly import decided
+
+
+def received(boats: Boats, kind: str, robot: int | None = None) -> list[dict]:
+    return [
+        d for d in boats.lines() if d.get("type") == kind and (robot is None or d["robot"] == robot)
+    ]
+
+
+def test_missions_from_a_fleet_file_with_take_control(tmp_path, model_dir, model, session_dir):
+    port = free_ports(2)
+    fleet = tmp_path / "fleet.toml"
+    fleet.write_text(
+        "".join(
+            f'[[vehicle]]\nrobot = {r}\nconnection = "udpin:127.0.0.1:{port + r}"\n'
+            f"sysid = {r + 1}\n"
+            for r in (0, 1)
+        )
+    )
+    boats = Boats(tmp_path, model_dir, port, "--mode", "HOLD", start=centre_start(model))
+    try:
+        res = fly(
+            session_dir,
+            [],
+            "--fleet",
+            fleet,
+            "--command",
+            "mission",
+            "--take-control",
+            "--steps",
+            "2",
+        )
+    finally:
+        boats.stop()
+    assert res.returncode == 0, res.stderr + res.stdout
+    for r in (0, 1):
+        assert (
+            f"robot {r} (udpin:127.0.0.1:{port + r}@{r + 1}): switched from HOLD to AUTO"
+            in res.stdout
+        )
+    plans = decided(res.stdout)
+    lat, lon = model.cell_degrees(range(model.world.grid.n_cells))
+    for r in (0, 1):
+        counts = [
+            d
+            for d in received(boats, "MISSION_COUNT", r)
+            if d["fields"]["mission_type"] == mavlink.MAV_MISSION_TYPE_MISSION
+        ]
+        assert counts and all(d["fields"]["count"] == 2 for d in counts)
+        items = [
+            d["fields"]
+            for d in received(boats, "MISSION_ITEM_INT", r)
+            if d["fields"]["mission_type"] == mavlink.MAV_MISSION_TYPE_MISSION
+            and d["fields"]["seq"] == 1
+        ]
+        waypoints = []
+        for f in items:
+            assert f["command"] == mavlink.MAV_CMD_NAV_WAYPOINT
+            if not waypoints or waypoints[-1] != (f["x"], f["y"]):
+                waypoints.append((f["x"], f["y"]))
+        wanted = [(round(lat[c] * 1e7), round(lon[c] * 1e7)) for c in plans[r]]
+        assert waypoints[1:] == wanted  # after the holding mission --take-control gave
+        current = [
+            d
+            for d in received(boats, "COMMAND_LONG", r)
+            if d["fields"]["command"] == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT
+        ]
+        assert current and all(d["fields"]["param1"] == 1 for d in current)
+        assert not received(boats, "SET_POSITION_TARGET_GLOBAL_INT", r)
+        reached = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "reached"]
+        assert reached and all(d["seq"] == 1 and d["mode"] == "AUTO" for d in reached)
+
+
+def test_take_control_switches_to_guided_once_and_until_sd_stops(
+    tmp_path, model_dir, model, session_dir
+):
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--mode", "HOLD", start=centre_start(model))
+    try:
+        res = fly(
+            session_dir,
+            [f"0=udpin:127.0.0.1:{port}", f"1=udpin:127.0.0.1:{port + 1}"],
+            "--take-control",
+            "--until-sd",
+            "100",
+        )
+    finally:
+        boats.stop()
+    assert res.returncode == 0, res.stderr + res.stdout
+    assert "--until-sd 100: stopping" in res.stdout
+    for r in (0, 1):
+        modes = [
+            d["fields"]
+            for d in received(boats, "COMMAND_LONG", r)
+            if d["fields"]["command"] == mavlink.MAV_CMD_DO_SET_MODE
+        ]
+        assert modes and all(m["param2"] == GUIDED for m in modes)
+        assert len(received(boats, "SET_POSITION_TARGET_GLOBAL_INT", r)) >= 1
+
+
+def test_a_disarmed_boat_is_never_armed_nor_commanded(tmp_path, model_dir, model, session_dir):
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--disarmed", start=centre_start(model))
+    flight = subprocess.Popen(
+        command(
+            "fly",
+            session_dir,
+            f"--vehicle=0=udpin:127.0.0.1:{port}",
+            f"--vehicle=1=udpin:127.0.0.1:{port + 1}",
+            "--take-control",
+        ),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not any(
+            d.get("type") == "HEARTBEAT" for d in boats.lines()
+        ):
+            time.sleep(0.1)
+        time.sleep(2.0)  # readings flow; nothing may be sent
+        flight.send_signal(signal.SIGINT)
+        out, err = flight.communicate(timeout=30)
+    finally:
+        if flight.poll() is None:
+            flight.kill()
+        boats.stop()
+    assert flight.returncode == 0, err + out
+    assert "is disarmed; aslap never arms a boat" in out
+    sent = {d["type"] for d in boats.lines() if "type" in d}
+    arming = [
+        d
+        for d in received(boats, "COMMAND_LONG")
+        if d["fields"]["command"] == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+    ]
+    assert arming == [] and "SET_POSITION_TARGET_GLOBAL_INT" not in sent
+    assert "MISSION_COUNT" in sent  # the fence went up all the same
