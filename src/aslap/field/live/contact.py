@@ -13,6 +13,8 @@ import math
 import time
 from collections import deque
 
+import numpy as np
+
 from aslap.field.live.fleet import Vehicle
 from aslap.field.live.link import ARMED, AUTO, GUIDED, MODES, NOT_VEHICLES, mavlink
 from aslap.field.live.track import Clock, Track, distance_m
@@ -46,7 +48,7 @@ class Contact:
         self.lost = False
         self.clock, self.track = Clock(), Track()
         self.pending: list[tuple[str, float, float]] = []  # ("boot" | "utc", t, value)
-        self.ready: list[tuple] = []  # (robot, utc, lat, lon, value, boot_s)
+        self.ready: list[tuple] = []  # (robot, utc, lat, lon, value, boot_s, cell)
         self._recent: deque = deque(maxlen=REMEMBER)
         self._recent_set: set = set()
         self.target: tuple[float, float, int] | None = None  # lat, lon, cell
@@ -134,12 +136,13 @@ class Contact:
         self.pending.append((kind, t, value))
         return None
 
-    def place(self) -> None:
-        """Place the pending readings that the track now covers (:mod:`.track`)."""
+    def place(self, cells_of=None) -> None:
+        """Place the pending readings that the track now covers (:mod:`.track`);
+        ``cells_of(lat, lon)``: their cells (arrays; -1 outside), kept with them."""
         offset = self.clock.offset
-        if offset is None:
+        if offset is None or not self.pending:
             return
-        keep = []
+        keep, placed = [], []
         for kind, t, value in self.pending:
             boot = t if kind == "boot" else t - offset
             where = self.track.at(boot)
@@ -148,11 +151,16 @@ class Contact:
             elif where == "old":
                 self.dropped["old"] += 1
             else:
-                utc = boot + offset
-                self.ready.append((self.robot, utc, where[0], where[1], value, boot))
-                self.readings += 1
-                self.last_value = value
+                placed.append((self.robot, boot + offset, where[0], where[1], value, boot))
         self.pending = keep
+        if placed:
+            if cells_of is None:
+                cells = [-1] * len(placed)
+            else:
+                cells = cells_of(np.array([p[2] for p in placed]), np.array([p[3] for p in placed]))
+            self.ready += [(*p, int(c)) for p, c in zip(placed, cells, strict=True)]
+            self.readings += len(placed)
+            self.last_value = placed[-1][4]
 
     # ------------------------------------------------------------------ commanding it
     def distance(self) -> float | None:
@@ -171,10 +179,7 @@ class Contact:
     def needs_decision(self) -> bool:
         return self.need_boot is not None or self.arrived_at is not None
 
-    def read_since(self, boot: float, cell_of=None, cell: int | None = None) -> bool:
+    def read_since(self, boot: float, cell: int | None = None) -> bool:
         """Whether a reading ready to be told was taken at or after ``boot`` (and, with
-        ``cell``, in that cell: ``cell_of(lat, lon)``)."""
-        for row in self.ready:
-            if row[5] >= boot and (cell is None or cell_of(row[2], row[3]) == cell):
-                return True
-        return False
+        ``cell``, in that cell)."""
+        return any(r[5] >= boot and (cell is None or r[6] == cell) for r in reversed(self.ready))

@@ -107,6 +107,16 @@ class Stats:
     decisions: int = 0
     readings: int = 0
     commands: int = 0
+    loop_wall: float = 0.0  # the loop's wall and CPU seconds, and those of its decisions
+    loop_cpu: float = 0.0
+    decide_wall: float = 0.0
+    decide_cpu: float = 0.0
+
+    @property
+    def transit_cpu_share(self) -> float:
+        """CPU seconds per wall second of the loop outside decisions (boats in transit)."""
+        wall = self.loop_wall - self.decide_wall
+        return (self.loop_cpu - self.decide_cpu) / wall if wall > 0 else float("nan")
 
 
 class Flight:
@@ -192,12 +202,15 @@ class Flight:
         )
         self._maps_at, self._maps_step = time.monotonic(), session.steps
         self._viewed = -np.inf
+        w0, c0 = time.perf_counter(), time.process_time()
         try:
             while not self.stop:
                 self.radio.heartbeat(time.time())
                 self.radio.poll(0.02)
                 self._turn()
         finally:
+            self.stats.loop_wall += time.perf_counter() - w0
+            self.stats.loop_cpu += time.process_time() - c0
             for s, h in handlers.items():
                 signal.signal(s, h)
             self._finish()
@@ -207,14 +220,17 @@ class Flight:
         cfg, wall, now = self.config, time.time(), time.monotonic()
         for c in self.contacts:
             self._status(c, wall)
-            c.place()
+            c.place(self._cells_of)
             if c.upload is not None:
                 c.upload.tick(now)
                 if c.upload.done:
                     self._uploaded(c)
         deciding = [c for c in self.contacts if self._ready(c)]
         if deciding:
+            w0, c0 = time.perf_counter(), time.process_time()
             self._decide(deciding)
+            self.stats.decide_wall += time.perf_counter() - w0
+            self.stats.decide_cpu += time.process_time() - c0
         for c in self.contacts:
             if c.commanding and c.target is not None and c.arrived_at is None:
                 self._keep_sending(c, now)
@@ -256,15 +272,15 @@ class Flight:
             return c.read_since(c.need_boot)
         if c.arrived_at is None:
             return False
-        if c.read_since(c.target_boot, self._cell_of, c.target[2]):
+        if c.read_since(c.target_boot, c.target[2]):
             return True
         return time.perf_counter() - c.arrived_at >= self.config.resend and c.read_since(
             c.target_boot
         )
 
-    def _cell_of(self, lat: float, lon: float) -> int:
-        cells, inside = self.session.model.cells_of(np.array([lat]), np.array([lon]))
-        return int(cells[0]) if inside[0] else -1
+    def _cells_of(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+        cells, inside = self.session.model.cells_of(lat, lon)
+        return np.where(inside, cells, -1)
 
     def _take_ready(self) -> pd.DataFrame | None:
         rows = []
@@ -294,6 +310,7 @@ class Flight:
         session = self.session
         if not self._tell(self._take_ready()):
             return  # nothing new to plan on: the boats wait for their next reading
+        arrived = [c.arrived_at for c in deciding]
         session.ask(robots=[c.robot for c in deciding])
         lat, lon = session.model.cell_degrees(session.waypoints)
         for c in deciding:
@@ -303,9 +320,7 @@ class Flight:
             c.decisions += 1
         t_out = time.perf_counter()
         self.stats.latency.append(t_out - t_in)
-        for c in deciding:
-            if c.arrived_at is not None:
-                self.stats.hold.append(t_out - c.arrived_at)
+        self.stats.hold += [t_out - t for t in arrived if t is not None]
         self.stats.decisions += 1
         self._commit(maps=False)
         for c in deciding:
@@ -411,7 +426,7 @@ class Flight:
     def _finish(self) -> None:
         """Tell and commit what is left (a last plan that moves no boat), write the maps."""
         for c in self.contacts:
-            c.place()
+            c.place(self._cells_of)
         if self._tell(self._take_ready()):
             self.session.ask(robots=[])
             self._commit(maps=True)
