@@ -128,7 +128,7 @@ def latency(args, tmp: Path) -> None:
     print("## Decision latency (2 boats, speedup 20)\n")
     print(
         "| grid | water cells | decisions | inputs → command, median / p95 (ms) | "
-        "arrival → command, median / p95 (ms) | fly CPU share |"
+        "of which tell / ask, p95 (ms) | arrival → command, median / p95 (ms) |"
     )
     print("|---|---|---|---|---|---|")
     for label, kw, decisions in (
@@ -145,14 +145,15 @@ def latency(args, tmp: Path) -> None:
         port = free_ports(2)
         proc = boats(mdir, "temp_c:1,ph:1", start, port, "--speedup", 20)
         try:
-            f, wall, cpu = flight(folder, 2, port, FlyConfig(steps=decisions, maps_every=30))
+            f, _, _ = flight(folder, 2, port, FlyConfig(steps=decisions, maps_every=30))
         finally:
             stop(proc)
         s = f.stats
         print(
             f"| {label} | {model.world.grid.n_cells} | {s.decisions} | "
             f"{pct(s.latency, 50):.1f} / {pct(s.latency, 95):.1f} | "
-            f"{pct(s.hold, 50):.0f} / {pct(s.hold, 95):.0f} | {cpu / wall:.0%} |"
+            f"{pct(s.tell, 95):.1f} / {pct(s.ask, 95):.1f} | "
+            f"{pct(s.hold, 50):.0f} / {pct(s.hold, 95):.0f} |"
         )
     print()
 

@@ -303,6 +303,11 @@ def test_fleet_checks(tmp_path):
         [{**a, "sysid": 1}, {**b, "sysid": 2}], ["temperature_c", "ph"], None, {1: "PH"}, {}
     )
     assert [v.value_name for v in fleet] == ["temperatur", "PH"]
+    fleet = build_fleet(
+        [{**a, "sysid": 1}, {**b, "sysid": 2}], ["Temp °C", "conductivité µS"], None, {}, {}
+    )
+    assert [v.value_name for v in fleet] == ["Temp °C", "conductivi"]  # 8 and 10 bytes
+    assert len("Temp °C".encode()) == 8
     with pytest.raises(InputError, match="robots 0 and 1 are on one vehicle"):
         build_fleet([{**a, "sysid": 2}, {**b, "sysid": 2}], ["t", "p"], None, {}, {})
     (tmp_path / "f.toml").write_text(

@@ -56,7 +56,17 @@ from typing import Protocol
 import numpy as np
 
 from aslap.field.live.fence import Fence, Region
-from aslap.field.live.link import ARMED, AUTO, CUSTOM, GUIDED, HOLD, MODES, degrees_e7, mavlink
+from aslap.field.live.link import (
+    ARMED,
+    AUTO,
+    CUSTOM,
+    GUIDED,
+    HOLD,
+    MODES,
+    degrees_e7,
+    mavlink,
+    value_name,
+)
 from aslap.field.live.protocol import Receive, result_name
 
 EARTH_RADIUS_M = 6378137.0  # AP_Common/Location.cpp, LOCATION_SCALING_FACTOR
@@ -354,7 +364,7 @@ class Boat:
             if value is not None:
                 value = float(np.float32(value))  # as it goes on the wire
                 self.mav.named_value_float_send(
-                    self._boot_ms(), self.probe.name[:10].encode(), value
+                    self._boot_ms(), value_name(self.probe.name).encode(), value
                 )
                 self._event("reading", value=value, lat=lat, lon=lon, lost=not self._gate.passed)
 

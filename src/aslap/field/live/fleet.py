@@ -21,11 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aslap.errors import InputError
-from aslap.field.live.link import Connection, parse_connection
+from aslap.field.live.link import NAME_BYTES, Connection, parse_connection, value_name
 from aslap.io import inside
-
-#: NAMED_VALUE_FLOAT's name is char[10].
-NAME_LENGTH = 10
 
 
 @dataclass(frozen=True)
@@ -190,11 +187,11 @@ def build_fleet(
                 "each its own link or its own @SYSID"
             )
         shared[key] = r
-        name = value_names.get(r) or e.get("value_name") or sensors[r][:NAME_LENGTH]
-        if len(name.encode()) > NAME_LENGTH:
+        name = value_names.get(r) or e.get("value_name") or value_name(sensors[r])
+        if len(name.encode()) > NAME_BYTES:
             raise InputError(
                 f"--value-name for robot {r}: {name!r} is longer than NAMED_VALUE_FLOAT's "
-                f"{NAME_LENGTH} bytes"
+                f"{NAME_BYTES} bytes"
             )
         log = readings_logs.get(r)
         fleet.append(

@@ -104,6 +104,8 @@ class Stats:
 
     latency: list = field(default_factory=list)
     hold: list = field(default_factory=list)
+    tell: list = field(default_factory=list)  # the parts of latency: tell, then ask
+    ask: list = field(default_factory=list)
     decisions: int = 0
     readings: int = 0
     commands: int = 0
@@ -311,7 +313,10 @@ class Flight:
         if not self._tell(self._take_ready()):
             return  # nothing new to plan on: the boats wait for their next reading
         arrived = [c.arrived_at for c in deciding]
+        t_told = time.perf_counter()
         session.ask(robots=[c.robot for c in deciding])
+        self.stats.tell.append(t_told - t_in)
+        self.stats.ask.append(time.perf_counter() - t_told)
         lat, lon = session.model.cell_degrees(session.waypoints)
         for c in deciding:
             r = c.robot

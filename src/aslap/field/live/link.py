@@ -148,6 +148,17 @@ def drain(link, limit: int = 1000):
     return out
 
 
+#: NAMED_VALUE_FLOAT's ``name`` is char[10]: bytes, not characters.
+NAME_BYTES = 10
+
+
+def value_name(sensor: str) -> str:
+    """A sensor's default NAMED_VALUE_FLOAT name: its name cut to 10 bytes of UTF-8 at a
+    character boundary (``Temp °C`` stays whole; ``conductivité`` becomes
+    ``conductivi``)."""
+    return str(sensor).encode("utf-8")[:NAME_BYTES].decode("utf-8", errors="ignore")
+
+
 def degrees_e7(value: float) -> int:
     """A latitude or longitude in MAVLink's int32 degrees × 1e7."""
     return int(round(float(value) * 1e7))
