@@ -186,3 +186,17 @@ def cli() -> None:
 
 class Interrupted(Exception):
     """Ctrl-C, with what was kept and how to go on."""
+
+
+def parse_start(text: str) -> tuple[float, float]:
+    """``--start LAT,LON`` in degrees."""
+    parts = text.split(",")
+    try:
+        lat, lon = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(
+            f"--start must be LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
+        ) from None
+    if not (abs(lat) <= 90 and abs(lon) <= 180):
+        raise InputError(f"--start {text}: latitude must be within ±90° and longitude ±180°")
+    return lat, lon

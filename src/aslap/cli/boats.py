@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from aslap.cli.base import cli
+from aslap.cli.base import cli, parse_start
 
 
 @cli.command()
@@ -128,7 +128,7 @@ def boats(
         armed=not disarmed,
         **kw,
     )
-    places = [fleet_boats.parse_start(t) for t in starts]
+    places = [parse_start(t) for t in starts]
     model = Model.load(model_dir)
     Z = None
     if truth is not None:

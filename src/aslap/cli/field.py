@@ -11,13 +11,13 @@ import click
 from aslap.cli.base import (
     cli,
     echo_survey_notes,
+    parse_start,
     scenario_config,
     world_options,
 )
 from aslap.config import (
     MissionConfig,
 )
-from aslap.errors import InputError
 from aslap.planning.registry import PLANNERS
 
 
@@ -55,19 +55,6 @@ def fit(area: Path | None, out: Path, **kw: Any) -> None:
         f"{g.n_cells} water cells of {g.cell[0]:.3g} m × {g.cell[1]:.3g} m in {model.crs}; "
         f"fitted in {time.perf_counter() - tic:.1f} s; wrote {path} ({size / 1e6:.2f} MB)"
     )
-
-
-def _parse_start(text: str) -> tuple[float, float]:
-    parts = text.split(",")
-    try:
-        lat, lon = (float(p) for p in parts)
-    except ValueError:
-        raise InputError(
-            f"--start must be LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
-        ) from None
-    if not (abs(lat) <= 90 and abs(lon) <= 180):
-        raise InputError(f"--start {text}: latitude must be within ±90° and longitude ±180°")
-    return lat, lon
 
 
 def _session_options(f):
@@ -146,7 +133,7 @@ def _plan_options(team, starts, planner, seed, objective, lookahead_depth, timez
     """The session options as :meth:`Session.create` takes them."""
     return {
         "team": team,
-        "starts": [_parse_start(s) for s in starts],
+        "starts": [parse_start(s) for s in starts],
         "planner": planner,
         "seed": seed,
         "objective": objective,

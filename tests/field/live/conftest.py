@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -110,6 +111,20 @@ def fly(
         timeout=timeout,
         env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )
+
+
+def interrupt(flight: subprocess.Popen, boats: Boats, until, timeout: float = 90):
+    """Wait for ``until()`` (or the flight's end), then Ctrl-C the flight and stop the
+    boats; the flight's exit status, stdout and stderr."""
+    try:
+        wait_for(lambda: until() or flight.poll() is not None, timeout, every=0.2)
+        flight.send_signal(signal.SIGINT)
+        out, err = flight.communicate(timeout=30)
+    finally:
+        if flight.poll() is None:
+            flight.kill()
+        boats.stop()
+    return flight.returncode, out, err
 
 
 def log_of(folder: Path) -> pd.DataFrame:

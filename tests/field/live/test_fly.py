@@ -21,7 +21,7 @@ from aslap.field.formats import fence_polygons
 from aslap.field.live.link import POSITION_ONLY, degrees_e7, mavlink
 from tests.field.conftest import centre_start
 
-from .conftest import Boats, command, fly, free_ports, log_of, wait_for
+from .conftest import Boats, command, fly, free_ports, interrupt, log_of, wait_for
 
 STEP = re.compile(r"step (\d+): robot (\d) → \(([-\d.]+), ([-\d.]+)\) cell (\d+)")
 
@@ -109,15 +109,8 @@ def test_a_flight_under_loss_with_a_crew_takeover_an_outage_and_ctrl_c(
             any(d["robot"] == r and d.get("event") == "target" for d in late) for r in (0, 1)
         )
 
-    try:
-        wait_for(lambda: done() or flight.poll() is not None, 90, every=0.2)
-        flight.send_signal(signal.SIGINT)
-        out, err = flight.communicate(timeout=30)
-    finally:
-        if flight.poll() is None:
-            flight.kill()
-        boats.stop()
-    assert flight.returncode == 0, err + out
+    code, out, err = interrupt(flight, boats, done)
+    assert code == 0, err + out
     assert "stopped:" in out
     lines = boats.lines()
 

@@ -4,14 +4,13 @@ through the mission protocol from a fleet file, and ``--until-sd``."""
 
 from __future__ import annotations
 
-import signal
 import subprocess
 import time
 
 from aslap.field.live.link import GUIDED, mavlink
 from tests.field.conftest import centre_start
 
-from .conftest import Boats, command, fly, free_ports
+from .conftest import Boats, command, fly, free_ports, interrupt
 from .test_fly import decided
 
 
@@ -127,20 +126,15 @@ def test_a_disarmed_boat_is_never_armed_nor_commanded(tmp_path, model_dir, model
         stderr=subprocess.PIPE,
         text=True,
     )
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not any(
-            d.get("type") == "HEARTBEAT" for d in boats.lines()
-        ):
-            time.sleep(0.1)
-        time.sleep(2.0)  # readings flow; nothing may be sent
-        flight.send_signal(signal.SIGINT)
-        out, err = flight.communicate(timeout=30)
-    finally:
-        if flight.poll() is None:
-            flight.kill()
-        boats.stop()
-    assert flight.returncode == 0, err + out
+    heard: list[float] = []
+
+    def a_while_after_the_first_heartbeat() -> bool:  # readings flow; nothing may be sent
+        if not heard and any(d.get("type") == "HEARTBEAT" for d in boats.lines()):
+            heard.append(time.monotonic())
+        return bool(heard) and time.monotonic() - heard[0] > 2.0
+
+    code, out, err = interrupt(flight, boats, a_while_after_the_first_heartbeat, 60)
+    assert code == 0, err + out
     assert "is disarmed; aslap never arms a boat" in out
     sent = {d["type"] for d in boats.lines() if "type" in d}
     arming = [

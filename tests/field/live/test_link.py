@@ -181,69 +181,55 @@ class Lossy:
             self.link.write(buf)
 
 
-@pytest.mark.parametrize("loss", [0.0, 0.2])
-def test_an_upload_arrives_whole_over_loopback_with_loss(loss):
-    rng = np.random.default_rng(3)
+def upload_over_loopback(items, accept, loss: float = 0.0, seed: int = 3) -> Upload:
+    """Upload ``items`` from a ground link (udpin) to a vehicle link (udpout) on
+    loopback, each side losing its messages with probability ``loss``; ``accept`` is the
+    vehicle's verdict (:class:`Receive`). Returns the finished upload."""
+    rng = np.random.default_rng(seed)
     port = free_port()
     ground = open_link(parse_connection(f"udpin:127.0.0.1:{port}"), 250, 191)
     boat = open_link(parse_connection(f"udpout:127.0.0.1:{port}"), 1, 1)
+    try:
+        boat.mav.heartbeat_send(11, 3, 0, 0, 0)  # so the udpin side knows where the boat is
+        time.sleep(0.05)
+        up = Upload(Lossy(ground, rng, loss), 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
+        rx = Receive(Lossy(boat, rng, loss), accept)
+        up.start(time.monotonic())
+        deadline = time.monotonic() + 60
+        while not up.done and time.monotonic() < deadline:
+            now = time.monotonic()
+            while (m := boat.recv_msg()) is not None:
+                rx.on_message(m, now)
+            while (m := ground.recv_msg()) is not None:
+                up.on_message(m, now)
+            rx.tick(now)
+            up.tick(now)
+            time.sleep(0.002)
+    finally:
+        ground.close()
+        boat.close()
+    assert up.done
+    return up
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.2])
+def test_an_upload_arrives_whole_over_loopback_with_loss(loss):
     got = []
 
     def accept(items, kind):
         got.append((kind, [(i.seq, i.command, i.x, i.y) for i in items]))
         return mavlink.MAV_MISSION_ACCEPTED
 
-    boat.mav.heartbeat_send(11, 3, 0, 0, 0)  # so the udpin side knows where the boat is
-    time.sleep(0.05)
-    fence = [
-        {"inclusion": True, "polygon": [[45 + i * 1e-4, -73 - (i % 3) * 1e-4] for i in range(12)]}
-    ]
-    items = fence_items(1, 1, fence)
-    up = Upload(Lossy(ground, rng, loss), 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
-    rx = Receive(Lossy(boat, rng, loss), accept)
-    up.start(time.monotonic())
-    deadline = time.monotonic() + 60
-    while not up.done and time.monotonic() < deadline:
-        now = time.monotonic()
-        while (m := boat.recv_msg()) is not None:
-            rx.on_message(m, now)
-        while (m := ground.recv_msg()) is not None:
-            up.on_message(m, now)
-        rx.tick(now)
-        up.tick(now)
-        time.sleep(0.002)
-    ground.close()
-    boat.close()
-    assert up.done and up.error is None, up.error
+    polygon = [[45 + i * 1e-4, -73 - (i % 3) * 1e-4] for i in range(12)]
+    items = fence_items(1, 1, [{"inclusion": True, "polygon": polygon}])
+    up = upload_over_loopback(items, accept, loss)
+    assert up.error is None, up.error
     assert got[-1] == (1, [(i.seq, i.command, i.x, i.y) for i in items])
 
 
 def test_a_refused_upload_says_why():
-    port = free_port()
-    ground = open_link(parse_connection(f"udpin:127.0.0.1:{port}"), 250, 191)
-    boat = open_link(parse_connection(f"udpout:127.0.0.1:{port}"), 1, 1)
-    boat.mav.heartbeat_send(11, 3, 0, 0, 0)
-    time.sleep(0.05)
-    rx = Receive(boat, lambda items, kind: mavlink.MAV_MISSION_NO_SPACE)
-    up = Upload(
-        ground,
-        1,
-        1,
-        fence_items(1, 1, [{"inclusion": True, "polygon": [[45, -73]] * 3}]),
-        mavlink.MAV_MISSION_TYPE_FENCE,
-    )
-    up.start(time.monotonic())
-    deadline = time.monotonic() + 10
-    while not up.done and time.monotonic() < deadline:
-        now = time.monotonic()
-        while (m := boat.recv_msg()) is not None:
-            rx.on_message(m, now)
-        while (m := ground.recv_msg()) is not None:
-            up.on_message(m, now)
-        up.tick(now)
-        time.sleep(0.002)
-    ground.close()
-    boat.close()
+    items = fence_items(1, 1, [{"inclusion": True, "polygon": [[45, -73]] * 3}])
+    up = upload_over_loopback(items, lambda items, kind: mavlink.MAV_MISSION_NO_SPACE)
     assert up.error == "refused it (MAV_MISSION_NO_SPACE)"
 
 

@@ -109,19 +109,6 @@ def check_mode(name: str, option: str) -> str:
     return mode
 
 
-def parse_start(text: str) -> tuple[float, float]:
-    """``LAT,LON`` in degrees."""
-    try:
-        lat, lon = (float(p) for p in str(text).split(","))
-    except ValueError:
-        raise InputError(
-            f"--start must be LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
-        ) from None
-    if not (abs(lat) <= 90 and abs(lon) <= 180):
-        raise InputError(f"--start {text}: latitude must be within ±90° and longitude ±180°")
-    return lat, lon
-
-
 @dataclass(frozen=True)
 class BoatsConfig:
     """The fleet's settings (``aslap boats``'s options): see :class:`~.boat.BoatSpec`
