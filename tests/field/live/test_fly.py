@@ -250,9 +250,9 @@ def mavproxy() -> str:
 
 
 def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_dir):
-    """A real ground-station router between aslap and the boat (not posing as a GCS:
-    its own system id, no heartbeat): the fence, the targets and the readings come
-    through as they would directly."""
+    """A real ground-station router between aslap and the boats (not posing as a GCS:
+    its own system id, no heartbeat), both boats on its one output, told apart by
+    ``@SYSID``: the fences, the targets and the readings come through as directly."""
     router = mavproxy()
     boat_port, fly_port = free_ports(2), free_ports(1)
     proxy = subprocess.Popen(
@@ -260,6 +260,7 @@ def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_d
             sys.executable,
             router,
             f"--master=udpin:127.0.0.1:{boat_port}",
+            f"--master=udpin:127.0.0.1:{boat_port + 1}",
             f"--out=udpout:127.0.0.1:{fly_port}",
             "--source-system=240",
             "--heartbeat-rate=0",
@@ -273,8 +274,9 @@ def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_d
         stderr=subprocess.DEVNULL,
     )
     boats = Boats(tmp_path, model_dir, boat_port, start=centre_start(model))
+    link = f"udpin:127.0.0.1:{fly_port}"
     try:
-        res = fly(session_dir, [f"0=udpin:127.0.0.1:{fly_port}"], "--robots", "0", "--steps", "3")
+        res = fly(session_dir, [f"0={link}@1", f"1={link}@2"], "--steps", "3")
     finally:
         boats.stop()
         proxy.terminate()
@@ -283,20 +285,23 @@ def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_d
         except subprocess.TimeoutExpired:
             proxy.kill()
     assert res.returncode == 0, res.stderr + res.stdout
-    lines = [d for d in boats.lines() if d.get("robot") == 0]
-    fences = [d for d in lines if d.get("event") == "fence"]
     want = [
         [[degrees_e7(a) / 1e7, degrees_e7(b) / 1e7] for a, b in p["polygon"]]
         for p in fence_polygons(model)
     ]
-    assert len(fences) == 1
-    for g, w in zip(fences[0]["polygons"], want, strict=True):
-        np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
     lat, lon = model.cell_degrees(np.arange(model.world.grid.n_cells))
-    plans = decided(res.stdout)[0]
-    got = distinct([(d["fields"]["lat_int"], d["fields"]["lon_int"]) for d in targets(lines, 0)])
-    assert got == [(degrees_e7(lat[c]), degrees_e7(lon[c])) for c in plans]
-    beats = {tuple(d["src"]) for d in lines if d.get("type") == "HEARTBEAT"}
+    plans = decided(res.stdout)
+    for r in (0, 1):
+        lines = [d for d in boats.lines() if d.get("robot") == r]
+        fences = [d for d in lines if d.get("event") == "fence"]
+        assert len(fences) == 1
+        for g, w in zip(fences[0]["polygons"], want, strict=True):
+            np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
+        got = distinct(
+            [(d["fields"]["lat_int"], d["fields"]["lon_int"]) for d in targets(lines, r)]
+        )
+        assert got == [(degrees_e7(lat[c]), degrees_e7(lon[c])) for c in plans[r]]
+    # MAVProxy passes a heartbeat (no target) to its first master only
+    beats = {tuple(d["src"]) for d in boats.lines() if d.get("type") == "HEARTBEAT"}
     assert beats == {(250, 191)}, "only aslap's heartbeat: MAVProxy does not pose as a GCS"
-    log = log_of(session_dir)
-    assert set(log["robot"]) == {0} and len(log) > 0
+    check_readings(session_dir, boats.lines())

@@ -289,6 +289,9 @@ def test_fleet_checks(tmp_path):
         [{**a, "sysid": 1}, {**b, "sysid": 2}], ["temperature_c", "ph"], None, {1: "PH"}, {}
     )
     assert [v.value_name for v in fleet] == ["temperatur", "PH"]
+    assert [v.robot for v in build_fleet([{**b, "sysid": 2}], ["t", "p"], [1], {}, {})] == [1]
+    with pytest.raises(InputError, match="--vehicle for robot 0, which --robots leaves out"):
+        build_fleet([{**a, "sysid": 1}, {**b, "sysid": 2}], ["t", "p"], [1], {}, {})
     fleet = build_fleet(
         [{**a, "sysid": 1}, {**b, "sysid": 2}], ["Temp °C", "conductivité µS"], None, {}, {}
     )
