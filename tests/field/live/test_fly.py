@@ -200,6 +200,14 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         assert len(fences) == 2, r  # once per run
         for g, w in zip(fences[-1]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
+    # GLOBAL_POSITION_INT asked for at 5 Hz, SYSTEM_TIME at 1 Hz (intervals in µs)
+    asked = {
+        (d["fields"]["param1"], d["fields"]["param2"])
+        for d in boats.lines()
+        if d.get("type") == "COMMAND_LONG"
+        and d["fields"]["command"] == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    }
+    assert asked == {(33.0, 200_000.0), (2.0, 1_000_000.0)}
     after = json.loads(state.read_text())
     assert after["step"] > first["step"]
     assert (session_dir / "readings.csv").read_bytes().startswith(committed)
