@@ -36,8 +36,9 @@ import numpy as np
 from aslap.config import MissionConfig, ScenarioConfig
 from aslap.eval.metrics import mse_per_row
 from aslap.field.live.fleet import build_fleet
-from aslap.field.live.fly import Flight, FlyConfig
+from aslap.field.live.fly import Flight
 from aslap.field.live.link import parse_connection
+from aslap.field.live.settings import FlyConfig
 from aslap.field.model import Model
 from aslap.field.replay import replay
 from aslap.field.store import new_session

@@ -127,7 +127,8 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
     from aslap.data.times import validate_timezone
     from aslap.field.folder import session_of
     from aslap.field.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
-    from aslap.field.live.fly import Flight, FlyConfig
+    from aslap.field.live.fly import Flight
+    from aslap.field.live.settings import FlyConfig
     from aslap.field.live.view import Table
 
     if kw["timezone"] is not None:
