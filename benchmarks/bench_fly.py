@@ -121,6 +121,28 @@ def flight(folder, team_size, port, config, seconds=None):
     return f, time.perf_counter() - t0, time.process_time() - c0
 
 
+def fly_boats(model_dir, folder, n, team, config, *boat_options, seconds=None, seed=0):
+    """A new session of ``team`` (``seed``) at the centre cell in ``folder``, its ``n``
+    boats (the same ``seed``) in their own process, flown in this one; the Flight and
+    its wall time."""
+    start = start_of(Model.load(model_dir))
+    lat, lon = (float(v) for v in start.split(","))
+    new_session(folder, model_dir, team=team, starts=[(lat, lon)] * n, seed=seed)
+    port = free_ports(n)
+    proc = boats(model_dir, team, start, port, "--seed", seed, *boat_options)
+    try:
+        f, wall, _ = flight(folder, n, port, config, seconds=seconds)
+    finally:
+        stop(proc)
+    return f, wall
+
+
+def fitted(args, tmp: Path, name: str, **kw) -> tuple[Model, Path]:
+    model = Model.fit(ScenarioConfig(data=args.data, **kw))
+    model.save(tmp / name)
+    return model, tmp / name
+
+
 def pct(values, q):
     return float(np.percentile(np.asarray(values) * 1e3, q))
 
@@ -136,19 +158,9 @@ def latency(args, tmp: Path) -> None:
         ("default", {}, args.decisions_latency),
         ("2.1 m cells", {"cell_size": 2.1}, args.decisions_fine),
     ):
-        model = Model.fit(ScenarioConfig(data=args.data, **kw))
-        mdir = tmp / f"model-{label}"
-        model.save(mdir)
-        start = start_of(model)
-        folder = tmp / f"lat-{label}"
-        lat, lon = (float(v) for v in start.split(","))
-        new_session(folder, mdir, team="temp_c:1,ph:1", starts=[(lat, lon)] * 2)
-        port = free_ports(2)
-        proc = boats(mdir, "temp_c:1,ph:1", start, port, "--speedup", 20)
-        try:
-            f, _, _ = flight(folder, 2, port, FlyConfig(steps=decisions, maps_every=30))
-        finally:
-            stop(proc)
+        model, mdir = fitted(args, tmp, f"model-{label}", **kw)
+        config = FlyConfig(steps=decisions, maps_every=30)
+        f, _ = fly_boats(mdir, tmp / f"lat-{label}", 2, "temp_c:1,ph:1", config, "--speedup", 20)
         s = f.stats
         print(
             f"| {label} | {model.world.grid.n_cells} | {s.decisions} | "
@@ -164,21 +176,11 @@ def cpu(args, tmp: Path) -> None:
     print("| grid | water cells | decisions | fly CPU share outside decisions | overall |")
     print("|---|---|---|---|---|")
     for label, kw in (("default", {}), ("2.1 m cells", {"cell_size": 2.1})):
-        model = Model.fit(ScenarioConfig(data=args.data, **kw))
-        mdir = tmp / f"model-cpu-{label}"
-        model.save(mdir)
-        start = start_of(model)
-        folder = tmp / f"cpu-{label}"
-        lat, lon = (float(v) for v in start.split(","))
-        new_session(folder, mdir, team="temp_c:1,ph:1", starts=[(lat, lon)] * 2)
-        port = free_ports(2)
-        proc = boats(mdir, "temp_c:1,ph:1", start, port)
-        try:
-            f, wall, total = flight(
-                folder, 2, port, FlyConfig(maps_every=30), seconds=args.cpu_seconds
-            )
-        finally:
-            stop(proc)
+        model, mdir = fitted(args, tmp, f"model-cpu-{label}", **kw)
+        config = FlyConfig(maps_every=30)
+        f, _ = fly_boats(
+            mdir, tmp / f"cpu-{label}", 2, "temp_c:1,ph:1", config, seconds=args.cpu_seconds
+        )
         s = f.stats
         print(
             f"| {label} | {model.world.grid.n_cells} | {s.decisions} | "
@@ -191,24 +193,21 @@ def intake(args, tmp: Path) -> None:
     print(f"## Readings taken in ({args.intake_seconds:g} s per run, boats at speedup 1)\n")
     print("| boats | offered (readings/s) | taken in (readings/s) | kept | fly CPU share |")
     print("|---|---|---|---|---|")
-    model = Model.fit(ScenarioConfig(data=args.data))
-    mdir = tmp / "model-intake"
-    model.save(mdir)
-    start = start_of(model)
-    lat, lon = (float(v) for v in start.split(","))
+    _, mdir = fitted(args, tmp, "model-intake")
     for n in (2, 8):
         team = f"temp_c:{n // 2},ph:{n // 2}"
         for rate in (float(r) for r in args.rates.split(",")):
-            folder = tmp / f"intake-{n}-{rate:g}"
-            new_session(folder, mdir, team=team, starts=[(lat, lon)] * n)
-            port = free_ports(n)
-            proc = boats(mdir, team, start, port, "--rate", rate)
-            try:
-                f, wall, cpu = flight(
-                    folder, n, port, FlyConfig(maps_every=30), seconds=args.intake_seconds
-                )
-            finally:
-                stop(proc)
+            config = FlyConfig(maps_every=30)
+            f, _ = fly_boats(
+                mdir,
+                tmp / f"intake-{n}-{rate:g}",
+                n,
+                team,
+                config,
+                "--rate",
+                rate,
+                seconds=args.intake_seconds,
+            )
             log = f.session.log
             kept = spans = 0.0
             for _, t in log.groupby("robot")["time"]:
@@ -221,22 +220,15 @@ def intake(args, tmp: Path) -> None:
 
 
 def rehearsal(args, tmp: Path) -> None:
-    model = Model.fit(ScenarioConfig(data=args.data))
-    mdir = tmp / "model-rehearsal"
-    model.save(mdir)
-    start = start_of(model)
-    lat, lon = (float(v) for v in start.split(","))
+    model, mdir = fitted(args, tmp, "model-rehearsal")
+    lat, lon = (float(v) for v in start_of(model).split(","))
     w = model.world
     rows = []
     for seed in range(args.seeds):
-        folder = tmp / f"fly-{seed}"
-        new_session(folder, mdir, team="temp_c:1,ph:1", starts=[(lat, lon)] * 2, seed=seed)
-        port = free_ports(2)
-        proc = boats(mdir, "temp_c:1,ph:1", start, port, "--speedup", 20, "--seed", seed)
-        try:
-            f, wall, _ = flight(folder, 2, port, FlyConfig(steps=args.decisions, maps_every=60))
-        finally:
-            stop(proc)
+        config = FlyConfig(steps=args.decisions, maps_every=60)
+        f, wall = fly_boats(
+            mdir, tmp / f"fly-{seed}", 2, "temp_c:1,ph:1", config, "--speedup", 20, seed=seed
+        )
         now = f.session.belief.latent().everywhere()
         mse_fly = float(mse_per_row(w.latent_truth, now.mean)[0])
         t0 = time.perf_counter()

@@ -133,21 +133,7 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
 
     if kw["timezone"] is not None:
         kw["timezone"] = validate_timezone(kw["timezone"])
-    config = FlyConfig(
-        command=kw["command"],
-        resend=kw["resend"],
-        radius=kw["radius"],
-        source_system=kw["source_system"],
-        link_timeout=kw["link_timeout"],
-        connect_timeout=kw["connect_timeout"],
-        maps_every=kw["maps_every"],
-        fence=not kw["no_fence"],
-        dry_run=kw["dry_run"],
-        take_control=kw["take_control"],
-        steps=kw["steps"],
-        until_sd=kw["until_sd"],
-        timezone=kw["timezone"],
-    )
+    config = FlyConfig(fence=not kw.pop("no_fence"), **kw)  # the options are its fields
     entries = []
     for text in vehicles:
         robot, conn, sysid = parse_vehicle(text)
