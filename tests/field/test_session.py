@@ -479,3 +479,22 @@ def test_bad_session_and_fit_options_exit_2_and_write_nothing(tmp_path, model_di
     assert "not an empty folder" in capsys.readouterr().err
     assert sorted(p.name for p in (tmp_path / "s").iterdir()) == ["keep.txt"]
     assert main(["session", "status", str(tmp_path / "nowhere")]) == 2
+
+
+def test_asking_for_some_robots_keeps_the_others_waypoints(model):
+    """A live team's boats arrive one at a time (aslap fly): ``ask(robots=[1])`` gives
+    robot 1 the waypoint the whole team's plan gives it, and robot 0 keeps its own."""
+    start = centre_start(model)
+    both = Session.create(model, team="z1:1,z2:1", starts=[start, start], planner="paper")
+    one = Session.create(model, team="z1:1,z2:1", starts=[start, start], planner="paper")
+    for s in (both, one):
+        s.tell(readings_at(model, s, 0.0))
+        s.ask()
+        s.tell(readings_at(model, s, 1.0))
+    before = one.waypoints.copy()
+    table = one.ask(robots=[1])
+    both.ask()
+    assert one.waypoints[0] == before[0]
+    assert one.waypoints[1] == both.waypoints[1]
+    assert list(table["cell"]) == list(one.waypoints)
+    assert one.steps == both.steps

@@ -162,3 +162,11 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
         f"fly: step {summary['step']}, {summary['log_rows']} readings in the session; "
         f"taken in this run: {kept}"
     )
+    words = {"nan": "not a number", "range": "out of range", "old": "older than the track"}
+    dropped = [
+        f"robot {r}: " + ", ".join(f"{n} {words[k]}" for k, n in d.items() if n)
+        for r, d in summary["dropped"].items()
+        if any(d.values())
+    ]
+    if dropped:
+        click.echo(f"fly: dropped {'; '.join(dropped)}")
