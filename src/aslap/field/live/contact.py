@@ -64,6 +64,10 @@ class Contact:
         self.upload = None
         self.tail = None
         self.acks: dict[int, int] = {}  # command → the latest COMMAND_ACK's result
+        # --command mission: "uploading", "failed", "current" (made current, not yet
+        # acknowledged) or "flying"; a dry run's last target announced
+        self.mission_state: str | None = None
+        self.announced: tuple | None = None
 
     # ------------------------------------------------------------------ hearing it
     @property

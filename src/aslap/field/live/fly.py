@@ -295,7 +295,7 @@ class Flight:
         now = time.monotonic()
         c.sent = now
         if self.config.dry_run:
-            if getattr(c, "announced", None) != c.target:
+            if c.announced != c.target:
                 c.announced = c.target
                 kind = "mission item" if self.config.command == "mission" else "position target"
                 self.say(f"dry run: would send {c.spec.label} a {kind} ({lat:.7f}, {lon:.7f})")
@@ -319,7 +319,7 @@ class Flight:
             if now - c.sent >= self.config.resend:
                 self._send(c)
             return
-        state = getattr(c, "mission_state", None)
+        state = c.mission_state
         if state == "failed" and now - c.sent >= self.config.resend:
             self._send(c)
         elif state == "current" and now - c.sent >= 0.5:
@@ -349,7 +349,7 @@ class Flight:
                 for c in self.contacts
                 if c.upload is not None
                 or (
-                    getattr(c, "mission_state", None) == "current"
+                    c.mission_state == "current"
                     and mavlink.MAV_CMD_DO_SET_MISSION_CURRENT not in c.acks
                 )
             ]
