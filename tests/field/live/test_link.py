@@ -222,7 +222,13 @@ def test_an_upload_arrives_whole_over_loopback_with_loss(loss):
 
     polygon = [[45 + i * 1e-4, -73 - (i % 3) * 1e-4] for i in range(12)]
     items = fence_items(1, 1, [{"inclusion": True, "polygon": polygon}])
-    up = upload_over_loopback(items, accept, loss)
+    # Under loss the vehicle may cancel (an item asked for 6 times in a row, lost each
+    # time: about 0.2 % per item at 20 %); fly then uploads again, three times in all.
+    for attempt in range(3):
+        up = upload_over_loopback(items, accept, loss, seed=3 + attempt)
+        if up.error is None:
+            break
+        assert loss > 0 and up.error == "refused it (MAV_MISSION_OPERATION_CANCELLED)"
     assert up.error is None, up.error
     assert got[-1] == (1, [(i.seq, i.command, i.x, i.y) for i in items])
 
