@@ -8,7 +8,6 @@ import contextlib
 import io
 import json
 import math
-import socket
 import time
 from collections import Counter
 
@@ -38,6 +37,7 @@ from aslap.field.live.link import (
 )
 from aslap.field.live.protocol import Upload
 from tests.field.conftest import centre_start
+from tests.field.live.conftest import free_ports
 
 TICK = 0.01  # simulated seconds per step
 
@@ -300,14 +300,8 @@ def test_a_fence_too_big_for_the_storage_is_refused_and_a_bad_one_too(model):
     assert kinds(events) == ["fence-refused"] * 2 + ["fence"]
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge(model):
-    port = free_port()
+    port = free_ports(1)
     ground = open_link(parse_connection(f"udpin:127.0.0.1:{port}"), 250, 191)
     events: list = []
     fleet = open_fleet(
@@ -382,7 +376,7 @@ def test_the_command_runs_for_its_duration_and_records(model_dir, model, tmp_pat
     lat, lon = centre_start(model)
     record = tmp_path / "boats.jsonl"
     args = ["boats", "--model", str(model_dir), "--team", "z1:1,z2:1", "--start", f"{lat},{lon}"]
-    args += ["--port", str(free_port()), "--speedup", "20", "--duration", "3", "--record"]
+    args += ["--port", str(free_ports(1)), "--speedup", "20", "--duration", "3", "--record"]
     args += [str(record), "--mode-switch", "1:1:HOLD"]
     code, out, err = run(args)
     assert code == 0, err

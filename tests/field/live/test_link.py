@@ -27,6 +27,7 @@ from aslap.field.live.link import (
 )
 from aslap.field.live.protocol import Receive, Upload
 from aslap.field.live.track import Clock, Track, distance_m
+from tests.field.live.conftest import free_ports
 
 
 class Wire:
@@ -159,14 +160,6 @@ def test_a_port_in_use_is_one_error():
         s.close()
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 class Lossy:
     """A link whose writes are dropped with probability p."""
 
@@ -186,7 +179,7 @@ def upload_over_loopback(items, accept, loss: float = 0.0, seed: int = 3) -> Upl
     loopback, each side losing its messages with probability ``loss``; ``accept`` is the
     vehicle's verdict (:class:`Receive`). Returns the finished upload."""
     rng = np.random.default_rng(seed)
-    port = free_port()
+    port = free_ports(1)
     ground = open_link(parse_connection(f"udpin:127.0.0.1:{port}"), 250, 191)
     boat = open_link(parse_connection(f"udpout:127.0.0.1:{port}"), 1, 1)
     try:
