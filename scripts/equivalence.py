@@ -1,0 +1,102 @@
+"""Results unchanged: run a fixed set of small experiments and compare them with a
+reference run, curve by curve.
+
+    python scripts/equivalence.py run OUT              # run every setting into OUT/<name>
+    python scripts/equivalence.py compare REF NEW      # largest |difference| per setting
+
+Every setting is a documented run (docs/results.md, docs/benchmarks.md) cut to a few
+trials: each planner on both scenarios, the paper planner's variants, Monte Carlo, the
+visit error model, three sensors, two robots per sensor, depth 3, a coarse grid,
+another latent and a fit split. ``compare`` prints, for every setting, the largest
+absolute difference of ``mse.csv`` and ``calibration.csv`` and exits 1 when one
+exceeds ``--tol`` (default 1e-12) or a file is missing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+LH = ["--data", "lac-hertel"]
+SETTINGS: dict[str, list[str]] = {
+    "syn-paper": ["--planner", "paper", "--trials", "6"],
+    "syn-info-gain": ["--planner", "info-gain", "--trials", "6"],
+    "syn-lookahead": ["--planner", "lookahead", "--trials", "6"],
+    "lh-paper": [*LH, "--planner", "paper", "--trials", "6"],
+    "lh-info-gain": [*LH, "--planner", "info-gain", "--trials", "6"],
+    "lh-lookahead": [*LH, "--planner", "lookahead", "--trials", "6"],
+    "lh-paper-epistemic-seq": [
+        *LH, "--planner", "paper", "--objective", "epistemic",
+        "--team-update", "sequential", "--trials", "4",
+    ],
+    "lh-paper-mc": [*LH, "--planner", "paper", "--propagation", "monte-carlo", "--trials", "3"],
+    "lh-visit": [*LH, "--pseudo-errors", "visit", "--trials", "4"],
+    "lh-3sensors": [*LH, "--observables", "temp_c,ph,spcond_u", "--trials", "3"],
+    "lh-2robots": [*LH, "--robots-per-sensor", "2", "--trials", "3"],
+    "lh-depth3": [*LH, "--lookahead-depth", "3", "--trials", "3"],
+    "lh-coarse": [*LH, "--grid", "10x13", "--trials", "4"],
+    "lh-odo": [*LH, "--latent", "odo_m", "--trials", "3"],
+    "lh-fit-legs": [*LH, "--planner", "paper", "--fit-split", "legs", "--trials", "4"],
+}
+FILES = ("mse.csv", "calibration.csv")
+
+
+def run(out: Path, only: list[str]) -> None:
+    for name, args in SETTINGS.items():
+        if only and name not in only:
+            continue
+        cmd = [sys.executable, "-m", "aslap", "experiment", *args, "--out", str(out / name)]
+        print(" ".join(cmd[2:]), flush=True)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+
+
+def compare(ref: Path, new: Path, tol: float) -> int:
+    worst = 0.0
+    bad = 0
+    for name in SETTINGS:
+        for f in FILES:
+            a, b = ref / name / f, new / name / f
+            if not a.exists() or not b.exists():
+                print(f"{name}/{f}: missing in {'reference' if not a.exists() else 'new run'}")
+                bad += 1
+                continue
+            x, y = pd.read_csv(a), pd.read_csv(b)
+            if list(x.columns) != list(y.columns) or len(x) != len(y):
+                print(f"{name}/{f}: other columns or rows")
+                bad += 1
+                continue
+            num = x.select_dtypes("number").columns
+            same_keys = all((x[c] == y[c]).all() for c in x.columns if c not in num)
+            d = float(np.abs(x[num].to_numpy() - y[num].to_numpy()).max())
+            worst = max(worst, d)
+            flag = "" if d <= tol and same_keys else "   <-- differs"
+            bad += bool(flag)
+            print(f"{name}/{f}: max |difference| {d:.3g}{flag}")
+    print(f"largest difference {worst:.3g} (tolerance {tol:g}); {bad} problems")
+    return 1 if bad else 0
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run")
+    r.add_argument("out", type=Path)
+    r.add_argument("--only", nargs="*", default=[])
+    c = sub.add_parser("compare")
+    c.add_argument("ref", type=Path)
+    c.add_argument("new", type=Path)
+    c.add_argument("--tol", type=float, default=1e-12)
+    a = p.parse_args()
+    if a.cmd == "run":
+        run(a.out, a.only)
+        return 0
+    return compare(a.ref, a.new, a.tol)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
