@@ -20,6 +20,19 @@ PSEUDO_ERRORS = ("place", "visit")
 # MissionConfig fields that belong to one planner or another (None: not given).
 PLANNER_OPTIONS = ("objective", "lookahead_depth")
 MAX_LOOKAHEAD = 4
+# The names the configuration accepts, each planner with the options it takes. They live
+# here, at the bottom, so that configuration never imports the code it configures:
+# aslap.planning.registry maps each name to its class, and a test checks that the
+# classes take these options and this default depth.
+PLANNERS: dict[str, tuple[str, ...]] = {
+    "paper": ("objective",),
+    "info-gain": (),
+    "lookahead": ("lookahead_depth",),
+}
+OBJECTIVES = ("total", "epistemic")
+DEFAULT_LOOKAHEAD = 2
+# The parts of a survey the models can be learned from (aslap.world.splits).
+FIT_SPLITS = ("none", "legs", "halves")
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -98,8 +111,6 @@ class ScenarioConfig:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"--seed must be a non-negative integer, got {self.seed!r}")
         _positive_int("default_cells_long_side", self.default_cells_long_side)
-        from aslap.world.splits import FIT_SPLITS
-
         _choice("fit split", self.fit_split, FIT_SPLITS)
 
 
@@ -117,7 +128,7 @@ class MissionConfig:
         Use the correlation models h_s (Algorithm 1, line 11): condition ``correlation``;
         without: condition ``independent``.
     planner : str
-        A name from :data:`aslap.planning.registry.PLANNERS`: ``"lookahead"`` (the
+        A name from :data:`PLANNERS`: ``"lookahead"`` (the
         default, the best measured: docs/results.md), ``"info-gain"``, or ``"paper"``,
         the paper's myopic planner.
     objective : str or None
@@ -176,24 +187,22 @@ class MissionConfig:
         _positive_int("mc_samples", self.mc_samples)
 
     def _check_planner(self) -> None:
-        # The registry is the one list of names; imported here to keep config a leaf.
-        from aslap.planning.registry import OBJECTIVES, planner_class
-
-        cls = planner_class(self.planner)
+        _choice("planner", self.planner, tuple(PLANNERS))
+        options = PLANNERS[self.planner]
         for option in PLANNER_OPTIONS:
-            if getattr(self, option) is not None and option not in cls.options:
-                takes = ", ".join(f"--{o.replace('_', '-')}" for o in cls.options) or "none"
+            if getattr(self, option) is not None and option not in options:
+                takes = ", ".join(f"--{o.replace('_', '-')}" for o in options) or "none"
                 raise InputError(
                     f"--{option.replace('_', '-')} is not an option of planner "
                     f"{self.planner!r} (its options: {takes})"
                 )
-        if "objective" in cls.options:
+        if "objective" in options:
             if self.objective is None:
                 object.__setattr__(self, "objective", "total")
-            _choice("objective", self.objective, tuple(OBJECTIVES))
-        if "lookahead_depth" in cls.options:
+            _choice("objective", self.objective, OBJECTIVES)
+        if "lookahead_depth" in options:
             if self.lookahead_depth is None:
-                object.__setattr__(self, "lookahead_depth", cls.default_depth)
+                object.__setattr__(self, "lookahead_depth", DEFAULT_LOOKAHEAD)
             _positive_int("--lookahead-depth", self.lookahead_depth)
             if self.lookahead_depth > MAX_LOOKAHEAD:
                 raise InputError(

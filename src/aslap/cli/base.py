@@ -7,8 +7,9 @@ from typing import Any
 
 import click
 
-from aslap import __version__
 from aslap.config import (
+    OBJECTIVES,
+    PLANNERS,
     PROPAGATIONS,
     PSEUDO_ERRORS,
     TEAM_UPDATES,
@@ -17,7 +18,7 @@ from aslap.config import (
     parse_grid,
 )
 from aslap.errors import InputError
-from aslap.planning.registry import OBJECTIVES, PLANNERS
+from aslap.version import __version__
 
 
 def apply_options(f, opts):

@@ -15,10 +15,7 @@ from aslap.cli.base import (
     scenario_config,
     world_options,
 )
-from aslap.config import (
-    MissionConfig,
-)
-from aslap.planning.registry import PLANNERS
+from aslap.config import PLANNERS, MissionConfig
 
 
 @cli.command()
@@ -36,8 +33,8 @@ def fit(area: Path | None, out: Path, **kw: Any) -> None:
     """Learn a model for field sessions from a survey: writes OUT/model.json + arrays."""
     import time
 
-    from aslap.field.area import read_area
     from aslap.field.model import Model
+    from aslap.world.area import read_area
 
     scenario = scenario_config(kw)
     shape = read_area(area) if area is not None else None

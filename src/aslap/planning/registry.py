@@ -1,4 +1,6 @@
-"""The one place that maps command-line names to planners and objectives."""
+"""The classes behind the planner and objective names of :mod:`aslap.config` (which
+holds the names and each planner's options, so that configuration does not import the
+planners)."""
 
 from __future__ import annotations
 

@@ -16,11 +16,11 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.config import FIT_SPLITS
 from aslap.errors import InputError
 
 Array = NDArray[np.float64]
 
-FIT_SPLITS = ("none", "legs", "halves")
 MIN_FIT_SAMPLES = 100  # fewer cannot support the models' fits (h_s alone bins 20 ways)
 _TURN_WINDOW_M = 5.0  # the heading is smoothed over this much track before a turn counts
 _MIN_LEG_M = 4 * _TURN_WINDOW_M  # shorter runs are turns, not legs

@@ -4,13 +4,12 @@ import numpy as np
 import pandas as pd
 import pytest
 import shapely
+from tests.conftest import FIELD_SCENARIO as SCENARIO
 
 from aslap.errors import InputError
-from aslap.field.area import read_area
 from aslap.field.model import Model
 from aslap.field.replay import replay
-
-from .conftest import SCENARIO
+from aslap.world.area import read_area
 
 
 def _square(model, cx, cy, half):

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from aslap.eval.metrics import mse
+from aslap.world.metrics import mse
 
 
 def test_mse_closed_form_and_shapes():
