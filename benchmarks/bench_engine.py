@@ -41,8 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from baseline import BaselineBelief, run_baseline_mission, sklearn_latent_map  # noqa: E402
 
 from aslap.config import MissionConfig, ScenarioConfig  # noqa: E402
-from aslap.sim.experiment import plan_rng, trial_rng, trial_starts  # noqa: E402
 from aslap.sim.mission import run_mission, run_missions, team_sensors  # noqa: E402
+from aslap.sim.streams import plan_rng, trial_rng, trial_starts  # noqa: E402
 from aslap.world.scenario import build_world  # noqa: E402
 
 CHECKPOINTS = (0, 10, 25, 50, 100, 150)

@@ -34,7 +34,6 @@ from pathlib import Path
 import numpy as np
 
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.eval.metrics import mse_per_row
 from aslap.field.live.fleet import build_fleet
 from aslap.field.live.fly import Flight
 from aslap.field.live.link import parse_connection
@@ -42,6 +41,7 @@ from aslap.field.live.settings import FlyConfig
 from aslap.field.model import Model
 from aslap.field.replay import replay
 from aslap.field.store import new_session
+from aslap.world.metrics import mse_per_row
 
 ENTRY = "from aslap.cli import console_main; console_main()"
 

@@ -25,8 +25,9 @@ from pathlib import Path
 
 from plotly.offline import get_plotlyjs
 
-from aslap.eval.report import pack, write_report
+from aslap.eval.report import pack
 from aslap.eval.report.browser import launch, unavailable
+from aslap.report import write_report
 
 
 def measure(folder: Path, repeat: int, maps: str) -> tuple[int, float, float | None]:
@@ -76,8 +77,8 @@ def gif(repeat: int) -> None:
 
     from aslap.config import MissionConfig, ScenarioConfig
     from aslap.eval.plots import animate_mission
-    from aslap.sim.experiment import trial_rng
     from aslap.sim.mission import run_mission
+    from aslap.sim.streams import trial_rng
     from aslap.world.scenario import build_world
 
     world = build_world(ScenarioConfig())

@@ -22,8 +22,8 @@ from threadpoolctl import threadpool_limits
 
 from aslap.belief import DEFAULT_RULE, FormRule, Team, TeamBelief
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.sim.experiment import plan_rng, trial_rng, trial_starts
 from aslap.sim.mission import run_mission
+from aslap.sim.streams import plan_rng, trial_rng, trial_starts
 from aslap.world.scenario import build_world
 
 FIVE = ("temp_c", "ph", "spcond_u", "turbidity_ntu", "depth_m")

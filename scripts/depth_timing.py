@@ -15,8 +15,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.sim.experiment import trial_rng, trial_starts
 from aslap.sim.mission import run_mission
+from aslap.sim.streams import trial_rng, trial_starts
 from aslap.world.scenario import build_world
 
 

@@ -20,8 +20,8 @@ import dataclasses
 import numpy as np
 
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.sim.experiment import trial_rng, trial_starts
 from aslap.sim.mission import run_mission
+from aslap.sim.streams import trial_rng, trial_starts
 from aslap.world.scenario import build_world
 
 

@@ -8,16 +8,15 @@ import re
 
 import numpy as np
 import pytest
+import rasterio
 import shapely
+import xarray as xr
 from pyproj import CRS, Transformer
 
 from aslap.config import MissionConfig
 from aslap.gis import raster_transform
-from aslap.sim.experiment import trial_rng
+from aslap.sim.streams import trial_rng
 from aslap.world.grid import survey_region
-
-rasterio = pytest.importorskip("rasterio")
-xr = pytest.importorskip("xarray")
 
 
 @pytest.fixture(scope="module")
@@ -139,8 +138,8 @@ def test_an_experiment_maps_a_seed_chosen_trial_and_records_it(tmp_path):
 
     from aslap.cli import main
     from aslap.config import ScenarioConfig
-    from aslap.sim.experiment import plan_rng, trial_starts
     from aslap.sim.mission import run_mission
+    from aslap.sim.streams import plan_rng, trial_starts
     from aslap.world.scenario import build_world
 
     out = tmp_path / "x"

@@ -158,16 +158,16 @@ def test_changing_a_setting_never_mixes_with_old_results(tmp_path):
 
 
 def test_a_failing_unit_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch, capsys):
-    import aslap.sim.experiment as experiment
+    import aslap.sweep.backends as backends
 
-    real = experiment.run_trials
+    real = backends.run_trials
 
     def flaky(world, mission, conditions, trials, starts, seed):
         if 2 in trials:
             raise FloatingPointError("injected failure in trial 2")
         return real(world, mission, conditions, trials, starts, seed)
 
-    monkeypatch.setattr(experiment, "run_trials", flaky)
+    monkeypatch.setattr(backends, "run_trials", flaky)
     out = tmp_path / "o"
     code = main(
         ["experiment", "--horizon", "5", "--trials", "4", "--workers", "1", "--out", str(out)]

@@ -9,8 +9,7 @@ For field missions, :class:`Model` (learned once, saved as data) and :class:`Ses
 """
 
 from aslap.errors import InputError
-
-__version__ = "0.1.0"
+from aslap.version import __version__
 
 __all__ = ["InputError", "Model", "Session", "__version__"]
 

@@ -19,7 +19,6 @@ flipped on the way out.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
@@ -32,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pyproj import CRS, Transformer
 
-from aslap.io import atomic_write, current_umask
+from aslap.io import atomic_write, current_umask, write_json
 from aslap.names import slugs, variable_stems
 from aslap.world.grid import Grid
 
@@ -191,8 +190,8 @@ def samples_geojson(crs: str, xy: Array, props: list[dict]) -> dict:
 
 
 def write_geojson(path: Path, doc: dict) -> None:
-    text = json.dumps(doc, allow_nan=False)
-    atomic_write(path, lambda p: p.write_text(text + "\n", encoding="utf-8"))
+    """GeoJSON on one line (:func:`aslap.io.write_json`)."""
+    write_json(path, doc, indent=None)
 
 
 def write_netcdf(
@@ -217,9 +216,8 @@ def write_netcdf(
     over (robot)."""
     import xarray as xr
 
-    rows, cols = grid.shape
-    x = grid.origin[0] + (np.arange(cols) + 0.5) * grid.cell[0]
-    y = (grid.origin[1] + (np.arange(rows) + 0.5) * grid.cell[1])[::-1]  # north first
+    x, y = grid.axes()
+    y = y[::-1]  # north first
     cf = CRS.from_user_input(crs).to_cf()
     stem = variable_stems([*history, *(truth or {})])
     data = {}
@@ -386,32 +384,18 @@ def _write_mission_maps(folder: Path, world, result) -> list[Path]:
     return [*paths, folder / "tracks.geojson", folder / "samples.geojson", folder / "belief.nc"]
 
 
-MAP_TRIAL_KEY = 0x3A95  # the representative trial's draw, apart from every other stream
-
-
-def write_experiment_maps(folder: Path, world, config, root: Path | None = None) -> dict:
-    """Maps of one representative trial of an experiment setting, each condition under
-    ``folder/<condition>/``: the trial is drawn from the setting's seed, then run again
-    with its starts, noise and planner streams, as the experiment ran it.
+def write_experiment_maps(
+    folder: Path, world, trial: int, results: dict, root: Path | None = None
+) -> dict:
+    """Maps of an experiment setting's representative trial (its missions, recorded, by
+    condition: :func:`aslap.sim.experiment.representative_missions`), each condition
+    under ``folder/<condition>/``.
 
     Returns what summary.json records of them: the trial, the conditions, and
     ``folder`` relative to ``root`` (the experiment's folder; by default ``folder``'s
     parent), in ``/`` form (``maps``, ``maps/<setting>``)."""
-    import dataclasses
-
-    from aslap.sim.experiment import plan_rng, trial_rng, trial_starts
-    from aslap.sim.mission import run_mission, team_sensors
-
-    seed = config.scenario.seed
-    trial = int(np.random.default_rng([seed, MAP_TRIAL_KEY]).integers(config.trials))
-    N = len(team_sensors(world.n_sensors, config.mission.robots_per_sensor))
-    starts = trial_starts(world.grid.n_cells, N, config.trials, seed)[trial]
-    for cond in config.conditions:
-        cfg = dataclasses.replace(config.mission, correlation=cond == "correlation")
-        result = run_mission(
-            world, cfg, starts, trial_rng(seed, trial), plan_rng(seed, trial), record=True
-        )
+    for cond, result in results.items():
         write_mission_maps(folder / cond, world, result)
     folder = Path(folder)
     rel = folder.name if root is None else folder.resolve().relative_to(Path(root).resolve())
-    return {"trial": trial, "conditions": list(config.conditions), "folder": Path(rel).as_posix()}
+    return {"trial": trial, "conditions": list(results), "folder": Path(rel).as_posix()}

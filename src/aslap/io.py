@@ -3,6 +3,7 @@ from files that others wrote without letting them point anywhere else."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -138,9 +139,36 @@ def _jsonable(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def write_json(path: Path, data: Any) -> None:
-    text = json.dumps(data, indent=2, default=_jsonable, allow_nan=False)
-    atomic_write(path, lambda p: p.write_text(text + "\n", encoding="utf-8"))
+def json_text(data: Any, indent: int | None = 2) -> str:
+    """The JSON every aslap file is written as: strict (no NaN), numpy values as plain
+    numbers, ``indent`` (None: one line), ending in a newline."""
+    return json.dumps(data, indent=indent, default=_jsonable, allow_nan=False) + "\n"
+
+
+def write_json(path: Path, data: Any, indent: int | None = 2) -> None:
+    """Write :func:`json_text` of ``data`` atomically (:func:`atomic_write`)."""
+    text = json_text(data, indent)
+    atomic_write(path, lambda p: p.write_text(text, encoding="utf-8"))
+
+
+def sha256_hex(data: bytes) -> str:
+    """The SHA-256 of some bytes, as hex."""
+    return hashlib.sha256(data).hexdigest()
+
+
+def sha256_file(path: Path) -> str:
+    """The SHA-256 of a file's bytes, as hex, read in chunks (surveys can be large)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def digest_of(doc: Any) -> str:
+    """The SHA-256 of a JSON document in canonical form (sorted keys, no spaces): the
+    same document always gives the same digest."""
+    return sha256_hex(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode())
 
 
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:

@@ -24,11 +24,12 @@ imports nothing of aslap.
 
 from __future__ import annotations
 
-import hashlib
 import re
 import unicodedata
 from collections import Counter
 from collections.abc import Callable, Iterable
+
+from aslap.io import sha256_hex
 
 MAX_LENGTH = 64  # far below a file system's 255 bytes, with room for "-mean.tif"
 
@@ -64,7 +65,7 @@ def _distinct(names: Iterable[str], base: Callable[[str], str], sep: str) -> dic
     for n in names:
         s = wanted[n]
         if s != n and (s in taken or count[s] > 1):
-            digest = hashlib.sha256(n.encode("utf-8", "surrogatepass")).hexdigest()
+            digest = sha256_hex(n.encode("utf-8", "surrogatepass"))
             k = 6
             while k < len(digest) and (
                 f"{s}{sep}{digest[:k]}" in taken or count[f"{s}{sep}{digest[:k]}"]

@@ -6,8 +6,8 @@ import pytest
 
 from aslap.belief import Team, TeamBelief
 from aslap.config import MissionConfig
-from aslap.eval.metrics import calibration
 from aslap.sim.mission import run_mission
+from aslap.world.metrics import calibration
 
 
 @pytest.mark.parametrize("errors", ["place", "visit"])

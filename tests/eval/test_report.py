@@ -7,6 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
+import xarray as xr
 
 from aslap.cli import main
 from aslap.eval.report import (
@@ -16,12 +17,10 @@ from aslap.eval.report import (
     packed_figures,
     read_map,
     read_settings,
-    session_figure,
     unpack,
-    write_report,
 )
-
-xr = pytest.importorskip("xarray")
+from aslap.field.report import session_figure
+from aslap.report import write_report
 
 
 def test_frame_indices_spread_evenly_and_keep_both_ends():
@@ -187,7 +186,9 @@ def test_maps_requested_of_a_run_without_them(experiment_run, tmp_path, capsys):
     assert main(["report", str(run)]) == 0
     assert "has no map for this setting" in (run / "report.html").read_text()
     assert main(["report", str(run), "--maps", "none", "--out", str(tmp_path / "x.html")]) == 0
-    assert 'id="fig-map-0"' not in (tmp_path / "x.html").read_text()
+    # No map figure on the page (read back as the page's loader reads it), the others there.
+    figures = packed_figures((tmp_path / "x.html").read_text())
+    assert "fig-mse" in figures and not [k for k in figures if k.startswith("fig-map")]
 
 
 def test_a_run_from_before_calibration_and_maps_is_still_reported(experiment_run, tmp_path):

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aslap.eval.report import frame_indices, write_report
+from aslap.eval.report import frame_indices
 from aslap.eval.report.browser import launch, unavailable
+from aslap.report import write_report
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +141,8 @@ def test_sweep_report_renders_every_plot_offline(browser, sweep_run, sweep_repor
 def test_dragging_the_slider_to_step_0_shows_that_steps_belief(
     browser, sweep_run, sweep_report, tmp_path
 ):
-    xr = pytest.importorskip("xarray")
+    import xarray as xr
+
     sm = json.loads((sweep_run / "planner-paper" / "summary.json").read_text())
     nc = sweep_run / sm["maps"]["folder"] / "correlation" / "belief.nc"
     with xr.open_dataset(nc, engine="scipy") as ds:
@@ -205,7 +207,8 @@ HOVER_AT = """([fig, k]) => {
 def test_names_from_a_survey_show_as_text_never_as_markup(browser, hostile_run, tmp_path):
     """Column names that are HTML (a link, an image with onerror, bold, %{x}) are drawn as
     those characters in the legend, the colour bar, the hover labels and the tables."""
-    xr = pytest.importorskip("xarray")
+    import xarray as xr
+
     from aslap.gis import units_of
 
     world = json.loads((hostile_run / "summary.json").read_text(encoding="utf-8"))["world"]

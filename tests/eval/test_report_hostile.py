@@ -15,7 +15,8 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from aslap.cli import main
-from aslap.eval.report import packed_figures, write_report
+from aslap.eval.report import packed_figures
+from aslap.report import write_report
 
 
 def test_names_that_are_html_are_escaped_in_the_page_and_the_figures(hostile_run, tmp_path):

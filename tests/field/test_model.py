@@ -8,8 +8,8 @@ import pytest
 from aslap.config import MissionConfig
 from aslap.errors import InputError
 from aslap.field.model import MANIFEST, Model, arrays_file
-from aslap.sim.experiment import trial_rng
 from aslap.sim.mission import run_mission
+from aslap.sim.streams import trial_rng
 from aslap.world.scenario import build_world
 
 from .conftest import SCENARIO

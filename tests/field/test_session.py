@@ -20,8 +20,8 @@ from aslap.field.formats import read_wpl
 from aslap.field.replay import replay
 from aslap.field.session import Session
 from aslap.field.store import new_session, open_session, step_session
-from aslap.sim.experiment import trial_rng
 from aslap.sim.mission import run_mission
+from aslap.sim.streams import trial_rng
 
 from .conftest import centre_start, readings_at
 

@@ -4,14 +4,12 @@ import json
 
 import numpy as np
 import pandas as pd
-import pytest
+import rasterio
+import xarray as xr
 
 from aslap.field.store import new_session, open_session, step_session
 
 from .conftest import centre_start, readings_at
-
-rasterio = pytest.importorskip("rasterio")
-xr = pytest.importorskip("xarray")
 
 
 def test_session_maps_show_the_belief_tracks_and_readings(tmp_path, model_dir, model):

@@ -1,7 +1,8 @@
 import numpy as np
 
 from aslap.config import ExperimentConfig, MissionConfig, ScenarioConfig
-from aslap.sim.experiment import run_experiment, trial_starts
+from aslap.sim.streams import trial_starts
+from aslap.sweep import run_experiment
 
 
 def small(workers):

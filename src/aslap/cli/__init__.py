@@ -43,7 +43,7 @@ def report(folder: Path, maps: str, out: Path | None) -> None:
     and the world; or a session's live map, tracks, readings and next waypoints."""
     import time
 
-    from aslap.eval.report import write_report
+    from aslap.report import write_report
 
     t0 = time.perf_counter()
     path = write_report(folder, out, maps)

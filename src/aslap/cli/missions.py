@@ -9,7 +9,6 @@ from typing import Any
 
 import click
 
-from aslap import __version__
 from aslap.cli.base import (
     Interrupted,
     cli,
@@ -23,6 +22,7 @@ from aslap.config import (
     to_dict,
 )
 from aslap.errors import InputError
+from aslap.version import __version__
 
 
 @cli.command()
@@ -51,8 +51,8 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
 
     from aslap.eval.plots import animate_mission, plot_mission
     from aslap.io import atomic_write, prepare_out_dir, write_json
-    from aslap.sim.experiment import trial_rng, trial_starts
     from aslap.sim.mission import run_mission, team_sensors
+    from aslap.sim.streams import trial_rng, trial_starts
 
     scenario, mission = mission_configs(kw, correlation=not no_correlation)
     prepare_out_dir(out)
@@ -137,7 +137,7 @@ def experiment(
     sweep. Run again on the same folder, it computes only the units not yet finished.
     """
     from aslap.io import prepare_out_dir
-    from aslap.sweep import load_sweep, make_setting, run_sweep
+    from aslap.sweep import load_sweep, make_setting, run_sweep, scenario_id
 
     if config_file is not None:
         given = [
@@ -158,11 +158,7 @@ def experiment(
     prepare_out_dir(out)
     worlds = {}
     if config_file is None:
-        import json
-
-        worlds[json.dumps(to_dict(settings[0].config.scenario), sort_keys=True)] = world_of(
-            settings[0].config.scenario
-        )
+        worlds[scenario_id(settings[0])] = world_of(settings[0].config.scenario)
     try:
         result = run_sweep(
             settings,
@@ -193,11 +189,11 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
     """results.parquet, summary.json, and per setting the mse.csv / summary.json / mse.png
     contract (in OUT itself for a single setting), and the maps of a representative
     trial (OUT/maps/ or OUT/maps/<setting>/)."""
-    import json
-
     from aslap.eval.plots import plot_mse
     from aslap.gis import write_experiment_maps
     from aslap.io import atomic_write, write_json
+    from aslap.sim.experiment import representative_missions
+    from aslap.sweep import scenario_id
     from aslap.world.scenario import build_world
 
     atomic_write(out / "results.parquet", lambda p: result.mse.to_parquet(p, index=False))
@@ -211,11 +207,12 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
         summary = {"aslap_version": __version__, **result.summaries[s.key], "setting": s.name}
         summary["runtime_s"] = result.runtime_s
         if summary["trials_done"]:
-            sid = json.dumps(to_dict(s.config.scenario), sort_keys=True)
+            sid = scenario_id(s)
             if sid not in worlds:
                 worlds[sid] = build_world(s.config.scenario)
             maps = out / "maps" if single else out / "maps" / s.name
-            summary["maps"] = write_experiment_maps(maps, worlds[sid], s.config, root=out)
+            trial, missions = representative_missions(worlds[sid], s.config)
+            summary["maps"] = write_experiment_maps(maps, worlds[sid], trial, missions, out)
         for name, cols in (("mse.csv", ["mse"]), ("calibration.csv", ["coverage95", "z2"])):
             df = rows[["condition", "trial", "step", *cols]]
             atomic_write(

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aslap.errors import InputError
+from aslap.io import sha256_file
 
 
 @dataclass(frozen=True)
@@ -54,14 +55,6 @@ def dataset(name: str) -> Dataset:
         raise InputError(f"unknown dataset {name!r}; valid: {', '.join(DATASETS)}") from None
 
 
-def sha256_of(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
-
-
 def cached_path(name: str) -> Path:
     """Path of a dataset's verified cached copy; a clear error if it is not there."""
     ds = dataset(name)
@@ -70,7 +63,7 @@ def cached_path(name: str) -> Path:
         raise InputError(
             f"dataset {name!r} is not in the cache ({path}); run: aslap data fetch {name}"
         )
-    if sha256_of(path) != ds.sha256:
+    if sha256_file(path) != ds.sha256:
         raise InputError(
             f"cached {path} does not match its SHA-256; run: aslap data fetch {name} --force"
         )
@@ -89,7 +82,7 @@ def fetch(name: str, url: str | None = None, force: bool = False, timeout: float
     """
     ds = dataset(name)
     target = cache_dir() / ds.name / ds.filename
-    if target.is_file() and not force and sha256_of(target) == ds.sha256:
+    if target.is_file() and not force and sha256_file(target) == ds.sha256:
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     source = url or ds.url

@@ -10,7 +10,6 @@ session recover``).
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import os
@@ -19,14 +18,14 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from aslap import __version__
 from aslap.belief.fields import FormRule
 from aslap.config import MissionConfig
 from aslap.data.times import validate_timezone
 from aslap.errors import InputError
 from aslap.field.model import Model
 from aslap.field.session import LOG_COLUMNS, Session, log_dtype
-from aslap.io import inside
+from aslap.io import inside, sha256_hex
+from aslap.version import refuse_newer
 
 SCHEMA = 1
 STATE_SCHEMA = 1
@@ -68,11 +67,7 @@ def session_of(folder: Path) -> Session:
     meta = _load_json(folder / META, "session file")
     if meta.get("kind") != KIND or not isinstance(meta.get("schema"), int):
         raise InputError(f"{folder}: {META} is not an aslap session")
-    if meta["schema"] > SCHEMA:
-        raise InputError(
-            f"{folder}: written by a newer aslap (session schema {meta['schema']}; this aslap "
-            f"{__version__} reads up to {SCHEMA}); upgrade aslap"
-        )
+    refuse_newer(str(folder), "session", meta["schema"], SCHEMA)
     model = Model.load(folder / "model")
     try:
         config = MissionConfig(**dict(meta["mission"]))
@@ -100,11 +95,7 @@ def _load_state(folder: Path) -> dict:
     schema = state.get("schema", 0)
     if not isinstance(schema, int) or state.get("kind") != STATE_KIND:
         raise InputError(f"{folder / STATE}: damaged session state; {hint}")
-    if schema > STATE_SCHEMA:
-        raise InputError(
-            f"{folder}: written by a newer aslap (state schema {schema}; this aslap "
-            f"{__version__} reads up to {STATE_SCHEMA}); upgrade aslap"
-        )
+    refuse_newer(str(folder), "state", schema, STATE_SCHEMA)
     if schema < 1:  # before checkpoints and history.f64: the log says everything
         raise InputError(
             f"{folder}: a session from an older aslap; bring it up to date from its log "
@@ -208,7 +199,7 @@ def _load_checkpoint(folder: Path, session: Session, state: dict, rows: int, ste
     except InputError:
         raise _CheckpointUnusable from None
     blob = path.read_bytes()  # FileNotFoundError: a writer's race (open_session retries)
-    if hashlib.sha256(blob).hexdigest() != ref.get("sha256"):
+    if sha256_hex(blob) != ref.get("sha256"):
         raise _CheckpointUnusable
     try:
         with np.load(io.BytesIO(blob), allow_pickle=False) as npz:

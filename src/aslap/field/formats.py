@@ -8,10 +8,10 @@ the relative-altitude frame (3) at altitude 0.
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import shapely
+
+from aslap.io import json_text
 
 NAV_WAYPOINT = 16
 FRAME_GLOBAL = 0
@@ -130,4 +130,5 @@ def read_wpl(text: str) -> list[tuple[float, float]]:
 
 
 def dumps(doc: dict) -> str:
-    return json.dumps(doc, indent=2, allow_nan=False) + "\n"
+    """A document as aslap writes JSON (:func:`aslap.io.json_text`)."""
+    return json_text(doc)

@@ -8,7 +8,6 @@ naming the folder."""
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import math
@@ -25,14 +24,14 @@ import shapely.errors
 from pyproj import CRS
 from pyproj.exceptions import CRSError
 
-from aslap import __version__
 from aslap.config import ScenarioConfig
 from aslap.data.survey import Survey
 from aslap.errors import InputError
 from aslap.gp.fit import SpatialModel
-from aslap.io import inside
+from aslap.io import inside, sha256_hex
 from aslap.models.correlation import CorrelationModel, ResidualModel
 from aslap.models.latent_map import LatentMap
+from aslap.version import refuse_newer
 from aslap.world.grid import Grid
 from aslap.world.scaler import MinMaxScaler
 from aslap.world.scenario import World
@@ -70,11 +69,7 @@ def read_manifest(folder: str | Path) -> dict:
     schema = meta.get("schema")
     if not isinstance(schema, int) or isinstance(schema, bool) or schema < 1:
         raise InputError(f"{label}: {MANIFEST} is damaged (no schema version)")
-    if schema > SCHEMA:
-        raise InputError(
-            f"{label}: written by a newer aslap (model schema {schema}; this aslap "
-            f"{__version__} reads up to {SCHEMA}); upgrade aslap"
-        )
+    refuse_newer(str(label), "model", schema, SCHEMA)
     return meta
 
 
@@ -118,7 +113,7 @@ def read_model(folder: str | Path) -> Contents:
         blob = path.read_bytes()
     except OSError as exc:
         raise InputError(f"{label}: cannot read {path.name} ({exc.strerror})") from None
-    if hashlib.sha256(blob).hexdigest() != meta["arrays"].get("sha256"):
+    if sha256_hex(blob) != meta["arrays"].get("sha256"):
         raise InputError(f"{label}: {path.name} is damaged (its SHA-256 does not match)")
     # The one boundary: whatever a damaged manifest or arrays file makes the readers
     # below raise is reported as damage to this model.

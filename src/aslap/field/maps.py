@@ -45,7 +45,7 @@ def write_session_maps(folder: Path, session, full: bool = False, since: int | N
     last maps written, where that was not the step before (maps refreshed every few
     seconds, by ``aslap fly``)."""
     folder.mkdir(parents=True, exist_ok=True)
-    model, world = session.model, session.model.world
+    world = session.model.world
     g, crs, sc = world.grid, world.survey.crs, world.scalers
     zmean, zvar = session.belief.zmean()[0], session.belief.zvar()[0]
     lmean, lsd = session.latent()
@@ -56,18 +56,12 @@ def write_session_maps(folder: Path, session, full: bool = False, since: int | N
     write_rasters(folder, g, crs, layers)
     log = session.log
     names = [session.robot_sensor(r) for r in range(session.team.n_robots)]
-    slat, slon = model.cell_degrees(session.start_cells)
-    order = np.argsort(log["time"].to_numpy(), kind="stable")
-    robots, cells = log["robot"].to_numpy()[order], log["cell"].to_numpy()[order]
-    lon_all, lat_all = log["lon"].to_numpy()[order], log["lat"].to_numpy()[order]
     feats = []
-    for r, name in enumerate(names):
-        mine = np.flatnonzero(robots == r)
+    for (r, name), track in zip(enumerate(names), session.tracks(), strict=True):
         # one vertex per cell entered: the track grows with the moves, not the readings
-        path = np.r_[session.start_cells[r], cells[mine]]
-        mine = mine[path[1:] != path[:-1]]
-        lon = np.r_[slon[r], lon_all[mine]]
-        lat = np.r_[slat[r], lat_all[mine]]
+        path = track["cell"]
+        entered = np.r_[True, path[1:] != path[:-1]]
+        lon, lat = track["lon"][entered], track["lat"][entered]
         coords = np.c_[lon, lat] if len(lon) > 1 else np.c_[[lon[0]] * 2, [lat[0]] * 2]
         feats.append(
             {

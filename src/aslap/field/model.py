@@ -16,9 +16,7 @@ model, the old or the new one. Reading it back, whatever others did to the files
 
 from __future__ import annotations
 
-import hashlib
 import io
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,7 +25,6 @@ import numpy as np
 import shapely
 from pyproj import Transformer
 
-from aslap import __version__
 from aslap.config import ScenarioConfig, to_dict
 from aslap.data.survey import Survey
 from aslap.field.manifest import (
@@ -39,7 +36,8 @@ from aslap.field.manifest import (
     read_manifest,
     read_model,
 )
-from aslap.io import atomic_write, prepare_out_dir
+from aslap.io import atomic_write, prepare_out_dir, sha256_hex, write_json
+from aslap.version import __version__
 from aslap.world.grid import survey_region
 from aslap.world.scenario import World, build_world
 
@@ -78,7 +76,7 @@ class Model:
     @classmethod
     def fit(cls, scenario: ScenarioConfig, area=None, survey: Survey | None = None) -> Model:
         """Learn a model from the survey ``scenario`` names (``area``: an
-        :class:`~aslap.field.area.Area` instead of the track's concave hull; ``survey``:
+        :class:`~aslap.world.area.Area` instead of the track's concave hull; ``survey``:
         the survey already loaded)."""
         world = build_world(scenario, survey, area=area)
         if area is None:
@@ -86,7 +84,7 @@ class Model:
         else:
             region, exclusions = area.project(world.survey.crs)
         path = Path(world.survey.source)
-        digest = _sha256(path.read_bytes()) if path.is_file() else None
+        digest = sha256_hex(path.read_bytes()) if path.is_file() else None
         return cls(
             world, scenario, region, exclusions, None if area is None else area.source, digest
         )
@@ -151,12 +149,11 @@ class Model:
         buf = io.BytesIO()
         np.savez_compressed(buf, **arrays)
         blob = buf.getvalue()
-        digest = _sha256(blob)
+        digest = sha256_hex(blob)
         name = f"arrays-{digest[:16]}.npz"
         atomic_write(folder / name, lambda p: p.write_bytes(blob))
         meta["arrays"] = {"file": name, "sha256": digest}
-        text = json.dumps(meta, indent=2, allow_nan=False) + "\n"
-        atomic_write(folder / MANIFEST, lambda p: p.write_text(text, encoding="utf-8"))
+        write_json(folder / MANIFEST, meta)
         for old in folder.glob("arrays-*.npz"):
             if old.name != name:
                 old.unlink()
@@ -236,7 +233,3 @@ class Model:
         """The model saved in ``folder``; an InputError names a missing, damaged or newer
         model (whatever the damage to ``model.json`` or the arrays file)."""
         return cls(*read_model(folder))
-
-
-def _sha256(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()

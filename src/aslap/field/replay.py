@@ -9,6 +9,7 @@ folder), so with the model's own survey as truth the MSE curve is `aslap simulat
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -17,14 +18,14 @@ from scipy.spatial import cKDTree
 
 from aslap.data.survey import Survey, load_survey
 from aslap.errors import InputError
-from aslap.eval.metrics import calibration, mse_per_row
 from aslap.field.lock import writer_lock
 from aslap.field.model import Model
 from aslap.field.session import Session
 from aslap.field.store import advance, new_session, open_session
 from aslap.gp.fit import dense_posterior_mean, pool_samples
 from aslap.io import write_json
-from aslap.sim.experiment import trial_rng
+from aslap.sim.streams import trial_rng
+from aslap.world.metrics import calibration, mse_per_row
 
 
 def truth_from_survey(model: Model, survey: Survey) -> tuple[np.ndarray, np.ndarray]:
@@ -43,6 +44,72 @@ def truth_from_survey(model: Model, survey: Survey) -> tuple[np.ndarray, np.ndar
         pos, val, counts = pool_samples(survey.xy, z, float(m.kernel.length_scale) / 32)
         out.append(dense_posterior_mean(m, pos, val[:, 0], w.grid.centres, m.noise / counts))
     return np.stack(out[:-1], axis=1), out[-1]
+
+
+def _rehearsal_truth(
+    model: Model, truth: str | Path | None
+) -> tuple[np.ndarray, np.ndarray, Survey]:
+    """The truth a rehearsal reads (observables, latent) and its survey: the model's own,
+    or that of the survey file ``truth`` on the model's grid."""
+    w = model.world
+    if truth is None:
+        return w.truth, w.latent_truth, w.survey
+    survey = load_survey(truth, w.observables, w.latent)
+    Z, phi = truth_from_survey(model, survey)
+    return Z, phi, survey
+
+
+def _reader(
+    model: Model,
+    session: Session,
+    Z: np.ndarray,
+    survey: Survey,
+    tree: cKDTree | None,
+    rng: np.random.Generator,
+) -> Callable[[int], pd.DataFrame]:
+    """The readings of step t, as a function of t: each robot's true value at its waypoint
+    plus sensor noise, or with a ``tree`` (of the survey's positions) the survey's reading
+    nearest to it."""
+    w = model.world
+    noise_sd = np.sqrt(session.team.noise)
+    kinds = session.team.sensors
+
+    def readings(t: int) -> pd.DataFrame:
+        cells = session.waypoints
+        if tree is not None:
+            _, idx = tree.query(w.grid.centres[cells])
+            values = [survey.column(w.observables[k])[i] for k, i in zip(kinds, idx, strict=True)]
+        else:
+            z = Z[cells, kinds] + noise_sd[kinds] * rng.standard_normal(len(kinds))
+            values = [w.scalers[w.observables[k]].inverse(v) for k, v in zip(kinds, z, strict=True)]
+        lat, lon = model.cell_degrees(cells)
+        return pd.DataFrame(
+            {
+                "robot": np.arange(len(kinds)),
+                "time": float(t),
+                "lat": lat,
+                "lon": lon,
+                "value": np.asarray(values, dtype=np.float64),
+            }
+        )
+
+    return readings
+
+
+def _score(t: int, phi: np.ndarray, s: Session) -> tuple[int, float, float, float]:
+    """Step t's row of the replay table: the MSE, 95 % coverage and z² of φ̂ against phi."""
+    now = s.belief.latent().everywhere()
+    cov, z2 = calibration(phi, now.mean, now.var)
+    return (t, float(mse_per_row(phi, now.mean)[0]), float(cov[0]), float(z2[0]))
+
+
+def _write_replay(folder: Path, rows: list, about: dict) -> pd.DataFrame:
+    """The replay table from its rows, written as ``replay.csv``, and ``replay.json``
+    (``about`` then the MSE curve)."""
+    table = pd.DataFrame(rows, columns=["step", "mse", "coverage95", "z2"])
+    table.to_csv(folder / "replay.csv", index=False, float_format="%.10g")
+    write_json(folder / "replay.json", {**about, "mse": table["mse"].tolist()})
+    return table
 
 
 def replay(
@@ -78,57 +145,19 @@ def replay(
         timezone=timezone,
     )
     model = session.model
-    w = model.world
-    if truth is None:
-        Z, phi, survey = w.truth, w.latent_truth, w.survey
-    else:
-        survey = load_survey(truth, w.observables, w.latent)
-        Z, phi = truth_from_survey(model, survey)
+    Z, phi, survey = _rehearsal_truth(model, truth)
     tree = cKDTree(survey.xy) if nearest_sample else None
     session, state = open_session(folder)
-    rng = trial_rng(seed, 0)
-    noise_sd = np.sqrt(session.team.noise)
-    kinds = session.team.sensors
+    readings = _reader(model, session, Z, survey, tree, trial_rng(seed, 0))
     rows = []
-
-    def readings(t: int) -> pd.DataFrame:
-        cells = session.waypoints
-        if nearest_sample:
-            _, idx = tree.query(w.grid.centres[cells])
-            values = [survey.column(w.observables[k])[i] for k, i in zip(kinds, idx, strict=True)]
-        else:
-            z = Z[cells, kinds] + noise_sd[kinds] * rng.standard_normal(len(kinds))
-            values = [w.scalers[w.observables[k]].inverse(v) for k, v in zip(kinds, z, strict=True)]
-        lat, lon = model.cell_degrees(cells)
-        return pd.DataFrame(
-            {
-                "robot": np.arange(len(kinds)),
-                "time": float(t),
-                "lat": lat,
-                "lon": lon,
-                "value": np.asarray(values, dtype=np.float64),
-            }
-        )
-
-    def score(t: int, s: Session) -> None:
-        now = s.belief.latent().everywhere()
-        cov, z2 = calibration(phi, now.mean, now.var)
-        rows.append((t, float(mse_per_row(phi, now.mean)[0]), float(cov[0]), float(z2[0])))
-
     with writer_lock(folder, "aslap session replay"):
         for t in range(steps + 1):
             advance(folder, session, state, readings(t), f"replay step {t}")
-            score(t, session)
-    table = pd.DataFrame(rows, columns=["step", "mse", "coverage95", "z2"])
-    table.to_csv(folder / "replay.csv", index=False, float_format="%.10g")
-    write_json(
-        folder / "replay.json",
-        {
-            "truth": str(truth) if truth is not None else w.survey.source,
-            "readings": "nearest survey sample" if nearest_sample else "truth + sensor noise",
-            "steps": steps,
-            "seed": seed,
-            "mse": table["mse"].tolist(),
-        },
-    )
-    return table
+            rows.append(_score(t, phi, session))
+    about = {
+        "truth": str(truth) if truth is not None else model.world.survey.source,
+        "readings": "nearest survey sample" if nearest_sample else "truth + sensor noise",
+        "steps": steps,
+        "seed": seed,
+    }
+    return _write_replay(folder, rows, about)

@@ -9,7 +9,6 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from aslap import __version__
 from aslap.eval.report.figures import (
     PALETTE,
     TEMPLATE,
@@ -20,25 +19,31 @@ from aslap.eval.report.figures import (
     track_trace,
 )
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table, render
+from aslap.field.folder import open_session
 from aslap.gis import units_of
+from aslap.version import __version__
 
 
 def session_report(folder: Path) -> str:
     """The HTML report of the field session in ``folder``: its live map."""
-    from aslap.field.store import open_session
-
     session, _ = open_session(folder)
     world = session.model.world
-    latent = world.latent
-    unit = units_of(latent)
     g = world.grid
     mean, sd = session.latent()
-    rows, cols = g.shape
-    x = g.origin[0] + (np.arange(cols) + 0.5) * g.cell[0]
-    y = g.origin[1] + (np.arange(rows) + 0.5) * g.cell[1]
-    fig = session_figure(session, x, y, g.to_image(mean), g.to_image(sd), latent)
+    x, y = g.axes()
+    fig = session_figure(session, x, y, g.to_image(mean), g.to_image(sd), world.latent)
     status = session.status()
-    robots = [
+    title = f"aslap session: {folder.resolve().name}"
+    return render(
+        title,
+        f"step {status['step']}, {len(status['robots'])} robots, report by aslap {__version__}",
+        _sections(session, status, fig),
+    )
+
+
+def _robot_rows(status: dict) -> list[list]:
+    """One table row per robot: its readings, position and next waypoint."""
+    return [
         [
             r["robot"],
             r["sensor"],
@@ -51,9 +56,13 @@ def session_report(folder: Path) -> str:
         ]
         for r in status["robots"]
     ]
+
+
+def _reading_rows(session) -> list[list]:
+    """The 20 latest readings, as table rows."""
     log = session.log
     recent = log.sort_values("time", kind="stable").tail(20)
-    readings = [
+    return [
         [
             int(r.robot),
             session.robot_sensor(int(r.robot)),
@@ -65,7 +74,16 @@ def session_report(folder: Path) -> str:
         ]
         for r in recent.itertuples()
     ]
-    sections = [
+
+
+def _sections(session, status: dict, fig) -> list[Section]:
+    """The page's sections: the live map, the robots, the latest readings, the session."""
+    world = session.model.world
+    g = world.grid
+    rows, cols = g.shape
+    unit = units_of(world.latent)
+    robots, readings = _robot_rows(status), _reading_rows(session)
+    return [
         Section(
             "Live map",
             "map",
@@ -123,12 +141,6 @@ def session_report(folder: Path) -> str:
             ],
         ),
     ]
-    title = f"aslap session: {folder.resolve().name}"
-    return render(
-        title,
-        f"step {status['step']}, {len(robots)} robots, report by aslap {__version__}",
-        sections,
-    )
 
 
 def session_figure(session, x, y, mean_img, sd_img, latent: str):
@@ -141,19 +153,14 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str):
         ((mean_img, "mean", "coloraxis"), (sd_img, "sd", "coloraxis2")), start=1
     ):
         fig.add_trace(heatmap(x, y, img, axis, latent, what), 1, panel)
-    log = session.log
-    slat, slon = model.cell_degrees(session.start_cells)
     wlat, wlon = model.cell_degrees(session.waypoints)
     wx, wy = model.to_metres(wlat, wlon)
+    tracks = session.tracks()
     for panel in (1, 2):
-        for r in range(session.team.n_robots):
+        for r, track in enumerate(tracks):
             name = session.robot_sensor(r)
-            mine = log[log["robot"] == r].sort_values("time", kind="stable")
-            tx, ty = model.to_metres(
-                np.r_[slat[r], mine["lat"].to_numpy()], np.r_[slon[r], mine["lon"].to_numpy()]
-            )
-            values = np.r_[np.nan, mine["value"].to_numpy()]
-            times = np.r_[np.nan, mine["time"].to_numpy()]
+            tx, ty = model.to_metres(track["lat"], track["lon"])
+            values, times = track["value"], track["time"]
             colour = PALETTE[r % len(PALETTE)]
             hover = (
                 f"robot {r}: {as_text(name)} %{{customdata[0]:.4g}} {as_text(units_of(name))}"

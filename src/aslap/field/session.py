@@ -34,8 +34,7 @@ from aslap.field.readings import to_arrays
 from aslap.field.team import TellReport, parse_team
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.registry import make_planner
-from aslap.sim.experiment import trial_rng
-from aslap.sim.mission import default_plan_rng
+from aslap.sim.streams import default_plan_rng, trial_rng
 
 IntArray = NDArray[np.int64]
 
@@ -214,6 +213,28 @@ class Session:
             self._chunks = [cols] if self._chunks else []
             self._log = pd.DataFrame(cols)
         return self._log
+
+    def tracks(self) -> list[dict[str, np.ndarray]]:
+        """Each robot's track in time order (equal times in log order): its start cell,
+        then the place of every reading. Per robot the arrays ``lat``, ``lon``,
+        ``cell``, ``value`` and ``time``; the start has no value or time (NaN)."""
+        log = self.log
+        slat, slon = self.model.cell_degrees(self.start_cells)
+        order = np.argsort(log["time"].to_numpy(), kind="stable")
+        robots = log["robot"].to_numpy()[order]
+        cols = {c: log[c].to_numpy()[order] for c in ("lat", "lon", "cell", "value", "time")}
+        out = []
+        for r in range(self.team.n_robots):
+            mine = robots == r
+            first = {
+                "lat": slat[r],
+                "lon": slon[r],
+                "cell": self.start_cells[r],
+                "value": np.nan,
+                "time": np.nan,
+            }
+            out.append({c: np.r_[first[c], cols[c][mine]] for c in cols})
+        return out
 
     def _absorb(self, new: dict[str, np.ndarray]) -> None:
         """Condition the belief on accepted readings (sorted by time) and move the robots

@@ -43,7 +43,6 @@ only after naming its successor; a reader that loses that race reads again).
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import re
@@ -54,7 +53,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from aslap import __version__
 from aslap.config import to_dict
 from aslap.data.times import validate_timezone
 from aslap.errors import InputError
@@ -73,18 +71,23 @@ from aslap.field.folder import (
     parse_log,
     session_of,
 )
-from aslap.field.formats import dumps, fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
+from aslap.field.formats import fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
 from aslap.field.lock import writer_lock
 from aslap.field.maps import write_session_maps
 from aslap.field.model import MANIFEST, Model, arrays_file, read_manifest
 from aslap.field.readings import read_readings
 from aslap.field.session import LOG_COLUMNS, Session
 from aslap.field.team import TellReport
-from aslap.io import atomic_write, clear_temporaries, current_umask, fsync_path, npz_bytes
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    atomic_write(path, lambda p: p.write_text(dumps(doc), encoding="utf-8"))
+from aslap.io import (
+    atomic_write,
+    clear_temporaries,
+    current_umask,
+    fsync_path,
+    npz_bytes,
+    sha256_hex,
+    write_json,
+)
+from aslap.version import __version__
 
 
 # ---------------------------------------------------------------------- making one
@@ -142,7 +145,7 @@ def _build(folder: Path, session: Session, model_dir: Path) -> None:
         "form_rule": dataclasses.asdict(session.rule),
         "timezone": session.timezone,
     }
-    _write_json(folder / META, meta)
+    write_json(folder / META, meta)
     header = (",".join(LOG_COLUMNS) + "\n").encode()
     atomic_write(folder / LOG, lambda p: p.write_bytes(header))
     atomic_write(folder / HISTORY, lambda p: p.write_bytes(b""))
@@ -233,7 +236,7 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
     meta, arrays = session.state()
     arrays["meta"] = np.frombuffer(json.dumps(meta, allow_nan=False).encode(), dtype=np.uint8)
     blob = npz_bytes(arrays)
-    digest = hashlib.sha256(blob).hexdigest()
+    digest = sha256_hex(blob)
     name = f"belief-{digest[:16]}.npz"
     atomic_write(folder / name, lambda p: p.write_bytes(blob))
     state = {
@@ -250,7 +253,7 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
         "position": session.position.tolist(),
         "plan_rng": session.plan_rng.bit_generator.state,
     }
-    _write_json(folder / STATE, state)
+    write_json(folder / STATE, state)
     session.snapshots.mark_saved()
     _clear_checkpoints(folder, state)
     return state
@@ -313,7 +316,7 @@ def write_outputs(
         clear_temporaries(place)
     model = session.model
     rows = session.waypoint_table().to_dict("records")
-    _write_json(folder / "next.geojson", waypoints_geojson(rows, session.steps))
+    write_json(folder / "next.geojson", waypoints_geojson(rows, session.steps))
     plans = folder / "plans"
     plans.mkdir(exist_ok=True)
     fence = fence_polygons(model)
@@ -322,7 +325,7 @@ def write_outputs(
     for r in rows:
         i = int(r["robot"])
         home, wp = (float(hlat[i]), float(hlon[i])), (float(r["lat"]), float(r["lon"]))
-        _write_json(plans / f"robot-{i}.plan", qgc_plan(home, wp, acceptance, fence))
+        write_json(plans / f"robot-{i}.plan", qgc_plan(home, wp, acceptance, fence))
         text = qgc_wpl(home, wp, acceptance)
         atomic_write(plans / f"robot-{i}.waypoints", lambda p, t=text: p.write_text(t))
     if maps:

@@ -30,16 +30,14 @@ from aslap.belief.fields import DEFAULT_RULE, FormRule
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
-from aslap.eval.metrics import calibration, mse_per_row
 from aslap.models.propagation import LatentBelief
 from aslap.planning.registry import make_planner
+from aslap.sim.streams import default_plan_rng
+from aslap.world.metrics import calibration, mse_per_row
 from aslap.world.scenario import World
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-_PLAN_KEY = 0x91A4  # a default planner stream, apart from the noise stream
-
 
 def check_supported(world: World, config: MissionConfig) -> None:
     """Refuse, with a clear message, settings this engine cannot run."""
@@ -84,7 +82,7 @@ class MissionResult:
     mse : ndarray of shape (T+1,)
         MSE of φ̂'s mean against the latent truth over all water cells, steps 0..T.
     coverage95, z2 : ndarrays of shape (T+1,)
-        φ̂'s calibration at every step (:func:`aslap.eval.metrics.calibration`): the
+        φ̂'s calibration at every step (:func:`aslap.world.metrics.calibration`): the
         fraction of water cells whose truth is inside mean ± 1.96 sd, and the mean
         standardised squared error.
     latent : LatentBelief
@@ -143,14 +141,6 @@ def run_mission(
     starts = np.asarray(starts, dtype=np.int64)
     plan = None if plan_rng is None else [plan_rng]
     return run_missions(world, config, starts[None, :], [rng], plan, rule, record)[0]
-
-
-def default_plan_rng(rng: np.random.Generator) -> np.random.Generator:
-    """A planner stream derived from (not drawn from) a mission's noise generator."""
-    seq = rng.bit_generator.seed_seq
-    return np.random.default_rng(
-        np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, _PLAN_KEY))
-    )
 
 
 @contextmanager

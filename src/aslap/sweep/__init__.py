@@ -34,21 +34,27 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+from tqdm.auto import tqdm
 
-from aslap import __version__
 from aslap.config import to_dict
 from aslap.io import prepare_out_dir, write_json
+from aslap.sim.mission import check_team
 from aslap.sweep.assembly import assemble
 from aslap.sweep.backends import BATCH, run_local, run_on_dask
+from aslap.sweep.experiment import ExperimentResult, run_experiment
 from aslap.sweep.spec import Setting, load_sweep, make_setting, setting_key
 from aslap.sweep.store import read_unit, world_path, write_unit
+from aslap.version import __version__
+from aslap.world.scenario import build_world
 
 __all__ = [
+    "ExperimentResult",
     "Setting",
     "SweepResult",
     "load_sweep",
     "make_setting",
     "read_unit",
+    "run_experiment",
     "run_sweep",
     "setting_key",
     "write_unit",
@@ -103,69 +109,13 @@ def run_sweep(
         Prebuilt worlds by scenario JSON; the worlds built here are added to it (so a
         caller can use them afterwards, e.g. for maps).
     """
-    from tqdm.auto import tqdm
-
-    from aslap.sim.mission import check_team
-    from aslap.world.scenario import build_world
-
     t0 = time.perf_counter()
     out = prepare_out_dir(Path(out))
     worlds = worlds if worlds is not None else {}
-
-    def scenario_id(s: Setting) -> str:
-        return json.dumps(to_dict(s.config.scenario), sort_keys=True)
-
-    manifest = {
-        "aslap_version": __version__,
-        "source_revision": source_revision(),
-        "settings": [
-            {
-                "key": s.key,
-                "name": s.name,
-                "params": s.params,
-                "config": to_dict(s.config),
-                "seed": s.config.scenario.seed,
-            }
-            for s in settings
-        ],
-    }
-
-    pending: list[tuple[Setting, list[int]]] = []
-    done: dict[tuple[str, int], dict[str, Any]] = {}
-    skipped = 0
-    for s in settings:
-        todo = []
-        for k in range(s.config.trials):
-            res = read_unit(out, s, k)
-            if res is None:
-                todo.append(k)
-            else:
-                done[(s.key, k)] = res
-                skipped += 1
-        for i in range(0, len(todo), BATCH):
-            pending.append((s, todo[i : i + BATCH]))
-
-    info: dict[str, dict[str, Any]] = {}
-    for s in settings:
-        sid = scenario_id(s)
-        path = world_path(out, s)
-        try:
-            info[s.key] = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            if sid not in worlds:
-                worlds[sid] = build_world(s.config.scenario)
-            w = worlds[sid]
-            info[s.key] = {"oracle_floor": w.oracle_floor(), "world": w.describe()}
-    for s, _ in pending:
-        sid = scenario_id(s)
-        if sid not in worlds:
-            worlds[sid] = build_world(s.config.scenario)
-    for s in settings:  # settings the engine refuses fail here, before anything is written
-        w = worlds.get(scenario_id(s))
-        if w is not None:
-            check_team(w, s.config.mission)
+    pending, done, skipped = _pending_units(settings, out)
+    info = _worlds_and_info(settings, pending, out, worlds)
     # Every world is built (bad data or options have failed by now): only then write.
-    write_json(out / "manifest.json", manifest)
+    write_json(out / "manifest.json", _manifest(settings))
     for s in settings:
         path = world_path(out, s)
         if not path.exists():
@@ -201,3 +151,76 @@ def run_sweep(
         skipped=skipped,
         runtime_s=time.perf_counter() - t0,
     )
+
+
+def scenario_id(s: Setting) -> str:
+    """The key of a setting's world: its scenario's resolved configuration."""
+    return json.dumps(to_dict(s.config.scenario), sort_keys=True)
+
+
+def _manifest(settings: list[Setting]) -> dict[str, Any]:
+    """What ``manifest.json`` records: the version, the revision, every setting."""
+    return {
+        "aslap_version": __version__,
+        "source_revision": source_revision(),
+        "settings": [
+            {
+                "key": s.key,
+                "name": s.name,
+                "params": s.params,
+                "config": to_dict(s.config),
+                "seed": s.config.scenario.seed,
+            }
+            for s in settings
+        ],
+    }
+
+
+def _pending_units(
+    settings: list[Setting], out: Path
+) -> tuple[list[tuple[Setting, list[int]]], dict[tuple[str, int], dict[str, Any]], int]:
+    """The units not yet finished in ``out``, in batches of :data:`BATCH` trials; the
+    finished ones' results; how many were finished."""
+    pending: list[tuple[Setting, list[int]]] = []
+    done: dict[tuple[str, int], dict[str, Any]] = {}
+    skipped = 0
+    for s in settings:
+        todo = []
+        for k in range(s.config.trials):
+            res = read_unit(out, s, k)
+            if res is None:
+                todo.append(k)
+            else:
+                done[(s.key, k)] = res
+                skipped += 1
+        for i in range(0, len(todo), BATCH):
+            pending.append((s, todo[i : i + BATCH]))
+    return pending, done, skipped
+
+
+def _worlds_and_info(
+    settings: list[Setting], pending: list, out: Path, worlds: dict[str, Any]
+) -> dict[str, dict[str, Any]]:
+    """Each setting's world description and oracle floor (kept in ``out``, or from its
+    world); builds into ``worlds`` every world a pending unit needs, and refuses settings
+    the engine cannot run, before anything is written."""
+    info: dict[str, dict[str, Any]] = {}
+    for s in settings:
+        sid = scenario_id(s)
+        path = world_path(out, s)
+        try:
+            info[s.key] = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            if sid not in worlds:
+                worlds[sid] = build_world(s.config.scenario)
+            w = worlds[sid]
+            info[s.key] = {"oracle_floor": w.oracle_floor(), "world": w.describe()}
+    for s, _ in pending:
+        sid = scenario_id(s)
+        if sid not in worlds:
+            worlds[sid] = build_world(s.config.scenario)
+    for s in settings:  # settings the engine refuses fail here, before anything is written
+        w = worlds.get(scenario_id(s))
+        if w is not None:
+            check_team(w, s.config.mission)
+    return info

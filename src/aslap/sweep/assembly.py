@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 
 from aslap.config import to_dict
-from aslap.eval.summary import summarise
 from aslap.sweep.spec import Setting, label
+from aslap.sweep.summary import summarise
 
 Done = dict[tuple[str, int], dict[str, Any]]
 

@@ -10,6 +10,9 @@ from collections.abc import Callable
 from typing import Any
 
 from aslap.errors import InputError
+from aslap.sim.experiment import run_trials
+from aslap.sim.mission import team_sensors
+from aslap.sim.streams import trial_starts
 from aslap.sweep.spec import Setting
 
 BATCH = 25  # trials per work item: one lock-step batch per condition
@@ -22,19 +25,14 @@ def run_unit_batch(world, setting: Setting, trials: list[int]) -> list[tuple[int
     """Run the trials of one setting as lock-step batches; a failing batch is retried
     trial by trial so one bad unit does not take its neighbours with it. Returns
     (trial, result dict | error string) pairs."""
-    from aslap.sim import experiment
-    from aslap.sim.mission import team_sensors
-
     cfg = setting.config
     N = len(team_sensors(world.n_sensors, cfg.mission.robots_per_sensor))
     seed = cfg.scenario.seed
-    starts = experiment.trial_starts(world.grid.n_cells, N, max(trials) + 1, seed)
+    starts = trial_starts(world.grid.n_cells, N, max(trials) + 1, seed)
 
     def run(ks: list[int]) -> dict[int, dict[str, Any]]:
         out: dict[int, dict[str, Any]] = {}
-        for cond, k, res in experiment.run_trials(
-            world, cfg.mission, cfg.conditions, ks, starts, seed
-        ):
+        for cond, k, res in run_trials(world, cfg.mission, cfg.conditions, ks, starts, seed):
             out.setdefault(k, {})[cond] = res
         return out
 

@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import itertools
-import json
 import re
 import tomllib
 from dataclasses import dataclass
@@ -20,6 +18,7 @@ from aslap.config import (
     to_dict,
 )
 from aslap.errors import InputError
+from aslap.io import digest_of
 
 _SECTIONS = {"scenario": ScenarioConfig, "mission": MissionConfig}
 _EXPERIMENT_KEYS = ("trials", "conditions")
@@ -52,8 +51,7 @@ def setting_key(config: ExperimentConfig) -> str:
     resolved.pop("trials")
     resolved.pop("workers")
     resolved["mission"].pop("correlation")  # set per condition by the experiment
-    text = json.dumps(resolved, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
+    return digest_of(resolved)
 
 
 def make_setting(config: ExperimentConfig, params: dict[str, Any] | None = None) -> Setting:

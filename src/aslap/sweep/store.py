@@ -3,12 +3,11 @@ atomically, read back only if intact."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 from typing import Any
 
-from aslap.io import write_json
+from aslap.io import digest_of, write_json
 from aslap.sweep.spec import Setting
 
 
@@ -21,17 +20,12 @@ def world_path(out: Path, setting: Setting) -> Path:
     return out / "units" / setting.key[:16] / "world.json"
 
 
-def _digest(payload: dict[str, Any]) -> str:
-    text = json.dumps(payload, sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def write_unit(out: Path, setting: Setting, trial: int, result: dict[str, Any]) -> None:
     """One finished unit: its results per condition, with a checksum, atomically."""
     payload = {"setting": setting.key, "trial": trial, "result": result}
     path = _unit_path(out, setting, trial)
     path.parent.mkdir(parents=True, exist_ok=True)
-    write_json(path, {**payload, "sha256": _digest(payload)})
+    write_json(path, {**payload, "sha256": digest_of(payload)})
 
 
 def read_unit(out: Path, setting: Setting, trial: int) -> dict[str, Any] | None:
@@ -40,7 +34,7 @@ def read_unit(out: Path, setting: Setting, trial: int) -> dict[str, Any] | None:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
         digest = data.pop("sha256")
-        if digest != _digest(data) or data["setting"] != setting.key or data["trial"] != trial:
+        if digest != digest_of(data) or data["setting"] != setting.key or data["trial"] != trial:
             return None
         return data["result"]
     except (OSError, ValueError, KeyError, TypeError, AttributeError):

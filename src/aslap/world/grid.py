@@ -76,6 +76,14 @@ class Grid:
         object.__setattr__(self, "centres", centres)
         object.__setattr__(self, "neighbours", nb)
 
+    def axes(self) -> tuple[Array, Array]:
+        """The cell centres' coordinates along the columns (x, shape (cols,)) and the
+        rows (y, shape (rows,), row 0 the southern one)."""
+        rows, cols = self.shape
+        x = self.origin[0] + (np.arange(cols) + 0.5) * self.cell[0]
+        y = self.origin[1] + (np.arange(rows) + 0.5) * self.cell[1]
+        return x, y
+
     @property
     def n_cells(self) -> int:
         """n, the number of water cells."""

@@ -10,33 +10,30 @@ from __future__ import annotations
 
 import ctypes
 import gc
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 from numpy.typing import NDArray
 
 from aslap.config import ScenarioConfig
-from aslap.data.fetch import DATASETS, cached_path, sha256_of
+from aslap.data.fetch import DATASETS, cached_path
 from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import synthetic_survey
 from aslap.errors import InputError
-from aslap.eval.metrics import mse
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.gp.incremental import KernelRows
 from aslap.gp.kernels import RBF
 from aslap.gp.sparse import InducingBasis, inducing_cells
+from aslap.io import sha256_file, sha256_hex
 from aslap.models.correlation import CorrelationModel, ResidualModel
 from aslap.models.latent_map import LatentMap
+from aslap.world.area import Area
 from aslap.world.grid import Grid, make_grid, survey_region
+from aslap.world.metrics import mse
 from aslap.world.scaler import MinMaxScaler
 from aslap.world.splits import fit_mask
-
-if TYPE_CHECKING:
-    from aslap.field.area import Area
 
 Array = NDArray[np.float64]
 
@@ -154,10 +151,10 @@ class World:
         (no file), of its samples: positions then values, float64 bytes."""
         src = Path(self.survey.source)
         if self.survey.source != "synthetic" and src.is_file():
-            return sha256_of(src)
-        h = hashlib.sha256(np.ascontiguousarray(self.survey.xy, dtype=np.float64).tobytes())
-        h.update(np.ascontiguousarray(self.survey.values.to_numpy(np.float64)).tobytes())
-        return h.hexdigest()
+            return sha256_file(src)
+        xy = np.ascontiguousarray(self.survey.xy, dtype=np.float64).tobytes()
+        values = np.ascontiguousarray(self.survey.values.to_numpy(np.float64)).tobytes()
+        return sha256_hex(xy + values)
 
     def oracle_floor(self) -> float:
         """MSE of g's mean applied to the true observables at every cell: the error no
@@ -191,6 +188,66 @@ def release_memory() -> None:
         pass
 
 
+def _water(survey: Survey, area: Area | None) -> tuple[shapely.Geometry, shapely.Geometry | None]:
+    """The water's region and exclusions: the survey track's concave hull, or ``area``
+    (which must hold a survey sample) projected to the survey's CRS."""
+    if area is None:
+        return survey_region(survey.xy), None
+    region, exclusions = area.project(survey.crs)
+    inside = int(shapely.contains_xy(region, survey.xy[:, 0], survey.xy[:, 1]).sum())
+    if inside == 0:
+        raise InputError(
+            f"{area.source}: no survey sample lies inside the area; is it the same lake "
+            f"as {survey.source}?"
+        )
+    return region, exclusions
+
+
+def _fit_spatial(
+    xy: Array,
+    norm: dict[str, Array],
+    names: list[str] | tuple[str, ...],
+    rng: np.random.Generator,
+    extent: float,
+) -> dict[str, SpatialModel]:
+    """Each named quantity's GP regression on the samples, in the order of ``names``."""
+    return {
+        k: fit_gp(
+            xy, norm[k], rng, length_scale=extent / 5, length_bounds=(extent / 200, 5 * extent)
+        )
+        for k in names
+    }
+
+
+def _ground_truth(
+    spatial: dict[str, SpatialModel], xy: Array, norm: dict[str, Array], grid: Grid
+) -> dict[str, Array]:
+    """Each quantity's posterior mean at the cell centres, from every sample."""
+    # Ground truth from every sample, pooled in squares of 1/32 of each field's length
+    # scale (pool_samples: exact for co-located samples, (size/ℓ)² otherwise).
+    truth_all = {}
+    for k, model in spatial.items():
+        pos, val, counts = pool_samples(xy, norm[k], float(model.kernel.length_scale) / 32)
+        truth_all[k] = dense_posterior_mean(
+            model, pos, val[:, 0], grid.centres, model.noise / counts
+        )
+    return truth_all
+
+
+def _team_models(
+    Z: Array, latent: Array, xy: Array, prior_sd: Array, rng: np.random.Generator
+) -> tuple[LatentMap, tuple[CorrelationModel, ...], dict[tuple[int, int], ResidualModel]]:
+    """g, the h_s (for S > 1) and their errors' spread, learned from observables ``Z``
+    and the ``latent`` at positions ``xy`` (drawing from ``rng`` in that order)."""
+    g = LatentMap().fit(Z, latent, rng, input_sd=prior_sd)
+    S = Z.shape[1]
+    h = tuple(CorrelationModel().fit(Z, s, rng) for s in range(S)) if S > 1 else ()
+    residuals = {
+        (s, t): ResidualModel.fit(h[s], Z, xy, t, rng) for s in range(len(h)) for t in h[s].targets_
+    }
+    return g, h, residuals
+
+
 def build_world(
     cfg: ScenarioConfig, survey: Survey | None = None, area: Area | None = None
 ) -> World:
@@ -209,37 +266,14 @@ def build_world(
     scalers = {k: MinMaxScaler.fit(survey.column(k)) for k in names}
     norm = {k: scalers[k].transform(survey.column(k)) for k in names}
 
-    exclusions = None
-    if area is None:
-        region = survey_region(survey.xy)
-    else:
-        region, exclusions = area.project(survey.crs)
-        inside = int(shapely.contains_xy(region, survey.xy[:, 0], survey.xy[:, 1]).sum())
-        if inside == 0:
-            raise InputError(
-                f"{area.source}: no survey sample lies inside the area; is it the same lake "
-                f"as {survey.source}?"
-            )
+    region, exclusions = _water(survey, area)
     grid = make_grid(
         region, cfg.grid, cfg.cell_size, cfg.default_cells_long_side, exclusions=exclusions
     )
     xy = survey.xy
     extent = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
-    spatial = {
-        k: fit_gp(
-            xy, norm[k], rng, length_scale=extent / 5, length_bounds=(extent / 200, 5 * extent)
-        )
-        for k in names
-    }
-    # Ground truth from every sample, pooled in squares of 1/32 of each field's length
-    # scale (pool_samples: exact for co-located samples, (size/ℓ)² otherwise).
-    truth_all = {}
-    for k in names:
-        model = spatial[k]
-        pos, val, counts = pool_samples(xy, norm[k], float(model.kernel.length_scale) / 32)
-        truth_all[k] = dense_posterior_mean(
-            model, pos, val[:, 0], grid.centres, model.noise / counts
-        )
+    spatial = _fit_spatial(xy, norm, names, rng, extent)
+    truth_all = _ground_truth(spatial, xy, norm, grid)
     truth = np.stack([truth_all[k] for k in survey.observables], axis=1)
 
     # The models the team is given (spatial kernels, g, h_s, their errors) are learned
@@ -248,20 +282,12 @@ def build_world(
     if not keep.all():
         xy = xy[keep]
         norm = {k: v[keep] for k, v in norm.items()}
-        spatial = {
-            k: fit_gp(
-                xy, norm[k], rng, length_scale=extent / 5, length_bounds=(extent / 200, 5 * extent)
-            )
-            for k in survey.observables
-        } | {survey.latent: spatial[survey.latent]}
+        spatial = _fit_spatial(xy, norm, survey.observables, rng, extent) | {
+            survey.latent: spatial[survey.latent]
+        }
     Z = np.stack([norm[k] for k in survey.observables], axis=1)
     prior_sd = np.sqrt([spatial[k].kernel.amplitude for k in survey.observables])
-    g = LatentMap().fit(Z, norm[survey.latent], rng, input_sd=prior_sd)
-    S = Z.shape[1]
-    h = tuple(CorrelationModel().fit(Z, s, rng) for s in range(S)) if S > 1 else ()
-    residuals = {
-        (s, t): ResidualModel.fit(h[s], Z, xy, t, rng) for s in range(len(h)) for t in h[s].targets_
-    }
+    g, h, residuals = _team_models(Z, norm[survey.latent], xy, prior_sd, rng)
     release_memory()
     return World(
         survey=survey,

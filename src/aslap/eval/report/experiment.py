@@ -8,7 +8,6 @@ import math
 from pathlib import Path
 from typing import Any
 
-from aslap import __version__
 from aslap.errors import InputError
 from aslap.eval.report.figures import cells_figure, coverage_figure, map_figure, mse_figure
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table, pre_json, render
@@ -22,6 +21,7 @@ from aslap.eval.report.runs import (
 )
 from aslap.gis import units_of
 from aslap.io import inside
+from aslap.version import __version__
 
 
 def _steps_table(settings: list[Setting]) -> str:
