@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from aslap.data.times import epoch_scale, parse_times, validate_timezone
+from aslap.data.times import epoch_scale, parse_times, survey_times, validate_timezone
 from aslap.errors import InputError
 from aslap.field.readings import to_arrays
 
@@ -179,3 +179,18 @@ def test_readings_tables_pass_the_zone_through():
     assert to_arrays(raw, 1, "r.csv", TORONTO)["time"][0] == INSTANT
     with pytest.raises(InputError, match="r.csv: line 2: .* has no zone"):
         to_arrays(raw, 1, "r.csv")
+
+
+def test_a_surveys_times_follow_the_rules_of_every_time_column():
+    # Epoch stamps: the same seconds as parse_times gives.
+    ns = pd.Series(["1531414004000000000", "1531414005000000000", "1531414006500000000"])
+    np.testing.assert_array_equal(survey_times(ns), parse_times(ns, "f"))
+    # ISO 8601 with a zone: the instants; without one: UTC wall time (order, differences).
+    iso = pd.Series(["2026-06-01T14:00:01+02:00", "2026-06-01T12:00:00Z", "2026-06-01 12:00:03"])
+    t = survey_times(iso)
+    assert t[0] - t[1] == 1.0 and t[2] - t[1] == 3.0
+    # Stamps counted from a start in ns are told by their step; a bad entry is NaN.
+    rel = pd.Series([str(k * 10**9) for k in range(50)] + ["nope"])
+    t = survey_times(rel)
+    np.testing.assert_array_equal(t[:50], np.arange(50.0))
+    assert np.isnan(t[50])

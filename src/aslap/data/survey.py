@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from aslap.data.geodesy import project
 from aslap.data.tables import read_table
-from aslap.data.times import epoch_scale
+from aslap.data.times import survey_times
 from aslap.errors import InputError
 
 Array = NDArray[np.float64]
@@ -122,6 +122,109 @@ def _detect(
     )
 
 
+def _choose_columns(
+    columns: list[str],
+    observables: tuple[str, ...] | None,
+    latent: str | None,
+    label: str,
+) -> tuple[tuple[str, ...], str]:
+    """The observable and latent columns: those named, else the sonde defaults; distinct."""
+    if observables is None or latent is None:
+        default_obs, default_lat = SONDE_DEFAULTS
+        have = set(columns)
+        if observables is None and set(default_obs) <= have:
+            observables = default_obs
+        if latent is None and default_lat in have:
+            latent = default_lat
+        if observables is None or latent is None:
+            raise InputError(
+                f"{label}: name the sensor columns with --observables and the latent with "
+                f"--latent; columns are: {', '.join(columns)}"
+            )
+    obs = tuple(_resolve(o, columns, label, "an observable") for o in observables)
+    lat_name = _resolve(latent, columns, label, "the latent")
+    chosen = [*obs, lat_name]
+    if len(set(chosen)) != len(chosen):
+        raise InputError(
+            f"{label}: a column is chosen twice among {', '.join(chosen)}; "
+            "the latent must not be an observable"
+        )
+    return obs, lat_name
+
+
+def _to_numbers(raw: pd.DataFrame, used: list[str]) -> pd.DataFrame:
+    """The ``used`` columns as numbers: non-numeric and infinite entries become NaN."""
+    numeric = raw[used].apply(lambda s: pd.to_numeric(s.str.strip(), errors="coerce"))
+    return numeric.replace([np.inf, -np.inf], np.nan)
+
+
+def _check_numeric(bad: pd.DataFrame, checked: list[str], label: str) -> None:
+    """Raise where a checked column has no numeric value, or mostly none."""
+    n = len(bad)
+    for col in checked:
+        k = int(bad[col].sum())
+        if k == n:
+            raise InputError(f"{label}: column {col!r} has no numeric value")
+        if k > MAX_BAD_FRACTION * n:
+            raise InputError(
+                f"{label}: column {col!r} is mostly not numbers ({k} of {n} rows); "
+                "is it the right column?"
+            )
+
+
+def _invalid_fixes(numeric: pd.DataFrame, lat: str, lon: str, label: str) -> pd.Series:
+    """The GPS fixes outside the valid ranges, or at the receiver's "no fix" (0, 0);
+    raise where they are most of the rows."""
+    n = len(numeric)
+    la, lo = numeric[lat], numeric[lon]
+    invalid = (la.abs() > 90) | (lo.abs() > 180) | ((la == 0) & (lo == 0))
+    if int(invalid.sum()) > MAX_BAD_FRACTION * n:
+        raise InputError(
+            f"{label}: {int(invalid.sum())} of {n} GPS fixes are invalid (latitude beyond "
+            f"±90°, longitude beyond ±180°, or 0, 0) in {lat!r}/{lon!r}; name the columns "
+            "with --lat-column / --lon-column"
+        )
+    return invalid
+
+
+def _drop_bad_rows(
+    numeric: pd.DataFrame,
+    bad: pd.DataFrame,
+    invalid: pd.Series,
+    checked: list[str],
+    time_col: str | None,
+) -> tuple[pd.DataFrame, dict[str, int]]:
+    """Drop rows with a missing value, an invalid fix or a repeated time; count by reason."""
+    reasons = {f"missing or non-numeric {col}": bad[col] for col in checked}
+    reasons["invalid GPS fix (beyond ±90°/±180° or at 0, 0)"] = invalid & ~bad.any(axis=1)
+    drop = bad.any(axis=1) | invalid
+    if time_col is not None and numeric[time_col].notna().mean() > 1 - MAX_BAD_FRACTION:
+        t = numeric[time_col]
+        dup = t.duplicated(keep="first") & t.notna() & ~drop
+        reasons["duplicate timestamp"] = dup
+        drop |= dup
+    dropped: dict[str, int] = {}
+    for reason, mask in reasons.items():
+        k = int(mask.sum())
+        if k:
+            dropped[reason] = k
+    return numeric[~drop], dropped
+
+
+def _in_time_order(
+    clean: pd.DataFrame, time_col: str | None
+) -> tuple[pd.DataFrame, dict[str, int]]:
+    """Rows put back in time order (stable) when every row has a time; the note of it."""
+    notes: dict[str, int] = {}
+    if time_col is not None and clean[time_col].notna().all() and len(clean) > 1:
+        order = np.argsort(clean[time_col].to_numpy(), kind="stable")
+        moved = int((order != np.arange(len(order))).sum())
+        if moved:
+            notes["rows out of time order, put back in order"] = moved
+            clean = clean.iloc[order]
+    return clean.reset_index(drop=True), notes
+
+
 def load_survey(
     path: str | Path,
     observables: tuple[str, ...] | None = None,
@@ -148,73 +251,19 @@ def load_survey(
 
     lat = _detect(columns, LAT_NAMES, lat_column, label, "latitude")
     lon = _detect(columns, LON_NAMES, lon_column, label, "longitude")
-    if observables is None or latent is None:
-        default_obs, default_lat = SONDE_DEFAULTS
-        have = set(columns)
-        if observables is None and set(default_obs) <= have:
-            observables = default_obs
-        if latent is None and default_lat in have:
-            latent = default_lat
-        if observables is None or latent is None:
-            raise InputError(
-                f"{label}: name the sensor columns with --observables and the latent with "
-                f"--latent; columns are: {', '.join(columns)}"
-            )
-    obs = tuple(_resolve(o, columns, label, "an observable") for o in observables)
-    lat_name = _resolve(latent, columns, label, "the latent")
+    obs, lat_name = _choose_columns(columns, observables, latent, label)
     chosen = [*obs, lat_name]
-    if len(set(chosen)) != len(chosen):
-        raise InputError(
-            f"{label}: a column is chosen twice among {', '.join(chosen)}; "
-            "the latent must not be an observable"
-        )
 
     time_col = next((c for c in columns if c.lower() in TIME_NAMES), None)
-    used = [*chosen, lat, lon] + ([time_col] if time_col else [])
-    numeric = raw[used].apply(lambda s: pd.to_numeric(s.str.strip(), errors="coerce"))
-    numeric = numeric.replace([np.inf, -np.inf], np.nan)
-    dropped: dict[str, int] = {}
-    notes: dict[str, int] = {}
-    bad = numeric[[*chosen, lat, lon]].isna()
-    n = len(numeric)
-    for col in [*chosen, lat, lon]:
-        k = int(bad[col].sum())
-        if k == n:
-            raise InputError(f"{label}: column {col!r} has no numeric value")
-        if k > MAX_BAD_FRACTION * n:
-            raise InputError(
-                f"{label}: column {col!r} is mostly not numbers ({k} of {n} rows); "
-                "is it the right column?"
-            )
-    # GPS fixes outside the valid ranges, or at the receiver's "no fix" (0, 0).
-    la, lo = numeric[lat], numeric[lon]
-    invalid = (la.abs() > 90) | (lo.abs() > 180) | ((la == 0) & (lo == 0))
-    if int(invalid.sum()) > MAX_BAD_FRACTION * n:
-        raise InputError(
-            f"{label}: {int(invalid.sum())} of {n} GPS fixes are invalid (latitude beyond "
-            f"±90°, longitude beyond ±180°, or 0, 0) in {lat!r}/{lon!r}; name the columns "
-            "with --lat-column / --lon-column"
-        )
-    reasons = {f"missing or non-numeric {col}": bad[col] for col in [*chosen, lat, lon]}
-    reasons["invalid GPS fix (beyond ±90°/±180° or at 0, 0)"] = invalid & ~bad.any(axis=1)
-    drop = bad.any(axis=1) | invalid
-    if time_col is not None and numeric[time_col].notna().mean() > 1 - MAX_BAD_FRACTION:
-        t = numeric[time_col]
-        dup = t.duplicated(keep="first") & t.notna() & ~drop
-        reasons["duplicate timestamp"] = dup
-        drop |= dup
-    for reason, mask in reasons.items():
-        k = int(mask.sum())
-        if k:
-            dropped[reason] = k
-    clean = numeric[~drop]
-    if time_col is not None and clean[time_col].notna().all() and len(clean) > 1:
-        order = np.argsort(clean[time_col].to_numpy(), kind="stable")
-        moved = int((order != np.arange(len(order))).sum())
-        if moved:
-            notes["rows out of time order, put back in order"] = moved
-            clean = clean.iloc[order]
-    clean = clean.reset_index(drop=True)
+    checked = [*chosen, lat, lon]
+    numeric = _to_numbers(raw, checked)
+    if time_col is not None:  # seconds, by the rules of every time column
+        numeric[time_col] = survey_times(raw[time_col])
+    bad = numeric[checked].isna()
+    _check_numeric(bad, checked, label)
+    invalid = _invalid_fixes(numeric, lat, lon, label)
+    clean, dropped = _drop_bad_rows(numeric, bad, invalid, checked, time_col)
+    clean, notes = _in_time_order(clean, time_col)
     if len(clean) < 10:
         raise InputError(f"{label}: only {len(clean)} usable rows; at least 10 are needed")
     x, y, crs = project(clean[lat].to_numpy(), clean[lon].to_numpy())
@@ -232,10 +281,8 @@ def load_survey(
 def _gps_jumps(xy: Array, t: Array | None) -> NDArray[np.bool_]:
     """Isolated GPS spikes: fixes far from both neighbours while the neighbours are close
     to each other (the track jumps out and back). "Far" is more than 20 median steps and
-    50 m and, when times are known, also faster than MAX_SPEED_M_S. Epoch stamps in
-    ms / µs / ns are recognised by their magnitude (:func:`~aslap.data.times.epoch_scale`,
-    the rule of every time column); other numbers (seconds, or stamps counted from a
-    start) by the sampling step."""
+    50 m and, when times ``t`` (seconds, :func:`~aslap.data.times.survey_times`) are
+    known, also faster than MAX_SPEED_M_S."""
     out = np.zeros(len(xy), dtype=bool)
     if len(xy) < 3:
         return out
@@ -243,12 +290,7 @@ def _gps_jumps(xy: Array, t: Array | None) -> NDArray[np.bool_]:
     d_next = np.r_[d_prev[1:], np.inf]
     d_skip = np.r_[np.inf, np.hypot(*(xy[2:] - xy[:-2]).T), np.inf]  # neighbours' distance
     if t is not None and np.isfinite(t).all():
-        dt = np.diff(t.astype(np.float64))
-        step = float(np.median(dt[dt > 0])) if (dt > 0).any() else 0.0
-        scale = float(epoch_scale(t))  # to seconds
-        if scale == 1.0:  # not an epoch stamp: a unit's typical step tells it
-            scale = next((f for f in (1e9, 1e6, 1e3) if step >= f / 100), 1.0)
-        dt = np.maximum(dt / scale, 1e-9)
+        dt = np.maximum(np.diff(t.astype(np.float64)), 1e-9)
         v_prev = np.r_[np.inf, d_prev[1:] / dt]
         v_next = np.r_[v_prev[1:], np.inf]
         v_skip = np.r_[np.inf, d_skip[1:-1] / (dt[1:] + dt[:-1]), np.inf]

@@ -1,6 +1,8 @@
 """Times as field logs write them: seconds, epoch stamps in ms / µs / ns, or ISO 8601.
 
 :func:`parse_times` is the one parser of a time column; it returns seconds (float64).
+:func:`survey_times` reads a survey's time column by the same rules, forgiving where a
+survey must be (its rows are kept, and only ordered, de-duplicated and timed with it).
 
 Numbers
     Plain numbers are seconds on any epoch (0, 1, 2 from the mission's start are fine)
@@ -117,6 +119,41 @@ def parse_times(raw: pd.Series, label: str, timezone: str | None = None) -> NDAr
     if numeric.notna().all():
         return _from_numbers(numeric, text, label)
     return _from_iso(text, label, zone)
+
+
+def survey_times(raw: pd.Series) -> NDArray[np.float64]:
+    """A survey's time column in seconds, by :func:`parse_times`'s rules where they apply,
+    with NaN for an entry it would refuse (the survey drops or ignores such rows rather
+    than refusing the file).
+
+    Numbers (or numbers as strings): epoch stamps in ms / µs / ns by the column's
+    magnitude (:func:`epoch_scale`) to seconds since 1970; other numbers are seconds, or
+    stamps counted from a start in a finer unit, which their typical step tells
+    (:func:`step_scale`). A column that is mostly not numbers is read as ISO 8601: a time
+    with a zone is that instant; one without is read as UTC wall time (a survey uses only
+    the order and the differences of its times, which a single zone keeps).
+    """
+    text = raw.astype(str).str.strip()
+    numbers = pd.to_numeric(text, errors="coerce").replace([np.inf, -np.inf], np.nan)
+    if numbers.notna().mean() >= 0.5:
+        values = numbers.to_numpy(dtype=np.float64, na_value=np.nan)
+        return values / float(epoch_scale(values)) / step_scale(values)
+    instants = pd.to_datetime(text, format="ISO8601", utc=True, errors="coerce")
+    seconds = (instants - _UTC_EPOCH).dt.total_seconds()
+    return seconds.to_numpy(dtype=np.float64, na_value=np.nan)
+
+
+def step_scale(values: ArrayLike) -> float:
+    """The divisor that turns stamps counted from a start (not epoch stamps, which
+    :func:`epoch_scale` knows by their magnitude) into seconds, from their typical step:
+    a median step of at least 1/100 of 10⁹, 10⁶ or 10³ reads as ns, µs or ms (a sampling
+    step under 10 ms is not a sonde's); else 1. Epoch stamps get 1."""
+    v = np.asarray(values, dtype=np.float64)
+    v = np.unique(v[np.isfinite(v)])
+    if epoch_scale(v) != 1 or len(v) < 2:
+        return 1.0
+    step = float(np.median(np.diff(v)))
+    return next((f for f in (1e9, 1e6, 1e3) if step >= f / 100), 1.0)
 
 
 def _band(magnitude: float | NDArray[np.float64]) -> NDArray[np.intp]:

@@ -283,69 +283,50 @@ def track_trace(r: int, label: str, x, y, panel: int, marker: dict, hover: str, 
     )
 
 
-def map_figure(m: MapData, latent: str, title: str):
-    """Truth, belief mean and belief sd side by side, the robots' tracks over each, and
-    a step slider (with play) that moves the belief and the tracks through the mission."""
-    frames_at = frame_indices(len(m.steps))
-    last = int(frames_at[-1])
-    fig = make_subplots(
-        rows=1,
-        cols=3,
-        subplot_titles=("truth", "belief mean", "belief sd"),
-        horizontal_spacing=0.04,
-    )
-    lo = float(np.nanmin([np.nanmin(m.truth), np.nanmin(m.mean[frames_at])]))
-    hi = float(np.nanmax([np.nanmax(m.truth), np.nanmax(m.mean[frames_at])]))
-    sd_hi = float(np.nanmax(m.sd[frames_at]))
+def _track_path(m: MapData, r: int, t: int) -> dict:
+    """Robot r's track up to step t: positions (float32, as the maps) and a marker only at
+    the robot's current position (sizes as bytes)."""
+    xy = m.robot_xy[: t + 1, r]
+    size = np.zeros(len(xy), dtype=np.uint8)
+    size[-1] = 10
+    return {"x": f32(xy[:, 0]), "y": f32(xy[:, 1]), "marker": {"size": size}}
 
-    fig.add_trace(heatmap(m.x, m.y, m.truth, "coloraxis", latent, "truth"), 1, 1)
-    fig.add_trace(heatmap(m.x, m.y, m.mean[last], "coloraxis", latent, "mean"), 1, 2)
-    fig.add_trace(heatmap(m.x, m.y, m.sd[last], "coloraxis2", latent, "sd"), 1, 3)
+
+def _map_track(m: MapData, r: int, t: int, panel: int):
+    """Robot r's track up to step t on one panel of a map, labelled with its sensor."""
+    pts = _track_path(m, r, t)
+    label = f"robot {r} ({as_text(m.sensors[r])})"
+    hover = f"{label}<br>x %{{x:.0f}} m<br>y %{{y:.0f}} m<extra></extra>"
+    marker = {**pts["marker"], "line": {"width": 0}}
+    return track_trace(r, label, pts["x"], pts["y"], panel, marker, hover)
+
+
+def _map_frames(m: MapData, frames_at: np.ndarray) -> list:
+    """The slider's frames of a map: the belief's two maps and the tracks at each step."""
     N = m.robot_xy.shape[1]
-
-    def path(r, t):
-        """A track up to step t: positions (float32, as the maps) and a marker only at
-        the robot's current position (sizes as bytes)."""
-        xy = m.robot_xy[: t + 1, r]
-        size = np.zeros(len(xy), dtype=np.uint8)
-        size[-1] = 10
-        return {"x": f32(xy[:, 0]), "y": f32(xy[:, 1]), "marker": {"size": size}}
-
-    def track(r, t, panel):
-        pts = path(r, t)
-        label = f"robot {r} ({as_text(m.sensors[r])})"
-        hover = f"{label}<br>x %{{x:.0f}} m<br>y %{{y:.0f}} m<extra></extra>"
-        marker = {**pts["marker"], "line": {"width": 0}}
-        return track_trace(r, label, pts["x"], pts["y"], panel, marker, hover)
-
-    for panel in (1, 2, 3):
-        for r in range(N):
-            fig.add_trace(track(r, last, panel), 1, panel)
     moving = [1, 2] + list(range(3, 3 + 3 * N))
     frames = []
     # A frame carries only what changes (the two maps' values, the tracks' points); the
     # rest of each trace (axes, colours, hover text) stays as first drawn.
     for t in frames_at:
         data = [go.Heatmap(z=f32(m.mean[t])), go.Heatmap(z=f32(m.sd[t]))]
-        data += [go.Scatter(**path(r, int(t))) for _ in (1, 2, 3) for r in range(N)]
+        data += [go.Scatter(**_track_path(m, r, int(t))) for _ in (1, 2, 3) for r in range(N)]
         frames.append(go.Frame(name=str(int(m.steps[t])), data=data, traces=moving))
-    fig.frames = frames
+    return frames
+
+
+def _step_controls(frames: list) -> dict:
+    """A map's step slider (at the last frame) and its play / pause buttons, as layout."""
     anim = {
         "mode": "immediate",
         "frame": {"duration": 0, "redraw": True},
         "transition": {"duration": 0},
     }
     play = {"frame": {"duration": 120, "redraw": True}, "transition": {"duration": 0}}
-    fig.update_layout(
-        template=TEMPLATE,
-        title={"text": as_text(title), "x": 0.01, "y": 0.98, "font": {"size": 14}},
-        height=520,
-        margin={"l": 50, "r": 20, "t": 90, "b": 40},
-        **colour_axes(latent, 0.64, 0.6, cmin=lo, cmax=hi, sd_max=sd_hi),
-        legend={"orientation": "h", "x": 0.3, "y": 1.17, "yanchor": "bottom"},
-        sliders=[
+    return {
+        "sliders": [
             {
-                "active": len(frames_at) - 1,
+                "active": len(frames) - 1,
                 "currentvalue": {"prefix": "step "},
                 "pad": {"t": 50},
                 "x": 0.12,
@@ -356,7 +337,7 @@ def map_figure(m: MapData, latent: str, title: str):
                 ],
             }
         ],
-        updatemenus=[
+        "updatemenus": [
             {
                 "type": "buttons",
                 "showactive": False,
@@ -375,6 +356,40 @@ def map_figure(m: MapData, latent: str, title: str):
                 ],
             }
         ],
+    }
+
+
+def map_figure(m: MapData, latent: str, title: str):
+    """Truth, belief mean and belief sd side by side, the robots' tracks over each, and
+    a step slider (with play) that moves the belief and the tracks through the mission."""
+    frames_at = frame_indices(len(m.steps))
+    last = int(frames_at[-1])
+    fig = make_subplots(
+        rows=1,
+        cols=3,
+        subplot_titles=("truth", "belief mean", "belief sd"),
+        horizontal_spacing=0.04,
+    )
+    lo = float(np.nanmin([np.nanmin(m.truth), np.nanmin(m.mean[frames_at])]))
+    hi = float(np.nanmax([np.nanmax(m.truth), np.nanmax(m.mean[frames_at])]))
+    sd_hi = float(np.nanmax(m.sd[frames_at]))
+
+    fig.add_trace(heatmap(m.x, m.y, m.truth, "coloraxis", latent, "truth"), 1, 1)
+    fig.add_trace(heatmap(m.x, m.y, m.mean[last], "coloraxis", latent, "mean"), 1, 2)
+    fig.add_trace(heatmap(m.x, m.y, m.sd[last], "coloraxis2", latent, "sd"), 1, 3)
+    for panel in (1, 2, 3):
+        for r in range(m.robot_xy.shape[1]):
+            fig.add_trace(_map_track(m, r, last, panel), 1, panel)
+    frames = _map_frames(m, frames_at)
+    fig.frames = frames
+    fig.update_layout(
+        template=TEMPLATE,
+        title={"text": as_text(title), "x": 0.01, "y": 0.98, "font": {"size": 14}},
+        height=520,
+        margin={"l": 50, "r": 20, "t": 90, "b": 40},
+        **colour_axes(latent, 0.64, 0.6, cmin=lo, cmax=hi, sd_max=sd_hi),
+        legend={"orientation": "h", "x": 0.3, "y": 1.17, "yanchor": "bottom"},
+        **_step_controls(frames),
     )
     metric_axes(fig, 3, y_labels_everywhere=False)
     return fig
