@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.errors import InputError
+
 if TYPE_CHECKING:
     from aslap.belief.team import Team, TeamBelief
 
@@ -82,3 +84,16 @@ class CellScores:
         self, belief: TeamBelief, team: Team, candidates: IntArray, robots: IntArray
     ) -> Array:
         return self.scores[candidates]
+
+
+# The objectives by their names in aslap.config.OBJECTIVES (registered where they are
+# defined, so the paper's planner finds them without the registry above it).
+OBJECTIVES: dict[str, type] = {"total": TotalVariance, "epistemic": EpistemicVariance}
+
+
+def make_objective(name: str) -> Objective:
+    """The objective registered as ``name`` (an InputError listing the valid names)."""
+    try:
+        return OBJECTIVES[name]()
+    except KeyError:
+        raise InputError(f"unknown objective {name!r}; valid: {', '.join(OBJECTIVES)}") from None

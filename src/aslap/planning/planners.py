@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from aslap.planning.objectives import Objective
+from aslap.planning.objectives import Objective, make_objective
 from aslap.world.grid import Grid
 
 if TYPE_CHECKING:
@@ -87,8 +87,6 @@ class MyopicPlanner:
 
     @classmethod
     def from_config(cls, config: MissionConfig) -> MyopicPlanner:
-        from aslap.planning.registry import make_objective
-
         return cls(make_objective(config.objective))
 
     def plan(

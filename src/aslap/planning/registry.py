@@ -9,19 +9,19 @@ from typing import TYPE_CHECKING
 from aslap.errors import InputError
 from aslap.planning.infogain import InfoGainPlanner
 from aslap.planning.lookahead import LookaheadPlanner
-from aslap.planning.objectives import EpistemicVariance, Objective, TotalVariance
+from aslap.planning.objectives import OBJECTIVES, make_objective
 from aslap.planning.planners import MyopicPlanner, Planner
 
 if TYPE_CHECKING:
     from aslap.config import MissionConfig
+
+__all__ = ["OBJECTIVES", "PLANNERS", "make_objective", "make_planner", "planner_class"]
 
 PLANNERS: dict[str, type] = {
     "paper": MyopicPlanner,
     "info-gain": InfoGainPlanner,
     "lookahead": LookaheadPlanner,
 }
-
-OBJECTIVES: dict[str, type] = {"total": TotalVariance, "epistemic": EpistemicVariance}
 
 
 def _lookup(table: dict[str, type], kind: str, name: str) -> type:
@@ -34,10 +34,6 @@ def _lookup(table: dict[str, type], kind: str, name: str) -> type:
 def planner_class(name: str) -> type:
     """The planner registered as ``name`` (an InputError listing the valid names)."""
     return _lookup(PLANNERS, "planner", name)
-
-
-def make_objective(name: str) -> Objective:
-    return _lookup(OBJECTIVES, "objective", name)()
 
 
 def make_planner(config: MissionConfig) -> Planner:
