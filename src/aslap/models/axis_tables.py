@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 from scipy import fft as sp_fft
+from scipy import sparse
 from scipy.special import ndtr
 
 from aslap.models.propagation import hat_expectations
@@ -45,6 +46,32 @@ def ramp(d: Array, sd: float) -> Array:
         return np.maximum(d, 0.0)
     x = d / sd
     return d * ndtr(x) + sd * np.exp(-0.5 * x * x) / _SQRT_2PI
+
+
+def bilinear_matrix(base: NDArray[np.int64], weights: Array, n_rows: int) -> sparse.csr_array:
+    """The reads of k cells as a sparse matrix (k, n_rows): row i has ``weights[i]`` (4,)
+    at table rows base[i, 0], base[i, 0] + 1, base[i, 1], base[i, 1] + 1, so that
+    ``matrix @ table`` is every cell's weighted sum of its 4 table rows.
+
+    scipy's CSR product does the gather and the weighted sum in one pass over the rows
+    read, without the (k, 4, r) copy a fancy index makes (four times faster here).
+    """
+    k = len(base)
+    cols = np.empty((k, 4), dtype=np.int32)  # the tables have far fewer than 2³¹ rows
+    cols[:, 0] = base[:, 0]
+    cols[:, 1] = base[:, 0] + 1
+    cols[:, 2] = base[:, 1]
+    cols[:, 3] = base[:, 1] + 1
+    indptr = np.arange(0, 4 * k + 1, 4, dtype=np.int32)
+    return sparse.csr_array((weights.reshape(-1), cols.reshape(-1), indptr), shape=(k, n_rows))
+
+
+def slope_weights(weights: Array, log_step: float) -> Array:
+    """The weights (k, 4) of the bilinear read's slope in ln σ, from its weights (k, 4):
+    (−(1 − t), 1 − t, −t, t) / log_step over (σ node j, j + 1) at μ nodes i, i + 1."""
+    lo = weights[:, 0] + weights[:, 1]  # 1 − t
+    hi = weights[:, 2] + weights[:, 3]  # t
+    return np.stack([-lo, lo, -hi, hi], axis=1) / log_step
 
 
 class Located(NamedTuple):

@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy import sparse
 
-from aslap.models.axis_tables import AxisTables, Located, row_pairs
+from aslap.models.axis_tables import AxisTables, Located, bilinear_matrix, slope_weights
 from aslap.models.propagation import hat_expectations
 
 Array = NDArray[np.float64]
@@ -75,6 +76,11 @@ def hosvd(values: Array, tol: float) -> tuple[Array, list[Array]]:
 class GaussianTables(AxisTables):
     """E[f_c(Z)] at many (μ, σ) for functions f_c tabulated on lattices.
 
+    For S = 2 each table's core is folded into field 0's rows once they are tabulated
+    (rows E[ū₀] core instead of E[ū₀]: the read is linear, so reading the folded rows
+    is reading the rows and then contracting), and E[f_c] at a cell is the dot product of
+    its two fields' rows: no matrix product with the core at a step (:meth:`combine`).
+
     Parameters
     ----------
     axes : list of ndarray
@@ -105,11 +111,13 @@ class GaussianTables(AxisTables):
     ):
         super().__init__(axes, sd_max, log_step)
         S = len(axes)
+        self.folded = S == 2
         self.cores: list[Array] = []
         # tables_[c]: for every field, E[ū(Z_s)] for the factor columns of table c (rows
-        # as above, columns zero-padded to the largest rank of c over the fields).
+        # as above, columns zero-padded to the largest rank of c over the fields; field
+        # 0's folded with the core when ``folded``).
         self.tables_: list[Array] = []
-        # The factor columns themselves, for the direct path beyond sd_max.
+        # The factor columns themselves (folded alike), for the direct path beyond sd_max.
         self._factors: list[list[tuple[Array, Array]]] = []
         self.decompositions_: list[tuple[Array, list[Array]]] = []
         for c, (values, q, tol) in enumerate(tables):
@@ -125,40 +133,37 @@ class GaussianTables(AxisTables):
             blocks, direct = [], []
             for s, U in enumerate(factors):
                 F = self.tabulate(s, U, q)
-                blocks.append(np.pad(F, ((0, 0), (0, r - F.shape[1]))))
-                direct.append((axes[s][::q], np.pad(U, ((0, 0), (0, r - U.shape[1])))))
+                F = np.pad(F, ((0, 0), (0, r - F.shape[1])))
+                U = np.pad(U, ((0, 0), (0, r - U.shape[1])))
+                if s == 0 and self.folded:
+                    F, U = F @ padded, U @ padded
+                blocks.append(F)
+                direct.append((axes[s][::q], U))
             self._factors.append(direct)
             self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
-        self._row_pairs = [row_pairs(T) for T in self.tables_]
+        self.n_rows = self.tables_[0].shape[0] if self.tables_ else 0
 
-    def __getstate__(self) -> dict:
-        # The row pairs are views of the tables; pickle the tables once, rebuild the views.
-        state = self.__dict__.copy()
-        del state["_row_pairs"]
-        return state
+    def read(self, where: Located) -> sparse.csr_array:
+        """The located cells' bilinear reads as one sparse matrix (S·n, rows), shared by
+        every table: ``read @ tables_[c]`` are table c's rows at the cells."""
+        return bilinear_matrix(where.base.reshape(-1, 2), where.weights.reshape(-1, 4), self.n_rows)
 
-    def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
-        self._row_pairs = [row_pairs(T) for T in self.tables_]
+    def slope_read(self, where: Located) -> sparse.csr_array:
+        """As :meth:`read`, for the rows' slopes in ln σ."""
+        w = slope_weights(where.weights.reshape(-1, 4), self.log_step)
+        return bilinear_matrix(where.base.reshape(-1, 2), w, self.n_rows)
 
-    def expect(self, c: int, where: Located) -> Array:
-        """E[f_c(Z)] at the located cells: shape (n,)."""
-        return self.contract(c, self.rows(c, where))
+    def expect(self, c: int, where: Located, read: sparse.csr_array | None = None) -> Array:
+        """E[f_c(Z)] at the located cells: shape (n,). ``read``: :meth:`read` of
+        ``where``, if already made."""
+        return self.combine(c, self.rows(c, where, read))
 
-    def rows(self, c: int, where: Located) -> Array:
-        """E[ū(Z_s)] of table c's factor columns at the located cells: (S, n, r)."""
-        return self.interpolate(c, where, self.gather(c, where))
-
-    def gather(self, c: int, where: Located) -> Array:
-        """The 4 table rows around each located (field, cell), table c: (S·n, 4, r)."""
+    def rows(self, c: int, where: Located, read: sparse.csr_array | None = None) -> Array:
+        """E[ū(Z_s)] of table c's factor columns at the located cells (S, n, r); field 0's
+        folded with the core when :attr:`folded`."""
         S, n, _ = where.base.shape
-        T = self._row_pairs[c]
-        return T[where.base.reshape(-1)].reshape(S * n, 4, T.shape[2])  # keeps the view
-
-    def interpolate(self, c: int, where: Located, G: Array) -> Array:
-        """:meth:`rows` from the gathered rows G of :meth:`gather`: (S, n, r)."""
-        S, n, _ = where.base.shape
-        F = np.matmul(where.weights, G).reshape(S, n, -1)
+        read = self.read(where) if read is None else read
+        F = (read @ self.tables_[c]).reshape(S, n, -1)
         if where.direct is not None:
             beyond, mean, sd = where.direct
             for s in range(S):
@@ -168,23 +173,30 @@ class GaussianTables(AxisTables):
                     F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
         return F
 
-    def rows_and_slopes(self, c: int, where: Located) -> tuple[Array, Array]:
-        """:meth:`rows` and their slopes in ln σ (the interpolant's slope, constant
-        between σ nodes; 0 where the tables are flat in σ, at or below their smallest,
-        and beyond them, above a field's prior, not reached by a posterior), from one
-        pass over the table rows: two arrays (S, n, r)."""
+    def slopes(self, c: int, where: Located, read: sparse.csr_array) -> Array:
+        """:meth:`rows`' slopes in ln σ (the interpolant's slope, constant between σ
+        nodes; 0 where the tables are flat in σ, at or below their smallest, and beyond
+        them, above a field's prior, not reached by a posterior), from ``read`` =
+        :meth:`slope_read`: (S, n, r)."""
         S, n, _ = where.base.shape
-        G = self.gather(c, where)
-        w = where.weights[:, 0, :]
-        lo, hi = w[:, 0] + w[:, 1], w[:, 2] + w[:, 3]
-        both = np.stack([w, np.stack([-lo, lo, -hi, hi], axis=1) / self.log_step], axis=1)
-        out = np.matmul(both, G)  # (S·n, 2, r); faster than einsum for these shapes
-        F, dF = out[:, 0].reshape(S, n, -1), out[:, 1].reshape(S, n, -1)
-        if where.direct is not None:
-            F[:] = self.interpolate(c, where, G)
+        dF = (read @ self.tables_[c]).reshape(S, n, -1)
         flat = where.below if where.direct is None else where.below | where.direct[0]
         dF[flat] = 0.0
-        return F, dF
+        return dF
+
+    def combine(self, c: int, F: Array) -> Array:
+        """E[f_c(Z)] from :meth:`rows`: shape (n,)."""
+        if self.folded:
+            return np.einsum("na,na->n", F[0], F[1])
+        return self.contract(c, F)
+
+    def combine_varied(self, c: int, F: Array, varied: Array) -> Array:
+        """:meth:`contract_varied` for rows of :meth:`rows` (folded or not): (S, n)."""
+        if self.folded:
+            return np.stack(
+                [np.einsum("na,na->n", varied[0], F[1]), np.einsum("na,na->n", F[0], varied[1])]
+            )
+        return self.contract_varied(c, F, varied)
 
     def contract(self, c: int, F: Array) -> Array:
         """E[f_c(Z)] from the factor rows F (S, n, r) of :meth:`rows`: shape (n,)."""
@@ -256,17 +268,19 @@ class TableEvaluation:
     def __init__(self, tables: GaussianTables, mean: Array, sd: Array):
         self._tables = tables
         self._where = where = tables.locate(np.ascontiguousarray(mean), np.ascontiguousarray(sd))
-        # Tables 0 and 1 with their slopes in ln σ, in one pass over their rows each.
-        rows = [tables.rows_and_slopes(c, where) for c in (0, 1)]
-        self._F, self._dF = [F for F, _ in rows], [dF for _, dF in rows]
-        self.mean = tables.contract(0, self._F[0])
-        second = tables.contract(1, self._F[1])
+        # One sparse read of the located rows, shared by the three tables; the slopes
+        # (only the sensor-aware planners want them) are read when asked.
+        read = tables.read(where)
+        self._F = [tables.rows(c, where, read) for c in (0, 1)]
+        self.mean = tables.combine(0, self._F[0])
+        second = tables.combine(1, self._F[1])
         self.epistemic = np.maximum(second - self.mean * self.mean, 0.0)
-        self.aleatoric = tables.expect(2, where)
+        self.aleatoric = tables.expect(2, where, read)
 
     def slopes(self) -> Array:
         """∂ Var[m_g] / ∂ ln σ_s for every field s: (S, k), means held fixed (the
-        tabulated interpolant's slope, from the rows already read)."""
-        E = self._tables
-        dm = [E.contract_varied(c, self._F[c], self._dF[c]) for c in (0, 1)]
+        tabulated interpolant's slope, at the cells already located)."""
+        E, where = self._tables, self._where
+        read = E.slope_read(where)
+        dm = [E.combine_varied(c, self._F[c], E.slopes(c, where, read)) for c in (0, 1)]
         return dm[1] - 2.0 * self.mean * dm[0]
