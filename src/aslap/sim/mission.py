@@ -190,72 +190,22 @@ def run_missions(
         Keep the belief after every step (:attr:`MissionResult.history`; for maps).
     """
     team = Team.of(world, config.robots_per_sensor)
-    N = team.n_robots
-    starts = np.asarray(starts, dtype=np.int64)
-    if starts.ndim != 2 or starts.shape[1] != N:
-        raise ValueError(f"starts must have shape ({N},) (S·N_s robots), got {starts.shape[1:]}")
-    B, n, T = len(starts), world.grid.n_cells, config.horizon
-    if len(rngs) != B or (plan_rngs is not None and len(plan_rngs) != B):
-        raise ValueError(f"need one generator per mission: {B} missions, {len(rngs)} generators")
-    check_team(world, config)
-    if (starts < 0).any() or (starts >= n).any():
-        raise ValueError(f"start cells must be water-cell indices in 0..{n - 1}")
+    starts = _checked_starts(world, config, team, starts, rngs, plan_rngs)
     plan_rngs = plan_rngs if plan_rngs is not None else [default_plan_rng(r) for r in rngs]
     planner = make_planner(config)
-    belief = TeamBelief(world, team, config, B, rngs, rule)
-    noise_sd = np.sqrt(team.noise) if config.sensor_noise else np.zeros(team.n_sensors)
-
-    def sense(robots: IntArray, cells: IntArray) -> Array:
-        """Line 8 for the robots (k,) at cells (B, k): each mission's noisy readings."""
-        kinds = team.sensors[robots]
-        return np.stack(
-            [
-                world.truth[cells[b], kinds] + noise_sd[kinds] * rngs[b].standard_normal(len(kinds))
-                for b in range(B)
-            ]
-        )
-
-    paths = np.empty((T + 1, B, N), dtype=np.int64)
-    readings = np.empty((T + 1, B, N))
-    scores = np.empty((3, B, T + 1))  # MSE, coverage95, z2
-    S = team.n_sensors
-    hist = (
-        {
-            "zmean": np.empty((T + 1, B, S, n)),
-            "zvar": np.empty((T + 1, B, S, n)),
-            "mean": np.empty((T + 1, B, n)),
-            "var": np.empty((T + 1, B, n)),
-        }
-        if record
-        else None
-    )
-    step_seconds = np.empty(T)
-    everyone = np.arange(N, dtype=np.int64)
-    # Who moves on the same belief: the whole team (the paper's Algorithm 1), or one robot
-    # after another, each seeing the readings of those before it in the step.
-    if config.team_update == "sequential":
-        groups = [everyone[r : r + 1] for r in range(N)]
-    else:
-        groups = [everyone]
+    belief = TeamBelief(world, team, config, len(starts), rngs, rule)
+    sense = _Sensing(world, team, config, rngs)
+    track = _Track(world, team, config.horizon, len(starts), record)
+    everyone = np.arange(team.n_robots, dtype=np.int64)
+    groups = _groups(everyone, config.team_update)
 
     pos = starts.copy()
     z = sense(everyone, pos)  # line 2
-
-    def score(t: int) -> None:
-        # φ̂ at every cell (the MSE and calibration curves), one lookup for the whole
-        # batch; the decisions themselves only read φ̂ where the planner asks.
-        now = belief.latent().everywhere()
-        scores[0, :, t] = mse_per_row(world.latent_truth, now.mean)
-        scores[1:, :, t] = calibration(world.latent_truth, now.mean, now.var)
-        if hist is not None:
-            hist["zmean"][t], hist["zvar"][t] = belief.zmean(), belief.zvar()
-            hist["mean"][t], hist["var"][t] = now.mean, now.var
-
     with _at_step(0):
         belief.observe(everyone, pos, z, first=True)  # lines 3–4
-        score(0)
-    paths[0], readings[0] = pos, z
-    for t in range(1, T + 1):
+        track.score(0, belief)
+    track.moved(0, pos, z)
+    for t in range(1, config.horizon + 1):
         with _at_step(t):
             tic = time.perf_counter()
             for group in groups:
@@ -264,30 +214,124 @@ def run_missions(
                 belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
             if planner.reads_every_cell:  # φ̂ everywhere, for the next decision: its cost
                 belief.latent().everywhere()
-            step_seconds[t - 1] = (time.perf_counter() - tic) / B
-            paths[t], readings[t] = pos, z
-            score(t)
+            track.step_seconds[t - 1] = (time.perf_counter() - tic) / len(starts)
+            track.moved(t, pos, z)
+            track.score(t, belief)
+    track.check_finite()
+    return track.results(team, belief, config.condition)
 
-    for b in range(B):
-        if not np.isfinite(scores[:, b]).all():
-            step = int(np.flatnonzero(~np.isfinite(scores[:, b]).all(axis=0))[0])
-            raise NumericalError(f"the latent belief has non-finite values at step {step}")
-    latent = belief.latent()
-    zvar = belief.zvar()
-    return [
-        MissionResult(
-            team.sensors,
-            paths[:, b].copy(),
-            readings[:, b].copy(),
-            scores[0, b].copy(),
-            scores[1, b].copy(),
-            scores[2, b].copy(),
-            latent.mission(b),
-            zvar[b].copy(),
-            config.condition,
-            step_seconds.copy(),
-            tuple(f.observations(b) for f in belief.fields),
-            None if hist is None else {k: v[:, b].copy() for k, v in hist.items()},
+
+def _checked_starts(
+    world: World,
+    config: MissionConfig,
+    team: Team,
+    starts: IntArray,
+    rngs: list[np.random.Generator],
+    plan_rngs: list[np.random.Generator] | None,
+) -> IntArray:
+    """``starts`` as int64 (B, N), refused with a clear message if unusable (and the
+    settings, :func:`check_team`)."""
+    N = team.n_robots
+    starts = np.asarray(starts, dtype=np.int64)
+    if starts.ndim != 2 or starts.shape[1] != N:
+        raise ValueError(f"starts must have shape ({N},) (S·N_s robots), got {starts.shape[1:]}")
+    B, n = len(starts), world.grid.n_cells
+    if len(rngs) != B or (plan_rngs is not None and len(plan_rngs) != B):
+        raise ValueError(f"need one generator per mission: {B} missions, {len(rngs)} generators")
+    check_team(world, config)
+    if (starts < 0).any() or (starts >= n).any():
+        raise ValueError(f"start cells must be water-cell indices in 0..{n - 1}")
+    return starts
+
+
+def _groups(everyone: IntArray, team_update: str) -> list[IntArray]:
+    """Who moves on the same belief: the whole team (the paper's Algorithm 1), or one
+    robot after another, each seeing the readings of those before it in the step."""
+    if team_update == "sequential":
+        return [everyone[r : r + 1] for r in range(len(everyone))]
+    return [everyone]
+
+
+class _Sensing:
+    """Line 8: each mission's noisy readings, from its own noise stream."""
+
+    def __init__(self, world: World, team: Team, config: MissionConfig, rngs):
+        self.truth, self.sensors, self.rngs = world.truth, team.sensors, rngs
+        self.noise_sd = np.sqrt(team.noise) if config.sensor_noise else np.zeros(team.n_sensors)
+
+    def __call__(self, robots: IntArray, cells: IntArray) -> Array:
+        """Readings of the robots (k,) at cells (B, k): (B, k)."""
+        kinds = self.sensors[robots]
+        return np.stack(
+            [
+                self.truth[cells[b], kinds]
+                + self.noise_sd[kinds] * self.rngs[b].standard_normal(len(kinds))
+                for b in range(len(self.rngs))
+            ]
         )
-        for b in range(B)
-    ]
+
+
+class _Track:
+    """What the missions did (paths, readings, step times) and how well φ̂ matched the
+    truth at every step (MSE, calibration; the belief itself with ``record``)."""
+
+    def __init__(self, world: World, team: Team, T: int, B: int, record: bool):
+        S, N, n = team.n_sensors, team.n_robots, world.grid.n_cells
+        self.world = world
+        self.paths = np.empty((T + 1, B, N), dtype=np.int64)
+        self.readings = np.empty((T + 1, B, N))
+        self.scores = np.empty((3, B, T + 1))  # MSE, coverage95, z2
+        self.hist = (
+            {
+                "zmean": np.empty((T + 1, B, S, n)),
+                "zvar": np.empty((T + 1, B, S, n)),
+                "mean": np.empty((T + 1, B, n)),
+                "var": np.empty((T + 1, B, n)),
+            }
+            if record
+            else None
+        )
+        self.step_seconds = np.empty(T)
+
+    def moved(self, t: int, pos: IntArray, z: Array) -> None:
+        self.paths[t], self.readings[t] = pos, z
+
+    def score(self, t: int, belief: TeamBelief) -> None:
+        """φ̂ at every cell (the MSE and calibration curves), one lookup for the whole
+        batch; the decisions themselves only read φ̂ where the planner asks."""
+        now = belief.latent().everywhere()
+        truth = self.world.latent_truth
+        self.scores[0, :, t] = mse_per_row(truth, now.mean)
+        self.scores[1:, :, t] = calibration(truth, now.mean, now.var)
+        if self.hist is not None:
+            self.hist["zmean"][t], self.hist["zvar"][t] = belief.zmean(), belief.zvar()
+            self.hist["mean"][t], self.hist["var"][t] = now.mean, now.var
+
+    def check_finite(self) -> None:
+        for b in range(self.scores.shape[1]):
+            if not np.isfinite(self.scores[:, b]).all():
+                step = int(np.flatnonzero(~np.isfinite(self.scores[:, b]).all(axis=0))[0])
+                raise NumericalError(f"the latent belief has non-finite values at step {step}")
+
+    def results(self, team: Team, belief: TeamBelief, condition: str) -> list[MissionResult]:
+        """One :class:`MissionResult` per mission (copies: independent of the batch)."""
+        latent = belief.latent()
+        zvar = belief.zvar()
+        hist = self.hist
+        return [
+            MissionResult(
+                team.sensors,
+                self.paths[:, b].copy(),
+                self.readings[:, b].copy(),
+                self.scores[0, b].copy(),
+                self.scores[1, b].copy(),
+                self.scores[2, b].copy(),
+                latent.mission(b),
+                zvar[b].copy(),
+                condition,
+                self.step_seconds.copy(),
+                tuple(f.observations(b) for f in belief.fields),
+                None if hist is None else {k: v[:, b].copy() for k, v in hist.items()},
+            )
+            for b in range(self.scores.shape[1])
+        ]
