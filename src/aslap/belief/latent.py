@@ -38,11 +38,18 @@ class TabulatedLatent:
         self.g, self.zmean, self.zsd = g, zmean, zsd
         self._means: Array | None = None
         self._evaluation = None  # g's expectations at every cell (kept for the slopes)
+        self._everywhere: LatentMoments | None = None
         self._slopes: Array | None = None
 
     def at(self, cells: IntArray) -> LatentMoments:
-        """φ̂ at cells (B, M) of each mission: arrays of shape (B, M)."""
+        """φ̂ at cells (B, M) of each mission: arrays of shape (B, M); read from
+        :meth:`everywhere` once that has been computed (the same numbers: every cell's
+        are computed on their own), else looked up at those cells only."""
         B, M = cells.shape
+        if self._everywhere is not None:
+            rows = np.arange(B)[:, None]
+            e = self._everywhere
+            return LatentMoments(e.mean[rows, cells], e.var[rows, cells], e.epistemic[rows, cells])
         out = tabulated_moments(self.g, gathered(self.zmean, cells), gathered(self.zsd, cells))
         return LatentMoments(
             out.mean.reshape(B, M), out.var.reshape(B, M), out.epistemic.reshape(B, M)
@@ -65,15 +72,22 @@ class TabulatedLatent:
         return self._means
 
     def everywhere(self) -> LatentMoments:
-        """φ̂'s mean and variances at every cell of every mission: arrays (B, n)."""
-        B, S, n = self.zmean.shape
-        g = self.g
-        ev = self._evaluate_everywhere()
-        var = np.maximum(ev.aleatoric, g.noise) + ev.epistemic
-        if not np.isfinite(var).all():
-            raise NumericalError("the latent belief has non-finite values")
-        self._means = (g.model_.mean + ev.mean).reshape(B, n)
-        return LatentMoments(self._means, var.reshape(B, n), ev.epistemic.reshape(B, n))
+        """φ̂'s mean and variances at every cell of every mission: arrays (B, n),
+        computed once per belief state (the planner and the scoring both read them)."""
+        if self._everywhere is None:
+            B, S, n = self.zmean.shape
+            g = self.g
+            ev = self._evaluate_everywhere()
+            var = np.maximum(ev.aleatoric, g.noise) + ev.epistemic
+            if not np.isfinite(var).all():
+                raise NumericalError("the latent belief has non-finite values")
+            self._means = (g.model_.mean + ev.mean).reshape(B, n)
+            self._everywhere = LatentMoments(
+                self._means, var.reshape(B, n), ev.epistemic.reshape(B, n)
+            )
+            for a in (self._means, self._everywhere.var, self._everywhere.epistemic):
+                a.flags.writeable = False  # shared by every reader of this state
+        return self._everywhere
 
     def _evaluate_everywhere(self):
         if self._evaluation is None:
