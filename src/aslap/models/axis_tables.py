@@ -118,6 +118,8 @@ class AxisTables:
         Spacing of the σ nodes in log σ.
     """
 
+    BLOCK = 64  # columns tabulated at a time
+
     def __init__(self, axes: list[Array], sd_max: Array, log_step: float = 0.06):
         S = len(axes)
         L = len(axes[0])
@@ -161,18 +163,21 @@ class AxisTables:
         d = np.arange(-(L - 1), L) * self.step[s]  # differences between fine nodes
         u0, c = ramp_coefficients(U, q * self.step[s])
         # F(t_i, σ) = u₀ + Σ_k c_k R(t_i − t_{qk}; σ): a convolution of the ramp with the
-        # coefficients placed every q fine nodes, done by FFT for all σ at once.
-        spikes = np.zeros((L, U.shape[1]))
-        spikes[::q] = c
+        # coefficients placed every q fine nodes, done by FFT for all σ at once, BLOCK
+        # columns at a time (the work arrays are (K, 3L, BLOCK)).
         R = np.stack([ramp(d, sd) for sd in sds])  # (K, 2L − 1)
         size = sp_fft.next_fast_len(3 * L - 2, real=True)
-        full = sp_fft.irfft(
-            sp_fft.rfft(R, size, axis=1)[:, :, None] * sp_fft.rfft(spikes, size, axis=0)[None],
-            size,
-            axis=1,
-        )  # (K, size, r): the linear convolution in its first 3L − 2 entries
-        F = u0 + full[:, L - 1 : 2 * L - 1].transpose(1, 0, 2)  # (L, K, r)
-        return np.ascontiguousarray(F).reshape(L * K, -1)
+        ramps = sp_fft.rfft(R, size, axis=1)[:, :, None]
+        F = np.empty((L, K, U.shape[1]))
+        for a in range(0, U.shape[1], self.BLOCK):
+            b = min(a + self.BLOCK, U.shape[1])
+            spikes = np.zeros((L, b - a))
+            spikes[::q] = c[:, a:b]
+            full = sp_fft.irfft(
+                ramps * sp_fft.rfft(spikes, size, axis=0)[None], size, axis=1
+            )  # (K, size, b − a): the linear convolution in its first 3L − 2 entries
+            F[:, :, a:b] = u0[a:b] + full[:, L - 1 : 2 * L - 1].transpose(1, 0, 2)
+        return F.reshape(L * K, -1)
 
     def locate(self, mean: Array, sd: Array) -> Located:
         """Where n cells read the tables, shared by every table.

@@ -25,7 +25,7 @@ from aslap.gp.fit import SpatialModel, fit_gp
 from aslap.models.gaussian_tables import GaussianTables
 from aslap.models.lattice import Lattice
 from aslap.models.propagation import LatentBelief, LatentMoments, check_moments, gauss_hermite
-from aslap.models.separable import SeparableMoments
+from aslap.models.separable import SeparableMoments, TablesTooLarge
 
 Array = NDArray[np.float64]
 
@@ -111,6 +111,8 @@ class LatentMap:
         self.high_ = Z.max(axis=0) + _MARGIN * span
         self.table_ = None
         self.expectations_: GaussianTables | SeparableMoments | None = None
+        # Why there are no expectation tables though ``tabulate`` asked for them.
+        self.no_tables_: str | None = None
         sd_max = (self.high_ - self.low_) if input_sd is None else input_sd
         if self.tabulate and S in _LATTICE:
             size = _LATTICE[S]
@@ -164,17 +166,22 @@ class LatentMap:
             parts = None
             if stored is not None:
                 parts = {k[3:]: v for k, v in stored.items() if k.startswith("sm_")}
-            self.expectations_ = SeparableMoments(
-                Z,
-                self.model_.kernel.amplitude * self.alpha_,
-                ls,
-                self.model_.noise,
-                self.low_,
-                self.high_,
-                sd_max,
-                rng,
-                parts=parts or None,
-            )
+            try:
+                self.expectations_ = SeparableMoments(
+                    Z,
+                    self.model_.kernel.amplitude * self.alpha_,
+                    ls,
+                    self.model_.noise,
+                    self.low_,
+                    self.high_,
+                    sd_max,
+                    rng,
+                    parts=parts or None,
+                )
+            except TablesTooLarge as err:
+                # Refused before they were allocated: g goes on without tables (exact
+                # predictions; Monte Carlo propagation), and says why.
+                self.no_tables_ = str(err)
         return self
 
     def mean_on_lattice(self, axes: list[Array]) -> Array:

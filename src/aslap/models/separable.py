@@ -23,6 +23,14 @@ a tensor in CP form with M terms. From that structure alone:
 4. **g's own variance.** E[v_g(Z)] is taken as g's aleatoric variance: for S > 3 its
    model variance (which grows away from the history) is left out.
 
+**Memory.** The ranks follow g: a g that varies fast along its inputs (short length
+scales, as a fit to unstructured data gives) needs many basis functions per field, and
+the tables grow as Σ_s r_s² (the products) and the core as Π_s r_s. Before anything of
+that size is allocated the ranks are known (step 1 costs O(S·M²·L)), and tables that
+would need more than :data:`MAX_BYTES` are refused with :class:`TablesTooLarge` naming
+the ranks and the memory; :class:`~aslap.models.latent_map.LatentMap` then goes on
+without tables (Monte Carlo propagation through the exact g still works).
+
 Written by hand: the construction is specific to a GP with a product kernel and
 Gaussian inputs. The tests measure it against Monte Carlo through the exact g and
 against the lattice tables where both exist (S ≤ 3).
@@ -33,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.errors import NumericalError
 from aslap.models.axis_tables import AxisTables
 
 Array = NDArray[np.float64]
@@ -40,6 +49,24 @@ Array = NDArray[np.float64]
 NODES = 321  # per axis
 TUCKER_TOL = 1e-6  # relative (Frobenius) error of the Tucker form on the lattice
 CP_RANK = 32  # measured: Var[m_g] within a few per cent of Monte Carlo at Lac Hertel, S = 5
+MAX_BYTES = 2**30  # the tables, the core and the CP fit's work arrays: at most 1 GiB
+
+
+class TablesTooLarge(NumericalError):
+    """The lattice-free tables of a g would need more than :data:`MAX_BYTES`."""
+
+
+def table_bytes(ranks: tuple[int, ...], rows: list[int], rank_cp: int = CP_RANK) -> int:
+    """Memory the tables of bases with these ranks need, field s's tables having
+    ``rows[s]`` rows: per field the bases' and their products' tables (r_s + r_s(r_s+1)/2
+    columns), the core (Π r_s) and, while the CP form is fitted, three arrays of the
+    core's size (the core, the reconstruction, its error), plus the tabulation's work
+    arrays for one block of columns (:meth:`AxisTables.tabulate`)."""
+    cols = [r + r * (r + 1) // 2 for r in ranks]
+    tables = sum(k * c for k, c in zip(rows, cols, strict=True))
+    core = int(np.prod(ranks, dtype=np.float64))
+    work = max(rows) * AxisTables.BLOCK * 6  # rfft, product, irfft of one block: ≲ 6 rows
+    return 8 * (tables + 3 * core + work) + 8 * rank_cp * sum(ranks)
 
 
 def mode_grams(bumps: list[Array], weights: Array) -> tuple[list[Array], float]:
@@ -133,6 +160,7 @@ class SeparableMoments:
             self.cp_weights = np.asarray(parts["cp_weights"])
             self.cp_factors = [np.asarray(parts[f"cp_factor{s}"]) for s in range(S)]
             self.cp_error = float(parts["cp_error"])
+            self._check_size()
         self._tabulate()
 
     def parts(self) -> dict[str, Array]:
@@ -161,6 +189,7 @@ class SeparableMoments:
             tail = np.cumsum(ev[::-1])[::-1]  # tail[r] = energy beyond the first r
             r = int(np.searchsorted(-tail, -(TUCKER_TOL**2) * total / S))
             self.bases.append(np.ascontiguousarray(vec[:, : max(r, 1)]))
+        self._check_size()  # before the core, the CP fit and the tables are allocated
         proj = [U.T @ K for U, K in zip(self.bases, bumps, strict=True)]  # (r_s, M)
         letters = "abcdefgh"[:S]
         self.core = np.einsum(
@@ -168,6 +197,16 @@ class SeparableMoments:
         )
         Q = min(CP_RANK, self.core.size)
         self.cp_weights, self.cp_factors, self.cp_error = cp_als(self.core, Q, rng)
+
+    def _check_size(self) -> None:
+        rows = [self.axis.n_nodes * int(k) for k in self.axis.n_sd]
+        need = table_bytes(self.ranks, rows)
+        if need > MAX_BYTES:
+            raise TablesTooLarge(
+                f"g's lattice-free tables for its {self.n_inputs} inputs would need "
+                f"{need / 1e9:.1f} GB (Tucker ranks {', '.join(map(str, self.ranks))}; limit "
+                f"{MAX_BYTES / 1e9:.1f} GB): g varies too fast along its inputs for them"
+            )
 
     def _tabulate(self) -> None:
         S = self.n_inputs

@@ -43,11 +43,19 @@ _PLAN_KEY = 0x91A4  # a default planner stream, apart from the noise stream
 
 def check_supported(world: World, config: MissionConfig) -> None:
     """Refuse, with a clear message, settings this engine cannot run."""
-    if config.propagation == "quadrature" and world.latent_map.expectations_ is None:
-        raise InputError(
-            "--propagation quadrature needs g's expectation tables (LatentMap(tabulate=True)); "
-            "use --propagation monte-carlo"
-        )
+    g = world.latent_map
+    if g.expectations_ is None:
+        why = g.no_tables_ or "LatentMap(tabulate=False)"
+        if config.propagation == "quadrature":
+            raise InputError(
+                f"--propagation quadrature needs g's expectation tables, and this g has none "
+                f"({why}); use --propagation monte-carlo"
+            )
+        if make_planner(config).reads_every_cell:
+            raise InputError(
+                f"--planner {config.planner} reads g's expectation tables, and this g has none "
+                f"({why}); use --planner paper --propagation monte-carlo"
+            )
 
 
 def check_team(world: World, config: MissionConfig) -> None:
