@@ -144,3 +144,47 @@ def test_varied_contraction_equals_the_direct_one(S):
         np.testing.assert_allclose(
             tables.contract_varied(0, F, V)[t], np.einsum(spec, tables.cores[0], *rows), rtol=1e-12
         )
+
+
+def test_evaluation_reads_the_tables_once_and_their_slopes_only_when_asked(tables, monkeypatch):
+    """A benchmark regression check (counts and shapes, no timing): φ̂'s three tables are
+    read through one sparse matrix of 4 weights per (field, cell), built once; the slope
+    weights only when the slopes are asked for; and for S = 2 the rows read are folded
+    with the core (no product with it at a step), which equals reading the plain rows
+    and contracting them with the core."""
+    E, fine, *_ = tables
+    rng = np.random.default_rng(9)
+    n = 300
+    mu, sd = rng.uniform(-0.4, 1.4, size=(2, n)), rng.uniform(0.01, 0.3, size=(2, n))
+    d = E.decompositions_
+    three = GaussianTables(
+        fine,
+        [(None, 1, 0.0), (None, 4, 0.0), (None, 1, 0.0)],
+        [0.3, 0.5],
+        decompositions=[d[0], d[1], d[0]],
+    )
+    calls = {"read": [], "slope_read": [], "contract": 0}
+    originals = {name: getattr(three, name) for name in ("read", "slope_read")}
+    for name in originals:
+
+        def counted(where, name=name):
+            calls[name].append(originals[name](where))
+            return calls[name][-1]
+
+        monkeypatch.setattr(three, name, counted)
+    monkeypatch.setattr(three, "contract", lambda *a: calls.__setitem__("contract", 1))
+    ev = three.evaluate(mu, sd)
+    assert len(calls["read"]) == 1 and not calls["slope_read"] and not calls["contract"]
+    W = calls["read"][0]
+    assert W.shape == (2 * n, three.n_rows) and W.nnz == 4 * 2 * n
+    ev.slopes()
+    assert len(calls["read"]) == 1 and len(calls["slope_read"]) == 1
+    assert three.folded
+    core = three.cores[0]  # padded to one rank r
+    r = core.shape[0]
+    U0, U1 = (np.pad(U, ((0, 0), (0, r - U.shape[1]))) for U in d[0][1])
+    plain = np.concatenate([three.tabulate(0, U0), three.tabulate(1, U1)])
+    F = (W @ plain).reshape(2, n, r)
+    np.testing.assert_allclose(
+        ev.mean, np.einsum("na,ab,nb->n", F[0], core, F[1]), rtol=1e-12, atol=1e-14
+    )

@@ -267,3 +267,34 @@ def test_every_planner_sees_the_same_sensor_noise(synthetic_world):
     assert not np.array_equal(noise[0], 0)
     for other in noise[1:]:
         np.testing.assert_allclose(other, noise[0], rtol=0, atol=1e-15)
+
+
+def test_phi_everywhere_is_computed_once_per_belief_state(synthetic_world, monkeypatch):
+    """A benchmark regression check (counts and shapes, no timing): with the paper's
+    planner, φ̂'s tables are read once per belief state, at every cell of every mission
+    (T + 1 reads for T steps), and the planner's reads at its candidates come from that
+    one; the scores are those of a lookup at every cell."""
+    from aslap.sim.mission import run_missions
+
+    w = synthetic_world
+    E = w.latent_map.expectations_
+    sizes = []
+    evaluate = E.evaluate
+
+    def counted(mean, sd):
+        sizes.append(mean.shape)
+        return evaluate(mean, sd)
+
+    monkeypatch.setattr(E, "evaluate", counted)
+    cfg = MissionConfig(horizon=6, planner="paper")
+    B, N = 3, len(team_sensors(w.n_sensors, cfg.robots_per_sensor))
+    starts = np.random.default_rng(4).integers(0, w.grid.n_cells, size=(B, N))
+    res = run_missions(w, cfg, starts, [np.random.default_rng(b) for b in range(B)])
+    assert sizes == [(w.n_sensors, B * w.grid.n_cells)] * (cfg.horizon + 1)
+    monkeypatch.undo()
+    # The last state's scores against a fresh lookup at every cell.
+    for b in range(B):
+        lat = res[b].latent
+        ev = w.latent_map.latent_moments(lat._zmean, lat._zsd)
+        mse = np.mean((ev.mean - w.latent_truth) ** 2)
+        np.testing.assert_allclose(res[b].mse[-1], mse, rtol=1e-12)

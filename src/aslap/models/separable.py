@@ -56,17 +56,23 @@ class TablesTooLarge(NumericalError):
     """The lattice-free tables of a g would need more than :data:`MAX_BYTES`."""
 
 
-def table_bytes(ranks: tuple[int, ...], rows: list[int], rank_cp: int = CP_RANK) -> int:
-    """Memory the tables of bases with these ranks need, field s's tables having
-    ``rows[s]`` rows: per field the bases' and their products' tables (r_s + r_s(r_s+1)/2
-    columns), the core (Π r_s) and, while the CP form is fitted, three arrays of the
-    core's size (the core, the reconstruction, its error), plus the tabulation's work
-    arrays for one block of columns (:meth:`AxisTables.tabulate`)."""
+def kept_table_bytes(ranks: tuple[int, ...], rows: list[int]) -> int:
+    """Memory the built tables hold, field s's tables having ``rows[s]`` rows: per field
+    the bases' and their products' tables (r_s + r_s(r_s+1)/2 columns), and the core
+    (Π r_s)."""
     cols = [r + r * (r + 1) // 2 for r in ranks]
     tables = sum(k * c for k, c in zip(rows, cols, strict=True))
+    return 8 * (tables + int(np.prod(ranks, dtype=np.float64)))
+
+
+def table_bytes(ranks: tuple[int, ...], rows: list[int]) -> int:
+    """Peak memory of building them: :func:`kept_table_bytes`, and, while the CP form is
+    fitted, two more arrays of the core's size (its reconstruction and error) and its
+    factors, and the tabulation's work arrays for one block of columns
+    (:meth:`AxisTables.tabulate`, ≲ 6 table rows' worth per column)."""
     core = int(np.prod(ranks, dtype=np.float64))
-    work = max(rows) * AxisTables.BLOCK * 6  # rfft, product, irfft of one block: ≲ 6 rows
-    return 8 * (tables + 3 * core + work) + 8 * rank_cp * sum(ranks)
+    work = max(rows) * AxisTables.BLOCK * 6 + CP_RANK * sum(ranks)
+    return kept_table_bytes(ranks, rows) + 8 * (2 * core + work)
 
 
 def mode_grams(bumps: list[Array], weights: Array) -> tuple[list[Array], float]:
