@@ -120,6 +120,9 @@ class GaussianTables(AxisTables):
         # The factor columns themselves (folded alike), for the direct path beyond sd_max.
         self._factors: list[list[tuple[Array, Array]]] = []
         self.decompositions_: list[tuple[Array, list[Array]]] = []
+        # Tables 0 and 1 unfolded, and their factors, for :meth:`rows_and_slopes`.
+        self._plain: list[Array] = []
+        self._plain_factors: list[list[tuple[Array, Array]]] = []
         for c, (values, q, tol) in enumerate(tables):
             if decompositions is None:
                 core, factors = hosvd(values, tol)
@@ -131,16 +134,25 @@ class GaussianTables(AxisTables):
             padded[tuple(slice(0, k) for k in core.shape)] = core
             self.cores.append(padded)
             blocks, direct = [], []
+            plain, plain_direct = [], []
             for s, U in enumerate(factors):
                 F = self.tabulate(s, U, q)
                 F = np.pad(F, ((0, 0), (0, r - F.shape[1])))
                 U = np.pad(U, ((0, 0), (0, r - U.shape[1])))
+                plain.append(F)
+                plain_direct.append((axes[s][::q], U))
                 if s == 0 and self.folded:
                     F, U = F @ padded, U @ padded
                 blocks.append(F)
                 direct.append((axes[s][::q], U))
             self._factors.append(direct)
             self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
+            if self.folded and c < 2:  # the slopes read tables 0 and 1 unfolded
+                self._plain_factors.append(plain_direct)
+                self._plain.append(np.ascontiguousarray(np.concatenate(plain, axis=0)))
+            elif c < 2:
+                self._plain_factors.append(direct)
+                self._plain.append(self.tables_[-1])
         self.n_rows = self.tables_[0].shape[0] if self.tables_ else 0
 
     def read(self, where: Located) -> sparse.csr_array:
@@ -183,6 +195,36 @@ class GaussianTables(AxisTables):
         flat = where.below if where.direct is None else where.below | where.direct[0]
         dF[flat] = 0.0
         return dF
+
+    def rows_and_slopes(self, c: int, where: Located) -> tuple[Array, Array]:
+        """Table c's unfolded rows (c = 0, 1) and their slopes in ln σ at the located
+        cells, (S, n, r) each, from one gather of the 4 rows around each (field, cell)
+        and one batched product with their weights: the sensor-aware planners' inputs,
+        computed exactly as before the sparse reads (their choices break exact ties of
+        path gains at random, so they must see the same bits; the sparse read rounds
+        differently, by an ulp)."""
+        S, n, _ = where.base.shape
+        T = self._plain[c]
+        b = where.base.reshape(-1, 2)
+        rows = np.empty((S * n, 4), dtype=np.int64)
+        rows[:, 0], rows[:, 2] = b[:, 0], b[:, 1]
+        rows[:, 1], rows[:, 3] = b[:, 0] + 1, b[:, 1] + 1
+        G = np.take(T, rows.reshape(-1), axis=0).reshape(S * n, 4, T.shape[1])
+        w = where.weights[:, 0, :]
+        both = np.stack([w, slope_weights(w, self.log_step)], axis=1)
+        out = np.matmul(both, G)  # (S·n, 2, r)
+        F, dF = out[:, 0].reshape(S, n, -1), out[:, 1].reshape(S, n, -1)
+        if where.direct is not None:
+            F[:] = np.matmul(where.weights, G).reshape(S, n, -1)
+            beyond, mean, sd = where.direct
+            for s in range(S):
+                k = np.flatnonzero(beyond[s])
+                if len(k):
+                    nodes, U = self._plain_factors[c][s]
+                    F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
+        flat = where.below if where.direct is None else where.below | where.direct[0]
+        dF[flat] = 0.0
+        return F, dF
 
     def combine(self, c: int, F: Array) -> Array:
         """E[f_c(Z)] from :meth:`rows`: shape (n,)."""
@@ -279,8 +321,10 @@ class TableEvaluation:
 
     def slopes(self) -> Array:
         """∂ Var[m_g] / ∂ ln σ_s for every field s: (S, k), means held fixed (the
-        tabulated interpolant's slope, at the cells already located)."""
-        E, where = self._tables, self._where
-        read = E.slope_read(where)
-        dm = [E.combine_varied(c, self._F[c], E.slopes(c, where, read)) for c in (0, 1)]
-        return dm[1] - 2.0 * self.mean * dm[0]
+        tabulated interpolant's slope, at the cells already located), from the unfolded
+        rows (:meth:`GaussianTables.rows_and_slopes`)."""
+        E = self._tables
+        rows = [E.rows_and_slopes(c, self._where) for c in (0, 1)]
+        mean = E.contract(0, rows[0][0])
+        dm = [E.contract_varied(c, F, dF) for c, (F, dF) in enumerate(rows)]
+        return dm[1] - 2.0 * mean * dm[0]

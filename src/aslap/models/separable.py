@@ -222,6 +222,12 @@ class SeparableMoments:
         self._products = [
             U[:, i] * U[:, j] for U, (i, j) in zip(self.bases, self._upper, strict=True)
         ]
+        # The CP form's pairs (q ≤ q'), weighted λ_q λ_q' (twice off the diagonal): e2 is
+        # their sum over Π_s Z_s[q, q'] (symmetric in q, q').
+        Q = len(self.cp_weights)
+        self._cp_upper = np.triu_indices(Q)
+        a, b = self._cp_upper
+        self._pair_weights = self.cp_weights[a] * self.cp_weights[b] * np.where(a == b, 1.0, 2.0)
         self._mean_tables = [self.axis.tabulate(s, U) for s, U in enumerate(self.bases)]
         self._product_tables = [self.axis.tabulate(s, P) for s, P in enumerate(self._products)]
         self._core_path = np.einsum_path(
@@ -274,33 +280,63 @@ class SeparableEvaluation:
             for s in range(S)
         ]
         lam = model.cp_weights
-        self._e1 = np.prod(self._P, axis=0) @ lam
-        e2 = (np.prod(self._Z, axis=0) @ lam) @ lam
+        self._e1 = _product(self._P) @ lam
+        e2 = model._pair_weights @ _product(self._Z)
         self.epistemic = np.maximum(e2 - self._e1 * self._e1, 0.0)
         self.aleatoric = np.full(len(self.mean), model.noise)
 
     def _quadratic(self, s: int, products: Array) -> Array:
-        """V_sᵀ E[ū ūᵀ] V_s (k, Q, Q) from the upper-triangle products (k, r(r+1)/2)."""
+        """V_sᵀ E[ū ūᵀ] V_s from the upper-triangle products (k, r(r+1)/2): its upper
+        triangle (Q(Q+1)/2, k) (it is symmetric). Two large matrix products over all
+        cells at once (not k small ones)."""
         r = self._m.bases[s].shape[1]
         i, j = self._m._upper[s]
-        Q = np.zeros((len(products), r, r))
-        Q[:, i, j] = products
-        Q[:, j, i] = products
+        k = len(products)
+        # E[ū ūᵀ] laid out (a, n, b), so that neither product needs a transposed copy.
+        M = np.zeros((r, k, r))
+        M[i, :, j] = products.T
+        M[j, :, i] = products.T
         V = self._m.cp_factors[s]
-        return (V.T @ Q) @ V
+        Q = V.shape[1]
+        Y = (M.reshape(r * k, r) @ V).reshape(r, k * Q)  # Σ_b M[a, n, b] V[b, q']
+        Z = (V.T @ Y).reshape(Q, k, Q)  # Σ_a V[a, q] Y[a, n, q']: (q, n, q')
+        a, b = self._m._cp_upper
+        return Z[a, :, b]
 
     def slopes(self) -> Array:
         """∂ Var[m_g] / ∂ ln σ_s for every field s: (S, k), means held fixed."""
         m, ax, S = self._m, self._m.axis, self._m.n_inputs
         lam = m.cp_weights
         out = np.empty((S, len(self.mean)))
+        others_P, others_Z = _products_but_one(self._P), _products_but_one(self._Z)
         for t in range(S):
             dF = ax.field_slopes(t, m._mean_tables[t], self._where)
             dP = dF @ m.cp_factors[t]
             dZ = self._quadratic(t, ax.field_slopes(t, m._product_tables[t], self._where))
-            others_P = np.prod([self._P[s] for s in range(S) if s != t], axis=0)
-            others_Z = np.prod([self._Z[s] for s in range(S) if s != t], axis=0)
-            de1 = (dP * others_P) @ lam
-            de2 = ((dZ * others_Z) @ lam) @ lam
+            de1 = (dP * others_P[t]) @ lam
+            de2 = m._pair_weights @ (dZ * others_Z[t])
             out[t] = de2 - 2.0 * self._e1 * de1
         return out
+
+
+def _product(arrays: list[Array]) -> Array:
+    """The elementwise product of equally shaped arrays."""
+    out = arrays[0].copy()
+    for a in arrays[1:]:
+        out *= a
+    return out
+
+
+def _products_but_one(arrays: list[Array]) -> list[Array]:
+    """For every t the elementwise product of all the arrays but the t-th, from prefix
+    and suffix products (3S products, not S²)."""
+    S = len(arrays)
+    prefix = [np.ones_like(arrays[0])]
+    for a in arrays[:-1]:
+        prefix.append(prefix[-1] * a)
+    out = [prefix[-1]]
+    suffix = arrays[-1]
+    for t in range(S - 2, -1, -1):
+        out.append(prefix[t] * suffix)
+        suffix = suffix * arrays[t]
+    return out[::-1]
