@@ -148,10 +148,10 @@ def test_varied_contraction_equals_the_direct_one(S):
 
 def test_evaluation_reads_the_tables_once_and_their_slopes_only_when_asked(tables, monkeypatch):
     """A benchmark regression check (counts and shapes, no timing): φ̂'s three tables are
-    read through one sparse matrix of 4 weights per (field, cell), built once; the slope
-    weights only when the slopes are asked for; and for S = 2 the rows read are folded
-    with the core (no product with it at a step), which equals reading the plain rows
-    and contracting them with the core."""
+    read through one sparse matrix of 4 weights per (field, cell), built once, with no
+    product with the cores (for S = 2 the rows read are folded with the core, which
+    equals reading the plain rows and contracting them); the slopes' gathers of tables
+    0 and 1 happen only when the slopes are asked for."""
     E, fine, *_ = tables
     rng = np.random.default_rng(9)
     n = 300
@@ -163,22 +163,24 @@ def test_evaluation_reads_the_tables_once_and_their_slopes_only_when_asked(table
         [0.3, 0.5],
         decompositions=[d[0], d[1], d[0]],
     )
-    calls = {"read": [], "slope_read": [], "contract": 0}
-    originals = {name: getattr(three, name) for name in ("read", "slope_read")}
-    for name in originals:
+    calls = {"read": [], "rows_and_slopes": [], "contract": []}
+    originals = {name: getattr(three, name) for name in calls}
+    for name in calls:
 
-        def counted(where, name=name):
-            calls[name].append(originals[name](where))
-            return calls[name][-1]
+        def counted(*args, name=name):
+            calls[name].append(args)
+            out = originals[name](*args)
+            if name == "read":
+                calls[name][-1] = out
+            return out
 
         monkeypatch.setattr(three, name, counted)
-    monkeypatch.setattr(three, "contract", lambda *a: calls.__setitem__("contract", 1))
     ev = three.evaluate(mu, sd)
-    assert len(calls["read"]) == 1 and not calls["slope_read"] and not calls["contract"]
+    assert len(calls["read"]) == 1 and not calls["rows_and_slopes"] and not calls["contract"]
     W = calls["read"][0]
     assert W.shape == (2 * n, three.n_rows) and W.nnz == 4 * 2 * n
-    ev.slopes()
-    assert len(calls["read"]) == 1 and len(calls["slope_read"]) == 1
+    slopes = ev.slopes()
+    assert len(calls["read"]) == 1 and [a[0] for a in calls["rows_and_slopes"]] == [0, 1]
     assert three.folded
     core = three.cores[0]  # padded to one rank r
     r = core.shape[0]
@@ -188,3 +190,7 @@ def test_evaluation_reads_the_tables_once_and_their_slopes_only_when_asked(table
     np.testing.assert_allclose(
         ev.mean, np.einsum("na,ab,nb->n", F[0], core, F[1]), rtol=1e-12, atol=1e-14
     )
+    # The slopes' unfolded rows are the same numbers as the folded read, unfolded.
+    F0, _ = originals["rows_and_slopes"](0, three.locate(mu, sd))
+    np.testing.assert_allclose(F0, F, rtol=1e-12, atol=1e-14)
+    assert slopes.shape == (2, n)

@@ -160,11 +160,6 @@ class GaussianTables(AxisTables):
         every table: ``read @ tables_[c]`` are table c's rows at the cells."""
         return bilinear_matrix(where.base.reshape(-1, 2), where.weights.reshape(-1, 4), self.n_rows)
 
-    def slope_read(self, where: Located) -> sparse.csr_array:
-        """As :meth:`read`, for the rows' slopes in ln σ."""
-        w = slope_weights(where.weights.reshape(-1, 4), self.log_step)
-        return bilinear_matrix(where.base.reshape(-1, 2), w, self.n_rows)
-
     def expect(self, c: int, where: Located, read: sparse.csr_array | None = None) -> Array:
         """E[f_c(Z)] at the located cells: shape (n,). ``read``: :meth:`read` of
         ``where``, if already made."""
@@ -184,17 +179,6 @@ class GaussianTables(AxisTables):
                     nodes, U = self._factors[c][s]
                     F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
         return F
-
-    def slopes(self, c: int, where: Located, read: sparse.csr_array) -> Array:
-        """:meth:`rows`' slopes in ln σ (the interpolant's slope, constant between σ
-        nodes; 0 where the tables are flat in σ, at or below their smallest, and beyond
-        them, above a field's prior, not reached by a posterior), from ``read`` =
-        :meth:`slope_read`: (S, n, r)."""
-        S, n, _ = where.base.shape
-        dF = (read @ self.tables_[c]).reshape(S, n, -1)
-        flat = where.below if where.direct is None else where.below | where.direct[0]
-        dF[flat] = 0.0
-        return dF
 
     def rows_and_slopes(self, c: int, where: Located) -> tuple[Array, Array]:
         """Table c's unfolded rows (c = 0, 1) and their slopes in ln σ at the located
@@ -231,14 +215,6 @@ class GaussianTables(AxisTables):
         if self.folded:
             return np.einsum("na,na->n", F[0], F[1])
         return self.contract(c, F)
-
-    def combine_varied(self, c: int, F: Array, varied: Array) -> Array:
-        """:meth:`contract_varied` for rows of :meth:`rows` (folded or not): (S, n)."""
-        if self.folded:
-            return np.stack(
-                [np.einsum("na,na->n", varied[0], F[1]), np.einsum("na,na->n", F[0], varied[1])]
-            )
-        return self.contract_varied(c, F, varied)
 
     def contract(self, c: int, F: Array) -> Array:
         """E[f_c(Z)] from the factor rows F (S, n, r) of :meth:`rows`: shape (n,)."""
