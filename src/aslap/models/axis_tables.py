@@ -20,6 +20,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 from scipy import fft as sp_fft
+from scipy import sparse
 from scipy.special import ndtr
 
 from aslap.models.propagation import hat_expectations
@@ -45,6 +46,32 @@ def ramp(d: Array, sd: float) -> Array:
         return np.maximum(d, 0.0)
     x = d / sd
     return d * ndtr(x) + sd * np.exp(-0.5 * x * x) / _SQRT_2PI
+
+
+def bilinear_matrix(base: NDArray[np.int64], weights: Array, n_rows: int) -> sparse.csr_array:
+    """The reads of k cells as a sparse matrix (k, n_rows): row i has ``weights[i]`` (4,)
+    at table rows base[i, 0], base[i, 0] + 1, base[i, 1], base[i, 1] + 1, so that
+    ``matrix @ table`` is every cell's weighted sum of its 4 table rows.
+
+    scipy's CSR product does the gather and the weighted sum in one pass over the rows
+    read, without the (k, 4, r) copy a fancy index makes (four times faster here).
+    """
+    k = len(base)
+    cols = np.empty((k, 4), dtype=np.int32)  # the tables have far fewer than 2³¹ rows
+    cols[:, 0] = base[:, 0]
+    cols[:, 1] = base[:, 0] + 1
+    cols[:, 2] = base[:, 1]
+    cols[:, 3] = base[:, 1] + 1
+    indptr = np.arange(0, 4 * k + 1, 4, dtype=np.int32)
+    return sparse.csr_array((weights.reshape(-1), cols.reshape(-1), indptr), shape=(k, n_rows))
+
+
+def slope_weights(weights: Array, log_step: float) -> Array:
+    """The weights (k, 4) of the bilinear read's slope in ln σ, from its weights (k, 4):
+    (−(1 − t), 1 − t, −t, t) / log_step over (σ node j, j + 1) at μ nodes i, i + 1."""
+    lo = weights[:, 0] + weights[:, 1]  # 1 − t
+    hi = weights[:, 2] + weights[:, 3]  # t
+    return np.stack([-lo, lo, -hi, hi], axis=1) / log_step
 
 
 class Located(NamedTuple):
@@ -91,6 +118,8 @@ class AxisTables:
         Spacing of the σ nodes in log σ.
     """
 
+    BLOCK = 64  # columns tabulated at a time
+
     def __init__(self, axes: list[Array], sd_max: Array, log_step: float = 0.06):
         S = len(axes)
         L = len(axes[0])
@@ -134,18 +163,21 @@ class AxisTables:
         d = np.arange(-(L - 1), L) * self.step[s]  # differences between fine nodes
         u0, c = ramp_coefficients(U, q * self.step[s])
         # F(t_i, σ) = u₀ + Σ_k c_k R(t_i − t_{qk}; σ): a convolution of the ramp with the
-        # coefficients placed every q fine nodes, done by FFT for all σ at once.
-        spikes = np.zeros((L, U.shape[1]))
-        spikes[::q] = c
+        # coefficients placed every q fine nodes, done by FFT for all σ at once, BLOCK
+        # columns at a time (the work arrays are (K, 3L, BLOCK)).
         R = np.stack([ramp(d, sd) for sd in sds])  # (K, 2L − 1)
         size = sp_fft.next_fast_len(3 * L - 2, real=True)
-        full = sp_fft.irfft(
-            sp_fft.rfft(R, size, axis=1)[:, :, None] * sp_fft.rfft(spikes, size, axis=0)[None],
-            size,
-            axis=1,
-        )  # (K, size, r): the linear convolution in its first 3L − 2 entries
-        F = u0 + full[:, L - 1 : 2 * L - 1].transpose(1, 0, 2)  # (L, K, r)
-        return np.ascontiguousarray(F).reshape(L * K, -1)
+        ramps = sp_fft.rfft(R, size, axis=1)[:, :, None]
+        F = np.empty((L, K, U.shape[1]))
+        for a in range(0, U.shape[1], self.BLOCK):
+            b = min(a + self.BLOCK, U.shape[1])
+            spikes = np.zeros((L, b - a))
+            spikes[::q] = c[:, a:b]
+            full = sp_fft.irfft(
+                ramps * sp_fft.rfft(spikes, size, axis=0)[None], size, axis=1
+            )  # (K, size, b − a): the linear convolution in its first 3L − 2 entries
+            F[:, :, a:b] = u0[a:b] + full[:, L - 1 : 2 * L - 1].transpose(1, 0, 2)
+        return F.reshape(L * K, -1)
 
     def locate(self, mean: Array, sd: Array) -> Located:
         """Where n cells read the tables, shared by every table.

@@ -23,6 +23,14 @@ a tensor in CP form with M terms. From that structure alone:
 4. **g's own variance.** E[v_g(Z)] is taken as g's aleatoric variance: for S > 3 its
    model variance (which grows away from the history) is left out.
 
+**Memory.** The ranks follow g: a g that varies fast along its inputs (short length
+scales, as a fit to unstructured data gives) needs many basis functions per field, and
+the tables grow as Σ_s r_s² (the products) and the core as Π_s r_s. Before anything of
+that size is allocated the ranks are known (step 1 costs O(S·M²·L)), and tables that
+would need more than :data:`MAX_BYTES` are refused with :class:`TablesTooLarge` naming
+the ranks and the memory; :class:`~aslap.models.latent_map.LatentMap` then goes on
+without tables (Monte Carlo propagation through the exact g still works).
+
 Written by hand: the construction is specific to a GP with a product kernel and
 Gaussian inputs. The tests measure it against Monte Carlo through the exact g and
 against the lattice tables where both exist (S ≤ 3).
@@ -33,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.errors import NumericalError
 from aslap.models.axis_tables import AxisTables
 
 Array = NDArray[np.float64]
@@ -40,6 +49,30 @@ Array = NDArray[np.float64]
 NODES = 321  # per axis
 TUCKER_TOL = 1e-6  # relative (Frobenius) error of the Tucker form on the lattice
 CP_RANK = 32  # measured: Var[m_g] within a few per cent of Monte Carlo at Lac Hertel, S = 5
+MAX_BYTES = 2**30  # the tables, the core and the CP fit's work arrays: at most 1 GiB
+
+
+class TablesTooLarge(NumericalError):
+    """The lattice-free tables of a g would need more than :data:`MAX_BYTES`."""
+
+
+def kept_table_bytes(ranks: tuple[int, ...], rows: list[int]) -> int:
+    """Memory the built tables hold, field s's tables having ``rows[s]`` rows: per field
+    the bases' and their products' tables (r_s + r_s(r_s+1)/2 columns), and the core
+    (Π r_s)."""
+    cols = [r + r * (r + 1) // 2 for r in ranks]
+    tables = sum(k * c for k, c in zip(rows, cols, strict=True))
+    return 8 * (tables + int(np.prod(ranks, dtype=np.float64)))
+
+
+def table_bytes(ranks: tuple[int, ...], rows: list[int]) -> int:
+    """Peak memory of building them: :func:`kept_table_bytes`, and, while the CP form is
+    fitted, two more arrays of the core's size (its reconstruction and error) and its
+    factors, and the tabulation's work arrays for one block of columns
+    (:meth:`AxisTables.tabulate`, ≲ 6 table rows' worth per column)."""
+    core = int(np.prod(ranks, dtype=np.float64))
+    work = max(rows) * AxisTables.BLOCK * 6 + CP_RANK * sum(ranks)
+    return kept_table_bytes(ranks, rows) + 8 * (2 * core + work)
 
 
 def mode_grams(bumps: list[Array], weights: Array) -> tuple[list[Array], float]:
@@ -133,6 +166,7 @@ class SeparableMoments:
             self.cp_weights = np.asarray(parts["cp_weights"])
             self.cp_factors = [np.asarray(parts[f"cp_factor{s}"]) for s in range(S)]
             self.cp_error = float(parts["cp_error"])
+            self._check_size()
         self._tabulate()
 
     def parts(self) -> dict[str, Array]:
@@ -161,6 +195,7 @@ class SeparableMoments:
             tail = np.cumsum(ev[::-1])[::-1]  # tail[r] = energy beyond the first r
             r = int(np.searchsorted(-tail, -(TUCKER_TOL**2) * total / S))
             self.bases.append(np.ascontiguousarray(vec[:, : max(r, 1)]))
+        self._check_size()  # before the core, the CP fit and the tables are allocated
         proj = [U.T @ K for U, K in zip(self.bases, bumps, strict=True)]  # (r_s, M)
         letters = "abcdefgh"[:S]
         self.core = np.einsum(
@@ -168,6 +203,16 @@ class SeparableMoments:
         )
         Q = min(CP_RANK, self.core.size)
         self.cp_weights, self.cp_factors, self.cp_error = cp_als(self.core, Q, rng)
+
+    def _check_size(self) -> None:
+        rows = [self.axis.n_nodes * int(k) for k in self.axis.n_sd]
+        need = table_bytes(self.ranks, rows)
+        if need > MAX_BYTES:
+            raise TablesTooLarge(
+                f"g's lattice-free tables for its {self.n_inputs} inputs would need "
+                f"{need / 1e9:.1f} GB (Tucker ranks {', '.join(map(str, self.ranks))}; limit "
+                f"{MAX_BYTES / 1e9:.1f} GB): g varies too fast along its inputs for them"
+            )
 
     def _tabulate(self) -> None:
         S = self.n_inputs
@@ -177,6 +222,12 @@ class SeparableMoments:
         self._products = [
             U[:, i] * U[:, j] for U, (i, j) in zip(self.bases, self._upper, strict=True)
         ]
+        # The CP form's pairs (q ≤ q'), weighted λ_q λ_q' (twice off the diagonal): e2 is
+        # their sum over Π_s Z_s[q, q'] (symmetric in q, q').
+        Q = len(self.cp_weights)
+        self._cp_upper = np.triu_indices(Q)
+        a, b = self._cp_upper
+        self._pair_weights = self.cp_weights[a] * self.cp_weights[b] * np.where(a == b, 1.0, 2.0)
         self._mean_tables = [self.axis.tabulate(s, U) for s, U in enumerate(self.bases)]
         self._product_tables = [self.axis.tabulate(s, P) for s, P in enumerate(self._products)]
         self._core_path = np.einsum_path(
@@ -229,33 +280,63 @@ class SeparableEvaluation:
             for s in range(S)
         ]
         lam = model.cp_weights
-        self._e1 = np.prod(self._P, axis=0) @ lam
-        e2 = (np.prod(self._Z, axis=0) @ lam) @ lam
+        self._e1 = _product(self._P) @ lam
+        e2 = model._pair_weights @ _product(self._Z)
         self.epistemic = np.maximum(e2 - self._e1 * self._e1, 0.0)
         self.aleatoric = np.full(len(self.mean), model.noise)
 
     def _quadratic(self, s: int, products: Array) -> Array:
-        """V_sᵀ E[ū ūᵀ] V_s (k, Q, Q) from the upper-triangle products (k, r(r+1)/2)."""
+        """V_sᵀ E[ū ūᵀ] V_s from the upper-triangle products (k, r(r+1)/2): its upper
+        triangle (Q(Q+1)/2, k) (it is symmetric). Two large matrix products over all
+        cells at once (not k small ones)."""
         r = self._m.bases[s].shape[1]
         i, j = self._m._upper[s]
-        Q = np.zeros((len(products), r, r))
-        Q[:, i, j] = products
-        Q[:, j, i] = products
+        k = len(products)
+        # E[ū ūᵀ] laid out (a, n, b), so that neither product needs a transposed copy.
+        M = np.zeros((r, k, r))
+        M[i, :, j] = products.T
+        M[j, :, i] = products.T
         V = self._m.cp_factors[s]
-        return (V.T @ Q) @ V
+        Q = V.shape[1]
+        Y = (M.reshape(r * k, r) @ V).reshape(r, k * Q)  # Σ_b M[a, n, b] V[b, q']
+        Z = (V.T @ Y).reshape(Q, k, Q)  # Σ_a V[a, q] Y[a, n, q']: (q, n, q')
+        a, b = self._m._cp_upper
+        return Z[a, :, b]
 
     def slopes(self) -> Array:
         """∂ Var[m_g] / ∂ ln σ_s for every field s: (S, k), means held fixed."""
         m, ax, S = self._m, self._m.axis, self._m.n_inputs
         lam = m.cp_weights
         out = np.empty((S, len(self.mean)))
+        others_P, others_Z = _products_but_one(self._P), _products_but_one(self._Z)
         for t in range(S):
             dF = ax.field_slopes(t, m._mean_tables[t], self._where)
             dP = dF @ m.cp_factors[t]
             dZ = self._quadratic(t, ax.field_slopes(t, m._product_tables[t], self._where))
-            others_P = np.prod([self._P[s] for s in range(S) if s != t], axis=0)
-            others_Z = np.prod([self._Z[s] for s in range(S) if s != t], axis=0)
-            de1 = (dP * others_P) @ lam
-            de2 = ((dZ * others_Z) @ lam) @ lam
+            de1 = (dP * others_P[t]) @ lam
+            de2 = m._pair_weights @ (dZ * others_Z[t])
             out[t] = de2 - 2.0 * self._e1 * de1
         return out
+
+
+def _product(arrays: list[Array]) -> Array:
+    """The elementwise product of equally shaped arrays."""
+    out = arrays[0].copy()
+    for a in arrays[1:]:
+        out *= a
+    return out
+
+
+def _products_but_one(arrays: list[Array]) -> list[Array]:
+    """For every t the elementwise product of all the arrays but the t-th, from prefix
+    and suffix products (3S products, not S²)."""
+    S = len(arrays)
+    prefix = [np.ones_like(arrays[0])]
+    for a in arrays[:-1]:
+        prefix.append(prefix[-1] * a)
+    out = [prefix[-1]]
+    suffix = arrays[-1]
+    for t in range(S - 2, -1, -1):
+        out.append(prefix[t] * suffix)
+        suffix = suffix * arrays[t]
+    return out[::-1]
