@@ -59,6 +59,11 @@ class FieldPosterior(Protocol):
         """Posterior covariance between two sets of site values: (B, k_a, k_b)."""
         ...
 
+    def covariances(self, sites: Sites | IntArray) -> tuple[Array, Array]:
+        """:meth:`cross_covariance` of the sites and :meth:`site_covariance` of the sites
+        with themselves, with the same bits as the two calls (a form may share work)."""
+        ...
+
     def site_variance(self, sites: Sites | IntArray) -> Array:
         """Posterior variance of the site values (without noise): (B, k)."""
         ...

@@ -172,6 +172,13 @@ class BatchPosterior:
         """Noise the form itself adds to an observation at the sites (none: exact)."""
         return np.zeros(Sites.of(sites).shape)
 
+    def covariances(self, sites: Sites | IntArray) -> tuple[Array, Array]:
+        """:meth:`cross_covariance` and :meth:`site_covariance` of the sites with
+        themselves, (B, k, n) and (B, k, k), what a planner asks for its candidates (a
+        form may share work between the two; the values are the same bits)."""
+        sites = Sites.of(sites)
+        return self.cross_covariance(sites), self.site_covariance(sites, sites)
+
 
 def forward_substitution(L: Array, R: Array, r: Array, X: Array, q: Array) -> None:
     """Solve L X = R (B, k, ·) and L q = r (B, k) for lower-triangular L (B, k, k) by
@@ -252,6 +259,16 @@ class BatchGP(BatchPosterior):
         wa = self._whitened(a)
         wb = wa if b is a else self._whitened(b)
         return self.prior.between(a, b) - wa @ wb.transpose(0, 2, 1)
+
+    def covariances(self, sites: Sites | IntArray) -> tuple[Array, Array]:
+        """As :meth:`BatchPosterior.covariances`, gathering the sites' whitened columns
+        L⁻¹ K(observations, sites) (B, k, m) once for both (the same products as the two
+        methods apart, so the same bits)."""
+        sites = Sites.of(sites)
+        w = self._whitened(sites)
+        cross = self.prior.field_rows(sites)
+        cross -= w @ self._V[:, : self._m, : self.prior.n]
+        return cross, self.prior.between(sites, sites) - w @ w.transpose(0, 2, 1)
 
 
 def _cholesky(M: Array, floor: Array) -> tuple[Array, Array]:

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
 from aslap.errors import NumericalError
-from aslap.gp.kernels import RBF
+from aslap.gp.kernels import RBF, KernelAgainst
 
 Array = NDArray[np.float64]
 
@@ -50,13 +50,30 @@ class KernelRows:
         self.points = np.asarray(points, dtype=np.float64)
         self.full_below = full_below
         self._full: Array | None = None
-        self._rows: dict[int, Array] = {}
+        self._clear()
+
+    def _clear(self) -> None:
+        """No rows kept yet (large grids): row ``_slot[j]`` of ``_kept`` is cell j's."""
+        self._slot = np.full(len(self.points), -1, dtype=np.int64)
+        self._kept = np.empty((0, len(self.points)))
+        self._n_kept = 0
+        self._against: KernelAgainst | None = None
 
     def __getstate__(self) -> dict:
         # Caches are rebuilt where they are used (e.g. in each worker process).
         state = self.__dict__.copy()
-        state["_full"], state["_rows"] = None, {}
+        state["_full"] = None
+        state |= {"_slot": None, "_kept": None, "_n_kept": 0, "_against": None}
         return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._clear()
+
+    @property
+    def n_kept(self) -> int:
+        """Rows computed and kept so far (large grids; each computed once)."""
+        return self._n_kept
 
     def between(self, a: NDArray[np.int64], b: NDArray[np.int64]) -> Array:
         """k(points[a], points[b]) for index arrays a (…, k_a) and b (…, k_b) with the
@@ -74,13 +91,23 @@ class KernelRows:
             if self._full is None:
                 self._full = self.kernel(self.points, self.points)
             return self._full[cells]
-        out = np.empty((len(cells), len(self.points)))
-        for i, j in enumerate(np.asarray(cells).tolist()):
-            row = self._rows.get(j)
-            if row is None:
-                row = self._rows[j] = self.kernel(self.points[j : j + 1], self.points)[0]
-            out[i] = row
-        return out
+        cells = np.asarray(cells, dtype=np.int64)
+        new = np.unique(cells[self._slot[cells] < 0])
+        if len(new):
+            if self._against is None:
+                self._against = self.kernel.against(self.points)
+            need = self._n_kept + len(new)
+            if need > len(self._kept):  # room by doubling, the kept rows carried over
+                grown = np.empty((max(need, 2 * len(self._kept)), len(self.points)))
+                grown[: self._n_kept] = self._kept[: self._n_kept]
+                self._kept = grown
+            for j in new.tolist():
+                # One row per call, as k(points[j], points): a row's bits do not depend
+                # on which other rows are asked for with it.
+                self._kept[self._n_kept] = self._against(self.points[j : j + 1])[0]
+                self._slot[j] = self._n_kept
+                self._n_kept += 1
+        return self._kept[self._slot[cells]]
 
 
 class IncrementalGP:

@@ -63,6 +63,39 @@ class RBF:
         d2 *= self.amplitude
         return d2
 
+    def against(self, b: Array) -> KernelAgainst:
+        """k(·, b) for many calls against the same points b: what :meth:`__call__`
+        computes from b alone (its centre, scaled points and their squared norms) done
+        once, so that each call costs its product and exponential only; the same
+        operations, so the same bits as ``self(a, b)``."""
+        return KernelAgainst(self, b)
+
     def diag(self, a: Array) -> Array:
         """Prior variances k(a_i, a_i), shape (len(a),)."""
         return np.full(self._scaled(a).shape[0], self.amplitude)
+
+
+class KernelAgainst:
+    """An RBF kernel against fixed points b, their share of :meth:`RBF.__call__`
+    computed once (see :meth:`RBF.against`)."""
+
+    def __init__(self, kernel: RBF, b: Array):
+        b = np.asarray(b, dtype=np.float64)
+        self.kernel = kernel
+        self.shift = b.reshape(-1, b.shape[-1]).mean(axis=0)
+        self.sb = kernel._scaled(b, self.shift)
+        self.sbT = self.sb.T
+        self.norms = (self.sb * self.sb).sum(1)[None, :]
+
+    def __call__(self, a: Array) -> Array:
+        """k(a, b), shape (len(a), len(b)), bit for bit ``kernel(a, b)``."""
+        sa = self.kernel._scaled(a, self.shift)
+        d2 = sa @ self.sbT
+        d2 *= -2.0
+        d2 += (sa * sa).sum(1)[:, None]
+        d2 += self.norms
+        np.maximum(d2, 0.0, out=d2)
+        d2 *= -0.5
+        np.exp(d2, out=d2)
+        d2 *= self.kernel.amplitude
+        return d2

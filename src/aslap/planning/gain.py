@@ -106,12 +106,9 @@ class SiteSet:
             f, sites = belief.fields[t], obs.sites.take(cols)
             rows = np.full(self.shape[1], -1)
             rows[cols] = np.arange(len(cols))
+            C, S = f.covariances(sites)
             terms = _FieldTerms(
-                rows,
-                f.cross_covariance(sites),
-                f.site_covariance(sites, sites),
-                f.site_noise(sites) + obs.noise[:, cols],
-                obs.active[:, cols],
+                rows, C, S, f.site_noise(sites) + obs.noise[:, cols], obs.active[:, cols]
             )
             self.terms.append((t, terms))
 
@@ -126,27 +123,49 @@ class SiteSet:
         return gain
 
     def subset_gains(self, D: Array, block: IntArray, subsets: IntArray) -> Array:
-        """The joint gain of reading each subset of a block of the readings: ``block``
-        (B, W) indexes the k readings (per mission), ``subsets`` (P, K) indexes the
-        block (order within a subset does not matter). Σ_t Σ_ij [(S_t,PP)⁻¹]_ij G_t,ij
-        over each subset's readings that concern t, G_ij = Σ_x D_t(x) C_i(x) C_j(x).
-        Shape (B, P)."""
-        B, W = block.shape
+        """The joint gain of reading each subset of blocks of the readings: ``block``
+        (B, W), or (B, J, W) for J blocks at once (each robot of a lookahead), indexes
+        the k readings (per mission), ``subsets`` (P, K) indexes a block (order within
+        a subset does not matter). Σ_t Σ_ij [(S_t,PP)⁻¹]_ij G_t,ij over each subset's
+        readings that concern t, G_ij = Σ_x D_t(x) C_i(x) C_j(x). Shape (B, P), or
+        (B, J, P).
+
+        The J blocks are stacked along the batch: each block's G is its own (W, n) by
+        (n, W) product, as if scored alone, so the gains have the same bits whether the
+        blocks come one at a time or together (a lookahead's decisions rest on them:
+        two paths over the same two cells in opposite orders gain the same in exact
+        arithmetic, and rounding decides between them)."""
+        if block.ndim == 2:
+            return self.subset_gains(D, block[:, None], subsets)[:, 0]
+        B, J, W = block.shape
+        n = D.shape[-1]
+        # Blocks per pass: the stacked C rows (and their weighted copy) stay within
+        # about 32 MB (32 robots at 10 000 cells would otherwise take 128 MB).
+        step = max(1, (2**22) // max(1, B * W * n))
+        if J > step:
+            return np.concatenate(
+                [self.subset_gains(D, block[:, a : a + step], subsets) for a in range(0, J, step)],
+                axis=1,
+            )
         P, K = subsets.shape
-        total = np.zeros((B, P))
-        bi = np.arange(B)[:, None]
+        total = np.zeros((B, J, P))
+        bi = np.arange(B)[:, None, None]
         r, c = subsets[:, :, None], subsets[:, None, :]  # (P, K, 1), (P, 1, K)
         for t, f in self.terms:
-            pos, on = f.locate(block)  # (B, W)
-            Cb = np.where(on[..., None], f.C[bi, pos], 0.0)  # (B, W, n)
-            G = (Cb * D[:, t, None, :]) @ Cb.transpose(0, 2, 1)  # (B, W, W)
-            S = f.S[bi[..., None], pos[:, :, None], pos[:, None, :]]  # values' covariance
-            R = np.take_along_axis(f.R, pos, axis=1)
-            # A reading that does not concern the field: a unit pivot coupled to nothing.
-            S = np.where(on[:, :, None] & on[:, None, :], S, 0.0)
-            R = np.where(on, R, 1.0)
-            Spp = S[:, r, c] + R[:, subsets][..., None] * np.eye(K)  # (B, P, K, K)
-            total += _trace_solve(Spp, G[:, r, c])
+            pos, on = f.locate(block)  # (B, J, W)
+            every = bool(on.all())  # with h_s every reading concerns every field
+            Cb = f.C[bi, pos]  # (B, J, W, n)
+            if not every:
+                Cb = np.where(on[..., None], Cb, 0.0)
+            G = (Cb * D[:, t, None, None, :]) @ Cb.swapaxes(-1, -2)  # (B, J, W, W)
+            S = f.S[bi[..., None], pos[..., :, None], pos[..., None, :]]  # values' covariance
+            R = np.take_along_axis(f.R, pos.reshape(B, -1), axis=1).reshape(pos.shape)
+            if not every:
+                # A reading that does not concern the field: a unit pivot coupled to nothing.
+                S = np.where(on[..., :, None] & on[..., None, :], S, 0.0)
+                R = np.where(on, R, 1.0)
+            Spp = S[:, :, r, c] + R[:, :, subsets][..., None] * np.eye(K)  # (B, J, P, K, K)
+            total += _trace_solve(Spp, G[:, :, r, c])
         return total
 
     def condition(self, picks: IntArray) -> None:
@@ -157,13 +176,18 @@ class SiteSet:
             pos, on = f.locate(picks)
             if not on.any():
                 continue
+            every = bool(on.all())
             mask = on[:, :, None] & on[:, None, :]
             Spp = np.where(mask, f.pivots(pos), 0.0)
             L = np.linalg.cholesky(Spp + np.eye(p) * ~on[:, :, None])
-            Wc = _solve_lower(L, np.where(on[..., None], f.C[bi, pos], 0.0))  # (B, p, n)
-            Ws = _solve_lower(L, np.where(on[..., None], f.S[bi, pos], 0.0))  # (B, p, k_t)
-            f.C = f.C - Ws.transpose(0, 2, 1) @ Wc
-            f.S = f.S - Ws.transpose(0, 2, 1) @ Ws
+            Cp, Sp = f.C[bi, pos], f.S[bi, pos]  # (B, p, n), (B, p, k_t): copies
+            if not every:
+                Cp, Sp = np.where(on[..., None], Cp, 0.0), np.where(on[..., None], Sp, 0.0)
+            Wc = _solve_lower(L, Cp)  # (B, p, n)
+            Ws = _solve_lower(L, Sp)  # (B, p, k_t)
+            # In place (the same differences as new arrays; no fresh pages per pick).
+            f.C -= Ws.transpose(0, 2, 1) @ Wc
+            f.S -= Ws.transpose(0, 2, 1) @ Ws
 
 
 def _trace_solve(S: Array, G: Array) -> Array:

@@ -125,5 +125,7 @@ class InfoGainPlanner:
             pick = pick_order(top, todo)
             out[bi, robots[pick]] = moves[bi, pick]
             todo[bi, pick] = False
+            if not todo.any():
+                break  # the last robot has chosen: nobody reads a fantasy of its pick
             sites.condition((pick * M + best[bi, pick])[:, None])
         return out

@@ -116,11 +116,9 @@ class LookaheadPlanner:
             # Only the robots still to choose are scored (a mission's own order).
             gains = np.full((B, R, len(self._paths)), -np.inf)
             order = np.argsort(~todo, axis=1, kind="stable")[:, : int(todo[0].sum())]
-            for j in range(order.shape[1]):
-                robot = order[:, j]  # (B,)
-                block = robot[:, None] * W + np.arange(W)
-                g = sites.subset_gains(D, block, self._paths)
-                gains[bi, robot] = np.where(valid[bi, robot], g, -np.inf)
+            block = order[:, :, None] * W + np.arange(W)  # (B, J, W): their windows
+            g = sites.subset_gains(D, block, self._paths)  # (B, J, P), all of them at once
+            gains[bi[:, None], order] = np.where(valid[bi[:, None], order], g, -np.inf)
             best = argmax_ties_at_random(gains, rngs)  # (B, R)
             top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
             path = self._paths[best]  # (B, R, K) window indices
@@ -133,6 +131,8 @@ class LookaheadPlanner:
             pick = pick_order(np.where(far, -np.inf, top), todo)
             out[bi, robots[pick]] = moves[bi, pick]
             todo[bi, pick] = False
+            if not todo.any():
+                break  # the last robot has chosen: nobody reads a fantasy of its path
             # Fantasise the chosen path's readings (a fallback robot: its next cell only).
             chosen = path[bi, pick]  # (B, K)
             toward_slot = self._slot_of(cells[bi, pick], toward[bi, pick])
