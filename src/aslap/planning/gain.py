@@ -107,6 +107,9 @@ class SiteSet:
             rows = np.full(self.shape[1], -1)
             rows[cols] = np.arange(len(cols))
             C, S = f.covariances(sites)
+            # Row-major, as condition updates them in place row by row (the covariance
+            # form's S is a transposed view; strided in-place updates cost 10× more).
+            C, S = np.ascontiguousarray(C), np.ascontiguousarray(S)
             terms = _FieldTerms(
                 rows, C, S, f.site_noise(sites) + obs.noise[:, cols], obs.active[:, cols]
             )
