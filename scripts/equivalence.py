@@ -9,7 +9,10 @@ trials: each planner on both scenarios, the paper planner's variants, Monte Carl
 visit error model, three sensors, two robots per sensor, depth 3, a coarse grid,
 another latent and a fit split. ``compare`` prints, for every setting, the largest
 absolute difference of ``mse.csv`` and ``calibration.csv`` and exits 1 when one
-exceeds ``--tol`` (default 1e-12) or a file is missing.
+exceeds ``--tol`` (default 1e-12) by more than the files' rounding (they hold 10
+significant digits, so a change far below 1e-12 can flip the last one: such flips are
+counted and shown apart) or a file is missing. tests/sim/test_golden.py checks unrounded
+curves to 1e-12.
 """
 
 from __future__ import annotations
@@ -79,11 +82,20 @@ def compare(ref: Path, new: Path, tol: float) -> int:
                 continue
             num = x.select_dtypes("number").columns
             same_keys = all((x[c] == y[c]).all() for c in x.columns if c not in num)
-            d = float(np.abs(x[num].to_numpy() - y[num].to_numpy()).max())
+            a, b = x[num].to_numpy(np.float64), y[num].to_numpy(np.float64)
+            diff = np.abs(a - b)
+            d = float(diff.max())
             worst = max(worst, d)
-            flag = "" if d <= tol and same_keys else "   <-- differs"
+            # The CSVs hold 10 significant digits: a change below 1e-12 can still move
+            # the last one. One unit there is rounding, and counted apart.
+            with np.errstate(divide="ignore"):
+                unit = 10.0 ** (np.floor(np.log10(np.maximum(np.abs(a), 1e-300))) - 9)
+            rounding = int(((diff > tol) & (diff <= 1.0001 * unit)).sum())
+            real = diff > np.maximum(tol, 1.0001 * unit)
+            flag = "" if not real.any() and same_keys else "   <-- differs"
             bad += bool(flag)
-            print(f"{name}/{f}: max |difference| {d:.3g}{flag}")
+            note = f", {rounding} last-digit rounding flips" if rounding else ""
+            print(f"{name}/{f}: max |difference| {d:.3g}{note}{flag}")
     print(f"largest difference {worst:.3g} (tolerance {tol:g}); {bad} problems")
     return 1 if bad else 0
 

@@ -42,14 +42,11 @@ class TabulatedLatent:
         self._slopes: Array | None = None
 
     def at(self, cells: IntArray) -> LatentMoments:
-        """φ̂ at cells (B, M) of each mission: arrays of shape (B, M); read from
-        :meth:`everywhere` once that has been computed (the same numbers: every cell's
-        are computed on their own), else looked up at those cells only."""
+        """φ̂ at cells (B, M) of each mission: arrays of shape (B, M), looked up at those
+        cells only, with the arithmetic the planners' choices were made with
+        (:meth:`~aslap.models.latent_map.LatentMap.latent_moments`; :meth:`everywhere`
+        reads every cell faster, differing by an ulp)."""
         B, M = cells.shape
-        if self._everywhere is not None:
-            rows = np.arange(B)[:, None]
-            e = self._everywhere
-            return LatentMoments(e.mean[rows, cells], e.var[rows, cells], e.epistemic[rows, cells])
         out = tabulated_moments(self.g, gathered(self.zmean, cells), gathered(self.zsd, cells))
         return LatentMoments(
             out.mean.reshape(B, M), out.var.reshape(B, M), out.epistemic.reshape(B, M)

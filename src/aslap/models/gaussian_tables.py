@@ -147,10 +147,10 @@ class GaussianTables(AxisTables):
                 direct.append((axes[s][::q], U))
             self._factors.append(direct)
             self.tables_.append(np.ascontiguousarray(np.concatenate(blocks, axis=0)))
-            if self.folded and c < 2:  # the slopes read tables 0 and 1 unfolded
+            if self.folded:  # the slopes and the exact reads read the tables unfolded
                 self._plain_factors.append(plain_direct)
                 self._plain.append(np.ascontiguousarray(np.concatenate(plain, axis=0)))
-            elif c < 2:
+            else:
                 self._plain_factors.append(direct)
                 self._plain.append(self.tables_[-1])
         self.n_rows = self.tables_[0].shape[0] if self.tables_ else 0
@@ -180,6 +180,41 @@ class GaussianTables(AxisTables):
                     F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
         return F
 
+    def exact_rows(self, c: int, where: Located) -> Array:
+        """Table c's unfolded rows at the located cells (S, n, r), computed as before the
+        sparse reads: the 4 rows gathered around each (field, cell), one batched product
+        with their weights (:class:`ExactEvaluation`)."""
+        S, n, _ = where.base.shape
+        G = self._gathered(c, where)
+        F = np.matmul(where.weights, G).reshape(S, n, -1)
+        self._exact_beyond(c, where, F)
+        return F
+
+    def _gathered(self, c: int, where: Located) -> Array:
+        """The 4 rows of unfolded table c around each located (field, cell): (S·n, 4, r)."""
+        S, n, _ = where.base.shape
+        T = self._plain[c]
+        b = where.base.reshape(-1, 2)
+        rows = np.empty((S * n, 4), dtype=np.int64)
+        rows[:, 0], rows[:, 2] = b[:, 0], b[:, 1]
+        rows[:, 1], rows[:, 3] = b[:, 0] + 1, b[:, 1] + 1
+        return np.take(T, rows.reshape(-1), axis=0).reshape(S * n, 4, T.shape[1])
+
+    def _exact_beyond(self, c: int, where: Located, F: Array) -> None:
+        """Cells beyond the tabulated σ, computed directly into F (unfolded rows)."""
+        if where.direct is not None:
+            beyond, mean, sd = where.direct
+            for s in range(F.shape[0]):
+                k = np.flatnonzero(beyond[s])
+                if len(k):
+                    nodes, U = self._plain_factors[c][s]
+                    F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
+
+    def evaluate_exact(self, mean: Array, sd: Array) -> ExactEvaluation:
+        """:meth:`evaluate` with the arithmetic of before the sparse reads, bit for bit
+        (for the planners' reads at their candidates: :class:`ExactEvaluation`)."""
+        return ExactEvaluation(self, mean, sd)
+
     def rows_and_slopes(self, c: int, where: Located) -> tuple[Array, Array]:
         """Table c's unfolded rows (c = 0, 1) and their slopes in ln σ at the located
         cells, (S, n, r) each, from one gather of the 4 rows around each (field, cell)
@@ -188,24 +223,14 @@ class GaussianTables(AxisTables):
         path gains at random, so they must see the same bits; the sparse read rounds
         differently, by an ulp)."""
         S, n, _ = where.base.shape
-        T = self._plain[c]
-        b = where.base.reshape(-1, 2)
-        rows = np.empty((S * n, 4), dtype=np.int64)
-        rows[:, 0], rows[:, 2] = b[:, 0], b[:, 1]
-        rows[:, 1], rows[:, 3] = b[:, 0] + 1, b[:, 1] + 1
-        G = np.take(T, rows.reshape(-1), axis=0).reshape(S * n, 4, T.shape[1])
+        G = self._gathered(c, where)
         w = where.weights[:, 0, :]
         both = np.stack([w, slope_weights(w, self.log_step)], axis=1)
         out = np.matmul(both, G)  # (S·n, 2, r)
         F, dF = out[:, 0].reshape(S, n, -1), out[:, 1].reshape(S, n, -1)
         if where.direct is not None:
             F[:] = np.matmul(where.weights, G).reshape(S, n, -1)
-            beyond, mean, sd = where.direct
-            for s in range(S):
-                k = np.flatnonzero(beyond[s])
-                if len(k):
-                    nodes, U = self._plain_factors[c][s]
-                    F[s, k] = hat_expectations(mean[s, k], sd[s, k], nodes) @ U
+            self._exact_beyond(c, where, F)
         flat = where.below if where.direct is None else where.below | where.direct[0]
         dF[flat] = 0.0
         return F, dF
@@ -304,3 +329,24 @@ class TableEvaluation:
         mean = E.contract(0, rows[0][0])
         dm = [E.contract_varied(c, F, dF) for c, (F, dF) in enumerate(rows)]
         return dm[1] - 2.0 * mean * dm[0]
+
+
+class ExactEvaluation:
+    """φ̂'s moments at a few (field, cell) inputs, computed exactly as before the sparse
+    reads of :class:`TableEvaluation` (tables 0 and 1 read with their slope weights in
+    one batched product, table 2 with its weights, each core contracted), for the
+    planners' reads at their candidates and their what-ifs. Their choices between cells
+    or paths that are tied in exact arithmetic follow the rounding of these numbers, so
+    they must see the same bits; the sparse read rounds differently, by an ulp. The few
+    cells a planner asks about make this path cheap.
+
+    Attributes: ``mean``, ``epistemic``, ``aleatoric`` as :class:`TableEvaluation`'s.
+    """
+
+    def __init__(self, tables: GaussianTables, mean: Array, sd: Array):
+        where = tables.locate(np.ascontiguousarray(mean), np.ascontiguousarray(sd))
+        F = [tables.rows_and_slopes(c, where)[0] for c in (0, 1)]
+        self.mean = tables.contract(0, F[0])
+        second = tables.contract(1, F[1])
+        self.epistemic = np.maximum(second - self.mean * self.mean, 0.0)
+        self.aleatoric = tables.contract(2, tables.exact_rows(2, where))
