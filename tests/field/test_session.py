@@ -198,12 +198,12 @@ if point == "after-log":
 elif point == "after-state":
     st.write_outputs = die
 else:
-    write = st._write_json
-    def once(path, doc):
-        write(path, doc)
+    write = st.write_json
+    def once(path, doc, *args, **kwargs):
+        write(path, doc, *args, **kwargs)
         if path.name == "next.geojson":
             die()
-    st._write_json = once
+    st.write_json = once
 st.step_session(folder, readings)
 """
 

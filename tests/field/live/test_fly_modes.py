@@ -101,6 +101,11 @@ def test_take_control_switches_to_guided_once_and_until_sd_stops(
         boats.stop()
     assert res.returncode == 0, res.stderr + res.stdout
     assert "--until-sd 100: stopping" in res.stdout
+    # --until-sd 100 stops after the first decision, which takes the boats whose readings
+    # are in by then: one or both, as the readings race. Each boat decided for got its
+    # position target; every boat was switched to GUIDED.
+    decided = {r for r in (0, 1) if f"robot {r} → (" in res.stdout}
+    assert decided
     for r in (0, 1):
         modes = [
             d["fields"]
@@ -108,7 +113,8 @@ def test_take_control_switches_to_guided_once_and_until_sd_stops(
             if d["fields"]["command"] == mavlink.MAV_CMD_DO_SET_MODE
         ]
         assert modes and all(m["param2"] == GUIDED for m in modes)
-        assert len(received(boats, "SET_POSITION_TARGET_GLOBAL_INT", r)) >= 1
+        targets = received(boats, "SET_POSITION_TARGET_GLOBAL_INT", r)
+        assert bool(targets) == (r in decided), (r, decided)
 
 
 def test_a_disarmed_boat_is_never_armed_nor_commanded(tmp_path, model_dir, model, session_dir):
