@@ -39,6 +39,7 @@ from aslap.world.scenario import World
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+
 def check_supported(world: World, config: MissionConfig) -> None:
     """Refuse, with a clear message, settings this engine cannot run."""
     g = world.latent_map
