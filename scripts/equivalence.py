@@ -3,6 +3,7 @@ reference run, curve by curve.
 
     python scripts/equivalence.py run OUT              # run every setting into OUT/<name>
     python scripts/equivalence.py compare REF NEW      # largest |difference| per setting
+    python scripts/equivalence.py diff RUN_A RUN_B     # two full runs: values that differ
 
 Every setting is a documented run (docs/results.md, docs/benchmarks.md) cut to a few
 trials: each planner on both scenarios, the paper planner's variants, Monte Carlo, the
@@ -100,6 +101,22 @@ def compare(ref: Path, new: Path, tol: float) -> int:
     return 1 if bad else 0
 
 
+def diff(a: Path, b: Path) -> int:
+    """Two run folders' ``mse.csv`` and ``calibration.csv``, value by value."""
+    differ = 0
+    for f in FILES:
+        x, y = pd.read_csv(a / f), pd.read_csv(b / f)
+        if list(x.columns) != list(y.columns) or len(x) != len(y):
+            print(f"{f}: other columns or rows")
+            return 1
+        num = x.select_dtypes("number").columns
+        d = np.abs(x[num].to_numpy(np.float64) - y[num].to_numpy(np.float64))
+        n = int((d > 0).sum())
+        differ += n
+        print(f"{f}: {n} of {d.size} values differ, largest |difference| {float(d.max()):.3g}")
+    return 1 if differ else 0
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -110,7 +127,12 @@ def main() -> int:
     c.add_argument("ref", type=Path)
     c.add_argument("new", type=Path)
     c.add_argument("--tol", type=float, default=1e-12)
+    d = sub.add_parser("diff")
+    d.add_argument("a", type=Path)
+    d.add_argument("b", type=Path)
     a = p.parse_args()
+    if a.cmd == "diff":
+        return diff(a.a, a.b)
     if a.cmd == "run":
         run(a.out, a.only)
         return 0
