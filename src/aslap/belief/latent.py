@@ -70,7 +70,8 @@ class TabulatedLatent:
 
     def everywhere(self) -> LatentMoments:
         """φ̂'s mean and variances at every cell of every mission: arrays (B, n),
-        computed once per belief state (the planner and the scoring both read them)."""
+        computed once per belief state (the sensor-aware planners and the scoring both read
+        them)."""
         if self._everywhere is None:
             B, S, n = self.zmean.shape
             g = self.g

@@ -286,10 +286,9 @@ class LatentMap:
     def latent_moments(self, mean: Array, sd: Array) -> LatentMoments:
         """φ̂ at k inputs from Ẑ's means and standard deviations (S, k), read from the
         expectation tables: arrays of shape (k,)."""
-        E = self.expectations_
-        # The planners read here: with lattice tables, the arithmetic their decisions
-        # were made with (GaussianTables.evaluate_exact); the fast read is for every cell.
-        ev = E.evaluate_exact(mean, sd) if hasattr(E, "evaluate_exact") else E.evaluate(mean, sd)
+        # The planners read here: the arithmetic their decisions were made with
+        # (GaussianTables.evaluate_exact); the fast read is for every cell.
+        ev = self.expectations_.evaluate_exact(mean, sd)
         # v_g never falls below the aleatoric noise (clamped like predict_fast).
         var = np.maximum(ev.aleatoric, self.noise) + ev.epistemic
         if not np.isfinite(var).all():

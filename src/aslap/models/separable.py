@@ -259,6 +259,11 @@ class SeparableMoments:
         """φ̂'s moments at inputs (S, k)."""
         return SeparableEvaluation(self, mean, sd)
 
+    def evaluate_exact(self, mean: Array, sd: Array) -> SeparableEvaluation:
+        """The planners' reads (:meth:`~aslap.models.gaussian_tables.GaussianTables.
+        evaluate_exact`'s twin): these moments have one arithmetic, :meth:`evaluate`."""
+        return self.evaluate(mean, sd)
+
 
 class SeparableEvaluation:
     """The moments of :class:`SeparableMoments` at k inputs, with what the slopes need
