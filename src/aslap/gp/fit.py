@@ -2,18 +2,36 @@
 
 Offline work is not on the hot path, so it uses scikit-learn's maximum-likelihood fit;
 the fitted kernel is converted to :class:`~aslap.gp.kernels.RBF` for the mission.
+
+A fit is a pure function of its inputs, so its answer is kept in the user cache
+(``fits/`` under :func:`aslap.data.fetch.cache_dir`), named by the SHA-256 of
+everything it depends on: the samples, the start and bounds, the versions of
+scikit-learn, SciPy and NumPy and the BLAS threads in effect. Building the same world
+again (every ``aslap experiment`` on the same survey) then skips the fits, most of its
+build time, and gets the same hyperparameters to the bit (JSON floats round-trip).
+``ASLAP_FIT_CACHE=0`` turns it off; an entry that cannot be read or holds no valid
+answer is fitted again and replaced.
 """
 
 from __future__ import annotations
 
+import json
+import math
+import os
 import warnings
 from dataclasses import dataclass
+from importlib.metadata import version
+from pathlib import Path
 
 import numpy as np
+import scipy
 from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
+from threadpoolctl import threadpool_info
 
+from aslap.data.fetch import cache_dir
 from aslap.gp.kernels import RBF
+from aslap.io import atomic_write, json_text, sha256_hex
 
 Array = NDArray[np.float64]
 
@@ -77,6 +95,26 @@ def fit_gp(
     max_points : int
         At most this many samples enter the likelihood (O(m³) per iteration).
     """
+    X = np.asarray(X, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if len(y) > max_points:
+        idx = np.sort(rng.choice(len(y), size=max_points, replace=False))
+        X, y = X[idx], y[idx]
+    mean = float(y.mean())
+    entry = _cache_entry(X, y, length_scale, length_bounds)
+    kept = _read_fit(entry)
+    if kept is not None:
+        return SpatialModel(kept[0], kept[1], mean)
+    model = _maximum_likelihood(X, y, length_scale, length_bounds, mean)
+    if entry is not None:
+        _write_fit(entry, model)
+    return model
+
+
+def _maximum_likelihood(
+    X: Array, y: Array, length_scale: float | Array, length_bounds: tuple[float, float], mean: float
+) -> SpatialModel:
+    """scikit-learn's maximum-likelihood fit of the samples (already subsampled)."""
     # Imported here: scikit-learn is for offline fitting only, and mission workers, which
     # never fit, then start without loading it.
     from sklearn.exceptions import ConvergenceWarning
@@ -84,12 +122,6 @@ def fit_gp(
     from sklearn.gaussian_process.kernels import RBF as SkRBF
     from sklearn.gaussian_process.kernels import ConstantKernel, WhiteKernel
 
-    X = np.asarray(X, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    if len(y) > max_points:
-        idx = np.sort(rng.choice(len(y), size=max_points, replace=False))
-        X, y = X[idx], y[idx]
-    mean = float(y.mean())
     var = float(y.var()) or 1e-6
     kernel = ConstantKernel(var, (var * 1e-3, var * 1e2)) * SkRBF(
         length_scale, length_bounds
@@ -104,6 +136,63 @@ def fit_gp(
     ls = k.k1.k2.length_scale
     ls_out = float(ls) if np.ndim(ls) == 0 else tuple(float(v) for v in ls)
     return SpatialModel(RBF(amp, ls_out), float(k.k2.noise_level), mean)
+
+
+#: Bump when the fit itself changes (its kernel, optimiser or options): old entries are
+#: then never read.
+_FIT_FORMAT = 1
+
+
+def _cache_entry(
+    X: Array, y: Array, length_scale: float | Array, length_bounds: tuple[float, float]
+) -> Path | None:
+    """The cache file of a fit of these inputs (None: the cache is off)."""
+    if os.environ.get("ASLAP_FIT_CACHE", "1") == "0":
+        return None
+    # The BLAS threads in effect too: sums split over more threads round differently.
+    threads = sorted(
+        (i["internal_api"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"
+    )
+    head = json_text(
+        {
+            "format": _FIT_FORMAT,
+            "versions": [version("scikit-learn"), scipy.__version__, np.__version__],
+            "blas_threads": threads,
+            "shape": list(X.shape),
+            "length_scale": np.asarray(length_scale, dtype=np.float64).tolist(),
+            "length_bounds": [float(v) for v in length_bounds],
+        },
+        indent=None,
+    ).encode()
+    body = np.ascontiguousarray(X).tobytes() + np.ascontiguousarray(y).tobytes()
+    return cache_dir() / "fits" / f"{sha256_hex(head + body)}.json"
+
+
+def _read_fit(entry: Path | None) -> tuple[RBF, float] | None:
+    """The kernel and noise kept in ``entry``, or None (absent, unreadable, invalid)."""
+    if entry is None:
+        return None
+    try:
+        doc = json.loads(entry.read_text(encoding="utf-8"))
+        amp, noise, ls = doc["amplitude"], doc["noise"], doc["length_scale"]
+        values = [amp, noise, *(ls if isinstance(ls, list) else [ls])]
+        if not all(type(v) is float and math.isfinite(v) and v > 0 for v in values):
+            return None
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    return RBF(amp, tuple(ls) if isinstance(ls, list) else ls), noise
+
+
+def _write_fit(entry: Path, model: SpatialModel) -> None:
+    """Keep a fit's answer; a cache that cannot be written is skipped."""
+    doc = model.to_dict()
+    del doc["mean"]  # the samples' mean, not fitted
+    text = json_text(doc)
+    try:
+        entry.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(entry, lambda p: p.write_text(text, encoding="utf-8"))
+    except OSError:
+        pass
 
 
 def dense_posterior_mean(
