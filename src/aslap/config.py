@@ -7,6 +7,7 @@ its resolved configuration (written into every output with :func:`to_dict`).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,6 +39,57 @@ FIT_SPLITS = ("none", "legs", "halves")
 def _positive_int(name: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise InputError(f"{name} must be a positive integer, got {value!r}")
+
+
+def _metres(name: str, value: Any) -> float:
+    """A distance budget: a finite positive number of metres, as a float."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(f"{name} must be a positive number of metres, got {value!r}")
+    if value <= 0:
+        raise InputError(f"{name} must be a positive number of metres, got {value!r}")
+    return float(value)
+
+
+def parse_metres(name: str, text: str) -> float:
+    """A budget given as text (a command-line option), checked by :func:`_metres`."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{name} must be a positive number of metres, got {text!r}") from None
+    return _metres(name, value)
+
+
+def parse_budget_per_robot(text: str) -> tuple[tuple[int, float], ...]:
+    """``"0=800,1=600"``: robot index = metres, checked."""
+    out: dict[int, float] = {}
+    for part in (p.strip() for p in text.split(",")):
+        robot, eq, metres = part.partition("=")
+        if not eq or not robot.strip().isdigit():
+            raise InputError(
+                f"--budget-per-robot must look like ROBOT=METRES,… (e.g. 0=800,1=600), "
+                f"got {text!r}"
+            )
+        r = int(robot)
+        if r in out:
+            raise InputError(f"--budget-per-robot names robot {r} twice")
+        out[r] = parse_metres(f"--budget-per-robot robot {r}", metres.strip())
+    return tuple(sorted(out.items()))
+
+
+def parse_recover(text: str) -> str:
+    """A ``--recover`` value: ``start`` or ``LAT,LON`` in degrees, normalised."""
+    if text.strip().lower() == "start":
+        return "start"
+    parts = text.split(",")
+    try:
+        lat, lon = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(
+            f"--recover must be 'start' or LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
+        ) from None
+    if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+        raise InputError(f"--recover {text}: latitude must be within ±90° and longitude ±180°")
+    return f"{lat!r},{lon!r}"
 
 
 def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
@@ -160,6 +212,15 @@ class MissionConfig:
         Where the error of an h_s pseudo-reading belongs: ``"place"`` (shared by every
         pseudo-reading at the same and nearby places; the default, docs/decisions.md) or
         ``"visit"`` (independent per reading, the paper's Algorithm 1 read literally).
+    budget : float or None
+        The distance in metres each robot may travel (``--budget``); None: no limit.
+        Every planner then only makes moves after which the robot can still reach its
+        recovery cell, and a robot's mission ends there (docs/decisions.md, "budgets").
+    budget_per_robot : tuple of (robot, metres)
+        Budgets of single robots (``--budget-per-robot 0=800,1=600``), over ``budget``.
+    recover : tuple of str
+        Where robots must end: ``"start"`` (their start cell, the default) or
+        ``"LAT,LON"``; one value for every robot, or one per robot.
     """
 
     horizon: int = 150
@@ -175,9 +236,13 @@ class MissionConfig:
     refine: bool = True
     team_update: str = "simultaneous"
     pseudo_errors: str = "place"
+    budget: float | None = None
+    budget_per_robot: tuple[tuple[int, float], ...] = ()
+    recover: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
+        self._check_budget()
         _positive_int("--robots-per-sensor", self.robots_per_sensor)
         self._check_planner()
         _choice("propagation", self.propagation, PROPAGATIONS)
@@ -185,6 +250,32 @@ class MissionConfig:
         _choice("pseudo-reading error model", self.pseudo_errors, PSEUDO_ERRORS)
         _positive_int("quadrature_points", self.quadrature_points)
         _positive_int("mc_samples", self.mc_samples)
+
+    def _check_budget(self) -> None:
+        if self.budget is not None:
+            object.__setattr__(self, "budget", _metres("--budget", self.budget))
+        pairs = []
+        for item in self.budget_per_robot:
+            if not isinstance(item, tuple | list) or len(item) != 2:
+                raise InputError(f"a per-robot budget must be (robot, metres), got {item!r}")
+            robot, metres = item
+            if isinstance(robot, bool) or not isinstance(robot, int) or robot < 0:
+                raise InputError(f"--budget-per-robot: unknown robot {robot!r}")
+            pairs.append((robot, _metres(f"--budget-per-robot robot {robot}", metres)))
+        if len({r for r, _ in pairs}) != len(pairs):
+            raise InputError("--budget-per-robot names a robot twice")
+        object.__setattr__(self, "budget_per_robot", tuple(sorted(pairs)))
+        if isinstance(self.recover, str):
+            object.__setattr__(self, "recover", (self.recover,))
+        recover = tuple(parse_recover(str(r)) for r in self.recover)
+        object.__setattr__(self, "recover", recover)
+        if recover and not self.has_budget:
+            raise InputError("--recover needs --budget or --budget-per-robot")
+
+    @property
+    def has_budget(self) -> bool:
+        """Whether any robot has a distance budget."""
+        return self.budget is not None or bool(self.budget_per_robot)
 
     def _check_planner(self) -> None:
         _choice("planner", self.planner, tuple(PLANNERS))

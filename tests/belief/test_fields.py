@@ -203,3 +203,36 @@ def test_more_readings_than_the_capacity_grow_the_record(form):
     np.testing.assert_array_equal(small.var, big.var)
     for a, b in zip(small.observations(1), big.observations(1), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("k", [3, 6])  # by hand (k ≤ 4) and by LAPACK
+@pytest.mark.parametrize("form", ["V", "Σ", "sparse"])
+def test_infinite_noise_is_no_observation(form, k):
+    """A robot that reads nothing (its mission over) is an observation of infinite
+    noise: the posterior is unchanged where every reading is absent, to the bit, and
+    equals the update by the present ones alone where some are."""
+    rng = np.random.default_rng(3)
+    f, _ = make(form, 1)
+    g, _ = make(form, 1)
+    for _ in range(2):
+        sites = random_sites(rng, 2, k, 1)
+        y, noise = rng.normal(size=(2, k)), np.full((2, k), 0.02)
+        f.add(sites, y, noise)
+        g.add(sites, y, noise)
+    before = f.mean.copy(), f.var.copy()
+    f.add(random_sites(rng, 2, k, 1), rng.normal(size=(2, k)), np.full((2, k), np.inf))
+    np.testing.assert_array_equal(f.mean, before[0])
+    np.testing.assert_array_equal(f.var, before[1])
+    # Some present: the same as the present ones alone (mission 0 reads 0 and 2 of k,
+    # mission 1 every one).
+    sites = random_sites(rng, 2, k, 1)
+    y, noise = rng.normal(size=(2, k)), np.full((2, k), 0.03)
+    absent = np.zeros((2, k), dtype=bool)
+    absent[0, [1, 3 if k > 3 else 1]] = True
+    f.add(sites, y, np.where(absent, np.inf, noise))
+    keep = [i for i in range(k) if not absent[0, i]]
+    one = Sites(sites.cells[:, keep], sites.block[:, keep], sites.weight[:, keep])
+    g.add(one, y[:, keep], noise[:, keep])
+    assert np.isfinite(f.mean).all() and np.isfinite(f.var).all()
+    np.testing.assert_allclose(f.mean[0], g.mean[0], atol=1e-12)
+    np.testing.assert_allclose(f.var[0], g.var[0], atol=1e-12)

@@ -227,6 +227,7 @@ class TeamBelief:
         readings: Array | None,
         with_h: bool = True,
         counts: IntArray | None = None,
+        present: NDArray[np.bool_] | None = None,
     ) -> list[FieldObservations]:
         """What readings of sensors ``kinds`` at ``cells`` (B, k) tell each field (lines
         11–12): their own sensor's field a reading with the sensor's noise; with h_s
@@ -240,7 +241,11 @@ class TeamBelief:
         at the mean reading, with the part of its error that belongs to each visit over
         the count too (the place part stays whole); exact where h_s is linear with a
         constant variance over the readings' spread, which the sensor's noise keeps
-        small."""
+        small.
+
+        ``present`` (B, k): False for a robot that takes no reading (its mission has
+        ended): its reading and pseudo-readings get infinite noise, which the updates
+        take exactly as no observation (a zero row, the posterior unchanged)."""
         B, k = cells.shape
         if readings is None:
             readings = self.expected_readings(kinds, cells)
@@ -270,6 +275,8 @@ class TeamBelief:
                         var = np.where(mine, (1.0 - rho) * tau2 / per, var)
                     else:
                         var = np.where(mine, tau2 / per, var)
+            if present is not None:
+                var = np.where(present, var, np.inf)
             out.append(FieldObservations(Sites(cells, block, weight), values, var, active))
         return out
 
@@ -281,6 +288,7 @@ class TeamBelief:
         readings: Array,
         first: bool = False,
         counts: IntArray | None = None,
+        present: NDArray[np.bool_] | None = None,
     ):
         """Condition on the readings (B, k) of ``robots`` (k,) at ``cells`` (B, k).
 
@@ -289,14 +297,15 @@ class TeamBelief:
         s into pseudo-readings of the other fields (condition ``correlation``), and
         condition each field on its robots' readings and its pseudo-readings, one block
         update per field for all missions. ``counts``: readings that are means of
-        several (:meth:`observations`).
+        several (:meth:`observations`). ``present`` (B, k): which robots take a reading
+        (default all; the others' are no observation).
         """
         robots = np.asarray(robots, dtype=np.int64)
         kinds = self.team.sensors[robots]
         if not first and self.use_h and self.config.refine:
-            self._refine(kinds, cells, readings)  # line 9
+            self._refine(kinds, cells, readings, present)  # line 9
         grid_kinds = np.broadcast_to(kinds, cells.shape)
-        observed = self.observations(grid_kinds, cells, readings, not first, counts)
+        observed = self.observations(grid_kinds, cells, readings, not first, counts, present)
         for t, obs in enumerate(observed):
             cols = np.flatnonzero(obs.active[0])
             if not len(cols):
@@ -386,17 +395,27 @@ class TeamBelief:
         self.fields, self.h, self._unpaired = fields, h, unpaired
         self._latent = None
 
-    def _refine(self, kinds: IntArray, cells: IntArray, readings: Array) -> None:
+    def _refine(
+        self,
+        kinds: IntArray,
+        cells: IntArray,
+        readings: Array,
+        present: NDArray[np.bool_] | None = None,
+    ) -> None:
         """Line 9: pair each reading with a reading of every other sensor in the same cell
         (this or an earlier step) that no reading of this sensor has been paired with
-        yet, and refine both sensors' h: every co-located pair is used once."""
+        yet, and refine both sensors' h: every co-located pair is used once. Robots not
+        ``present`` (B, k) took no reading."""
         S = self.team.n_sensors
         for b in range(self.batch):
             pairs: list[list[tuple[float, int, float]]] = [[] for _ in range(S)]
             unpaired = self._unpaired[b]
-            for s, c, z in zip(
-                kinds.tolist(), cells[b].tolist(), readings[b].tolist(), strict=True
+            here = np.ones(len(kinds), dtype=bool) if present is None else present[b]
+            for s, c, z, on in zip(
+                kinds.tolist(), cells[b].tolist(), readings[b].tolist(), here.tolist(), strict=True
             ):
+                if not on:
+                    continue
                 for s2 in range(S):
                     if s2 == s:
                         continue

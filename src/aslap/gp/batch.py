@@ -119,7 +119,9 @@ class BatchPosterior:
     def _start(self, sites: Sites | IntArray, y: Array, noise: Array) -> Sites:
         """Checks common to every update; returns the sites."""
         sites = Sites.of(sites)
-        if not (np.isfinite(y).all() and np.isfinite(noise).all() and (noise >= 0).all()):
+        # Infinite noise is no observation: its pivot is inf, so its row of the factor's
+        # inverse is zero and the posterior does not change (a robot that reads nothing).
+        if not (np.isfinite(y).all() and not np.isnan(noise).any() and (noise >= 0).all()):
             raise NumericalError("observations must be finite with noise ≥ 0")
         need = self._m + sites.shape[1]
         if need > self._cells.shape[1]:

@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.planners import movers, neighbour_candidates
 from aslap.world.grid import Grid
@@ -71,11 +72,17 @@ class InfoGainPlanner:
         return cls()
 
     def candidates(
-        self, belief: TeamBelief, team: Team, positions: IntArray, robots: IntArray, grid: Grid
+        self,
+        belief: TeamBelief,
+        team: Team,
+        positions: IntArray,
+        robots: IntArray,
+        grid: Grid,
+        budget: Budget | None = None,
     ) -> tuple[IntArray, NDArray[np.bool_], SiteSet]:
         """The movers' neighbour cells (B, R, 8), which are valid, and their readings."""
         here = positions[:, robots]
-        cand, valid = neighbour_candidates(grid, here)
+        cand, valid = neighbour_candidates(grid, here, budget, robots)
         B, R, M = cand.shape
         kinds = np.broadcast_to(np.repeat(team.sensors[robots], M), (B, R * M))
         return cand, valid, SiteSet(belief, kinds, cand.reshape(B, -1))
@@ -87,12 +94,13 @@ class InfoGainPlanner:
         positions: IntArray,
         grid: Grid,
         robots: IntArray | None = None,
+        budget: Budget | None = None,
     ) -> Array:
         """Each mover's gain at each of its neighbour cells, on the live belief:
-        (B, R, 8), −inf where a neighbour is not water."""
+        (B, R, 8), −inf where a neighbour is not water (or not allowed)."""
         positions = np.asarray(positions, dtype=np.int64)
         robots = movers(positions, robots)
-        cand, valid, sites = self.candidates(belief, team, positions, robots, grid)
+        cand, valid, sites = self.candidates(belief, team, positions, robots, grid, budget)
         gains = sites.gains(latent_slopes(belief)).reshape(cand.shape)
         return np.where(valid, gains, -np.inf)
 
@@ -104,10 +112,11 @@ class InfoGainPlanner:
         grid: Grid,
         rngs: list[np.random.Generator],
         robots: IntArray | None = None,
+        budget: Budget | None = None,
     ) -> IntArray:
         positions = np.asarray(positions, dtype=np.int64)
         robots = movers(positions, robots)
-        cand, valid, sites = self.candidates(belief, team, positions, robots, grid)
+        cand, valid, sites = self.candidates(belief, team, positions, robots, grid, budget)
         D = latent_slopes(belief)
         B, R, M = cand.shape
         bi = np.arange(B)

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.infogain import argmax_ties_at_random, pick_order
 from aslap.planning.planners import movers
@@ -56,6 +57,12 @@ class LookaheadPlanner:
     for its own field s, is below FALLBACK_SHARE of the largest anywhere, the robot moves
     one step along the shortest water path towards that cell instead.
 
+    With a distance budget only paths that end where the robot can still get home are
+    scored (:meth:`Budget.paths_allowed`), so the way home is planned like any other
+    path and samples where it gains most; the step towards a far cell is taken only if
+    the budget allows it. Near the end, when no path of K moves fits any more but a
+    move does, the robot takes the allowed neighbour of largest pointwise gain.
+
     Parameters
     ----------
     depth : int
@@ -93,6 +100,7 @@ class LookaheadPlanner:
         grid: Grid,
         rngs: list[np.random.Generator],
         robots: IntArray | None = None,
+        budget: Budget | None = None,
     ) -> IntArray:
         positions = np.asarray(positions, dtype=np.int64)
         robots = movers(positions, robots)
@@ -108,6 +116,11 @@ class LookaheadPlanner:
         point = self._pointwise(belief, team, D, sensors)  # (B, R, n)
         far = self._fallback(point, cells, inside, self.fallback_share)  # (B, R)
         toward = self._towards(grid, here, point, far)  # (B, R) next cells, where far
+        single = np.zeros((B, R), dtype=bool)  # robots making one chosen move, not a path
+        if budget is not None:
+            valid, far, toward, single = self._within(
+                budget, grid, robots, here, cells, point, valid, far, toward
+            )
 
         bi = np.arange(B)
         out = positions.copy()
@@ -124,7 +137,7 @@ class LookaheadPlanner:
             path = self._paths[best]  # (B, R, K) window indices
             first = np.take_along_axis(cells, path[..., :1], axis=-1)[..., 0]
             stuck = ~valid.any(axis=-1)
-            moves = np.where(far, toward, np.where(stuck, here, first))
+            moves = np.where(far | single, toward, np.where(stuck, here, first))
             if not self.coordinate:
                 out[:, robots] = moves
                 break
@@ -136,9 +149,44 @@ class LookaheadPlanner:
             # Fantasise the chosen path's readings (a fallback robot: its next cell only).
             chosen = path[bi, pick]  # (B, K)
             toward_slot = self._slot_of(cells[bi, pick], toward[bi, pick])
-            chosen = np.where(far[bi, pick][:, None], toward_slot[:, None], chosen)
+            one = (far | single)[bi, pick]
+            chosen = np.where(one[:, None], toward_slot[:, None], chosen)
             sites.condition(pick[:, None] * W + chosen)
         return out
+
+    def _within(
+        self,
+        budget: Budget,
+        grid: Grid,
+        robots: IntArray,
+        here: IntArray,
+        cells: IntArray,
+        point: Array,
+        valid: NDArray[np.bool_],
+        far: NDArray[np.bool_],
+        toward: IntArray,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], IntArray, NDArray[np.bool_]]:
+        """The budget's part: paths that end where the robot can still get home; the
+        far step only where allowed; and, for robots with allowed moves but no path of
+        K that fits, the allowed neighbour of largest pointwise gain (``single``)."""
+        ends = cells[:, :, self._paths[:, -1]]  # (B, R, P): where each path ends
+        valid = valid & budget.paths_allowed(robots, ends, self._lengths(grid), self.depth)
+        moves = budget.allowed(here, robots)  # (B, R, 8)
+        nb = grid.neighbours[here]
+        far_ok = (moves & (nb == toward[..., None])).any(axis=-1)
+        far = far & far_ok
+        single = ~far & ~valid.any(axis=-1) & moves.any(axis=-1)
+        if single.any():
+            gain = np.where(moves, np.take_along_axis(point, np.maximum(nb, 0), axis=-1), -np.inf)
+            best = np.take_along_axis(nb, gain.argmax(axis=-1)[..., None], axis=-1)[..., 0]
+            toward = np.where(single, best, toward)
+        return valid, far, toward, single
+
+    def _lengths(self, grid: Grid) -> Array:
+        """Each path's length in metres, (P,) (the same from every cell)."""
+        steps = np.array(OFFSETS, dtype=np.float64) * [grid.cell[1], grid.cell[0]]
+        paths = np.array(list(product(range(8), repeat=self.depth)), dtype=np.int64)
+        return np.hypot(steps[paths, 0], steps[paths, 1]).sum(axis=1)
 
     def _reach(self, grid: Grid, here: IntArray) -> tuple[IntArray, NDArray[np.bool_]]:
         """The window's cells around each robot (B, R, W) and which are water (the others

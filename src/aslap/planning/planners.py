@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, ClassVar, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.planning.budget import Budget
 from aslap.planning.objectives import Objective, make_objective
 from aslap.world.grid import Grid
 
@@ -28,7 +29,8 @@ class Planner(Protocol):
     ``positions`` (B, N): every robot's cell in each mission; ``robots`` (N',): the
     robots that move now (default: all). Returns (B, N): the new cells, the robots that
     do not move unchanged. Randomness (if any) comes from ``rngs``, one generator per
-    mission, the planner's own stream (never the sensor-noise stream).
+    mission, the planner's own stream (never the sensor-noise stream). ``budget``: the
+    robots' distance budgets; only moves it allows are made (a robot with none stays).
     """
 
     #: MissionConfig fields (besides ``planner``) this planner reads.
@@ -44,6 +46,7 @@ class Planner(Protocol):
         grid: Grid,
         rngs: list[np.random.Generator],
         robots: IntArray | None = None,
+        budget: Budget | None = None,
     ) -> IntArray: ...
 
 
@@ -53,15 +56,23 @@ def movers(positions: IntArray, robots: IntArray | None) -> IntArray:
     return np.arange(N, dtype=np.int64) if robots is None else np.asarray(robots, dtype=np.int64)
 
 
-def neighbour_candidates(grid: Grid, cells: IntArray) -> tuple[IntArray, NDArray[np.bool_]]:
-    """The 8 neighbours of cells (B, k) as (B, k, 8) water cells, and which are valid.
+def neighbour_candidates(
+    grid: Grid,
+    cells: IntArray,
+    budget: Budget | None = None,
+    robots: IntArray | None = None,
+) -> tuple[IntArray, NDArray[np.bool_]]:
+    """The 8 neighbours of cells (B, k) as (B, k, 8) water cells, and which are valid:
+    water, and with a ``budget`` allowed for the ``robots`` (k,) standing there.
 
     Invalid slots (off the grid or land) hold the robot's own cell, so every candidate is
     a water cell that can be scored; mask them with the second array.
     """
     cand = grid.neighbours[cells]
     valid = cand >= 0
-    return np.where(valid, cand, cells[..., None]), valid
+    if budget is not None:
+        valid = budget.allowed(cells, robots)
+    return np.where(cand >= 0, cand, cells[..., None]), valid
 
 
 class MyopicPlanner:
@@ -97,11 +108,12 @@ class MyopicPlanner:
         grid: Grid,
         rngs: list[np.random.Generator],
         robots: IntArray | None = None,
+        budget: Budget | None = None,
     ) -> IntArray:
         positions = np.asarray(positions, dtype=np.int64)
         robots = movers(positions, robots)
         here = positions[:, robots]  # (B, k)
-        cand, valid = neighbour_candidates(grid, here)
+        cand, valid = neighbour_candidates(grid, here, budget, robots)
         values = np.asarray(self.objective(belief, team, cand, robots), dtype=np.float64)
         values[~valid] = -np.inf
         best = np.argmax(values, axis=2)  # first maximum: deterministic ties

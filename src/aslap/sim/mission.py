@@ -31,7 +31,9 @@ from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
 from aslap.models.propagation import LatentBelief
+from aslap.planning.budget import Budget
 from aslap.planning.registry import make_planner
+from aslap.sim.budgets import make_budget
 from aslap.sim.streams import default_plan_rng
 from aslap.world.metrics import calibration, mse_per_row
 from aslap.world.scenario import World
@@ -111,6 +113,16 @@ class MissionResult:
     history : dict of str to ndarray, or None
         With ``record``: the belief after every step, normalised units: ``zmean`` and
         ``zvar`` (T+1, S, n), ``mean`` and ``var`` of φ̂ (T+1, n).
+    distance : ndarray of shape (T+1, N)
+        Metres each robot has travelled by each step (moves between cell centres).
+    budget : ndarray of shape (N,) or None
+        Each robot's distance budget (inf: none); None: the mission had no budget.
+    home : ndarray of shape (N,) or None
+        Each robot's recovery cell (with a budget).
+    ended : ndarray of shape (T+1, N) or None
+        With a budget: whether each robot's mission had ended by each step (it stood on
+        its recovery cell with too little left to go anywhere and back, and took no more
+        readings).
     """
 
     sensors: IntArray
@@ -125,6 +137,15 @@ class MissionResult:
     step_seconds: Array
     observations: tuple[tuple[Array, Array, Array], ...]
     history: dict[str, Array] | None = None
+    distance: Array | None = None
+    budget: Array | None = None
+    home: IntArray | None = None
+    ended: NDArray[np.bool_] | None = None
+
+    @property
+    def ended_home(self) -> NDArray[np.bool_] | None:
+        """With a budget: whether each robot ended on its recovery cell, (N,)."""
+        return None if self.home is None else self.paths[-1] == self.home
 
 
 def run_mission(
@@ -198,26 +219,57 @@ def run_missions(
     everyone = np.arange(team.n_robots, dtype=np.int64)
     groups = _groups(everyone, config.team_update)
 
+    budget = make_budget(world, config, starts)
     pos = starts.copy()
     z = sense(everyone, pos)  # line 2
     with _at_step(0):
         belief.observe(everyone, pos, z, first=True)  # lines 3–4
         track.score(0, belief)
-    track.moved(0, pos, z)
+    track.moved(0, pos, z, budget)
     for t in range(1, config.horizon + 1):
+        if budget is not None and track.ended[t - 1].all():
+            track.still(t)  # every robot of every mission is home for good
+            continue
         with _at_step(t):
             tic = time.perf_counter()
             for group in groups:
-                pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group)  # line 7
-                z[:, group] = sense(group, pos[:, group])  # line 8
-                belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
+                if budget is None:
+                    pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group)  # 7
+                    z[:, group] = sense(group, pos[:, group])  # line 8
+                    belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
+                else:
+                    pos, z = _budgeted_move(
+                        planner, belief, team, world, plan_rngs, group, budget, pos, z, sense
+                    )
+            if budget is not None:
+                budget.step_done()
             if planner.reads_every_cell:  # φ̂ everywhere, for the next decision: its cost
                 belief.latent().everywhere()
             track.step_seconds[t - 1] = (time.perf_counter() - tic) / len(starts)
-            track.moved(t, pos, z)
+            track.moved(t, pos, z, budget)
             track.score(t, belief)
     track.check_finite()
-    return track.results(team, belief, config.condition)
+    return track.results(team, belief, config.condition, budget)
+
+
+def _taken(obs: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
+    """A field's observations without the readings nobody took (infinite noise)."""
+    X, y, noise = obs
+    keep = np.isfinite(noise)
+    return (X, y, noise) if keep.all() else (X[keep], y[keep], noise[keep])
+
+
+def _budgeted_move(planner, belief, team, world, plan_rngs, group, budget: Budget, pos, z, sense):
+    """Lines 7–13 for the robots of ``group`` under a budget: a robot whose mission has
+    ended (no allowed move) stays and takes no reading."""
+    gone = budget.ended(pos)[:, group]  # (B, k), before the move
+    before = pos
+    pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group, budget)
+    budget.moved(before, pos)
+    z = z.copy()
+    z[:, group] = sense(group, pos[:, group])  # drawn for all: the noise streams stay aligned
+    belief.observe(group, pos[:, group], z[:, group], present=~gone)
+    return pos, z
 
 
 def _checked_starts(
@@ -291,9 +343,26 @@ class _Track:
             else None
         )
         self.step_seconds = np.empty(T)
+        self.distance = np.zeros((T + 1, B, N))
+        self.ended = np.zeros((T + 1, B, N), dtype=bool)
 
-    def moved(self, t: int, pos: IntArray, z: Array) -> None:
+    def moved(self, t: int, pos: IntArray, z: Array, budget: Budget | None) -> None:
         self.paths[t], self.readings[t] = pos, z
+        if t:
+            before = self.paths[t - 1]
+            self.distance[t] = self.distance[t - 1] + self.world.grid.move_metres(before, pos)
+        if budget is not None:
+            self.ended[t] = budget.ended(pos)
+
+    def still(self, t: int) -> None:
+        """Step t with nobody moving or reading: everything as at t − 1."""
+        for a in (self.paths, self.readings, self.distance, self.ended):
+            a[t] = a[t - 1]
+        self.scores[:, :, t] = self.scores[:, :, t - 1]
+        self.step_seconds[t - 1] = 0.0
+        if self.hist is not None:
+            for v in self.hist.values():
+                v[t] = v[t - 1]
 
     def score(self, t: int, belief: TeamBelief) -> None:
         """φ̂ at every cell (the MSE and calibration curves), one lookup for the whole
@@ -312,11 +381,14 @@ class _Track:
                 step = int(np.flatnonzero(~np.isfinite(self.scores[:, b]).all(axis=0))[0])
                 raise NumericalError(f"the latent belief has non-finite values at step {step}")
 
-    def results(self, team: Team, belief: TeamBelief, condition: str) -> list[MissionResult]:
+    def results(
+        self, team: Team, belief: TeamBelief, condition: str, budget: Budget | None = None
+    ) -> list[MissionResult]:
         """One :class:`MissionResult` per mission (copies: independent of the batch)."""
         latent = belief.latent()
         zvar = belief.zvar()
         hist = self.hist
+        with_budget = budget is not None
         return [
             MissionResult(
                 team.sensors,
@@ -329,8 +401,12 @@ class _Track:
                 zvar[b].copy(),
                 condition,
                 self.step_seconds.copy(),
-                tuple(f.observations(b) for f in belief.fields),
+                tuple(_taken(f.observations(b)) for f in belief.fields),
                 None if hist is None else {k: v[:, b].copy() for k, v in hist.items()},
+                self.distance[:, b].copy(),
+                budget.total[b].copy() if with_budget else None,
+                budget.home[b].copy() if with_budget else None,
+                self.ended[:, b].copy() if with_budget else None,
             )
             for b in range(self.scores.shape[1])
         ]

@@ -51,6 +51,11 @@ def setting_key(config: ExperimentConfig) -> str:
     resolved.pop("trials")
     resolved.pop("workers")
     resolved["mission"].pop("correlation")  # set per condition by the experiment
+    # Options added later enter the key only when set, so the settings of before keep
+    # their keys (and their finished units).
+    for name, unset in (("budget", None), ("budget_per_robot", []), ("recover", [])):
+        if resolved["mission"].get(name) == unset:
+            resolved["mission"].pop(name)
     return digest_of(resolved)
 
 

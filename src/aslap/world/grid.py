@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 from numpy.typing import NDArray
+from scipy.sparse import csr_array
+from scipy.sparse.csgraph import dijkstra, shortest_path
 
 from aslap.errors import InputError
 
@@ -55,6 +57,7 @@ class Grid:
     index: IntArray = field(init=False, repr=False)
     centres: Array = field(init=False, repr=False)
     neighbours: IntArray = field(init=False, repr=False)
+    step_metres: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         rows, cols = self.shape
@@ -75,6 +78,10 @@ class Grid:
         object.__setattr__(self, "index", index)
         object.__setattr__(self, "centres", centres)
         object.__setattr__(self, "neighbours", nb)
+        # The length of each move: a cell's side for a side step, its diagonal for a
+        # diagonal one (centre to centre); inf where there is no water neighbour.
+        lengths = np.array([np.hypot(dr * dy, dc * dx) for dr, dc in OFFSETS])
+        object.__setattr__(self, "step_metres", np.where(nb >= 0, lengths, np.inf))
 
     def axes(self) -> tuple[Array, Array]:
         """The cell centres' coordinates along the columns (x, shape (cols,)) and the
@@ -104,18 +111,40 @@ class Grid:
         img[self.rowcol[:, 0], self.rowcol[:, 1]] = values
         return img
 
+    def _graph(self, weights: Array) -> csr_array:
+        """The 8-neighbour water graph with these edge weights (n, 8)."""
+        nb = self.neighbours
+        rows, cols = np.nonzero(nb >= 0)
+        return csr_array(
+            (weights[rows, cols], (rows, nb[rows, cols])), shape=(self.n_cells, self.n_cells)
+        )
+
     def distances_from(self, cells: IntArray) -> NDArray[np.float64]:
         """Moves (8-neighbour steps over water) from each of ``cells`` (k,) to every
         water cell: (k, n), inf where unreachable."""
-        from scipy.sparse import csr_matrix
-        from scipy.sparse.csgraph import shortest_path
-
-        nb = self.neighbours
-        rows, cols = np.nonzero(nb >= 0)
-        graph = csr_matrix(
-            (np.ones(len(rows)), (rows, nb[rows, cols])), shape=(self.n_cells, self.n_cells)
-        )
+        graph = self._graph(np.ones(self.neighbours.shape))
         return shortest_path(graph, unweighted=True, indices=np.asarray(cells, dtype=np.int64))
+
+    def path_metres_from(self, cells: IntArray) -> NDArray[np.float64]:
+        """The shortest water path from each of ``cells`` (k,) to every water cell, in
+        metres (moves of :attr:`step_metres`; land and exclusions are not water): (k, n),
+        inf where unreachable. The graph is symmetric, so it is also the way back."""
+        graph = self._graph(np.where(np.isfinite(self.step_metres), self.step_metres, 0.0))
+        return dijkstra(graph, directed=True, indices=np.asarray(cells, dtype=np.int64))
+
+    def move_metres(self, a: IntArray, b: IntArray) -> Array:
+        """The length of moves from cells ``a`` to cells ``b`` (same shape): 0 for
+        staying, a step's length for a neighbour, else the shortest water path."""
+        a, b = np.asarray(a, dtype=np.int64), np.asarray(b, dtype=np.int64)
+        out = np.zeros(a.shape)
+        match = self.neighbours[a] == b[..., None]  # (…, 8)
+        near = match.any(axis=-1)
+        out[near] = self.step_metres[a[near], match[near].argmax(axis=-1)]
+        far = (a != b) & ~near
+        if far.any():
+            src, inv = np.unique(a[far], return_inverse=True)
+            out[far] = self.path_metres_from(src)[inv.reshape(-1), b[far]]
+        return out
 
     def center_cell(self) -> int:
         """The water cell nearest the centroid of the water cells."""
