@@ -55,8 +55,10 @@ def parse_metres(name: str, text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise InputError(f"{name} must be a positive number of metres, got {text!r}") from None
-    return _metres(name, value)
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{name} must be a positive number of metres, got {text!r}")
+    return value
 
 
 def parse_budget_per_robot(text: str) -> tuple[tuple[int, float], ...]:
@@ -66,8 +68,7 @@ def parse_budget_per_robot(text: str) -> tuple[tuple[int, float], ...]:
         robot, eq, metres = part.partition("=")
         if not eq or not robot.strip().isdigit():
             raise InputError(
-                f"--budget-per-robot must look like ROBOT=METRES,… (e.g. 0=800,1=600), "
-                f"got {text!r}"
+                f"--budget-per-robot must look like ROBOT=METRES,… (e.g. 0=800,1=600), got {text!r}"
             )
         r = int(robot)
         if r in out:

@@ -15,7 +15,9 @@ from aslap.config import (
     TEAM_UPDATES,
     MissionConfig,
     ScenarioConfig,
+    parse_budget_per_robot,
     parse_grid,
+    parse_metres,
 )
 from aslap.errors import InputError
 from aslap.version import __version__
@@ -118,6 +120,24 @@ def scenario_options(f):
             help="Where an h_s pseudo-reading's error belongs: its place (shared by "
             "revisits and neighbours) or each visit (the paper read literally).",
         ),
+        click.option(
+            "--budget",
+            default=None,
+            metavar="METRES",
+            help="The distance each robot may travel; it ends at its recovery cell.",
+        ),
+        click.option(
+            "--budget-per-robot",
+            default=None,
+            metavar="R=METRES,…",
+            help="Budgets of single robots, e.g. 0=800,1=600 (over --budget).",
+        ),
+        click.option(
+            "--recover",
+            multiple=True,
+            metavar="start|LAT,LON",
+            help="Where robots must end (default start); once for all, or once per robot.",
+        ),
     ]
     return world_options(apply_options(f, opts))
 
@@ -157,6 +177,11 @@ def mission_configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig,
         propagation=kw["propagation"],
         team_update=kw["team_update"],
         pseudo_errors=kw["pseudo_errors"],
+        budget=None if kw["budget"] is None else parse_metres("--budget", kw["budget"]),
+        budget_per_robot=(
+            parse_budget_per_robot(kw["budget_per_robot"]) if kw["budget_per_robot"] else ()
+        ),
+        recover=tuple(kw["recover"]),
         **mission,
     )
     return scenario, m

@@ -51,17 +51,18 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
 
     from aslap.eval.plots import animate_mission, plot_mission
     from aslap.io import atomic_write, prepare_out_dir, write_json
-    from aslap.sim.mission import run_mission, team_sensors
+    from aslap.sim.mission import check_team, run_mission, team_sensors
     from aslap.sim.streams import trial_rng, trial_starts
 
     scenario, mission = mission_configs(kw, correlation=not no_correlation)
-    prepare_out_dir(out)
     world = world_of(scenario)
     N = len(team_sensors(world.n_sensors, mission.robots_per_sensor))
     if start == "center":
         starts = np.full(N, world.grid.center_cell(), dtype=np.int64)
     else:
         starts = trial_starts(world.grid.n_cells, N, 1, scenario.seed)[0]
+    check_team(world, mission, starts[None, :])  # before anything is written
+    prepare_out_dir(out)
     result = run_mission(world, mission, starts, trial_rng(scenario.seed, 0), record=True)
     g = world.grid
     robots = [
@@ -71,7 +72,17 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
             "cells": result.paths[:, r].tolist(),
             "rowcol": g.rowcol[result.paths[:, r]].tolist(),
             "xy_m": g.centres[result.paths[:, r]].tolist(),
+            "distance_m": float(result.distance[-1, r]),
         }
+        | (
+            {}
+            if result.budget is None
+            else {
+                "budget_m": float(result.budget[r]) if np.isfinite(result.budget[r]) else None,
+                "recovery_cell": int(result.home[r]),
+                "ended_home": bool(result.ended_home[r]),
+            }
+        )
         for r, s in enumerate(result.sensors)
     ]
     doc = {
@@ -213,7 +224,8 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
             maps = out / "maps" if single else out / "maps" / s.name
             trial, missions = representative_missions(worlds[sid], s.config)
             summary["maps"] = write_experiment_maps(maps, worlds[sid], trial, missions, out)
-        for name, cols in (("mse.csv", ["mse"]), ("calibration.csv", ["coverage95", "z2"])):
+        mse_cols = ["mse", "distance_m"] if "distance_m" in rows else ["mse"]
+        for name, cols in (("mse.csv", mse_cols), ("calibration.csv", ["coverage95", "z2"])):
             df = rows[["condition", "trial", "step", *cols]]
             atomic_write(
                 folder / name, lambda p, d=df: d.to_csv(p, index=False, float_format="%.10g")
@@ -237,6 +249,15 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
                     + "   95 % coverage "
                     + " ".join(f"{cov[t]:.2f}" for t in steps)
                 )
+                if "budget" in summary[cond]:
+                    bud = summary[cond]["budget"]
+                    click.echo(
+                        f"  {'':12s} at mission end: median MSE {bud['mse_at_end']['median']:.5f}"
+                        f", {bud['ended_home_share']:.0%} of robots on their recovery cells, "
+                        "median distance "
+                        + " / ".join(f"{d:.0f}" for d in bud["robot_distance_median"])
+                        + " m"
+                    )
     if not single:
         write_json(
             out / "summary.json",

@@ -30,7 +30,7 @@ def run_trials(
     """Missions of the given trials under every condition, in one lock-step batch per
     condition: (condition, trial, result) per mission, the result's ``mse``,
     ``coverage95`` and ``z2`` curves (lists over steps 0..T) and ``distinct_cells``
-    (cells the whole team visited)."""
+    (cells the whole team visited); with a budget also :func:`budget_record`'s."""
     out = []
     # One BLAS thread per worker: the processes are the parallelism. The chunk's trials
     # run as one batch per condition (lock-step missions, each with its own noise
@@ -43,8 +43,25 @@ def run_trials(
             results = run_missions(world, cfg, starts[trials], rngs, plans)
             for k, res in zip(trials, results, strict=True):
                 curves = {c: getattr(res, c).tolist() for c in ("mse", "coverage95", "z2")}
-                out.append((cond, k, {**curves, "distinct_cells": len(np.unique(res.paths))}))
+                doc = {**curves, "distinct_cells": len(np.unique(res.paths))}
+                if res.budget is not None:
+                    doc |= budget_record(res)
+                out.append((cond, k, doc))
     return out
+
+
+def budget_record(res) -> dict[str, Any]:
+    """What a budgeted mission's unit keeps besides its curves: the team's mean distance
+    travelled by each step (``distance``, metres, steps 0..T), each robot's distance
+    and whether it ended on its recovery cell, and the step by which every robot's
+    mission had ended (None: the horizon ended it)."""
+    done = res.ended.all(axis=1)
+    return {
+        "distance": res.distance.mean(axis=1).tolist(),
+        "robot_distance": res.distance[-1].tolist(),
+        "ended_home": res.ended_home.tolist(),
+        "ended_step": int(np.argmax(done)) if done.any() else None,
+    }
 
 
 def representative_missions(world: World, config: ExperimentConfig) -> tuple[int, dict]:

@@ -33,7 +33,7 @@ from aslap.errors import InputError, NumericalError
 from aslap.models.propagation import LatentBelief
 from aslap.planning.budget import Budget
 from aslap.planning.registry import make_planner
-from aslap.sim.budgets import make_budget
+from aslap.sim.budgets import make_budget, recovery_cells, robot_budgets
 from aslap.sim.streams import default_plan_rng
 from aslap.world.metrics import calibration, mse_per_row
 from aslap.world.scenario import World
@@ -59,9 +59,11 @@ def check_supported(world: World, config: MissionConfig) -> None:
             )
 
 
-def check_team(world: World, config: MissionConfig) -> None:
-    """Refuse settings the engine cannot run: see :func:`check_supported`, and a team
-    larger than the water cells."""
+def check_team(world: World, config: MissionConfig, starts: IntArray | None = None) -> None:
+    """Refuse settings the engine cannot run: see :func:`check_supported`, a team
+    larger than the water cells, and budgets it cannot keep: a per-robot budget of a
+    robot the team does not have, a recovery point off the water, or (for ``starts``
+    (B, N), each mission's) a recovery cell farther than a robot's budget or horizon."""
     check_supported(world, config)
     S, n = world.n_sensors, world.grid.n_cells
     N = S * config.robots_per_sensor
@@ -70,6 +72,11 @@ def check_team(world: World, config: MissionConfig) -> None:
             f"{N} robots (S·N_s = {S}·{config.robots_per_sensor}) but only {n} water cells; "
             "use fewer robots per sensor or a finer grid"
         )
+    if config.has_budget:
+        robot_budgets(config, N)
+        recovery_cells(world, config, np.zeros((1, N), dtype=np.int64))
+        if starts is not None:
+            make_budget(world, config, np.asarray(starts, dtype=np.int64))
 
 
 def team_sensors(n_sensors: int, robots_per_sensor: int) -> IntArray:

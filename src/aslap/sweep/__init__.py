@@ -33,19 +33,24 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
+from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from aslap.config import to_dict
 from aslap.io import prepare_out_dir, write_json
-from aslap.sim.mission import check_team
+from aslap.sim.mission import check_team, team_sensors
+from aslap.sim.streams import trial_starts
 from aslap.sweep.assembly import assemble
 from aslap.sweep.backends import BATCH, run_local, run_on_dask
 from aslap.sweep.experiment import ExperimentResult, run_experiment
 from aslap.sweep.spec import Setting, load_sweep, make_setting, setting_key
 from aslap.sweep.store import read_unit, world_path, write_unit
 from aslap.version import __version__
-from aslap.world.scenario import build_world
+from aslap.world.scenario import World, build_world
+
+IntArray = NDArray[np.int64]
 
 __all__ = [
     "ExperimentResult",
@@ -153,6 +158,12 @@ def run_sweep(
     )
 
 
+def _setting_starts(world: World, s: Setting) -> IntArray:
+    """Every trial's start cells of a setting (B, N), as its missions will draw them."""
+    N = len(team_sensors(world.n_sensors, s.config.mission.robots_per_sensor))
+    return trial_starts(world.grid.n_cells, N, s.config.trials, s.config.scenario.seed)
+
+
 def scenario_id(s: Setting) -> str:
     """The key of a setting's world: its scenario's resolved configuration."""
     return json.dumps(to_dict(s.config.scenario), sort_keys=True)
@@ -222,5 +233,5 @@ def _worlds_and_info(
     for s in settings:  # settings the engine refuses fail here, before anything is written
         w = worlds.get(scenario_id(s))
         if w is not None:
-            check_team(w, s.config.mission)
+            check_team(w, s.config.mission, _setting_starts(w, s))
     return info

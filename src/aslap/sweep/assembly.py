@@ -27,6 +27,8 @@ def setting_frame(setting: Setting, done: Done) -> pd.DataFrame:
             continue
         for cond in setting.config.conditions:
             curves = {c: np.asarray(res[cond][c], dtype=np.float64) for c in CURVES}
+            if "distance" in res[cond]:  # a budget: the team's mean distance by each step
+                curves["distance_m"] = np.asarray(res[cond]["distance"], dtype=np.float64)
             steps = np.arange(len(curves["mse"]))
             frames.append(pd.DataFrame({"condition": cond, "trial": k, "step": steps, **curves}))
     if not frames:
@@ -53,6 +55,12 @@ def setting_summary(
             cells = [done[(setting.key, k)][cond]["distinct_cells"] for k in trials]
             summary[cond]["coverage95_median"] = coverage[cond]["median"]
             summary[cond]["distinct_cells_median"] = float(np.median(cells))
+    if setting.config.mission.has_budget and trials:
+        for cond in setting.config.conditions:
+            if cond in summary:
+                summary[cond]["budget"] = budget_summary(
+                    df[df.condition == cond], [done[(setting.key, k)][cond] for k in trials]
+                )
     summary["oracle_floor"] = info["oracle_floor"]
     summary["world"] = info["world"]
     summary["config"] = to_dict(setting.config)
@@ -74,3 +82,47 @@ def assemble(
         )
     mse = pd.concat(tidy, ignore_index=True) if tidy else pd.DataFrame()
     return mse, summaries
+
+
+#: Spacing of the distance axis of the MSE-over-distance curves, metres.
+DISTANCE_STEP = 10.0
+
+
+def budget_summary(df: pd.DataFrame, units: list[dict[str, Any]]) -> dict[str, Any]:
+    """A budgeted condition's summary: the share of robots (and of missions, all their
+    robots) that ended on their recovery cells, each robot's median distance, the MSE
+    at mission end (median, 25/75 %), and the MSE against the team's mean distance
+    travelled (each mission's curve read at every DISTANCE_STEP metres up to where it
+    ended, then quantiles over the missions still going)."""
+    home = np.array([u["ended_home"] for u in units], dtype=bool)  # (trials, N)
+    robot = np.array([u["robot_distance"] for u in units])
+    end = df.groupby("trial")["mse"].last().to_numpy()
+    axis = np.arange(0.0, float(df["distance_m"].max()) + DISTANCE_STEP, DISTANCE_STEP)
+    rows = []
+    for _, g in df.groupby("trial"):
+        d, m = g["distance_m"].to_numpy(), g["mse"].to_numpy()
+        # The MSE once the team has covered each distance: the last step at or below it.
+        idx = np.searchsorted(d, axis, side="right") - 1
+        rows.append(np.where(axis <= d[-1], m[np.maximum(idx, 0)], np.nan))
+    curves = np.array(rows)
+    going = np.isfinite(curves).sum(axis=0)
+    keep = going > 0
+    with np.errstate(all="ignore"):
+        q = np.nanquantile(curves[:, keep], [0.25, 0.5, 0.75], axis=0)
+    return {
+        "ended_home_share": float(home.mean()),
+        "missions_ended_home_share": float(home.all(axis=1).mean()),
+        "robot_distance_median": np.median(robot, axis=0).tolist(),
+        "mse_at_end": {
+            "median": float(np.median(end)),
+            "q25": float(np.quantile(end, 0.25)),
+            "q75": float(np.quantile(end, 0.75)),
+        },
+        "mse_by_distance": {
+            "distance_m": axis[keep].tolist(),
+            "missions": going[keep].tolist(),
+            "median": q[1].tolist(),
+            "q25": q[0].tolist(),
+            "q75": q[2].tolist(),
+        },
+    }

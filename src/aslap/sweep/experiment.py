@@ -11,7 +11,8 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from aslap.config import ExperimentConfig
-from aslap.sim.mission import check_supported
+from aslap.sim.mission import check_team, team_sensors
+from aslap.sim.streams import trial_starts
 from aslap.sweep.assembly import assemble
 from aslap.sweep.backends import BATCH, run_local
 from aslap.sweep.spec import make_setting
@@ -48,7 +49,9 @@ def run_experiment(
     """Run ``config.trials`` missions per condition and summarise them, in memory (the
     units and tables of a one-setting sweep, without its folder)."""
     t0 = time.perf_counter()
-    check_supported(world, config.mission)
+    N = len(team_sensors(world.n_sensors, config.mission.robots_per_sensor))
+    starts = trial_starts(world.grid.n_cells, N, config.trials, config.scenario.seed)
+    check_team(world, config.mission, starts)
     setting = make_setting(config)
     trials = list(range(config.trials))
     pending = [(setting, trials[i : i + BATCH]) for i in range(0, len(trials), BATCH)]
