@@ -233,3 +233,61 @@ def test_a_sweep_with_a_bad_setting_writes_nothing(tmp_path, capsys):
     assert main(["experiment", "--config", str(bad), "--out", str(good)]) == 2
     assert "z9" in capsys.readouterr().err
     assert snapshot(good) == before
+
+
+def test_settings_without_a_budget_keep_the_keys_they_had():
+    """Keys of the code before budgets existed (computed there): their finished units
+    are found again."""
+    lh = ExperimentConfig(
+        scenario=ScenarioConfig(data="lac-hertel"), mission=MissionConfig(planner="paper")
+    )
+    assert make_setting(ExperimentConfig()).key == (
+        "ba927e530a4e9b5ccdc0df9d3a194c5392a6f29d10ede7c4bf5c9bfbd46c9952"
+    )
+    assert make_setting(lh).key == (
+        "1f67b0ae6c057c006845d1c0af653ad9001df4bc0ceccf26c4160ef62b8df0a3"
+    )
+    with_budget = ExperimentConfig(mission=MissionConfig(budget=500.0))
+    assert make_setting(with_budget).key != make_setting(ExperimentConfig()).key
+
+
+BUDGET_SWEEP = """
+[scenario]
+data = "synthetic"
+grid = "14x16"
+seed = 3
+
+[mission]
+horizon = 30
+planner = "paper"
+budget_per_robot = {{1 = 250}}
+recover = "start"
+
+[experiment]
+trials = {trials}
+
+[sweep]
+"mission.budget" = [300, 600]
+"""
+
+
+def test_a_sweep_over_budgets_ends_every_mission_home(tmp_path, capsys):
+    path = sweep_file(tmp_path, trials=3, text=BUDGET_SWEEP)
+    settings = load_sweep(path)
+    assert [s.config.mission.budget for s in settings] == [300.0, 600.0]
+    assert settings[0].config.mission.budget_per_robot == ((1, 250.0),)
+    out = tmp_path / "run"
+    assert main(["experiment", "--config", str(path), "--out", str(out)]) == 0
+    for s in settings:
+        summary = json.loads((out / s.name / "summary.json").read_text())
+        for cond in ("correlation", "independent"):
+            b = summary[cond]["budget"]
+            assert b["ended_home_share"] == 1.0 == b["missions_ended_home_share"]
+            limits = [s.config.mission.budget, 250.0]
+            pairs = zip(b["robot_distance_median"], limits, strict=True)
+            assert all(d <= m * (1 + 1e-9) for d, m in pairs)
+            curve = b["mse_by_distance"]
+            assert curve["distance_m"][0] == 0.0 and curve["missions"][0] == 3
+        mse = pd.read_csv(out / s.name / "mse.csv")
+        assert list(mse.columns) == ["condition", "trial", "step", "mse", "distance_m"]
+        assert (mse.groupby(["condition", "trial"])["distance_m"].diff().dropna() >= 0).all()

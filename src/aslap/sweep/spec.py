@@ -14,6 +14,7 @@ from aslap.config import (
     ExperimentConfig,
     MissionConfig,
     ScenarioConfig,
+    parse_budget_per_robot,
     parse_grid,
     to_dict,
 )
@@ -81,6 +82,13 @@ def _coerce(section: str, key: str, value: Any) -> Any:
         return tuple(value)
     if section == "scenario" and key == "observables" and isinstance(value, str):
         return tuple(p.strip() for p in value.split(",") if p.strip())
+    if section == "mission" and key == "budget_per_robot":
+        if isinstance(value, str):  # "0=800,1=600", as on the command line
+            return parse_budget_per_robot(value)
+        if isinstance(value, dict):  # a TOML table {0 = 800, 1 = 600} (keys are strings)
+            return parse_budget_per_robot(",".join(f"{k}={v}" for k, v in value.items()))
+    if section == "mission" and key == "recover":
+        return (value,) if isinstance(value, str) else tuple(value)
     return value
 
 
