@@ -18,6 +18,9 @@ STARTS = ("center", "random")
 TEAM_UPDATES = ("simultaneous", "sequential")
 CONDITIONS = ("correlation", "independent")
 PSEUDO_ERRORS = ("place", "visit")
+# How a budget enters the planning: every move planned within it (the planners'
+# constraint), or the naive rule (plan freely, turn home when the budget runs out).
+BUDGET_RULES = ("plan", "turn-home")
 # MissionConfig fields that belong to one planner or another (None: not given).
 PLANNER_OPTIONS = ("objective", "lookahead_depth")
 MAX_LOOKAHEAD = 4
@@ -222,6 +225,11 @@ class MissionConfig:
     recover : tuple of str
         Where robots must end: ``"start"`` (their start cell, the default) or
         ``"LAT,LON"``; one value for every robot, or one per robot.
+    budget_rule : str
+        ``"plan"`` (the default): the planners choose only moves after which the way
+        home fits. ``"turn-home"``: the naive rule to compare with; the planner chooses
+        freely, and a robot whose free choice would leave it short of the way home takes
+        the first step of a shortest way home instead.
     """
 
     horizon: int = 150
@@ -240,6 +248,7 @@ class MissionConfig:
     budget: float | None = None
     budget_per_robot: tuple[tuple[int, float], ...] = ()
     recover: tuple[str, ...] = ()
+    budget_rule: str = "plan"
 
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
@@ -272,6 +281,7 @@ class MissionConfig:
         object.__setattr__(self, "recover", recover)
         if recover and not self.has_budget:
             raise InputError("--recover needs --budget or --budget-per-robot")
+        _choice("budget rule", self.budget_rule, BUDGET_RULES)
 
     @property
     def has_budget(self) -> bool:

@@ -126,9 +126,10 @@ def cut_lake(world, seed: int, land: float):
     budgets=st.lists(st.floats(60.0, 700.0), min_size=2, max_size=2),
     horizon=st.integers(5, 40),
     correlation=st.booleans(),
+    rule=st.sampled_from(["plan", "turn-home"]),
 )
 def test_no_mission_exceeds_its_budget_and_every_robot_ends_home(
-    lakes, seed, land, planner, budgets, horizon, correlation
+    lakes, seed, land, planner, budgets, horizon, correlation, rule
 ):
     world = cut_lake(lakes, seed, land)
     n = world.grid.n_cells
@@ -139,6 +140,7 @@ def test_no_mission_exceeds_its_budget_and_every_robot_ends_home(
         horizon=horizon,
         correlation=correlation,
         budget_per_robot=((0, budgets[0]), (1, budgets[1])),
+        budget_rule=rule,
     )
     res = run_missions(
         world,

@@ -8,6 +8,7 @@ from typing import Any
 import click
 
 from aslap.config import (
+    BUDGET_RULES,
     OBJECTIVES,
     PLANNERS,
     PROPAGATIONS,
@@ -138,6 +139,14 @@ def scenario_options(f):
             metavar="start|LAT,LON",
             help="Where robots must end (default start); once for all, or once per robot.",
         ),
+        click.option(
+            "--budget-rule",
+            type=click.Choice(BUDGET_RULES),
+            default="plan",
+            show_default=True,
+            help="Plan every move within the budget, or plan freely and turn home when it "
+            "runs out (the naive rule, to compare with).",
+        ),
     ]
     return world_options(apply_options(f, opts))
 
@@ -182,6 +191,7 @@ def mission_configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig,
             parse_budget_per_robot(kw["budget_per_robot"]) if kw["budget_per_robot"] else ()
         ),
         recover=tuple(kw["recover"]),
+        budget_rule=kw["budget_rule"],
         **mission,
     )
     return scenario, m

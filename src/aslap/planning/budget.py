@@ -59,6 +59,8 @@ class Budget:
         self.home = np.asarray(home, dtype=np.int64)
         self.travelled = np.zeros(self.total.shape)
         self.moves_left = int(moves)
+        # Robots on their way home for good (the naive rule's turn): home, they end.
+        self.returning = np.zeros(self.total.shape, dtype=bool)
         cells, inverse = np.unique(self.home, return_inverse=True)
         self._dist = grid.path_metres_from(cells)  # (u, n): to each recovery cell
         self._hops = grid.distances_from(cells)  # (u, n): moves to it
@@ -115,8 +117,10 @@ class Budget:
         return np.where(at_home, here, first)
 
     def ended(self, here: IntArray) -> NDArray[np.bool_]:
-        """Robots (B, N) with no allowed move left: home, their missions over."""
-        return ~self.allowed(here, np.arange(here.shape[1])).any(axis=-1)
+        """Robots (B, N) whose missions are over: with no allowed move left (so home),
+        or home after turning home for good."""
+        stuck = ~self.allowed(here, np.arange(here.shape[1])).any(axis=-1)
+        return stuck | (self.returning & (here == self.home))
 
     def moved(self, before: IntArray, after: IntArray) -> None:
         """Charge the moves from ``before`` to ``after`` (both (B, N))."""

@@ -271,7 +271,18 @@ def _budgeted_move(planner, belief, team, world, plan_rngs, group, budget: Budge
     ended (no allowed move) stays and takes no reading."""
     gone = budget.ended(pos)[:, group]  # (B, k), before the move
     before = pos
-    pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group, budget)
+    if belief.config.budget_rule == "plan":
+        pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group, budget)
+    else:  # the naive rule: a free choice, unless it leaves the robot short of home
+        free = planner.plan(belief, team, pos, world.grid, plan_rngs, group)
+        here = before[:, group]
+        allowed = budget.allowed(here, group)  # (B, k, 8)
+        fits = (allowed & (world.grid.neighbours[here] == free[:, group, None])).any(axis=-1)
+        budget.returning[:, group] |= ~fits & ~gone
+        pos = free.copy()
+        home = budget.way_home(here, group)
+        pos[:, group] = np.where(budget.returning[:, group], home, free[:, group])
+        pos[:, group] = np.where(gone, here, pos[:, group])
     budget.moved(before, pos)
     z = z.copy()
     z[:, group] = sense(group, pos[:, group])  # drawn for all: the noise streams stay aligned

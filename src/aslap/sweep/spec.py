@@ -54,7 +54,8 @@ def setting_key(config: ExperimentConfig) -> str:
     resolved["mission"].pop("correlation")  # set per condition by the experiment
     # Options added later enter the key only when set, so the settings of before keep
     # their keys (and their finished units).
-    for name, unset in (("budget", None), ("budget_per_robot", []), ("recover", [])):
+    unset_budget = (("budget", None), ("budget_per_robot", []), ("recover", []))
+    for name, unset in (*unset_budget, ("budget_rule", "plan")):
         if resolved["mission"].get(name) == unset:
             resolved["mission"].pop(name)
     return digest_of(resolved)
