@@ -225,6 +225,10 @@ class MissionConfig:
     recover : tuple of str
         Where robots must end: ``"start"`` (their start cell, the default) or
         ``"LAT,LON"``; one value for every robot, or one per robot.
+    reserve : float or None
+        In a field session, the metres each boat keeps in hand beyond its way home
+        (``--reserve``; None: 10 % of its budget): once its budget left falls below its
+        distance home plus this margin, its next waypoint starts its way home.
     budget_rule : str
         ``"plan"`` (the default): the planners choose only moves after which the way
         home fits. ``"turn-home"``: the naive rule to compare with; the planner chooses
@@ -248,6 +252,7 @@ class MissionConfig:
     budget: float | None = None
     budget_per_robot: tuple[tuple[int, float], ...] = ()
     recover: tuple[str, ...] = ()
+    reserve: float | None = None
     budget_rule: str = "plan"
 
     def __post_init__(self) -> None:
@@ -282,6 +287,14 @@ class MissionConfig:
         if recover and not self.has_budget:
             raise InputError("--recover needs --budget or --budget-per-robot")
         _choice("budget rule", self.budget_rule, BUDGET_RULES)
+        if self.reserve is not None:
+            if not self.has_budget:
+                raise InputError("--reserve needs --budget or --budget-per-robot")
+            if isinstance(self.reserve, bool) or not isinstance(self.reserve, int | float):
+                raise InputError(f"--reserve must be a number of metres ≥ 0, got {self.reserve!r}")
+            if not (math.isfinite(self.reserve) and self.reserve >= 0):
+                raise InputError(f"--reserve must be a number of metres ≥ 0, got {self.reserve!r}")
+            object.__setattr__(self, "reserve", float(self.reserve))
 
     @property
     def has_budget(self) -> bool:

@@ -15,7 +15,8 @@ from aslap.cli.base import (
     scenario_config,
     world_options,
 )
-from aslap.config import PLANNERS, MissionConfig
+from aslap.config import PLANNERS, MissionConfig, parse_budget_per_robot, parse_metres
+from aslap.errors import InputError
 
 
 @cli.command()
@@ -99,6 +100,31 @@ def _session_options(f):
             help="The session folder (new).",
         ),
         _timezone_option("The zone of reading times written without one, for the whole session"),
+        click.option(
+            "--budget",
+            default=None,
+            metavar="METRES",
+            help="The distance each boat may cover (summed from its fixes); it ends at its "
+            "recovery point.",
+        ),
+        click.option(
+            "--budget-per-robot",
+            default=None,
+            metavar="R=METRES,…",
+            help="Budgets of single boats, e.g. 0=800,1=600 (over --budget).",
+        ),
+        click.option(
+            "--recover",
+            multiple=True,
+            metavar="start|LAT,LON",
+            help="Where boats must end (default start); once for all, or once per boat.",
+        ),
+        click.option(
+            "--reserve",
+            default=None,
+            metavar="METRES",
+            help="Metres kept in hand beyond the way home (default 10 % of the budget).",
+        ),
     ]
     for opt in reversed(opts):
         f = opt(f)
@@ -126,8 +152,13 @@ def _wait_option(f):
     )(f)
 
 
-def _plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone) -> dict:
-    """The session options as :meth:`Session.create` takes them."""
+def _plan_options(
+    team, starts, planner, seed, objective, lookahead_depth, timezone, budgets
+) -> dict:
+    """The session options as :meth:`Session.create` takes them (``budgets``: the
+    budget options' values, by name)."""
+    budget, per_robot = budgets["budget"], budgets["budget_per_robot"]
+    reserve = budgets["reserve"]
     return {
         "team": team,
         "starts": [parse_start(s) for s in starts],
@@ -136,7 +167,22 @@ def _plan_options(team, starts, planner, seed, objective, lookahead_depth, timez
         "objective": objective,
         "lookahead_depth": lookahead_depth,
         "timezone": timezone,
+        "budget": None if budget is None else parse_metres("--budget", budget),
+        "budget_per_robot": parse_budget_per_robot(per_robot) if per_robot else (),
+        "recover": tuple(budgets["recover"]),
+        "reserve": None if reserve is None else parse_reserve(reserve),
     }
+
+
+def parse_reserve(text: str) -> float:
+    """``--reserve``: metres ≥ 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (value >= 0 and value != float("inf")):
+        raise InputError(f"--reserve must be a number of metres ≥ 0, got {text!r}")
+    return value
 
 
 @cli.group()
@@ -165,11 +211,14 @@ def session_new(
     seed,
     out: Path,
     timezone: str | None,
+    **budgets,
 ) -> None:
     """Start a session: OUT holds the model, the readings log and the waypoints."""
     from aslap.field.store import new_session
 
-    options = _plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone)
+    options = _plan_options(
+        team, starts, planner, seed, objective, lookahead_depth, timezone, budgets
+    )
     sess = new_session(out, model_dir, **options)
     click.echo(
         f"session with {sess.team.n_robots} robot(s) in {out}; take readings at the "
@@ -199,6 +248,8 @@ def session_step(folder: Path, readings: Path, timezone: str | None, wait: float
         click.echo(f"note: {n}", err=True)
     if not report.accepted:
         click.echo("note: no new readings; the waypoints stand", err=True)
+    for n in sess.notes:
+        click.echo(f"note: {n}", err=True)
     click.echo(
         f"step {sess.steps}: {report.accepted} reading(s) taken, "
         f"{len(sess.log)} in all; wrote {folder}/next.geojson and {folder}/plans/"
@@ -229,8 +280,21 @@ def session_status(folder: Path, as_json: bool) -> None:
         w = r["waypoint"]
         click.echo(
             f"robot {r['robot']} ({r['sensor']}): {r['readings']} reading(s); next "
-            f"{w['lat']:.7f}, {w['lon']:.7f} (cell {w['cell']})"
+            f"{w['lat']:.7f}, {w['lon']:.7f} (cell {w['cell']})" + _budget_text(r.get("budget"))
         )
+
+
+def _budget_text(b: dict | None) -> str:
+    """A boat's budget left and way home, for the status lines."""
+    if b is None or b["budget_m"] is None:
+        return ""
+    state = (
+        "; home for good" if b["home_for_good"] else "; heading home" if b["heading_home"] else ""
+    )
+    return (
+        f"; budget {b['budget_left_m']:.0f} of {b['budget_m']:.0f} m left, "
+        f"{b['home_m']:.0f} m home{state}"
+    )
 
 
 @session.command("recover")
@@ -273,6 +337,7 @@ def session_replay(
     steps: int,
     truth,
     nearest_sample: bool,
+    **budgets,
 ) -> None:
     """Rehearse a session on a world's truth; writes the session and OUT/replay.csv."""
     from aslap.field.replay import replay
@@ -283,7 +348,7 @@ def session_replay(
         steps=steps,
         truth=truth,
         nearest_sample=nearest_sample,
-        **_plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone),
+        **_plan_options(team, starts, planner, seed, objective, lookahead_depth, timezone, budgets),
     )
     click.echo(
         f"rehearsal of {steps} step(s): MSE {table.mse.iloc[0]:.5f} → "

@@ -13,6 +13,13 @@ docs/decisions.md, ``scripts/snapping.py``). Several readings of a robot in one 
 all count, each with the sensor's noise. A robot is planned from the cell of its latest
 fix (by time), so a boat that has not reached its last waypoint is planned from where
 it is.
+
+With a distance budget (:mod:`aslap.planning.budget`) a boat's distance is what it
+covered, summed from its fixes in time order from its start cell, and the planner
+chooses only waypoints after which the way home fits in the budget left less the
+reserve. A boat whose budget left falls below its distance home plus the reserve (its
+battery worse than planned, or a long way round) is sent home: its next waypoint is the
+first cell of a shortest water way home.
 """
 
 from __future__ import annotations
@@ -32,8 +39,10 @@ from aslap.field.history import History
 from aslap.field.model import Model
 from aslap.field.readings import to_arrays
 from aslap.field.team import TellReport, parse_team
+from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.registry import make_planner
+from aslap.sim.budgets import recovery_cells, robot_budgets
 from aslap.sim.streams import default_plan_rng, trial_rng
 
 IntArray = NDArray[np.int64]
@@ -102,6 +111,36 @@ class Session:
         self._seen: set[tuple] | None = set()
         # The belief each plan was made on, per step (for maps).
         self.snapshots = History(self.team.n_sensors, world.grid.n_cells)
+        self._budget_setup()
+        self.notes: list[str] = []  # what the last ask decided about budgets
+
+    def _budget_setup(self) -> None:
+        """The budgets, recovery cells and reserves (none without a budget); a budget
+        shorter than a boat's way home from its start is refused."""
+        self.budget_m = self.home = self.reserve_m = None
+        if not self.config.has_budget:
+            return
+        world, N = self.model.world, self.team.n_robots
+        self.budget_m = robot_budgets(self.config, N)
+        self.home = recovery_cells(world, self.config, self.start_cells[None, :])[0]
+        reserve = self.config.reserve
+        self.reserve_m = np.where(
+            np.isfinite(self.budget_m), 0.1 * self.budget_m if reserve is None else reserve, 0.0
+        )
+        need = self._home_metres(self.start_cells)
+        for r in np.flatnonzero(~(need + self.reserve_m <= self.budget_m)).tolist():
+            if not np.isfinite(need[r]):
+                raise InputError(f"robot {r}: its recovery cell cannot be reached by water")
+            raise InputError(
+                f"robot {r}: budget {self.budget_m[r]:.0f} m is below the distance from its "
+                f"start to its recovery cell ({need[r]:.0f} m) plus the reserve "
+                f"({self.reserve_m[r]:.0f} m)"
+            )
+
+    def _home_metres(self, cells: IntArray) -> np.ndarray:
+        """Each boat's shortest water way from ``cells`` (N,) to its recovery cell."""
+        grid = self.model.world.grid
+        return grid.path_metres_from(self.home)[np.arange(len(self.home)), cells]
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -119,12 +158,18 @@ class Session:
         lookahead_depth: int | None = None,
         rule: FormRule = DEFAULT_RULE,
         timezone: str | None = None,
+        budget: float | None = None,
+        budget_per_robot: tuple[tuple[int, float], ...] = (),
+        recover: tuple[str, ...] = (),
+        reserve: float | None = None,
     ) -> Session:
         """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
         in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
         the planner by name. ``horizon``: the steps expected (sizes the belief's storage,
         which grows if needed, and the GP form to start in; each field changes form as
-        its readings grow). ``timezone``: the zone of readings whose times carry none."""
+        its readings grow). ``timezone``: the zone of readings whose times carry none.
+        ``budget``, ``budget_per_robot``, ``recover``, ``reserve``: distance budgets
+        (:class:`~aslap.config.MissionConfig`)."""
         pairs = parse_team(team, model.world.observables)
         N = sum(k for _, k in pairs)
         if len(starts) != N:
@@ -141,6 +186,10 @@ class Session:
             planner=planner,
             objective=objective,
             lookahead_depth=lookahead_depth,
+            budget=budget,
+            budget_per_robot=budget_per_robot,
+            recover=recover,
+            reserve=reserve,
         )
         return cls(model, pairs, cells, config, seed, rule, timezone)
 
@@ -286,9 +335,12 @@ class Session:
         same, made from every robot's latest fix."""
         self._snapshot()
         grid = self.model.world.grid
+        budget = self._live_budget()
         nxt = self.planner.plan(
-            self.belief, self.team, self.position[None, :], grid, [self.plan_rng]
+            self.belief, self.team, self.position[None, :], grid, [self.plan_rng], None, budget
         )
+        if budget is not None:
+            nxt = self._home_if_short(budget, nxt)
         if robots is None:
             self.waypoints = nxt[0].copy()
         else:
@@ -298,6 +350,92 @@ class Session:
         self.gains = self._gains(self.waypoints)
         self.steps += 1
         return self.waypoint_table()
+
+    def covered(self) -> np.ndarray:
+        """Metres each boat has covered: from its start cell's centre through its fixes
+        in time order (N,)."""
+        world = self.model.world
+        log = self.log
+        out = np.zeros(self.team.n_robots)
+        if not len(log):
+            return out
+        order = np.argsort(log["time"].to_numpy(), kind="stable")
+        robots = log["robot"].to_numpy()[order]
+        x, y = self.model.to_metres(log["lat"].to_numpy()[order], log["lon"].to_numpy()[order])
+        start = world.grid.centres[self.start_cells]
+        for r in range(self.team.n_robots):
+            mine = robots == r
+            px = np.r_[start[r, 0], x[mine]]
+            py = np.r_[start[r, 1], y[mine]]
+            out[r] = float(np.hypot(np.diff(px), np.diff(py)).sum())
+        return out
+
+    def budget_status(self) -> list[dict] | None:
+        """Per boat: its budget, budget left, distance home and reserve (metres), and
+        whether it is heading home (its budget left short of its way home plus the
+        reserve) or home for good; None without a budget."""
+        budget = self._live_budget()
+        if budget is None:
+            return None
+        everyone = np.arange(self.team.n_robots)
+        stuck = ~budget.allowed(self.position[None, :], everyone)[0].any(axis=-1)
+        at_home = self.position == self.home
+        left = self.budget_m - budget.travelled[0]
+        home = budget.home_distance(self.position[None, :])[0]
+        out = []
+        for r in everyone.tolist():
+            finite = bool(np.isfinite(self.budget_m[r]))
+            out.append(
+                {
+                    "budget_m": float(self.budget_m[r]) if finite else None,
+                    "budget_left_m": float(left[r]) if finite else None,
+                    "home_m": float(home[r]),
+                    "reserve_m": float(self.reserve_m[r]),
+                    "heading_home": bool(stuck[r] and not at_home[r]),
+                    "home_for_good": bool(stuck[r] and at_home[r]),
+                }
+            )
+        return out
+
+    def _live_budget(self) -> Budget | None:
+        """The budgets as the planner takes them: each boat's budget less its reserve,
+        what it has covered already, its recovery cell (no bound on the steps)."""
+        if self.budget_m is None:
+            return None
+        grid = self.model.world.grid
+        b = Budget(grid, (self.budget_m - self.reserve_m)[None, :], self.home[None, :], 2**62)
+        b.travelled[0] = self.covered()
+        return b
+
+    def _home_if_short(self, budget: Budget, nxt: IntArray) -> IntArray:
+        """Boats with no waypoint that leaves their way home: home for good where they
+        are home, else the first cell of a shortest way home (with a note)."""
+        everyone = np.arange(self.team.n_robots)
+        stuck = ~budget.allowed(self.position[None, :], everyone)[0].any(axis=-1)
+        at_home = self.position == self.home
+        way = budget.way_home(self.position[None, :], everyone)[0]
+        nxt = nxt.copy()
+        nxt[0] = np.where(stuck, np.where(at_home, self.home, way), nxt[0])
+        left = self.budget_m - budget.travelled[0]
+        home = budget.home_distance(self.position[None, :])[0]
+        self.notes = []
+        for r in np.flatnonzero(stuck).tolist():
+            if at_home[r]:
+                self.notes.append(
+                    f"robot {r} is home with {left[r]:.0f} m left: too little to go anywhere "
+                    "and back; its mission is over"
+                )
+            elif left[r] < home[r]:
+                self.notes.append(
+                    f"warning: robot {r} has covered more than planned ({left[r]:.0f} m left, "
+                    f"{home[r]:.0f} m home): sent home"
+                )
+            else:
+                self.notes.append(
+                    f"robot {r}: {left[r]:.0f} m left, {home[r]:.0f} m home and a "
+                    f"{self.reserve_m[r]:.0f} m reserve: heading home"
+                )
+        return nxt
 
     def _snapshot(self) -> None:
         now = self.belief.latent().everywhere()  # the planner's, computed once per state
@@ -351,6 +489,7 @@ class Session:
         counts = self.log["robot"].value_counts()
         wp = self.waypoint_table()
         plat, plon = self.model.cell_degrees(self.position)
+        budgets = self.budget_status()
         return {
             "step": self.steps,
             "readings": self.n_readings,
@@ -370,6 +509,7 @@ class Session:
                         "expected_gain": float(wp.expected_gain[r]),
                     },
                 }
+                | ({} if budgets is None else {"budget": budgets[r]})
                 for r in range(self.team.n_robots)
             ],
         }

@@ -55,7 +55,7 @@ def setting_key(config: ExperimentConfig) -> str:
     # Options added later enter the key only when set, so the settings of before keep
     # their keys (and their finished units).
     unset_budget = (("budget", None), ("budget_per_robot", []), ("recover", []))
-    for name, unset in (*unset_budget, ("budget_rule", "plan")):
+    for name, unset in (*unset_budget, ("reserve", None), ("budget_rule", "plan")):
         if resolved["mission"].get(name) == unset:
             resolved["mission"].pop(name)
     return digest_of(resolved)
