@@ -125,3 +125,20 @@ def test_bad_session_budgets_exit_2_and_write_nothing(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and message in err[0], err
     assert not (tmp_path / "s").exists()
+
+
+def test_the_report_and_status_show_each_boats_budget(tmp_path, model_dir, model, capsys):
+    from aslap.field.report import session_report
+
+    cell = float(model.world.grid.cell[0])
+    sess = _budget_session(tmp_path, model_dir, model, budget=20 * cell, reserve=cell)
+    sess = _fly(tmp_path, model, sess, 2)
+    page = session_report(tmp_path / "s")
+    assert "budget left" in page and "way home" in page
+    b = sess.budget_status()[0]
+    assert f"{b['budget_left_m']:.0f} of {b['budget_m']:.0f} m" in page
+    capsys.readouterr()
+    assert main(["session", "status", str(tmp_path / "s")]) == 0
+    out = capsys.readouterr().out
+    assert f"budget {b['budget_left_m']:.0f} of {b['budget_m']:.0f} m left" in out
+    assert b["reserve_m"] == pytest.approx(cell)

@@ -249,7 +249,7 @@ def session_step(folder: Path, readings: Path, timezone: str | None, wait: float
     if not report.accepted:
         click.echo("note: no new readings; the waypoints stand", err=True)
     for n in sess.notes:
-        click.echo(f"note: {n}", err=True)
+        click.echo(n if n.startswith("warning:") else f"note: {n}", err=True)
     click.echo(
         f"step {sess.steps}: {report.accepted} reading(s) taken, "
         f"{len(sess.log)} in all; wrote {folder}/next.geojson and {folder}/plans/"

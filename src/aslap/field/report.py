@@ -42,7 +42,8 @@ def session_report(folder: Path) -> str:
 
 
 def _robot_rows(status: dict) -> list[list]:
-    """One table row per robot: its readings, position and next waypoint."""
+    """One table row per robot: its readings, position and next waypoint (with a
+    budget: its budget left and its way home)."""
     return [
         [
             r["robot"],
@@ -53,9 +54,21 @@ def _robot_rows(status: dict) -> list[list]:
             f"{r['waypoint']['lat']:.6f}",
             f"{r['waypoint']['lon']:.6f}",
             f"{r['waypoint']['expected_gain']:.3g}",
+            *_budget_cells(r.get("budget")),
         ]
         for r in status["robots"]
     ]
+
+
+def _budget_cells(b: dict | None) -> list[str]:
+    """A boat's budget left and its distance home (and state), as table cells."""
+    if b is None:
+        return []
+    left = "—" if b["budget_m"] is None else f"{b['budget_left_m']:.0f} of {b['budget_m']:.0f} m"
+    state = (
+        " (home for good)" if b["home_for_good"] else " (heading home)" if b["heading_home"] else ""
+    )
+    return [left, f"{b['home_m']:.0f} m{state}"]
 
 
 def _reading_rows(session) -> list[list]:
@@ -109,6 +122,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
                         "next lat",
                         "next lon",
                         f"expected gain ({unit})²",
+                        *(["budget left", "way home"] if session.budget_m is not None else []),
                     ],
                     robots,
                 )

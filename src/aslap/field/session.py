@@ -123,6 +123,7 @@ class Session:
         world, N = self.model.world, self.team.n_robots
         self.budget_m = robot_budgets(self.config, N)
         self.home = recovery_cells(world, self.config, self.start_cells[None, :])[0]
+        self._home_dist = world.grid.path_metres_from(self.home)  # (N, n)
         reserve = self.config.reserve
         self.reserve_m = np.where(
             np.isfinite(self.budget_m), 0.1 * self.budget_m if reserve is None else reserve, 0.0
@@ -139,8 +140,13 @@ class Session:
 
     def _home_metres(self, cells: IntArray) -> np.ndarray:
         """Each boat's shortest water way from ``cells`` (N,) to its recovery cell."""
-        grid = self.model.world.grid
-        return grid.path_metres_from(self.home)[np.arange(len(self.home)), cells]
+        return self._home_dist[np.arange(len(self.home)), cells]
+
+    def way_home(self, robot: int) -> list[int]:
+        """The cells of a shortest water way home from the boat's latest fix's cell, its
+        recovery cell last (empty at home, or without a budget)."""
+        budget = self._live_budget()
+        return [] if budget is None else budget.path_home(0, robot, int(self.position[robot]))
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -372,18 +378,17 @@ class Session:
 
     def budget_status(self) -> list[dict] | None:
         """Per boat: its budget, budget left, distance home and reserve (metres), and
-        whether it is heading home (its budget left short of its way home plus the
-        reserve) or home for good; None without a budget."""
+        whether it is heading home (no move off a shortest way home fits in its budget
+        left less the reserve any more) or home for good (home, and no move fits); None
+        without a budget."""
         budget = self._live_budget()
         if budget is None:
             return None
-        everyone = np.arange(self.team.n_robots)
-        stuck = ~budget.allowed(self.position[None, :], everyone)[0].any(axis=-1)
-        at_home = self.position == self.home
+        heading, ended = self._states(budget)
         left = self.budget_m - budget.travelled[0]
         home = budget.home_distance(self.position[None, :])[0]
         out = []
-        for r in everyone.tolist():
+        for r in range(self.team.n_robots):
             finite = bool(np.isfinite(self.budget_m[r]))
             out.append(
                 {
@@ -391,8 +396,8 @@ class Session:
                     "budget_left_m": float(left[r]) if finite else None,
                     "home_m": float(home[r]),
                     "reserve_m": float(self.reserve_m[r]),
-                    "heading_home": bool(stuck[r] and not at_home[r]),
-                    "home_for_good": bool(stuck[r] and at_home[r]),
+                    "heading_home": bool(heading[r]),
+                    "home_for_good": bool(ended[r]),
                 }
             )
         return out
@@ -407,25 +412,40 @@ class Session:
         b.travelled[0] = self.covered()
         return b
 
-    def _home_if_short(self, budget: Budget, nxt: IntArray) -> IntArray:
-        """Boats with no waypoint that leaves their way home: home for good where they
-        are home, else the first cell of a shortest way home (with a note)."""
+    def _states(self, budget: Budget) -> tuple[np.ndarray, np.ndarray]:
+        """Which boats are heading home (away from it, with no move that leaves a
+        shortest way home allowed: the rest of their mission is the way home) and which
+        are home for good (home, with no move allowed), (N,) each."""
+        grid = self.model.world.grid
         everyone = np.arange(self.team.n_robots)
-        stuck = ~budget.allowed(self.position[None, :], everyone)[0].any(axis=-1)
-        at_home = self.position == self.home
+        here = self.position
+        allowed = budget.allowed(here[None, :], everyone)[0]  # (N, 8)
+        nb = grid.neighbours[here]
+        via = grid.step_metres[here] + self._home_dist[everyone[:, None], np.maximum(nb, 0)]
+        home = self._home_dist[everyone, here]
+        detour = via > home[:, None] * (1 + 1e-9) + 1e-9
+        at_home = here == self.home
+        heading = ~at_home & ~(allowed & detour).any(axis=-1)
+        return heading, at_home & ~allowed.any(axis=-1)
+
+    def _home_if_short(self, budget: Budget, nxt: IntArray) -> IntArray:
+        """Boats heading home get the first cell of a shortest way home, boats home for
+        good stay (with a note each; a warning for a boat beyond its budget)."""
+        everyone = np.arange(self.team.n_robots)
+        heading, ended = self._states(budget)
         way = budget.way_home(self.position[None, :], everyone)[0]
         nxt = nxt.copy()
-        nxt[0] = np.where(stuck, np.where(at_home, self.home, way), nxt[0])
+        nxt[0] = np.where(heading, way, np.where(ended, self.home, nxt[0]))
         left = self.budget_m - budget.travelled[0]
         home = budget.home_distance(self.position[None, :])[0]
         self.notes = []
-        for r in np.flatnonzero(stuck).tolist():
-            if at_home[r]:
-                self.notes.append(
-                    f"robot {r} is home with {left[r]:.0f} m left: too little to go anywhere "
-                    "and back; its mission is over"
-                )
-            elif left[r] < home[r]:
+        for r in np.flatnonzero(ended).tolist():
+            self.notes.append(
+                f"robot {r} is home with {left[r]:.0f} m left: too little to go anywhere "
+                "and back; its mission is over"
+            )
+        for r in np.flatnonzero(heading).tolist():
+            if left[r] < home[r]:
                 self.notes.append(
                     f"warning: robot {r} has covered more than planned ({left[r]:.0f} m left, "
                     f"{home[r]:.0f} m home): sent home"

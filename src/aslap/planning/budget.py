@@ -116,6 +116,17 @@ class Budget:
         at_home = here == self.home[:, robots]
         return np.where(at_home, here, first)
 
+    def path_home(self, mission: int, robot: int, cell: int) -> list[int]:
+        """The cells of a shortest water way home from ``cell`` for one robot of one
+        mission, the recovery cell last (empty when it is home)."""
+        dist = self._dist[self._row[mission, robot]]
+        home, c, out = int(self.home[mission, robot]), int(cell), []
+        while c != home and len(out) < self.grid.n_cells and np.isfinite(dist[c]):
+            nb = self.grid.neighbours[c]
+            c = int(nb[np.argmin(self.grid.step_metres[c] + dist[np.maximum(nb, 0)])])
+            out.append(c)
+        return out
+
     def ended(self, here: IntArray) -> NDArray[np.bool_]:
         """Robots (B, N) whose missions are over: with no allowed move left (so home),
         or home after turning home for good."""

@@ -68,6 +68,10 @@ class Contact:
         # acknowledged) or "flying"; a dry run's last target announced
         self.mission_state: str | None = None
         self.announced: tuple | None = None
+        # With a budget: the cells of the way home to upload as one mission (--command
+        # mission), and whether the boat is home for good (aslap no longer commands it).
+        self.route: list[tuple[float, float]] | None = None
+        self.finished = False
 
     # ------------------------------------------------------------------ hearing it
     @property

@@ -177,7 +177,9 @@ class Flight:
         if self.view is not None and now - self._viewed >= 0.5:
             self._viewed = now
             self.view(self)
-        if cfg.steps is not None and all(c.decisions >= cfg.steps for c in self.contacts):
+        if cfg.steps is not None and all(
+            c.decisions >= cfg.steps or c.finished for c in self.contacts
+        ):
             self.say(f"every boat made {cfg.steps} decision(s): stopping")
             self._deliver()
             self.stop = True
@@ -206,7 +208,7 @@ class Flight:
             self.say(f"{c.spec.label}: {why}: aslap stopped commanding it")
 
     def _ready(self, c: Contact) -> bool:
-        if not c.commanding:
+        if not c.commanding or c.finished:
             return False
         if c.need_boot is not None:
             return c.read_since(c.need_boot)
@@ -256,9 +258,28 @@ class Flight:
         self.stats.tell.append(t_told - t_in)
         self.stats.ask.append(time.perf_counter() - t_told)
         lat, lon = session.model.cell_degrees(session.waypoints)
-        for c in deciding:
+        budgets = session.budget_status()
+        for n in session.notes:
+            self.say(n) if n.startswith("warning:") else self.note(n)
+        for c in list(deciding):
             r = c.robot
+            if budgets is not None and budgets[r]["home_for_good"]:
+                c.finished = True
+                deciding.remove(c)
+                self.say(f"{c.spec.label}: home for good; aslap no longer commands it")
+                continue
             c.set_target(float(lat[r]), float(lon[r]), int(session.waypoints[r]))
+            c.route = None
+            if (
+                budgets is not None
+                and budgets[r]["heading_home"]
+                and self.config.command == "mission"
+            ):
+                cells = session.way_home(r)  # the whole way home, as one mission
+                if cells:
+                    wlat, wlon = session.model.cell_degrees(cells)
+                    c.route = list(zip(wlat.tolist(), wlon.tolist(), strict=True))
+                    c.set_target(c.route[-1][0], c.route[-1][1], int(cells[-1]))
             self._send(c)
             c.decisions += 1
         t_out = time.perf_counter()
@@ -305,7 +326,8 @@ class Flight:
             position_target(c.link, c.sysid, c.compid, lat, lon, boot)
         else:
             _, hlat, hlon = c.track.latest
-            items = waypoint_items(c.sysid, c.compid, (hlat, hlon), (lat, lon))
+            route = c.route if c.route else [(lat, lon)]
+            items = waypoint_items(c.sysid, c.compid, (hlat, hlon), *route)
             c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_MISSION)
             c.upload.start(now)
             c.mission_state = "uploading"

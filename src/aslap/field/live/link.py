@@ -215,28 +215,20 @@ def fence_items(system: int, component: int, fence: list[dict]) -> list:
     return items
 
 
-def waypoint_items(system: int, component: int, home: tuple, waypoint: tuple) -> list:
-    """A one-waypoint mission: item 0 is home on ArduPilot (AP_Mission), item 1 the
-    NAV_WAYPOINT."""
+def waypoint_items(system: int, component: int, home: tuple, *waypoints: tuple) -> list:
+    """A mission of NAV_WAYPOINTs: item 0 is home on ArduPilot (AP_Mission), items 1…
+    the waypoints in order (one, or a way home cell by cell)."""
     return [
         mission_item(
             system,
             component,
-            0,
+            seq,
             mavlink.MAV_CMD_NAV_WAYPOINT,
-            *home,
+            *place,
             0.0,
             mavlink.MAV_MISSION_TYPE_MISSION,
-        ),
-        mission_item(
-            system,
-            component,
-            1,
-            mavlink.MAV_CMD_NAV_WAYPOINT,
-            *waypoint,
-            0.0,
-            mavlink.MAV_MISSION_TYPE_MISSION,
-        ),
+        )
+        for seq, place in enumerate((home, *waypoints))
     ]
 
 

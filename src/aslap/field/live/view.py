@@ -22,7 +22,8 @@ class Table:
         self.events.append(line)
 
     def __call__(self, flight) -> None:
-        rows = [HEADER]
+        budgets = flight.session.budget_status()
+        rows = [HEADER if budgets is None else (*HEADER, "budget left", "home")]
         for c in flight.contacts:
             link = "lost" if c.lost else ("ok" if c.heard is not None else "—")
             mode = c.mode_name + ("" if c.armed else " (disarmed)")
@@ -48,11 +49,22 @@ class Table:
                     dist,
                     str(c.decisions),
                 )
+                + (() if budgets is None else _budget_cells(budgets[c.robot]))
             )
-        widths = [max(len(r[i]) for r in rows) for i in range(len(HEADER))]
+        widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         lines = ["  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)) for r in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
         lines += ["", f"step {flight.session.steps}, {flight.session.n_readings} readings kept"]
         lines += list(self.events)
         self.stream.write("\x1b[H\x1b[J" + "\n".join(lines) + "\n")
         self.stream.flush()
+
+
+def _budget_cells(b: dict) -> tuple[str, str]:
+    """A boat's budget left and its way home, for the table (with its state)."""
+    if b["budget_m"] is None:
+        return "—", f"{b['home_m']:.0f} m"
+    state = (
+        " (home for good)" if b["home_for_good"] else " (heading home)" if b["heading_home"] else ""
+    )
+    return f"{b['budget_left_m']:.0f} of {b['budget_m']:.0f} m", f"{b['home_m']:.0f} m{state}"

@@ -1,0 +1,61 @@
+"""Flying a session with distance budgets: the boats come home on their own, the way
+home goes up as one mission with ``--command mission`` (cell by cell as position targets
+with guided), and a boat home for good is no longer commanded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aslap.field.live.link import mavlink
+from aslap.field.store import new_session, open_session
+from tests.field.conftest import centre_start
+
+from .conftest import Boats, fly, free_ports
+from .test_fly_modes import received
+
+
+@pytest.mark.parametrize("mode", ["guided", "mission"])
+def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode):
+    cell = float(model.world.grid.cell[0])
+    start = centre_start(model)
+    folder = tmp_path / "s"
+    new_session(folder, model_dir, team="z1:1,z2:1", starts=[start, start], budget=8 * cell)
+    port = free_ports(2)
+    hold = "HOLD"
+    boats = Boats(tmp_path, model_dir, port, "--mode", hold, start=start)
+    try:
+        res = fly(
+            folder,
+            [f"0=udpin:127.0.0.1:{port}", f"1=udpin:127.0.0.1:{port + 1}"],
+            "--command",
+            mode,
+            "--take-control",
+            "--steps",
+            "60",
+        )
+    finally:
+        boats.stop()
+    assert res.returncode == 0, res.stderr + res.stdout
+    sess, _ = open_session(folder)
+    status = sess.budget_status()
+    for r in (0, 1):
+        assert f"robot {r} (udpin:127.0.0.1:{port + r}): home for good" in res.stdout
+        assert status[r]["home_for_good"] and sess.position[r] == sess.home[r]
+        # Charged what the fixes covered; the plan kept the reserve in hand.
+        assert status[r]["budget_left_m"] > -0.5 * cell
+    if mode == "mission":
+        counts = [
+            d["fields"]["count"]
+            for r in (0, 1)
+            for d in received(boats, "MISSION_COUNT", r)
+            if d["fields"]["mission_type"] == mavlink.MAV_MISSION_TYPE_MISSION
+        ]
+        assert max(counts) >= 3  # a way home of two cells or more went up as one mission
+    else:
+        assert not any(
+            d["fields"]["mission_type"] == mavlink.MAV_MISSION_TYPE_MISSION
+            for r in (0, 1)
+            for d in received(boats, "MISSION_COUNT", r)
+        )
+    assert np.isfinite(sess.covered()).all()
