@@ -288,6 +288,9 @@ def test_a_sweep_over_budgets_ends_every_mission_home(tmp_path, capsys):
             assert all(d <= m * (1 + 1e-9) for d, m in pairs)
             curve = b["mse_by_distance"]
             assert curve["distance_m"][0] == 0.0 and curve["missions"][0] == 3
+            cov = b["coverage95_by_distance"]
+            assert cov["distance_m"] == curve["distance_m"]
+            assert all(0.0 <= c <= 1.0 for c in cov["median"])
         mse = pd.read_csv(out / s.name / "mse.csv")
         assert list(mse.columns) == ["condition", "trial", "step", "mse", "distance_m"]
         assert (mse.groupby(["condition", "trial"])["distance_m"].diff().dropna() >= 0).all()

@@ -142,3 +142,16 @@ def test_the_report_and_status_show_each_boats_budget(tmp_path, model_dir, model
     out = capsys.readouterr().out
     assert f"budget {b['budget_left_m']:.0f} of {b['budget_m']:.0f} m left" in out
     assert b["reserve_m"] == pytest.approx(cell)
+
+
+def test_a_rehearsal_with_a_budget_brings_the_boats_home(tmp_path, model_dir, model, capsys):
+    cell = float(model.world.grid.cell[0])
+    lat, lon = centre_start(model)
+    team = ["--model", str(model_dir), "--team", "z1:1,z2:1"]
+    starts = ["--start", f"{lat},{lon}", "--start", f"{lat},{lon}"]
+    args = ["--budget", f"{10 * cell}", "--steps", "25", "--out", str(tmp_path / "s")]
+    assert main(["session", "replay", *team, *starts, *args]) == 0, capsys.readouterr().err
+    sess, _ = open_session(tmp_path / "s")
+    assert (sess.position == sess.home).all()
+    assert all(b["home_for_good"] for b in sess.budget_status())
+    assert (sess.covered() <= 10 * cell * (1 + 1e-9)).all()

@@ -126,9 +126,14 @@ def replay(
     lookahead_depth: int | None = None,
     objective: str | None = None,
     timezone: str | None = None,
+    budget: float | None = None,
+    budget_per_robot: tuple[tuple[int, float], ...] = (),
+    recover: tuple[str, ...] = (),
+    reserve: float | None = None,
 ) -> pd.DataFrame:
     """Run a rehearsal into a new session folder; returns (and writes ``replay.csv``)
-    the MSE and calibration of φ̂ against the truth at steps 0..``steps``."""
+    the MSE and calibration of φ̂ against the truth at steps 0..``steps``. The budget
+    options are :meth:`Session.create`'s: the rehearsed boats come home."""
     if steps < 1:
         raise InputError(f"--steps must be at least 1, got {steps}")
     folder = Path(folder)
@@ -143,6 +148,10 @@ def replay(
         lookahead_depth=lookahead_depth,
         objective=objective,
         timezone=timezone,
+        budget=budget,
+        budget_per_robot=budget_per_robot,
+        recover=recover,
+        reserve=reserve,
     )
     model = session.model
     Z, phi, survey = _rehearsal_truth(model, truth)

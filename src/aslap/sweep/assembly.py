@@ -91,24 +91,16 @@ DISTANCE_STEP = 10.0
 def budget_summary(df: pd.DataFrame, units: list[dict[str, Any]]) -> dict[str, Any]:
     """A budgeted condition's summary: the share of robots (and of missions, all their
     robots) that ended on their recovery cells, each robot's median distance, the MSE
-    at mission end (median, 25/75 %), and the MSE against the team's mean distance
-    travelled (each mission's curve read at every DISTANCE_STEP metres up to where it
-    ended, then quantiles over the missions still going)."""
+    at mission end (median, 25/75 %), and the MSE and the 95 % coverage against the
+    team's mean distance travelled (each mission's curve read at every DISTANCE_STEP
+    metres up to where it ended, then quantiles over the missions still going)."""
     home = np.array([u["ended_home"] for u in units], dtype=bool)  # (trials, N)
     robot = np.array([u["robot_distance"] for u in units])
     end = df.groupby("trial")["mse"].last().to_numpy()
     axis = np.arange(0.0, float(df["distance_m"].max()) + DISTANCE_STEP, DISTANCE_STEP)
-    rows = []
-    for _, g in df.groupby("trial"):
-        d, m = g["distance_m"].to_numpy(), g["mse"].to_numpy()
-        # The MSE once the team has covered each distance: the last step at or below it.
-        idx = np.searchsorted(d, axis, side="right") - 1
-        rows.append(np.where(axis <= d[-1], m[np.maximum(idx, 0)], np.nan))
-    curves = np.array(rows)
-    going = np.isfinite(curves).sum(axis=0)
+    mse, going = _by_distance(df, "mse", axis)
+    coverage, _ = _by_distance(df, "coverage95", axis)
     keep = going > 0
-    with np.errstate(all="ignore"):
-        q = np.nanquantile(curves[:, keep], [0.25, 0.5, 0.75], axis=0)
     return {
         "ended_home_share": float(home.mean()),
         "missions_ended_home_share": float(home.all(axis=1).mean()),
@@ -121,8 +113,29 @@ def budget_summary(df: pd.DataFrame, units: list[dict[str, Any]]) -> dict[str, A
         "mse_by_distance": {
             "distance_m": axis[keep].tolist(),
             "missions": going[keep].tolist(),
-            "median": q[1].tolist(),
-            "q25": q[0].tolist(),
-            "q75": q[2].tolist(),
+            **{k: v[keep].tolist() for k, v in mse.items()},
+        },
+        "coverage95_by_distance": {
+            "distance_m": axis[keep].tolist(),
+            "median": coverage["median"][keep].tolist(),
         },
     }
+
+
+def _by_distance(
+    df: pd.DataFrame, column: str, axis: np.ndarray
+) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """Quantiles (``q25``, ``median``, ``q75``) over missions of ``column`` once the
+    team has covered each distance of ``axis`` (its value at the last step at or below
+    it; NaN past a mission's end), and how many missions are still going there."""
+    rows = []
+    for _, g in df.groupby("trial"):
+        d, v = g["distance_m"].to_numpy(), g[column].to_numpy()
+        idx = np.searchsorted(d, axis, side="right") - 1
+        rows.append(np.where(axis <= d[-1], v[np.maximum(idx, 0)], np.nan))
+    curves = np.array(rows)
+    going = np.isfinite(curves).sum(axis=0)
+    q = np.full((3, len(axis)), np.nan)
+    some = going > 0
+    q[:, some] = np.nanquantile(curves[:, some], [0.25, 0.5, 0.75], axis=0)
+    return {"q25": q[0], "median": q[1], "q75": q[2]}, going

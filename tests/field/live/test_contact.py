@@ -100,7 +100,9 @@ def test_the_terminal_view_draws_a_row_per_boat():
     c.heartbeat(mavlink.MAVLink_heartbeat_message(11, 3, 129, GUIDED, 4, 3), 0.0)
     c.set_target(45.0001, -73.0, 3)
     c.last_value, c.readings, c.decisions = 21.25, 12, 3
-    session = SimpleNamespace(steps=4, n_readings=30, robot_sensor=lambda r: "temp_c")
+    session = SimpleNamespace(
+        steps=4, n_readings=30, robot_sensor=lambda r: "temp_c", budget_status=lambda: None
+    )
     out = io.StringIO()
     table = Table(out)
     table.say("step 4: robot 0 → …")
@@ -110,3 +112,13 @@ def test_the_terminal_view_draws_a_row_per_boat():
     row = text.splitlines()[2].split()
     assert row[:3] == ["0", "ok", "GUIDED"] and "12" in row and "21.25" in row
     assert "11.1 m" in text and "step 4, 30 readings kept" in text and "step 4: robot 0" in text
+    assert "budget left" not in text
+    # With a budget: the boat's budget left and its way home, with its state.
+    b = {"budget_m": 800.0, "budget_left_m": 212.4, "home_m": 180.0, "reserve_m": 80.0}
+    session.budget_status = lambda: [b | {"heading_home": True, "home_for_good": False}]
+    out.seek(0)
+    out.truncate()
+    table(SimpleNamespace(contacts=[c], session=session))
+    text = out.getvalue()
+    assert "budget left" in text.splitlines()[0] and "212 of 800 m" in text
+    assert "180 m (heading home)" in text
