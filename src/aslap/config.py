@@ -80,19 +80,25 @@ def parse_budget_per_robot(text: str) -> tuple[tuple[int, float], ...]:
     return tuple(sorted(out.items()))
 
 
+def parse_lat_lon(option: str, text: str, other: str = "") -> tuple[float, float]:
+    """``LAT,LON`` in degrees given to ``option``, checked (``other``: what else the
+    option takes, for the message)."""
+    try:
+        lat, lon = (float(p) for p in text.split(","))
+    except ValueError:
+        raise InputError(
+            f"{option} must be {other}LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
+        ) from None
+    if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
+        raise InputError(f"{option} {text}: latitude must be within ±90° and longitude ±180°")
+    return lat, lon
+
+
 def parse_recover(text: str) -> str:
     """A ``--recover`` value: ``start`` or ``LAT,LON`` in degrees, normalised."""
     if text.strip().lower() == "start":
         return "start"
-    parts = text.split(",")
-    try:
-        lat, lon = (float(p) for p in parts)
-    except ValueError:
-        raise InputError(
-            f"--recover must be 'start' or LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
-        ) from None
-    if not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90 and abs(lon) <= 180):
-        raise InputError(f"--recover {text}: latitude must be within ±90° and longitude ±180°")
+    lat, lon = parse_lat_lon("--recover", text, "'start' or ")
     return f"{lat!r},{lon!r}"
 
 

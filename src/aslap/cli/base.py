@@ -18,6 +18,7 @@ from aslap.config import (
     ScenarioConfig,
     parse_budget_per_robot,
     parse_grid,
+    parse_lat_lon,
     parse_metres,
 )
 from aslap.errors import InputError
@@ -121,24 +122,7 @@ def scenario_options(f):
             help="Where an h_s pseudo-reading's error belongs: its place (shared by "
             "revisits and neighbours) or each visit (the paper read literally).",
         ),
-        click.option(
-            "--budget",
-            default=None,
-            metavar="METRES",
-            help="The distance each robot may travel; it ends at its recovery cell.",
-        ),
-        click.option(
-            "--budget-per-robot",
-            default=None,
-            metavar="R=METRES,…",
-            help="Budgets of single robots, e.g. 0=800,1=600 (over --budget).",
-        ),
-        click.option(
-            "--recover",
-            multiple=True,
-            metavar="start|LAT,LON",
-            help="Where robots must end (default start); once for all, or once per robot.",
-        ),
+        *budget_options("robot"),
         click.option(
             "--budget-rule",
             type=click.Choice(BUDGET_RULES),
@@ -149,6 +133,31 @@ def scenario_options(f):
         ),
     ]
     return world_options(apply_options(f, opts))
+
+
+def budget_options(what: str) -> list:
+    """``--budget``, ``--budget-per-robot`` and ``--recover``, for robots (simulations)
+    or boats (sessions)."""
+    return [
+        click.option(
+            "--budget",
+            default=None,
+            metavar="METRES",
+            help=f"The distance each {what} may travel; it ends at its recovery point.",
+        ),
+        click.option(
+            "--budget-per-robot",
+            default=None,
+            metavar="R=METRES,…",
+            help=f"Budgets of single {what}s, e.g. 0=800,1=600 (over --budget).",
+        ),
+        click.option(
+            "--recover",
+            multiple=True,
+            metavar="start|LAT,LON",
+            help=f"Where {what}s must end (default start); once for all, or once per {what}.",
+        ),
+    ]
 
 
 def split_names(text: str | None) -> tuple[str, ...] | None:
@@ -226,13 +235,4 @@ class Interrupted(Exception):
 
 def parse_start(text: str) -> tuple[float, float]:
     """``--start LAT,LON`` in degrees."""
-    parts = text.split(",")
-    try:
-        lat, lon = (float(p) for p in parts)
-    except ValueError:
-        raise InputError(
-            f"--start must be LAT,LON in degrees (e.g. 45.54,-73.15), got {text!r}"
-        ) from None
-    if not (abs(lat) <= 90 and abs(lon) <= 180):
-        raise InputError(f"--start {text}: latitude must be within ±90° and longitude ±180°")
-    return lat, lon
+    return parse_lat_lon("--start", text)

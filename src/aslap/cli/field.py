@@ -9,6 +9,7 @@ from typing import Any
 import click
 
 from aslap.cli.base import (
+    budget_options,
     cli,
     echo_survey_notes,
     parse_start,
@@ -100,25 +101,7 @@ def _session_options(f):
             help="The session folder (new).",
         ),
         _timezone_option("The zone of reading times written without one, for the whole session"),
-        click.option(
-            "--budget",
-            default=None,
-            metavar="METRES",
-            help="The distance each boat may cover (summed from its fixes); it ends at its "
-            "recovery point.",
-        ),
-        click.option(
-            "--budget-per-robot",
-            default=None,
-            metavar="R=METRES,…",
-            help="Budgets of single boats, e.g. 0=800,1=600 (over --budget).",
-        ),
-        click.option(
-            "--recover",
-            multiple=True,
-            metavar="start|LAT,LON",
-            help="Where boats must end (default start); once for all, or once per boat.",
-        ),
+        *budget_options("boat"),
         click.option(
             "--reserve",
             default=None,
