@@ -14,12 +14,9 @@ all count, each with the sensor's noise. A robot is planned from the cell of its
 fix (by time), so a boat that has not reached its last waypoint is planned from where
 it is.
 
-With a distance budget (:mod:`aslap.planning.budget`) a boat's distance is what it
-covered, summed from its fixes in time order from its start cell, and the planner
-chooses only waypoints after which the way home fits in the budget left less the
-reserve. A boat whose budget left falls below its distance home plus the reserve (its
-battery worse than planned, or a long way round) is sent home: its next waypoint is the
-first cell of a shortest water way home.
+With a distance budget the planner chooses only waypoints after which the way home fits
+in what the boat has left less its reserve, and a boat heading home is sent its way
+home (:mod:`aslap.field.budgets`).
 """
 
 from __future__ import annotations
@@ -35,14 +32,13 @@ from aslap.belief.fields import DEFAULT_RULE, FormRule
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
+from aslap.field.budgets import BoatBudgets, covered_metres
 from aslap.field.history import History
 from aslap.field.model import Model
 from aslap.field.readings import to_arrays
 from aslap.field.team import TellReport, parse_team
-from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.registry import make_planner
-from aslap.sim.budgets import recovery_cells, robot_budgets
 from aslap.sim.streams import default_plan_rng, trial_rng
 
 IntArray = NDArray[np.int64]
@@ -111,42 +107,26 @@ class Session:
         self._seen: set[tuple] | None = set()
         # The belief each plan was made on, per step (for maps).
         self.snapshots = History(self.team.n_sensors, world.grid.n_cells)
-        self._budget_setup()
+        self.budgets = BoatBudgets(world, config, self.start_cells) if config.has_budget else None
         self.notes: list[str] = []  # what the last ask decided about budgets
 
-    def _budget_setup(self) -> None:
-        """The budgets, recovery cells and reserves (none without a budget); a budget
-        shorter than a boat's way home from its start is refused."""
-        self.budget_m = self.home = self.reserve_m = None
-        if not self.config.has_budget:
-            return
-        world, N = self.model.world, self.team.n_robots
-        self.budget_m = robot_budgets(self.config, N)
-        self.home = recovery_cells(world, self.config, self.start_cells[None, :])[0]
-        self._home_dist = world.grid.path_metres_from(self.home)  # (N, n)
-        reserve = self.config.reserve
-        self.reserve_m = np.where(
-            np.isfinite(self.budget_m), 0.1 * self.budget_m if reserve is None else reserve, 0.0
-        )
-        need = self._home_metres(self.start_cells)
-        for r in np.flatnonzero(~(need + self.reserve_m <= self.budget_m)).tolist():
-            if not np.isfinite(need[r]):
-                raise InputError(f"robot {r}: its recovery cell cannot be reached by water")
-            raise InputError(
-                f"robot {r}: budget {self.budget_m[r]:.0f} m is below the distance from its "
-                f"start to its recovery cell ({need[r]:.0f} m) plus the reserve "
-                f"({self.reserve_m[r]:.0f} m)"
-            )
+    @property
+    def budget_m(self) -> np.ndarray | None:
+        """Each boat's budget in metres (inf: none), or None without a budget."""
+        return None if self.budgets is None else self.budgets.budget_m
 
-    def _home_metres(self, cells: IntArray) -> np.ndarray:
-        """Each boat's shortest water way from ``cells`` (N,) to its recovery cell."""
-        return self._home_dist[np.arange(len(self.home)), cells]
+    @property
+    def home(self) -> IntArray | None:
+        """Each boat's recovery cell, or None without a budget."""
+        return None if self.budgets is None else self.budgets.home
 
     def way_home(self, robot: int) -> list[int]:
         """The cells of a shortest water way home from the boat's latest fix's cell, its
         recovery cell last (empty at home, or without a budget)."""
-        budget = self._live_budget()
-        return [] if budget is None else budget.path_home(0, robot, int(self.position[robot]))
+        if self.budgets is None:
+            return []
+        budget = self.budgets.live(self.covered())
+        return budget.path_home(0, robot, int(self.position[robot]))
 
     # ------------------------------------------------------------------ making one
     @classmethod
@@ -341,12 +321,13 @@ class Session:
         same, made from every robot's latest fix."""
         self._snapshot()
         grid = self.model.world.grid
-        budget = self._live_budget()
+        budget = None if self.budgets is None else self.budgets.live(self.covered())
         nxt = self.planner.plan(
             self.belief, self.team, self.position[None, :], grid, [self.plan_rng], None, budget
         )
         if budget is not None:
-            nxt = self._home_if_short(budget, nxt)
+            steered, self.notes = self.budgets.steer(budget, self.position, nxt[0])
+            nxt = steered[None, :]
         if robots is None:
             self.waypoints = nxt[0].copy()
         else:
@@ -359,103 +340,16 @@ class Session:
 
     def covered(self) -> np.ndarray:
         """Metres each boat has covered: from its start cell's centre through its fixes
-        in time order (N,)."""
-        world = self.model.world
+        in time order (N,) (:func:`~aslap.field.budgets.covered_metres`)."""
         log = self.log
-        out = np.zeros(self.team.n_robots)
-        if not len(log):
-            return out
-        order = np.argsort(log["time"].to_numpy(), kind="stable")
-        robots = log["robot"].to_numpy()[order]
-        x, y = self.model.to_metres(log["lat"].to_numpy()[order], log["lon"].to_numpy()[order])
-        start = world.grid.centres[self.start_cells]
-        for r in range(self.team.n_robots):
-            mine = robots == r
-            px = np.r_[start[r, 0], x[mine]]
-            py = np.r_[start[r, 1], y[mine]]
-            out[r] = float(np.hypot(np.diff(px), np.diff(py)).sum())
-        return out
+        xy = self.model.to_metres(log["lat"].to_numpy(), log["lon"].to_numpy())
+        return covered_metres(log, xy, self.model.world.grid.centres[self.start_cells])
 
     def budget_status(self) -> list[dict] | None:
         """Per boat: its budget, budget left, distance home and reserve (metres), and
-        whether it is heading home (no move off a shortest way home fits in its budget
-        left less the reserve any more) or home for good (home, and no move fits); None
+        whether it is heading home or home for good (:class:`BoatBudgets`); None
         without a budget."""
-        budget = self._live_budget()
-        if budget is None:
-            return None
-        heading, ended = self._states(budget)
-        left = self.budget_m - budget.travelled[0]
-        home = budget.home_distance(self.position[None, :])[0]
-        out = []
-        for r in range(self.team.n_robots):
-            finite = bool(np.isfinite(self.budget_m[r]))
-            out.append(
-                {
-                    "budget_m": float(self.budget_m[r]) if finite else None,
-                    "budget_left_m": float(left[r]) if finite else None,
-                    "home_m": float(home[r]),
-                    "reserve_m": float(self.reserve_m[r]),
-                    "heading_home": bool(heading[r]),
-                    "home_for_good": bool(ended[r]),
-                }
-            )
-        return out
-
-    def _live_budget(self) -> Budget | None:
-        """The budgets as the planner takes them: each boat's budget less its reserve,
-        what it has covered already, its recovery cell (no bound on the steps)."""
-        if self.budget_m is None:
-            return None
-        grid = self.model.world.grid
-        b = Budget(grid, (self.budget_m - self.reserve_m)[None, :], self.home[None, :], 2**62)
-        b.travelled[0] = self.covered()
-        return b
-
-    def _states(self, budget: Budget) -> tuple[np.ndarray, np.ndarray]:
-        """Which boats are heading home (away from it, with no move that leaves a
-        shortest way home allowed: the rest of their mission is the way home) and which
-        are home for good (home, with no move allowed), (N,) each."""
-        grid = self.model.world.grid
-        everyone = np.arange(self.team.n_robots)
-        here = self.position
-        allowed = budget.allowed(here[None, :], everyone)[0]  # (N, 8)
-        nb = grid.neighbours[here]
-        via = grid.step_metres[here] + self._home_dist[everyone[:, None], np.maximum(nb, 0)]
-        home = self._home_dist[everyone, here]
-        detour = via > home[:, None] * (1 + 1e-9) + 1e-9
-        at_home = here == self.home
-        heading = ~at_home & ~(allowed & detour).any(axis=-1)
-        return heading, at_home & ~allowed.any(axis=-1)
-
-    def _home_if_short(self, budget: Budget, nxt: IntArray) -> IntArray:
-        """Boats heading home get the first cell of a shortest way home, boats home for
-        good stay (with a note each; a warning for a boat beyond its budget)."""
-        everyone = np.arange(self.team.n_robots)
-        heading, ended = self._states(budget)
-        way = budget.way_home(self.position[None, :], everyone)[0]
-        nxt = nxt.copy()
-        nxt[0] = np.where(heading, way, np.where(ended, self.home, nxt[0]))
-        left = self.budget_m - budget.travelled[0]
-        home = budget.home_distance(self.position[None, :])[0]
-        self.notes = []
-        for r in np.flatnonzero(ended).tolist():
-            self.notes.append(
-                f"robot {r} is home with {left[r]:.0f} m left: too little to go anywhere "
-                "and back; its mission is over"
-            )
-        for r in np.flatnonzero(heading).tolist():
-            if left[r] < home[r]:
-                self.notes.append(
-                    f"warning: robot {r} has covered more than planned ({left[r]:.0f} m left, "
-                    f"{home[r]:.0f} m home): sent home"
-                )
-            else:
-                self.notes.append(
-                    f"robot {r}: {left[r]:.0f} m left, {home[r]:.0f} m home and a "
-                    f"{self.reserve_m[r]:.0f} m reserve: heading home"
-                )
-        return nxt
+        return None if self.budgets is None else self.budgets.status(self.position, self.covered())
 
     def _snapshot(self) -> None:
         now = self.belief.latent().everywhere()  # the planner's, computed once per state
