@@ -241,6 +241,7 @@ def test_simulate_with_a_budget_reports_each_robot(tmp_path, capsys):
         ["simulate", *small, "--budget", "400", "--budget-per-robot", "1=250", "--out", str(out)]
     )
     assert code == 0, capsys.readouterr().err
+    assert "budgets: 2 of 2 robot(s) ended on their recovery cells" in capsys.readouterr().out
     robots = json.loads((out / "mission.json").read_text())["robots"]
     assert [x["budget_m"] for x in robots] == [400.0, 250.0]
     for x in robots:

@@ -106,6 +106,12 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
         atomic_write(out / "mission.gif", lambda p: animate_mission(world, result, p, title))
         wrote.append(f"{out}/mission.gif")
     write_json(out / "mission.json", doc)
+    if result.budget is not None:
+        home = int(result.ended_home.sum())
+        click.echo(
+            f"budgets: {home} of {len(result.budget)} robot(s) ended on their recovery cells, "
+            "after " + " / ".join(f"{d:.0f}" for d in result.distance[-1]) + " m"
+        )
     click.echo(
         f"{result.condition}: MSE {result.mse[0]:.5f} at step 0 → {result.mse[-1]:.5f} at step "
         f"{mission.horizon} (oracle floor {doc['oracle_floor']:.5f}); wrote {', '.join(wrote)}"
