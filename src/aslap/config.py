@@ -44,24 +44,23 @@ def _positive_int(name: str, value: Any) -> None:
         raise InputError(f"{name} must be a positive integer, got {value!r}")
 
 
-def _metres(name: str, value: Any) -> float:
-    """A distance budget: a finite positive number of metres, as a float."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"{name} must be a positive number of metres, got {value!r}")
-    if value <= 0:
-        raise InputError(f"{name} must be a positive number of metres, got {value!r}")
+def _metres(name: str, value: Any, zero: bool = False, given: str | None = None) -> float:
+    """A distance: a finite number of metres, positive (``zero``: or 0), as a float;
+    ``given``: the value as the user wrote it, for the message."""
+    kind = "a number of metres ≥ 0" if zero else "a positive number of metres"
+    ok = not isinstance(value, bool) and isinstance(value, int | float)
+    if not (ok and math.isfinite(value) and (value >= 0 if zero else value > 0)):
+        raise InputError(f"{name} must be {kind}, got {given or repr(value)}")
     return float(value)
 
 
-def parse_metres(name: str, text: str) -> float:
-    """A budget given as text (a command-line option), checked by :func:`_metres`."""
+def parse_metres(name: str, text: str, zero: bool = False) -> float:
+    """A distance given as text (a command-line option), checked by :func:`_metres`."""
     try:
         value = float(text)
     except ValueError:
         value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise InputError(f"{name} must be a positive number of metres, got {text!r}")
-    return value
+    return _metres(name, value, zero, repr(text))
 
 
 def parse_budget_per_robot(text: str) -> tuple[tuple[int, float], ...]:
@@ -296,11 +295,7 @@ class MissionConfig:
         if self.reserve is not None:
             if not self.has_budget:
                 raise InputError("--reserve needs --budget or --budget-per-robot")
-            if isinstance(self.reserve, bool) or not isinstance(self.reserve, int | float):
-                raise InputError(f"--reserve must be a number of metres ≥ 0, got {self.reserve!r}")
-            if not (math.isfinite(self.reserve) and self.reserve >= 0):
-                raise InputError(f"--reserve must be a number of metres ≥ 0, got {self.reserve!r}")
-            object.__setattr__(self, "reserve", float(self.reserve))
+            object.__setattr__(self, "reserve", _metres("--reserve", self.reserve, zero=True))
 
     @property
     def has_budget(self) -> bool:

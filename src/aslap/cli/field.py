@@ -17,7 +17,6 @@ from aslap.cli.base import (
     world_options,
 )
 from aslap.config import PLANNERS, MissionConfig, parse_budget_per_robot, parse_metres
-from aslap.errors import InputError
 
 
 @cli.command()
@@ -153,19 +152,8 @@ def _plan_options(
         "budget": None if budget is None else parse_metres("--budget", budget),
         "budget_per_robot": parse_budget_per_robot(per_robot) if per_robot else (),
         "recover": tuple(budgets["recover"]),
-        "reserve": None if reserve is None else parse_reserve(reserve),
+        "reserve": None if reserve is None else parse_metres("--reserve", reserve, zero=True),
     }
-
-
-def parse_reserve(text: str) -> float:
-    """``--reserve``: metres ≥ 0."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (value >= 0 and value != float("inf")):
-        raise InputError(f"--reserve must be a number of metres ≥ 0, got {text!r}")
-    return value
 
 
 @cli.group()
@@ -232,7 +220,7 @@ def session_step(folder: Path, readings: Path, timezone: str | None, wait: float
     if not report.accepted:
         click.echo("note: no new readings; the waypoints stand", err=True)
     for n in sess.notes:
-        click.echo(n if n.startswith("warning:") else f"note: {n}", err=True)
+        click.echo(n, err=True)
     click.echo(
         f"step {sess.steps}: {report.accepted} reading(s) taken, "
         f"{len(sess.log)} in all; wrote {folder}/next.geojson and {folder}/plans/"

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from aslap.config import MissionConfig
 from aslap.errors import InputError
-from aslap.planning.budget import Budget
+from aslap.planning.budget import SLACK, Budget
 from aslap.sim.budgets import recovery_cells, robot_budgets
 from aslap.world.grid import Grid
 from aslap.world.scenario import World
@@ -71,7 +71,7 @@ class BoatBudgets:
         nb = self.grid.neighbours[here]
         via = self.grid.step_metres[here] + self._home_dist[everyone[:, None], np.maximum(nb, 0)]
         home = self._home_dist[everyone, here]
-        detour = via > home[:, None] * (1 + 1e-9) + 1e-9
+        detour = via > home[:, None] * (1 + SLACK) + SLACK  # off every shortest way
         at_home = here == self.home
         return ~at_home & ~(allowed & detour).any(axis=-1), at_home & ~allowed.any(axis=-1)
 
@@ -97,16 +97,17 @@ class BoatBudgets:
 
     def steer(self, budget: Budget, here: IntArray, nxt: IntArray) -> tuple[IntArray, list[str]]:
         """The planner's next cells ``nxt`` (N,) with boats heading home sent the first
-        cell of a shortest way home and boats home for good kept there, and a note on
-        each (a warning for a boat beyond its budget)."""
+        cell of a shortest way home and boats home for good kept there, and a line on
+        each to print as it is (``note: …``; ``warning: …`` for a boat beyond its
+        budget)."""
         everyone = np.arange(len(here))
         heading, ended = self.states(budget, here)
         way = budget.way_home(here[None, :], everyone)[0]
         nxt = np.where(heading, way, np.where(ended, self.home, nxt))
         left, home = self.budget_m - budget.travelled[0], self.home_metres(here)
         notes = [
-            f"robot {r} is home with {left[r]:.0f} m left: too little to go anywhere and "
-            "back; its mission is over"
+            f"note: robot {r} is home with {left[r]:.0f} m left: too little to go anywhere "
+            "and back; its mission is over"
             for r in np.flatnonzero(ended).tolist()
         ]
         for r in np.flatnonzero(heading).tolist():
@@ -117,7 +118,7 @@ class BoatBudgets:
                 )
             else:
                 notes.append(
-                    f"robot {r}: {left[r]:.0f} m left, {home[r]:.0f} m home and a "
+                    f"note: robot {r}: {left[r]:.0f} m left, {home[r]:.0f} m home and a "
                     f"{self.reserve_m[r]:.0f} m reserve: heading home"
                 )
         return nxt, notes

@@ -108,7 +108,7 @@ class Session:
         # The belief each plan was made on, per step (for maps).
         self.snapshots = History(self.team.n_sensors, world.grid.n_cells)
         self.budgets = BoatBudgets(world, config, self.start_cells) if config.has_budget else None
-        self.notes: list[str] = []  # what the last ask decided about budgets
+        self.notes: list[str] = []  # what the last ask decided about budgets, lines to print
 
     @property
     def budget_m(self) -> np.ndarray | None:

@@ -10,6 +10,7 @@ water path instead, so it does not wander in a known region.
 
 from __future__ import annotations
 
+from functools import cache
 from itertools import product
 from typing import TYPE_CHECKING, ClassVar
 
@@ -42,6 +43,15 @@ def path_offsets(depth: int) -> tuple[IntArray, IntArray]:
     reach = np.cumsum(steps[paths], axis=1)  # (P, K, 2)
     window, index = np.unique(reach.reshape(-1, 2), axis=0, return_inverse=True)
     return window, index.reshape(paths.shape)
+
+
+@cache
+def path_lengths(depth: int, dx: float, dy: float) -> Array:
+    """Each path of :func:`path_offsets` (same order) in metres on cells of ``dx`` by
+    ``dy``: the sum of its moves' lengths, a side or a diagonal each, (8^depth,)."""
+    steps = np.array(OFFSETS, dtype=np.float64) * [dy, dx]
+    paths = np.array(list(product(range(8), repeat=depth)), dtype=np.int64).reshape(-1, depth)
+    return np.hypot(steps[paths, 0], steps[paths, 1]).sum(axis=1)
 
 
 class LookaheadPlanner:
@@ -170,7 +180,9 @@ class LookaheadPlanner:
         far step only where allowed; and, for robots with allowed moves but no path of
         K that fits, the allowed neighbour of largest pointwise gain (``single``)."""
         ends = cells[:, :, self._paths[:, -1]]  # (B, R, P): where each path ends
-        valid = valid & budget.paths_allowed(robots, ends, self._lengths(grid), self.depth)
+        valid = valid & budget.paths_allowed(
+            robots, ends, path_lengths(self.depth, *grid.cell), self.depth
+        )
         moves = budget.allowed(here, robots)  # (B, R, 8)
         nb = grid.neighbours[here]
         far_ok = (moves & (nb == toward[..., None])).any(axis=-1)
@@ -181,12 +193,6 @@ class LookaheadPlanner:
             best = np.take_along_axis(nb, gain.argmax(axis=-1)[..., None], axis=-1)[..., 0]
             toward = np.where(single, best, toward)
         return valid, far, toward, single
-
-    def _lengths(self, grid: Grid) -> Array:
-        """Each path's length in metres, (P,) (the same from every cell)."""
-        steps = np.array(OFFSETS, dtype=np.float64) * [grid.cell[1], grid.cell[0]]
-        paths = np.array(list(product(range(8), repeat=self.depth)), dtype=np.int64)
-        return np.hypot(steps[paths, 0], steps[paths, 1]).sum(axis=1)
 
     def _reach(self, grid: Grid, here: IntArray) -> tuple[IntArray, NDArray[np.bool_]]:
         """The window's cells around each robot (B, R, W) and which are water (the others

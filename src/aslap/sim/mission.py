@@ -72,11 +72,11 @@ def check_team(world: World, config: MissionConfig, starts: IntArray | None = No
             f"{N} robots (S·N_s = {S}·{config.robots_per_sensor}) but only {n} water cells; "
             "use fewer robots per sensor or a finer grid"
         )
-    if config.has_budget:
+    if config.has_budget and starts is not None:  # the budgets, the places and the starts
+        make_budget(world, config, np.asarray(starts, dtype=np.int64))
+    elif config.has_budget:
         robot_budgets(config, N)
         recovery_cells(world, config, np.zeros((1, N), dtype=np.int64))
-        if starts is not None:
-            make_budget(world, config, np.asarray(starts, dtype=np.int64))
 
 
 def team_sensors(n_sensors: int, robots_per_sensor: int) -> IntArray:

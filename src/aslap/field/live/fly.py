@@ -260,7 +260,7 @@ class Flight:
         lat, lon = session.model.cell_degrees(session.waypoints)
         budgets = session.budget_status()
         for n in session.notes:
-            self.say(n) if n.startswith("warning:") else self.note(n)
+            self.say(n)
         for c in list(deciding):
             r = c.robot
             if budgets is not None and budgets[r]["home_for_good"]:
