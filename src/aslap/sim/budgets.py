@@ -90,3 +90,30 @@ def make_budget(world: World, config: MissionConfig, starts: IntArray) -> Budget
             f"its recovery cell ({need[b, r]:.0f} m)"
         )
     return budget
+
+
+def budgeted_move(planner, belief, team, world, plan_rngs, group, budget: Budget, pos, z, sense):
+    """Algorithm 1's lines 7–13 for the robots of ``group`` under a budget (the loop of
+    :func:`aslap.sim.mission.run_missions`): a robot whose mission has ended (no
+    allowed move) stays and takes no reading; with ``budget_rule="turn-home"`` the
+    planner chooses freely and a robot whose free move would leave it short of home
+    turns home for good. Returns the new positions and readings."""
+    gone = budget.ended(pos)[:, group]  # (B, k), before the move
+    before = pos
+    if belief.config.budget_rule == "plan":
+        pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group, budget)
+    else:  # the naive rule: a free choice, unless it leaves the robot short of home
+        free = planner.plan(belief, team, pos, world.grid, plan_rngs, group)
+        here = before[:, group]
+        allowed = budget.allowed(here, group)  # (B, k, 8)
+        fits = (allowed & (world.grid.neighbours[here] == free[:, group, None])).any(axis=-1)
+        budget.returning[:, group] |= ~fits & ~gone
+        pos = free.copy()
+        home = budget.way_home(here, group)
+        pos[:, group] = np.where(budget.returning[:, group], home, free[:, group])
+        pos[:, group] = np.where(gone, here, pos[:, group])
+    budget.moved(before, pos)
+    z = z.copy()
+    z[:, group] = sense(group, pos[:, group])  # drawn for all: the noise streams stay aligned
+    belief.observe(group, pos[:, group], z[:, group], present=~gone)
+    return pos, z

@@ -33,7 +33,7 @@ from aslap.errors import InputError, NumericalError
 from aslap.models.propagation import LatentBelief
 from aslap.planning.budget import Budget
 from aslap.planning.registry import make_planner
-from aslap.sim.budgets import make_budget, recovery_cells, robot_budgets
+from aslap.sim.budgets import budgeted_move, make_budget, recovery_cells, robot_budgets
 from aslap.sim.streams import default_plan_rng
 from aslap.world.metrics import calibration, mse_per_row
 from aslap.world.scenario import World
@@ -245,7 +245,7 @@ def run_missions(
                     z[:, group] = sense(group, pos[:, group])  # line 8
                     belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
                 else:
-                    pos, z = _budgeted_move(
+                    pos, z = budgeted_move(
                         planner, belief, team, world, plan_rngs, group, budget, pos, z, sense
                     )
             if budget is not None:
@@ -264,30 +264,6 @@ def _taken(obs: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
     X, y, noise = obs
     keep = np.isfinite(noise)
     return (X, y, noise) if keep.all() else (X[keep], y[keep], noise[keep])
-
-
-def _budgeted_move(planner, belief, team, world, plan_rngs, group, budget: Budget, pos, z, sense):
-    """Lines 7–13 for the robots of ``group`` under a budget: a robot whose mission has
-    ended (no allowed move) stays and takes no reading."""
-    gone = budget.ended(pos)[:, group]  # (B, k), before the move
-    before = pos
-    if belief.config.budget_rule == "plan":
-        pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group, budget)
-    else:  # the naive rule: a free choice, unless it leaves the robot short of home
-        free = planner.plan(belief, team, pos, world.grid, plan_rngs, group)
-        here = before[:, group]
-        allowed = budget.allowed(here, group)  # (B, k, 8)
-        fits = (allowed & (world.grid.neighbours[here] == free[:, group, None])).any(axis=-1)
-        budget.returning[:, group] |= ~fits & ~gone
-        pos = free.copy()
-        home = budget.way_home(here, group)
-        pos[:, group] = np.where(budget.returning[:, group], home, free[:, group])
-        pos[:, group] = np.where(gone, here, pos[:, group])
-    budget.moved(before, pos)
-    z = z.copy()
-    z[:, group] = sense(group, pos[:, group])  # drawn for all: the noise streams stay aligned
-    belief.observe(group, pos[:, group], z[:, group], present=~gone)
-    return pos, z
 
 
 def _checked_starts(
