@@ -34,13 +34,13 @@ from pathlib import Path
 import numpy as np
 
 from aslap.config import MissionConfig, ScenarioConfig
-from aslap.field.live.fleet import build_fleet
-from aslap.field.live.fly import Flight
-from aslap.field.live.link import parse_connection
-from aslap.field.live.settings import FlyConfig
 from aslap.field.model import Model
 from aslap.field.replay import replay
 from aslap.field.store import new_session
+from aslap.live.fleet import build_fleet
+from aslap.live.fly import Flight
+from aslap.live.link import parse_connection
+from aslap.live.settings import FlyConfig
 from aslap.world.metrics import mse_per_row
 
 ENTRY = "from aslap.cli import console_main; console_main()"

@@ -1,5 +1,5 @@
 """``aslap boats``: simulated ArduPilot Rover boats to rehearse ``aslap fly`` with
-(:mod:`aslap.field.live.boats`)."""
+(:mod:`aslap.rehearsal.boats`)."""
 
 from __future__ import annotations
 
@@ -119,8 +119,8 @@ def boats(
     """Simulated ArduPilot Rover boats, one per robot of TEAM, each sending to
     udpout:HOST:PORT+i as system SYSID_BASE+i, reading the model's truth; until Ctrl-C,
     SIGTERM or --duration."""
-    from aslap.field.live import boats as fleet_boats
     from aslap.field.model import Model
+    from aslap.rehearsal import boats as fleet_boats
 
     config = fleet_boats.BoatsConfig(
         outages=tuple(fleet_boats.parse_outage(t) for t in outages),

@@ -1,4 +1,4 @@
-"""``aslap fly``: command a session's boats over MAVLink (:mod:`aslap.field.live.fly`)."""
+"""``aslap fly``: command a session's boats over MAVLink (:mod:`aslap.live.fly`)."""
 
 from __future__ import annotations
 
@@ -126,10 +126,10 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
     commits."""
     from aslap.data.times import validate_timezone
     from aslap.field.folder import session_of
-    from aslap.field.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
-    from aslap.field.live.fly import Flight
-    from aslap.field.live.settings import FlyConfig
-    from aslap.field.live.view import Table
+    from aslap.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
+    from aslap.live.fly import Flight
+    from aslap.live.settings import FlyConfig
+    from aslap.live.view import Table
 
     if kw["timezone"] is not None:
         kw["timezone"] = validate_timezone(kw["timezone"])

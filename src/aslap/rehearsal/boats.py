@@ -34,10 +34,10 @@ import numpy as np
 
 from aslap.belief.team import Team
 from aslap.errors import InputError
-from aslap.field.live.boat import Boat, BoatSpec
-from aslap.field.live.link import MODE_NUMBERS, MODES, drain, mavlink, open_link, parse_connection
 from aslap.field.model import Model
 from aslap.field.team import parse_team
+from aslap.live.link import MODE_NUMBERS, MODES, drain, mavlink, open_link, parse_connection
+from aslap.rehearsal.boat import Boat, BoatSpec
 
 TICK_S = 0.01  # the longest wait in select (wall seconds)
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1

@@ -15,16 +15,16 @@ from collections import deque
 
 import numpy as np
 
-from aslap.field.live.fleet import Vehicle
-from aslap.field.live.link import ARMED, AUTO, GUIDED, MODES, NOT_VEHICLES, mavlink
-from aslap.field.live.track import Clock, Track, distance_m
+from aslap.live.fleet import Vehicle
+from aslap.live.link import ARMED, AUTO, GUIDED, MODES, NOT_VEHICLES, mavlink
+from aslap.live.track import Clock, Track, distance_m
 
 #: Readings remembered for dropping repeats of a packet (a few minutes at 10 Hz).
 REMEMBER = 4096
 
 
 class Contact:
-    """A boat of the fleet (:class:`~aslap.field.live.fleet.Vehicle`) on its ``link``."""
+    """A boat of the fleet (:class:`~aslap.live.fleet.Vehicle`) on its ``link``."""
 
     def __init__(
         self,

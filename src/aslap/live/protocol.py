@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from aslap.field.live.link import mavlink
+from aslap.live.link import mavlink
 
 TIMEOUT = 1.5
 ITEM_TIMEOUT = 0.25

@@ -8,11 +8,11 @@ import io
 import math
 from types import SimpleNamespace
 
-from aslap.field.live.contact import Contact
-from aslap.field.live.fleet import Vehicle
-from aslap.field.live.link import GUIDED, mavlink, parse_connection
-from aslap.field.live.tail import ReadingsTail
-from aslap.field.live.view import Table
+from aslap.live.contact import Contact
+from aslap.live.fleet import Vehicle
+from aslap.live.link import GUIDED, mavlink, parse_connection
+from aslap.live.tail import ReadingsTail
+from aslap.live.view import Table
 
 
 def contact(**kw) -> Contact:

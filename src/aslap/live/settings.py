@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aslap.errors import InputError
-from aslap.field.live.link import SOURCE_SYSTEM
+from aslap.live.link import SOURCE_SYSTEM
 
 
 @dataclass(frozen=True)

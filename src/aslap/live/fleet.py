@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from aslap.errors import InputError
-from aslap.field.live.link import NAME_BYTES, Connection, parse_connection, value_name
 from aslap.io import inside
+from aslap.live.link import NAME_BYTES, Connection, parse_connection, value_name
 
 
 @dataclass(frozen=True)

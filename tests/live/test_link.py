@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from aslap.errors import InputError
-from aslap.field.live.fleet import build_fleet, parse_vehicle, read_fleet
-from aslap.field.live.link import (
+from aslap.live.fleet import build_fleet, parse_vehicle, read_fleet
+from aslap.live.link import (
     POSITION_ONLY,
     fence_items,
     mavlink,
@@ -25,9 +25,9 @@ from aslap.field.live.link import (
     position_target,
     waypoint_items,
 )
-from aslap.field.live.protocol import Receive, Upload
-from aslap.field.live.track import Clock, Track, distance_m
-from tests.field.live.conftest import free_ports
+from aslap.live.protocol import Receive, Upload
+from aslap.live.track import Clock, Track, distance_m
+from tests.live.conftest import free_ports
 
 
 class Wire:
@@ -59,7 +59,7 @@ def test_mavlink2_is_set_in_one_place_and_holds_in_a_fresh_interpreter():
         "import os; os.environ.pop('MAVLINK20', None)\n"
         "from pymavlink import mavutil\n"
         "assert mavutil.mavlink.WIRE_PROTOCOL_VERSION == '1.0'\n"
-        "import aslap.field.live.link as l\n"
+        "import aslap.live.link as l\n"
         "print(l.mavlink.WIRE_PROTOCOL_VERSION, mavutil.mavlink.WIRE_PROTOCOL_VERSION)\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "MAVLINK20"}

@@ -18,7 +18,7 @@ import pytest
 
 from aslap.field.folder import open_session
 from aslap.field.formats import fence_polygons
-from aslap.field.live.link import POSITION_ONLY, degrees_e7, mavlink
+from aslap.live.link import POSITION_ONLY, degrees_e7, mavlink
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, command, fly, free_ports, interrupt, log_of, wait_for

@@ -47,16 +47,16 @@ import pandas as pd
 
 from aslap.errors import InputError
 from aslap.field.folder import open_session
-from aslap.field.live import start
-from aslap.field.live.contact import Contact
-from aslap.field.live.fleet import Vehicle
-from aslap.field.live.link import mavlink, position_target, waypoint_items
-from aslap.field.live.protocol import Upload
-from aslap.field.live.radio import Radio
-from aslap.field.live.settings import FlyConfig, Stats
-from aslap.field.live.tail import ReadingsTail
 from aslap.field.lock import writer_lock
 from aslap.field.store import commit, write_outputs
+from aslap.live import start
+from aslap.live.contact import Contact
+from aslap.live.fleet import Vehicle
+from aslap.live.link import mavlink, position_target, waypoint_items
+from aslap.live.protocol import Upload
+from aslap.live.radio import Radio
+from aslap.live.settings import FlyConfig, Stats
+from aslap.live.tail import ReadingsTail
 
 
 class Flight:

@@ -11,8 +11,8 @@ import numpy as np
 
 from aslap.errors import InputError
 from aslap.field.formats import fence_polygons
-from aslap.field.live.link import AUTO, CUSTOM, GUIDED, MODES, fence_items, mavlink, waypoint_items
-from aslap.field.live.protocol import Upload
+from aslap.live.link import AUTO, CUSTOM, GUIDED, MODES, fence_items, mavlink, waypoint_items
+from aslap.live.protocol import Upload
 
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0

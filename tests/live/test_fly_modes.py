@@ -7,7 +7,7 @@ from __future__ import annotations
 import subprocess
 import time
 
-from aslap.field.live.link import GUIDED, mavlink
+from aslap.live.link import GUIDED, mavlink
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, command, fly, free_ports, interrupt

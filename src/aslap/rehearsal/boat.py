@@ -32,9 +32,9 @@ What it follows in ArduPilot (the files named are ArduPilot's):
   DO_SET_MISSION_CURRENT (FAILED for a seq beyond the mission); the rest UNSUPPORTED.
   COMMAND_INT carries the same commands.
 - **Missions and fences** (``GCS_MAVLink/MissionItemProtocol.cpp``): uploads go through
-  :class:`~aslap.field.live.protocol.Receive`; a fence count beyond the storage
+  :class:`~aslap.live.protocol.Receive`; a fence count beyond the storage
   (``fence_capacity``) is refused at MISSION_COUNT with MAV_MISSION_NO_SPACE; what a
-  fence may hold and how it is enforced is :mod:`aslap.field.live.fence`'s.
+  fence may hold and how it is enforced is :mod:`aslap.live.fence`'s.
 - **Geometry**: a local metric frame around the start, equirectangular on a sphere of
   the WGS 84 equatorial radius, as ArduPilot measures distances
   (``Location::get_distance_NE``, ``libraries/AP_Common/Location.cpp``): within 0.5 % of
@@ -55,8 +55,8 @@ from typing import Protocol
 
 import numpy as np
 
-from aslap.field.live.fence import Fence, Region
-from aslap.field.live.link import (
+from aslap.live.fence import Fence, Region
+from aslap.live.link import (
     ARMED,
     AUTO,
     CUSTOM,
@@ -67,7 +67,7 @@ from aslap.field.live.link import (
     mavlink,
     value_name,
 )
-from aslap.field.live.protocol import Receive, result_name
+from aslap.live.protocol import Receive, result_name
 
 EARTH_RADIUS_M = 6378137.0  # AP_Common/Location.cpp, LOCATION_SCALING_FACTOR
 GLOBAL_FRAMES = {

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aslap.field.live.link import mavlink
 from aslap.field.store import new_session, open_session
+from aslap.live.link import mavlink
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, fly, free_ports

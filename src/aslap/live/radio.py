@@ -12,8 +12,8 @@ from __future__ import annotations
 import select
 import time
 
-from aslap.field.live.contact import Contact
-from aslap.field.live.link import NOT_VEHICLES, SOURCE_COMPONENT, drain, mavlink, open_link
+from aslap.live.contact import Contact
+from aslap.live.link import NOT_VEHICLES, SOURCE_COMPONENT, drain, mavlink, open_link
 
 MISSION_REPLIES = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import shapely
 
-from aslap.field.live.link import mavlink
+from aslap.live.link import mavlink
 
 POLYGON = (
     mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION,

@@ -16,14 +16,7 @@ import pytest
 
 from aslap.cli import main
 from aslap.errors import InputError
-from aslap.field.live.boats import (
-    BoatsConfig,
-    build_boats,
-    open_fleet,
-    parse_mode_switch,
-    parse_outage,
-)
-from aslap.field.live.link import (
+from aslap.live.link import (
     ARMED,
     CUSTOM,
     POSITION_ONLY,
@@ -35,9 +28,16 @@ from aslap.field.live.link import (
     position_target,
     waypoint_items,
 )
-from aslap.field.live.protocol import Upload
+from aslap.live.protocol import Upload
+from aslap.rehearsal.boats import (
+    BoatsConfig,
+    build_boats,
+    open_fleet,
+    parse_mode_switch,
+    parse_outage,
+)
 from tests.field.conftest import centre_start
-from tests.field.live.conftest import free_ports
+from tests.live.conftest import free_ports
 
 TICK = 0.01  # simulated seconds per step
 
