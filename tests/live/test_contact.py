@@ -10,14 +10,25 @@ from types import SimpleNamespace
 
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
-from aslap.live.link import GUIDED, mavlink, parse_connection
+from aslap.live.link import ARMED, GUIDED, mavlink, parse_connection
 from aslap.live.tail import ReadingsTail
 from aslap.live.view import Table
 
 
-def contact(**kw) -> Contact:
+def contact(fix_type: int = 3, **kw) -> Contact:
+    """A boat with a GPS fix of ``fix_type`` (3: 3-D)."""
     spec = Vehicle(0, parse_connection("udpin:127.0.0.1:14551"), 1, "temp_c")
-    return Contact(spec, None, False, (-10.0, 40.0), 5.0, 40.0, **kw)
+    c = Contact(spec, None, False, (-10.0, 40.0), 5.0, 40.0, **kw)
+    c.gps(gps_raw(0, fix_type), 0.0)
+    return c
+
+
+def gps_raw(last_fix_ms, fix_type, satellites=10):
+    """GPS_RAW_INT as ArduPilot sends it: ``time_usec`` is the boot time of the last fix
+    (AP_GPS::send_mavlink_gps_raw)."""
+    return mavlink.MAVLink_gps_raw_int_message(
+        last_fix_ms * 1000, fix_type, 0, 0, 0, 65535, 65535, 0, 65535, satellites
+    )
 
 
 def fix(boot_ms, lat, lon):
@@ -52,7 +63,7 @@ def test_nan_and_out_of_range_values_are_dropped_and_counted():
     assert c.value(value(1, float("nan")), 0.0)[0] == "nan"
     assert c.value(value(2, 1e9), 0.0)[0] == "range"
     assert c.value(value(3, 39.0), 0.0) is None
-    assert c.dropped == {"nan": 1, "range": 1, "old": 0} and len(c.pending) == 1
+    assert c.dropped == {"nan": 1, "range": 1, "old": 0, "nofix": 0} and len(c.pending) == 1
 
 
 def test_arrival_within_the_radius_and_a_late_reached_for_the_target_before():
@@ -65,18 +76,104 @@ def test_arrival_within_the_radius_and_a_late_reached_for_the_target_before():
     assert c.arrived_at is not None
 
 
+def beat(mode, armed=True, kind=11, autopilot=3):
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (ARMED if armed else 0)
+    return mavlink.MAVLink_heartbeat_message(kind, autopilot, flags, mode, 4, 3)
+
+
+def target_report(lat_e7, lon_e7):
+    """POSITION_TARGET_GLOBAL_INT as Rover reports its destination (frame GLOBAL)."""
+    return mavlink.MAVLink_position_target_global_int_message(
+        0, mavlink.MAV_FRAME_GLOBAL, 0xFDF8, lat_e7, lon_e7, 0, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
 def test_the_crew_in_charge_follows_the_heartbeat():
+    """Handed over only as fly starts in GUIDED (fly sets ``handed``) or when the crew
+    switches the boat into GUIDED; leaving GUIDED or disarming ends it."""
     c = contact()
     c.position(fix(0, 45.0, -73.0), 0.0)
-    beat = mavlink.MAVLink_heartbeat_message
-    c.heartbeat(beat(11, 3, mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1, GUIDED, 4, 3), 0.0)
+    c.heartbeat(beat(GUIDED), 0.0)
+    assert not c.commandable  # in GUIDED, but not handed over: fly decides at its start
+    c.handed = True
     assert c.commandable
-    c.heartbeat(beat(11, 3, 1, GUIDED, 4, 3), 1.0)  # disarmed
+    c.heartbeat(beat(GUIDED, armed=False), 1.0)
     assert not c.commandable
-    c.heartbeat(beat(11, 3, 129, mavlink.ROVER_MODE_MANUAL, 4, 3), 2.0)
-    assert not c.commandable
-    c.heartbeat(beat(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, 8, 0, 0, 4, 3), 3.0)  # a companion
-    assert c.mode == mavlink.ROVER_MODE_MANUAL and c.heard == 2.0
+    c.heartbeat(beat(GUIDED), 1.5)
+    assert c.commandable  # armed again in GUIDED: still handed over
+    c.heartbeat(beat(mavlink.ROVER_MODE_MANUAL), 2.0)
+    assert not c.commandable and not c.handed
+    c.heartbeat(beat(0, kind=mavlink.MAV_TYPE_ONBOARD_CONTROLLER, autopilot=8), 3.0)
+    assert c.mode == mavlink.ROVER_MODE_MANUAL and c.heard == 2.0  # a companion's: ignored
+    c.heartbeat(beat(GUIDED), 4.0)
+    assert c.handed and c.commandable  # the crew switched it into GUIDED
+
+
+def test_a_target_the_crew_gave_ends_aslaps_command_until_guided_again():
+    c = contact()
+    c.position(fix(0, 45.0, -73.0), 0.0)
+    c.heartbeat(beat(GUIDED), 0.0)
+    c.handed, c.commanding = True, True
+    c.remember_sent(45.0001, -73.0)
+    c.reported_target(target_report(450001000, -730000000), 1.0)  # aslap's own
+    assert c.crew_target is None and c.commandable
+    c.reported_target(target_report(450003000, -730002000), 2.0)  # a go-to of the crew's
+    assert c.crew_target == (450003000, -730002000) and not c.commandable
+    c.heartbeat(beat(GUIDED), 3.0)
+    assert not c.commandable  # still theirs while it stays in GUIDED
+    c.heartbeat(beat(mavlink.ROVER_MODE_HOLD), 4.0)
+    c.heartbeat(beat(GUIDED), 5.0)
+    assert c.crew_target is None and c.commandable  # handed over again
+
+
+def test_no_position_is_taken_without_a_3d_fix_nor_at_zero_zero():
+    c = contact(fix_type=1)
+    c.position(fix(0, 45.0, -73.0), 0.0)  # no fix: a stale position
+    c.gps(gps_raw(0, 3), 0.0)
+    c.position(fix(100, 0.0, 0.0), 0.0)  # before any fix, ArduPilot sends (0, 0)
+    assert c.track.latest is None
+    assert c.positions_dropped == {"zero": 1, "nofix": 1}
+    c.position(fix(200, 45.0, -73.0), 0.0)
+    assert c.track.latest == (0.2, 45.0, -73.0) and not c.commandable  # not handed over
+
+
+def test_a_lost_fix_cuts_the_stale_track_and_no_reading_is_placed_across_the_gap():
+    c = contact()
+    c.clock.system_time(1_700_000_000_000_000, 0)
+    for ms in range(0, 3001, 200):  # 5 Hz, northwards
+        c.position(fix(ms, 45.0 + ms * 1e-8, -73.0), 0.0)
+    c.gps(gps_raw(2000, 1), 0.0)  # the fix was lost after 2.0 s: 2.2..3.0 were stale
+    assert c.track.latest[0] == 2.0 and not c.has_fix
+    for ms in (1500, 2500, 9000, 10_500):
+        assert c.value(value(ms, 20.0 + ms / 1e4), 0.0) is None
+    c.place()
+    assert [r[1] for r in c.ready] == [1_700_000_001.5]  # before the loss: placed
+    c.gps(gps_raw(10_000, 3), 0.0)
+    c.position(fix(10_000, 45.001, -73.0), 0.0)
+    c.position(fix(11_000, 45.0011, -73.0), 0.0)
+    c.place()
+    # 2.5 s and 9.0 s were taken during the loss (where the boat was is unknown);
+    # 10.5 s lies between two fixes after it.
+    assert [r[1] for r in c.ready] == [1_700_000_001.5, 1_700_000_010.5]
+    assert c.dropped["nofix"] == 2
+    assert math.isclose(c.ready[1][2], 45.00105)
+
+
+def test_a_companions_readings_are_placed_on_its_own_clock():
+    """The companion booted 7.5 s after the autopilot: its time_boot_ms is 7500 ms
+    behind, and its SYSTEM_TIME maps it to UTC."""
+    spec = Vehicle(0, parse_connection("udpin:127.0.0.1:14551"), 1, "temp_c", None, 191)
+    c = Contact(spec, None, False, (-10.0, 40.0), 5.0, 40.0)
+    c.gps(gps_raw(0, 3), 0.0)
+    utc0 = 1_700_000_000_000_000
+    c.clock.system_time(utc0, 0)
+    c.companion_clock.system_time(utc0 + 7_500_000, 0)
+    c.position(fix(8000, 45.0, -73.0), 0.0)
+    c.position(fix(9000, 45.001, -73.0), 0.0)
+    c.hear_companion("NAMED_VALUE_FLOAT", value(1000, 20.0), 0.0)  # at the autopilot's 8.5 s
+    c.place()
+    assert [(r[1], r[4]) for r in c.ready] == [(1_700_000_008.5, 20.0)]
+    assert math.isclose(c.ready[0][2], 45.0005)
 
 
 def test_a_sonde_log_is_followed_line_by_line(tmp_path):

@@ -59,6 +59,28 @@ def _robots(text: str | None) -> list[int] | None:
     "NAMED_VALUE_FLOAT.",
 )
 @click.option(
+    "--value-component",
+    "value_components",
+    multiple=True,
+    metavar="ROBOT=COMPID",
+    help="Take a robot's readings from this MAVLink component (a companion computer, on "
+    "its own clock) instead of the autopilot's.",
+)
+@click.option(
+    "--signing-key",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="MAVLink 2 signing: a file holding the 32-byte key (raw or 64 hex digits). "
+    "Everything sent is signed; nothing unsigned or badly signed is taken.",
+)
+@click.option(
+    "--signing-passphrase-file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="MAVLink 2 signing with the key ground stations derive from a passphrase "
+    "(SHA-256), read from this file.",
+)
+@click.option(
     "--command",
     type=click.Choice(["guided", "mission"]),
     default="guided",
@@ -119,7 +141,18 @@ def _robots(text: str | None) -> list[int] | None:
 @click.option(
     "--timezone", default=None, help="The zone of --readings-log times written without one."
 )
-def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw) -> None:
+def fly(
+    folder: Path,
+    vehicles,
+    fleet,
+    robots,
+    value_names,
+    readings_logs,
+    value_components,
+    signing_key,
+    signing_passphrase_file,
+    **kw,
+) -> None:
     """Fly the session in FOLDER: read each boat's readings and position over MAVLink,
     decide on arrival, send the next waypoint, commit every step. The crew stays in
     charge: only armed boats in GUIDED are commanded. Ctrl-C stops commanding and
@@ -129,11 +162,20 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
     from aslap.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
     from aslap.live.fly import Flight
     from aslap.live.settings import FlyConfig
+    from aslap.live.signing import read_key
     from aslap.live.view import Table
 
     if kw["timezone"] is not None:
         kw["timezone"] = validate_timezone(kw["timezone"])
-    config = FlyConfig(fence=not kw.pop("no_fence"), **kw)  # the options are its fields
+    if signing_key is not None and signing_passphrase_file is not None:
+        raise InputError("give --signing-key or --signing-passphrase-file, not both")
+    key = None
+    if signing_key is not None:
+        key = read_key(signing_key)
+    elif signing_passphrase_file is not None:
+        key = read_key(signing_passphrase_file, passphrase=True)
+    # the options are its fields
+    config = FlyConfig(fence=not kw.pop("no_fence"), signing_key=key, **kw)
     entries = []
     for text in vehicles:
         robot, conn, sysid = parse_vehicle(text)
@@ -150,6 +192,7 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
         _robots(robots),
         parse_pairs(value_names, "--value-name"),
         parse_pairs(readings_logs, "--readings-log"),
+        parse_pairs(value_components, "--value-component"),
     )
     table = Table() if sys.stdout.isatty() else None
     say = table.say if table is not None else (lambda line: click.echo(line))

@@ -72,6 +72,7 @@ from aslap.field.folder import (
     session_of,
 )
 from aslap.field.formats import fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
+from aslap.field.journal import JOURNAL, restart_journal, unlogged
 from aslap.field.lock import writer_lock
 from aslap.field.maps import write_session_maps
 from aslap.field.model import MANIFEST, Model, arrays_file, read_manifest
@@ -298,11 +299,28 @@ def recover(folder: str | Path, wait: float = 0.0) -> Session:
         atomic_write(
             folder / HISTORY, lambda p: p.write_bytes(session.snapshots.to_bytes(session.history))
         )
-        _commit(folder, session, len(whole), len(session.history))
+        state = _commit(folder, session, len(whole), len(session.history))
         for place in (folder, folder / "plans", folder / "maps"):
             clear_temporaries(place)
         write_outputs(folder, session, full=True)
+        take_journal(folder, session, state)
     return session
+
+
+def take_journal(folder: Path, session: Session, state: dict) -> int:
+    """Take in the readings a flight journaled that the log lacks (:mod:`.journal`), as
+    one step, commit, and start the journal afresh; by a caller that holds the
+    writers' lock. Returns how many were taken."""
+    rows = unlogged(folder, session)
+    taken = 0
+    if len(rows):
+        try:
+            taken = advance(folder, session, state, rows, f"{folder / JOURNAL}").accepted
+        except InputError:  # every fix outside the area: nothing to take
+            taken = 0
+    if (folder / JOURNAL).exists():
+        restart_journal(folder)
+    return taken
 
 
 def write_outputs(

@@ -1,17 +1,30 @@
-"""One boat as ``aslap fly`` sees it: its link, mode and arming, clock and track, the
-readings it sent that wait to be placed or told, and the target aslap gave it.
+"""One boat as ``aslap fly`` sees it: its pinned source, mode and arming, GPS fix,
+clock and track, the readings it sent that wait to be placed or told, and the target
+aslap gave it.
 
-Who is in charge follows from the boat's own heartbeat: aslap commands a boat only while
-it is armed and in GUIDED (Rover custom mode 15), or AUTO with ``--command mission``. Any
-other mode means the crew has taken over; a boat whose heartbeats stop for
-``--link-timeout`` seconds is lost. Both stop the commands to that boat only.
+**Who is in charge.** aslap commands a boat only once it has been handed over: it was
+armed in GUIDED (AUTO with ``--command mission``) when fly started, ``--take-control``
+switched it, or the crew switched it into that mode during the flight. It stops at once
+when the boat leaves that mode, is disarmed, loses its link (no heartbeat for
+``--link-timeout`` s) or its 3-D fix, or when the crew gives it a target of their own:
+the boat reports where it is going (POSITION_TARGET_GLOBAL_INT, ``GCS_Common.cpp``
+``send_position_target_global_int``, from the mode's ``get_desired_location``), and a
+target aslap did not send means a person sent it. A crew target holds until the boat
+leaves the mode and is handed over again.
+
+**GPS** (``AP_GPS::send_mavlink_gps_raw``; ``GCS_Common.cpp``
+``send_global_position_int``, which sends its last location whether or not the EKF has
+one, "we send stale data"): a position is taken only while GPS_RAW_INT says 3-D fix
+(``fix_type`` ≥ 3) and never at (0, 0). When the fix is lost the track is cut back to
+the last fix time GPS_RAW_INT gives (``time_usec``, boot time) and broken there, so no
+reading is placed on a frozen position nor across the gap.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections import deque
+from collections import Counter, deque
 
 import numpy as np
 
@@ -21,6 +34,10 @@ from aslap.live.track import Clock, Track, distance_m
 
 #: Readings remembered for dropping repeats of a packet (a few minutes at 10 Hz).
 REMEMBER = 4096
+#: GPS_RAW_INT fix_type of a 3-D fix (GPS_FIX_TYPE_3D_FIX; AP_GPS GPS_OK_FIX_3D).
+FIX_3D = 3
+#: Targets aslap sent in one handover remembered (a report may lag a new target).
+SENT_KEPT = 64
 
 
 class Contact:
@@ -41,11 +58,24 @@ class Contact:
         self.robot = spec.robot
         self.sysid: int | None = spec.sysid
         self.compid = 1
+        # The source pinned at the autopilot's first heartbeat: ((link, address), sysid,
+        # compid), the sender that writes to it alone, what else claimed the boat, and
+        # the address of the companion component (--value-component).
+        self.pin: tuple | None = None
+        self.mav = None
+        self.foreign: Counter = Counter()
+        self.companion = None
+        self.companion_clock = Clock()
         self.bounds = bounds  # the sensor's range check (physical units)
         self.heard: float | None = None  # wall time of the latest heartbeat
         self.mode: int | None = None
         self.armed = False
         self.lost = False
+        self.fix_type: int | None = None  # the latest GPS_RAW_INT's
+        self.satellites: int | None = None
+        self.home: tuple[float, float] | None = None  # HOME_POSITION (lat, lon)
+        self.params: dict[str, float] = {}  # PARAM_VALUE answers
+        self.texts: deque = deque(maxlen=16)  # the latest STATUSTEXTs
         self.clock, self.track = Clock(), Track()
         self.pending: list[tuple[str, float, float]] = []  # ("boot" | "utc", t, value)
         self.ready: list[tuple] = []  # (robot, utc, lat, lon, value, boot_s, cell)
@@ -56,17 +86,25 @@ class Contact:
         self.sent = -math.inf  # wall time the target was last sent
         self.arrived_at: float | None = None  # perf time of arrival
         self.need_boot: float | None = None  # needs a decision on readings since this
+        # Handed over (see the module notes); the crew's own target seen; the targets
+        # aslap sent since the handover (int32 degrees × 1e7).
+        self.handed = False
+        self.crew_target: tuple[int, int] | None = None
+        self.sent_targets: deque = deque(maxlen=SENT_KEPT)
         self.commanding = False
         self.decisions = 0
         self.readings = 0
         self.last_value: float | None = None
-        self.dropped = {"nan": 0, "range": 0, "old": 0}
-        self.upload = None
+        self.last_reading: float | None = None  # wall time of the latest reading heard
+        self.dropped = {"nan": 0, "range": 0, "old": 0, "nofix": 0}
+        self.positions_dropped = {"zero": 0, "nofix": 0}
+        self.exchange = None  # a mission or fence upload or download under way
         self.tail = None
         self.acks: dict[int, int] = {}  # command → the latest COMMAND_ACK's result
         # --command mission: "uploading", "failed", "current" (made current, not yet
         # acknowledged) or "flying"; a dry run's last target announced
         self.mission_state: str | None = None
+        self.mission_seq: int | None = None  # MISSION_CURRENT's seq
         self.announced: tuple | None = None
         # With a budget: the cells of the way home to upload as one mission (--command
         # mission), and whether the boat is home for good (aslap no longer commands it).
@@ -81,21 +119,55 @@ class Contact:
         return MODES.get(self.mode, f"mode {self.mode}")
 
     @property
+    def wanted(self) -> int:
+        """The mode aslap commands the boat in."""
+        return AUTO if self.mission else GUIDED
+
+    @property
+    def has_fix(self) -> bool:
+        return self.fix_type is not None and self.fix_type >= FIX_3D
+
+    @property
     def commandable(self) -> bool:
-        wanted = AUTO if self.mission else GUIDED
         return (
-            not self.lost and self.armed and self.mode == wanted and self.track.latest is not None
+            self.handed
+            and self.crew_target is None
+            and not self.lost
+            and self.armed
+            and self.mode == self.wanted
+            and self.has_fix
+            and self.track.latest is not None
         )
 
     def heartbeat(self, msg, wall: float) -> None:
         if msg.type in NOT_VEHICLES or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return  # a companion computer or a ground station on the same system
-        self.compid = msg.get_srcComponent()
+        was = self.mode
         self.heard = wall
         self.mode = int(msg.custom_mode)
         self.armed = bool(msg.base_mode & ARMED)
+        if self.mode != self.wanted:
+            self.handed, self.crew_target = False, None
+        elif was is not None and was != self.wanted:
+            self.handed = True  # the crew switched it into the mode aslap commands in
+
+    def gps(self, msg, wall: float) -> None:
+        """GPS_RAW_INT: the fix; losing it cuts and breaks the track (module notes)."""
+        had = self.has_fix
+        self.fix_type, self.satellites = int(msg.fix_type), int(msg.satellites_visible)
+        if had and not self.has_fix:
+            last = msg.time_usec / 1e6  # AP_GPS: the boot time of the last fix
+            latest = self.track.latest
+            if latest is not None:
+                self.track.cut(min(last, latest[0]) if 0 < last <= latest[0] + 1 else latest[0])
 
     def position(self, msg, wall: float) -> None:
+        if msg.lat == 0 and msg.lon == 0:
+            self.positions_dropped["zero"] += 1  # sent before any fix
+            return
+        if not self.has_fix:
+            self.positions_dropped["nofix"] += 1  # stale: the last location, resent
+            return
         self.clock.heard(msg.time_boot_ms, wall)
         if not self.track.add(msg.time_boot_ms / 1e3, msg.lat / 1e7, msg.lon / 1e7):
             self.clock.reset()  # a reboot: its clock starts again
@@ -105,20 +177,56 @@ class Contact:
             if d is not None and d <= self.radius:
                 self.arrived_at = time.perf_counter()
 
-    def reached(self) -> None:
+    def reached(self, seq: int | None = None) -> None:
         """MISSION_ITEM_REACHED: an arrival if the boat is near its target (a late one
         for the target before is not)."""
         d = self.distance()
         if self.arrived_at is None and d is not None and d <= self.reach:
             self.arrived_at = time.perf_counter()
 
-    def value(self, msg, wall: float) -> tuple[str, str] | None:
-        """A NAMED_VALUE_FLOAT of this boat's sensor: kept to be placed, or why not, as
-        :meth:`take` says (None: kept, or a repeat, or another name)."""
+    def remember_sent(self, lat: float, lon: float) -> None:
+        """A target aslap sent (so that the boat's report of it is not the crew's)."""
+        self.sent_targets.append((_e7(lat), _e7(lon)))
+
+    def reported_target(self, msg, wall: float) -> None:
+        """POSITION_TARGET_GLOBAL_INT: where the boat is going. Once aslap commands it,
+        a target aslap did not send is the crew's (module notes)."""
+        if not self.commanding or not self.sent_targets:
+            return
+        at = (int(msg.lat_int), int(msg.lon_int))
+        if at not in self.sent_targets:
+            self.crew_target = at
+
+    def mission_current(self, msg) -> None:
+        self.mission_seq = int(msg.seq)
+
+    def param_value(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        self.params[name.rstrip("\x00")] = float(msg.param_value)
+
+    def statustext(self, msg) -> None:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
+        self.texts.append(text.rstrip("\x00"))
+
+    def hear_companion(self, kind: str, msg, wall: float) -> tuple[str, str] | None:
+        """A message of the companion component (``--value-component``): its readings,
+        on its own clock."""
+        if kind == "SYSTEM_TIME":
+            self.companion_clock.system_time(msg.time_unix_usec, msg.time_boot_ms)
+        elif kind == "NAMED_VALUE_FLOAT" and self.tail is None:
+            return self.value(msg, wall, self.companion_clock)
+        return None
+
+    def value(self, msg, wall: float, clock: Clock | None = None) -> tuple[str, str] | None:
+        """A NAMED_VALUE_FLOAT of this boat's sensor on ``clock`` (the autopilot's by
+        default): kept to be placed, or why not, as :meth:`take` says (None: kept, or a
+        repeat, or another name)."""
         name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
         if name.rstrip("\x00") != self.spec.value_name:
             return None
-        self.clock.heard(msg.time_boot_ms, wall)
+        clock = self.clock if clock is None else clock
+        clock.heard(msg.time_boot_ms, wall)
+        self.last_reading = wall
         key = (int(msg.time_boot_ms), float(msg.value))
         if key in self._recent_set:
             return None
@@ -126,7 +234,9 @@ class Contact:
             self._recent_set.discard(self._recent[0])
         self._recent.append(key)
         self._recent_set.add(key)
-        return self.take("boot", msg.time_boot_ms / 1e3, float(msg.value))
+        if clock is self.clock:
+            return self.take("boot", msg.time_boot_ms / 1e3, float(msg.value))
+        return self.take("utc", clock.utc(msg.time_boot_ms), float(msg.value))
 
     def take(self, kind: str, t: float, value: float) -> tuple[str, str] | None:
         """Keep a reading (``kind`` "boot": ``t`` on the boat's clock; "utc") to be
@@ -158,6 +268,8 @@ class Contact:
                 keep.append((kind, t, value))
             elif where == "old":
                 self.dropped["old"] += 1
+            elif where == "gap":
+                self.dropped["nofix"] += 1
             else:
                 placed.append((self.robot, boot + offset, where[0], where[1], value, boot))
         self.pending = keep
@@ -169,6 +281,15 @@ class Contact:
             self.ready += [(*p, int(c)) for p, c in zip(placed, cells, strict=True)]
             self.readings += len(placed)
             self.last_value = placed[-1][4]
+
+    def waiting_s(self) -> float:
+        """How far the oldest reading waiting for a later fix is ahead of the latest fix
+        (s; 0 when none waits)."""
+        latest, offset = self.track.latest, self.clock.offset
+        if latest is None or offset is None or not self.pending:
+            return 0.0
+        boot = [t if k == "boot" else t - offset for k, t, _ in self.pending]
+        return max(0.0, min(boot) - latest[0])
 
     # ------------------------------------------------------------------ commanding it
     def distance(self) -> float | None:
@@ -191,3 +312,7 @@ class Contact:
         """Whether a reading ready to be told was taken at or after ``boot`` (and, with
         ``cell``, in that cell)."""
         return any(r[5] >= boot and (cell is None or r[6] == cell) for r in reversed(self.ready))
+
+
+def _e7(value: float) -> int:
+    return int(round(float(value) * 1e7))

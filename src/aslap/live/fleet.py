@@ -8,6 +8,7 @@ A fleet file is TOML, one table per boat::
     connection = "udpin:0.0.0.0:14551"
     sysid = 1                   # optional: one vehicle of several on the link
     value_name = "temp_c"       # optional: its NAMED_VALUE_FLOAT name
+    value_component = 191       # optional: the companion component that sends them
     readings_log = "sonde0.csv" # optional: a CSV its logger appends to
 
 A ``readings_log`` named in a fleet file is a name inside the file's folder (files from
@@ -28,14 +29,17 @@ from aslap.live.link import NAME_BYTES, Connection, parse_connection, value_name
 @dataclass(frozen=True)
 class Vehicle:
     """One boat: the session's ``robot``, its link, its system id (None: the first
-    vehicle heard on the link), the NAMED_VALUE_FLOAT name of its readings and the
-    readings file to follow instead (None: NAMED_VALUE_FLOAT)."""
+    vehicle heard on the link), the NAMED_VALUE_FLOAT name of its readings, the readings
+    file to follow instead (None: NAMED_VALUE_FLOAT), and the component that sends the
+    readings (None: the autopilot's own, as a Lua script sends them; else a companion
+    computer's, on its own clock)."""
 
     robot: int
     connection: Connection
     sysid: int | None = None
     value_name: str = ""
     readings_log: Path | None = None
+    value_component: int | None = None
 
     @property
     def label(self) -> str:
@@ -77,6 +81,17 @@ def parse_vehicle(text: str) -> tuple[int, Connection, int | None]:
     )
 
 
+def component(text, what: str) -> int:
+    """A MAVLink component id, 1..255."""
+    try:
+        c = int(str(text).strip())
+    except ValueError:
+        raise InputError(f"{what}: component id {text!r} is not a number 1..255") from None
+    if not 1 <= c <= 255:
+        raise InputError(f"{what}: component id {c} is not 1..255")
+    return c
+
+
 def parse_pairs(values, option: str) -> dict[int, str]:
     """``ROBOT=TEXT`` options (``--value-name``, ``--readings-log``)."""
     out = {}
@@ -103,7 +118,7 @@ def read_fleet(path: str | Path) -> list[dict]:
     tables = doc.get("vehicle")
     if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
         raise InputError(f"--fleet {path}: expected [[vehicle]] tables")
-    known = {"robot", "connection", "sysid", "value_name", "readings_log"}
+    known = {"robot", "connection", "sysid", "value_name", "readings_log", "value_component"}
     out = []
     for i, t in enumerate(tables):
         what = f"--fleet {path}: vehicle {i + 1}"
@@ -127,6 +142,11 @@ def read_fleet(path: str | Path) -> list[dict]:
                 "sysid": _sysid(t["sysid"], what) if "sysid" in t else None,
                 "value_name": name,
                 "readings_log": log,
+                "value_component": (
+                    component(t["value_component"], f"{what}: value_component")
+                    if "value_component" in t
+                    else None
+                ),
             }
         )
     return out
@@ -138,6 +158,7 @@ def build_fleet(
     robots: list[int] | None,
     value_names: dict[int, str],
     readings_logs: dict[int, str],
+    value_components: dict[int, str] | None = None,
 ) -> list[Vehicle]:
     """The session's boats from the ``entries`` given (``robot``, ``connection``,
     ``sysid``, optional ``value_name`` and ``readings_log``), checked against the
@@ -158,7 +179,13 @@ def build_fleet(
         if r in by_robot:
             raise InputError(f"robot {r} is given two vehicles")
         by_robot[r] = e
-    for option, given in (("--value-name", value_names), ("--readings-log", readings_logs)):
+    value_components = value_components or {}
+    given_by = (
+        ("--value-name", value_names),
+        ("--readings-log", readings_logs),
+        ("--value-component", value_components),
+    )
+    for option, given in given_by:
         for r in given:
             if r not in by_robot:
                 raise InputError(f"{option}: robot {r} has no --vehicle")
@@ -194,6 +221,8 @@ def build_fleet(
                 f"{NAME_BYTES} bytes"
             )
         log = readings_logs.get(r)
+        comp = value_components.get(r)
+        comp = component(comp, "--value-component") if comp is not None else None
         fleet.append(
             Vehicle(
                 r,
@@ -201,6 +230,7 @@ def build_fleet(
                 e["sysid"],
                 name,
                 Path(log) if log is not None else e.get("readings_log"),
+                comp if comp is not None else e.get("value_component"),
             )
         )
     return fleet

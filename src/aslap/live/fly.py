@@ -47,16 +47,19 @@ import pandas as pd
 
 from aslap.errors import InputError
 from aslap.field.folder import open_session
+from aslap.field.journal import Journal
 from aslap.field.lock import writer_lock
-from aslap.field.store import commit, write_outputs
-from aslap.live import start
+from aslap.field.store import commit, take_journal, write_outputs
+from aslap.live import commands, start
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
-from aslap.live.link import mavlink, position_target, waypoint_items
-from aslap.live.protocol import Upload
 from aslap.live.radio import Radio
 from aslap.live.settings import FlyConfig, Stats
+from aslap.live.signing import Signing
 from aslap.live.tail import ReadingsTail
+
+#: The session folder's file of the last MAVLink signing timestamp (:mod:`.signing`).
+SIGNING_STAMP = "signing.json"
 
 
 class Flight:
@@ -70,6 +73,7 @@ class Flight:
         self.stop = False
         self.stats = Stats()
         self.contacts: list[Contact] = []
+        self.journal: Journal | None = None
         self._noted: set = set()
 
     # ------------------------------------------------------------------ the run
@@ -79,7 +83,10 @@ class Flight:
         with writer_lock(self.folder, "aslap fly"):
             self.session, self.state = open_session(self.folder)
             model = self.session.model
-            self.radio = Radio(cfg.source_system, self.note)
+            signing = None
+            if cfg.signing_key is not None:
+                signing = Signing(cfg.signing_key, self.folder / SIGNING_STAMP)
+            self.radio = Radio(cfg.source_system, self.note, signing)
             self.contacts = self.radio.contacts
             try:
                 self._open()
@@ -87,8 +94,11 @@ class Flight:
                 start.check_starts(self.radio, model)
                 start.upload_fences(self.radio, model, cfg, self.say)
                 start.take_control(self.radio, cfg, self.say)
+                self._resume()
                 self._loop()
             finally:
+                if self.journal is not None:
+                    self.journal.close()
                 self.radio.close()
         return self.summary()
 
@@ -97,6 +107,7 @@ class Flight:
             "decisions": {c.robot: c.decisions for c in self.contacts},
             "readings": {c.robot: c.readings for c in self.contacts},
             "dropped": {c.robot: dict(c.dropped) for c in self.contacts},
+            "foreign": {c.robot: sum(c.foreign.values()) for c in self.contacts},
             "step": self.session.steps,
             "log_rows": self.session.n_readings,
         }
@@ -116,14 +127,27 @@ class Flight:
                 c.tail = ReadingsTail(spec.readings_log, cfg.timezone or self.session.timezone)
             self.contacts.append(c)
 
+    def _resume(self) -> None:
+        """Take in what an earlier flight journaled but did not commit, then journal
+        this one's readings (:mod:`aslap.field.journal`)."""
+        taken = take_journal(self.folder, self.session, self.state)
+        if taken:
+            self.say(
+                f"took in {taken} reading(s) an earlier flight had received but not "
+                f"committed (step {self.session.steps})"
+            )
+        self.journal = Journal(self.folder)
+
     def note(self, line: str, once=None) -> None:
-        """Print ``note: line``; with ``once`` (a key), only the first time."""
+        """Print ``note: line`` (a line starting ``warning:`` as it is); with ``once``
+        (a key), only the first time."""
         if once is not None:
             if once in self._noted:
                 return
             self._noted.add(once)
-            line += " (further such readings are dropped without a note)"
-        self.say(f"note: {line}")
+            if "further" not in line:
+                line += " (further such readings are dropped without a note)"
+        self.say(line if line.startswith("warning:") else f"note: {line}")
 
     # ------------------------------------------------------------------ the loop
     def _on_signal(self, signum, frame) -> None:
@@ -131,14 +155,21 @@ class Flight:
 
     def _loop(self) -> None:
         handlers = {}
-        for s in (signal.SIGINT, signal.SIGTERM):
+        for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             try:
                 handlers[s] = signal.signal(s, self._on_signal)
             except ValueError:  # not the main thread (a library caller): no handlers
                 pass
         session = self.session
+        # A reading is the boat's (robot, time, value): its place comes from the track,
+        # so a sonde log read again by a resumed flight, placed anew, is still a repeat.
         self._told = set(
-            zip(session.log["robot"].tolist(), session.log["time"].tolist(), strict=True)
+            zip(
+                session.log["robot"].tolist(),
+                session.log["time"].tolist(),
+                session.log["value"].tolist(),
+                strict=True,
+            )
         )
         self._maps_at, self._maps_step = time.monotonic(), session.steps
         self._viewed = -np.inf
@@ -155,16 +186,25 @@ class Flight:
                 signal.signal(s, h)
             self._finish()
 
+    def _place(self, c: Contact) -> None:
+        """Place ``c``'s pending readings and journal them."""
+        before = len(c.ready)
+        c.place(self._cells_of)
+        if self.journal is not None and len(c.ready) > before:
+            self.journal.append(c.ready[before:])
+
     def _turn(self) -> None:
-        """One pass of the loop: who is in charge, readings placed, decisions, resends."""
+        """One pass of the loop: who is in charge, readings placed and journaled,
+        decisions, resends."""
         cfg, wall, now = self.config, time.time(), time.monotonic()
         for c in self.contacts:
             self._status(c, wall)
-            c.place(self._cells_of)
-            if c.upload is not None:
-                c.upload.tick(now)
-                if c.upload.done:
-                    self._uploaded(c)
+            self._place(c)
+            if c.exchange is not None:
+                c.exchange.tick(now)
+                if c.exchange.done:
+                    commands.uploaded(self, c)
+        self.journal.sync()
         deciding = [c for c in self.contacts if self._ready(c)]
         if deciding:
             w0, c0 = time.perf_counter(), time.process_time()
@@ -173,7 +213,7 @@ class Flight:
             self.stats.decide_cpu += time.process_time() - c0
         for c in self.contacts:
             if c.commanding and c.target is not None and c.arrived_at is None:
-                self._keep_sending(c, now)
+                commands.keep_sending(self, c, now)
         if self.view is not None and now - self._viewed >= 0.5:
             self._viewed = now
             self.view(self)
@@ -197,15 +237,30 @@ class Flight:
         ok = c.commandable
         if ok and not c.commanding:
             c.commanding = True
-            c.target, c.arrived_at, c.upload = None, None, None
+            c.target, c.arrived_at, c.exchange = None, None, None
+            c.sent_targets.clear()
             boot, lat, lon = c.track.latest
             c.need_boot = boot
             self.say(f"{c.spec.label}: {c.mode_name}: commanding it from ({lat:.6f}, {lon:.6f})")
         elif not ok and c.commanding:
             c.commanding = False
-            c.target, c.arrived_at, c.need_boot, c.upload = None, None, None, None
-            why = "link lost" if c.lost else (c.mode_name + ("" if c.armed else ", disarmed"))
-            self.say(f"{c.spec.label}: {why}: aslap stopped commanding it")
+            c.target, c.arrived_at, c.need_boot, c.exchange = None, None, None, None
+            self.say(f"{c.spec.label}: {self._why_not(c)}: aslap stopped commanding it")
+
+    @staticmethod
+    def _why_not(c: Contact) -> str:
+        """Why a boat that was commanded no longer is."""
+        if c.lost:
+            return "link lost"
+        if not c.has_fix:
+            return f"GPS fix lost (fix type {c.fix_type}, {c.satellites} satellites)"
+        if c.crew_target is not None:
+            lat, lon = c.crew_target[0] / 1e7, c.crew_target[1] / 1e7
+            return (
+                f"the crew gave it a target of their own ({lat:.7f}, {lon:.7f}); it stays "
+                f"theirs until it leaves {c.mode_name} and is handed over again"
+            )
+        return c.mode_name + ("" if c.armed else ", disarmed")
 
     def _ready(self, c: Contact) -> bool:
         if not c.commanding or c.finished:
@@ -228,7 +283,7 @@ class Flight:
         rows = []
         for c in self.contacts:
             for r in c.ready:
-                key = (r[0], r[1])
+                key = (r[0], r[1], r[4])
                 if key not in self._told:
                     self._told.add(key)
                     rows.append(r[:5])
@@ -247,9 +302,12 @@ class Flight:
             return 0
 
     def _decide(self, deciding: list[Contact]) -> None:
-        """Lines 7–13 of Algorithm 1 for the boats in ``deciding`` (see the notes)."""
+        """Lines 7–13 of Algorithm 1 for the boats in ``deciding`` (see the notes): the
+        readings are on disk (journal) before they are told, and the step is committed
+        before any command it makes leaves."""
         t_in = time.perf_counter()
         session = self.session
+        self.journal.sync(force=True)
         if not self._tell(self._take_ready()):
             return  # nothing new to plan on: the boats wait for their next reading
         arrived = [c.arrived_at for c in deciding]
@@ -280,13 +338,17 @@ class Flight:
                     wlat, wlon = session.model.cell_degrees(cells)
                     c.route = list(zip(wlat.tolist(), wlon.tolist(), strict=True))
                     c.set_target(c.route[-1][0], c.route[-1][1], int(cells[-1]))
-            self._send(c)
+        t_planned = time.perf_counter()
+        self._commit(maps=False, outputs=False)
+        self.stats.commit.append(time.perf_counter() - t_planned)
+        for c in deciding:
+            commands.send(self, c)
             c.decisions += 1
         t_out = time.perf_counter()
         self.stats.latency.append(t_out - t_in)
         self.stats.hold += [t_out - t for t in arrived if t is not None]
         self.stats.decisions += 1
-        self._commit(maps=False)
+        self._outputs(maps=False)
         for c in deciding:
             r = c.robot
             self.say(
@@ -300,98 +362,45 @@ class Flight:
                 self._deliver()
                 self.stop = True
 
-    def _commit(self, maps: bool) -> None:
+    def _commit(self, maps: bool, outputs: bool = True) -> None:
         commit(self.folder, self.session, self.state)
         self.stats.readings = self.session.n_readings
+        if outputs:
+            self._outputs(maps)
+
+    def _outputs(self, maps: bool) -> None:
+        """The light outputs, and the maps if ``maps`` or ``--maps-every`` is due."""
         now = time.monotonic()
         due = maps or now - self._maps_at >= self.config.maps_every
         write_outputs(self.folder, self.session, maps=due, since=self._maps_step)
         if due:
             self._maps_at, self._maps_step = time.monotonic(), self.session.steps
 
-    def _send(self, c: Contact) -> None:
-        """Send ``c`` its target: a position target, or (``--command mission``) the upload
-        of a one-waypoint mission, then making its waypoint current."""
-        lat, lon, _ = c.target
-        now = time.monotonic()
-        c.sent = now
-        if self.config.dry_run:
-            if c.announced != c.target:
-                c.announced = c.target
-                kind = "mission item" if self.config.command == "mission" else "position target"
-                self.say(f"dry run: would send {c.spec.label} a {kind} ({lat:.7f}, {lon:.7f})")
-            return
-        if self.config.command == "guided":
-            boot = int(c.track.latest[0] * 1e3) if c.track.latest else 0
-            position_target(c.link, c.sysid, c.compid, lat, lon, boot)
-        else:
-            _, hlat, hlon = c.track.latest
-            route = c.route if c.route else [(lat, lon)]
-            items = waypoint_items(c.sysid, c.compid, (hlat, hlon), *route)
-            c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_MISSION)
-            c.upload.start(now)
-            c.mission_state = "uploading"
-        self.stats.commands += 1
-
-    def _keep_sending(self, c: Contact, now: float) -> None:
-        """Until arrival: re-send a position target every ``--resend`` s; a mission whose
-        upload failed is uploaded again after as long, and the making current is re-sent
-        every half second until its COMMAND_ACK."""
-        if self.config.command == "guided" or self.config.dry_run:
-            if now - c.sent >= self.config.resend:
-                self._send(c)
-            return
-        state = c.mission_state
-        if state == "failed" and now - c.sent >= self.config.resend:
-            self._send(c)
-        elif state == "current" and now - c.sent >= 0.5:
-            if mavlink.MAV_CMD_DO_SET_MISSION_CURRENT in c.acks:
-                c.mission_state = "flying"
-            else:
-                c.sent = now
-                self.radio.command(c, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 1)
-
-    def _uploaded(self, c: Contact) -> None:
-        error, c.upload = c.upload.error, None
-        if error is not None:
-            self.note(f"{c.spec.label}: mission upload failed (the boat {error}); retrying")
-            c.mission_state = "failed"
-            return
-        c.acks.pop(mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, None)
-        self.radio.command(c, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 1)
-        c.mission_state, c.sent = "current", time.monotonic()
-
     def _deliver(self, seconds: float = 10.0) -> None:
         """Before a planned stop: finish the mission uploads under way (no new decision)
         for up to ``seconds``, so the last decision reaches its boat."""
         deadline = time.monotonic() + seconds
         while not self.stop and time.monotonic() < deadline:
-            busy = [
-                c
-                for c in self.contacts
-                if c.upload is not None
-                or (
-                    c.mission_state == "current"
-                    and mavlink.MAV_CMD_DO_SET_MISSION_CURRENT not in c.acks
-                )
-            ]
+            busy = [c for c in self.contacts if commands.busy(c)]
             if not busy:
                 return
             self.radio.heartbeat(time.time())
             self.radio.poll(0.02)
             now = time.monotonic()
             for c in busy:
-                if c.upload is not None:
-                    c.upload.tick(now)
-                    if c.upload.done:
-                        self._uploaded(c)
+                if c.exchange is not None:
+                    c.exchange.tick(now)
+                    if c.exchange.done:
+                        commands.uploaded(self, c)
                 else:
-                    self._keep_sending(c, now)
+                    commands.keep_sending(self, c, now)
 
     def _finish(self) -> None:
         """Tell and commit what is left (a last plan that moves no boat), write the maps."""
         for c in self.contacts:
-            c.place(self._cells_of)
+            self._place(c)
+        if self.journal is not None:
+            self.journal.sync(force=True)
         if self._tell(self._take_ready()):
             self.session.ask(robots=[])
             self._commit(maps=True)

@@ -164,10 +164,10 @@ def degrees_e7(value: float) -> int:
     return int(round(float(value) * 1e7))
 
 
-def position_target(link, system: int, component: int, lat: float, lon: float, boot_ms: int):
-    """SET_POSITION_TARGET_GLOBAL_INT to (lat, lon): position only (mask 0x0DFC), frame
-    MAV_FRAME_GLOBAL_INT, altitude 0 (a boat)."""
-    link.mav.set_position_target_global_int_send(
+def position_target(mav, system: int, component: int, lat: float, lon: float, boot_ms: int):
+    """SET_POSITION_TARGET_GLOBAL_INT to (lat, lon) sent with ``mav`` (a pymavlink
+    ``MAVLink``): position only (mask 0x0DFC), frame MAV_FRAME_GLOBAL_INT, altitude 0."""
+    mav.set_position_target_global_int_send(
         int(boot_ms) & 0xFFFFFFFF,
         system,
         component,
@@ -230,6 +230,21 @@ def waypoint_items(system: int, component: int, home: tuple, *waypoints: tuple) 
         )
         for seq, place in enumerate((home, *waypoints))
     ]
+
+
+def loiter_item(system: int, component: int, seq: int, lat: float, lon: float):
+    """MAV_CMD_NAV_LOITER_UNLIM at (lat, lon): never verified, so a mission that ends
+    with it stays RUNNING (see :mod:`.commands`)."""
+    return mission_item(
+        system,
+        component,
+        seq,
+        mavlink.MAV_CMD_NAV_LOITER_UNLIM,
+        lat,
+        lon,
+        0.0,
+        mavlink.MAV_MISSION_TYPE_MISSION,
+    )
 
 
 def mission_item(system, component, seq, command, lat, lon, param1, mission_type):

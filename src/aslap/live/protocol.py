@@ -33,14 +33,15 @@ def result_name(code: int) -> str:
 
 class Upload:
     """Upload ``items`` (MISSION_ITEM_INT messages of one ``mission_type``) to
-    (``system``, ``component``) over ``link``.
+    (``system``, ``component``) with ``mav`` (a pymavlink ``MAVLink``: the boat's own
+    sender).
 
     Call :meth:`start`, then :meth:`on_message` with every message from that vehicle and
     :meth:`tick` regularly; :attr:`done` turns True, with :attr:`error` None on
     MAV_MISSION_ACCEPTED or a line saying why not."""
 
-    def __init__(self, link, system: int, component: int, items: list, mission_type: int):
-        self.link, self.system, self.component = link, system, component
+    def __init__(self, mav, system: int, component: int, items: list, mission_type: int):
+        self.mav, self.system, self.component = mav, system, component
         self.items, self.mission_type = items, mission_type
         self.done, self.error = False, None
         self._last = None  # what was sent last: ("count",) or ("item", seq)
@@ -51,13 +52,11 @@ class Upload:
         self._send_count(now)
 
     def _send_count(self, now: float) -> None:
-        self.link.mav.mission_count_send(
-            self.system, self.component, len(self.items), self.mission_type
-        )
+        self.mav.mission_count_send(self.system, self.component, len(self.items), self.mission_type)
         self._last, self._deadline = ("count",), now + TIMEOUT
 
     def _send_item(self, seq: int, now: float) -> None:
-        self.link.mav.send(self.items[seq])
+        self.mav.send(self.items[seq])
         self._last, self._deadline = ("item", seq), now + TIMEOUT
 
     def on_message(self, msg, now: float) -> None:
@@ -65,14 +64,14 @@ class Upload:
             return
         kind = msg.get_type()
         if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
-            if getattr(msg, "target_system", self.link.mav.srcSystem) != self.link.mav.srcSystem:
+            if getattr(msg, "target_system", self.mav.srcSystem) != self.mav.srcSystem:
                 return
             if 0 <= msg.seq < len(self.items):
                 if self._last != ("item", msg.seq):
                     self._retries = 0
                 self._send_item(msg.seq, now)
         elif kind == "MISSION_ACK":
-            if getattr(msg, "target_system", self.link.mav.srcSystem) != self.link.mav.srcSystem:
+            if getattr(msg, "target_system", self.mav.srcSystem) != self.mav.srcSystem:
                 return
             if self._last is None:
                 return

@@ -1,37 +1,106 @@
 """The traffic of ``aslap fly``: its links, its own heartbeat, and every message heard
-handed to the boat (:class:`~.contact.Contact`) it came from.
+handed to the boat (:class:`~.contact.Contact`) it came from, and to no other.
 
-A link is opened once however many boats share it (a radio mesh, a router). A message
-goes to the boat whose system id sent it; a boat given no ``@SYSID`` locks onto the
-first vehicle heartbeat on its link that no other boat of the fleet has taken
-(heartbeats of ground stations and companion computers are not vehicles).
+**Who speaks for a boat.** A link is opened once however many boats share it (a radio
+mesh, a router). Each message is tied to its *source*: the address it came from (a UDP
+datagram's sender; the link itself for serial and TCP, which have one peer), its system
+and its component. A boat is pinned to the source of its autopilot's first heartbeat
+(a vehicle type, an autopilot other than MAV_AUTOPILOT_INVALID; with ``@SYSID``, that
+system only); a boat given no ``@SYSID`` takes the first vehicle heartbeat on its link
+that no other boat of the fleet has taken. From then on a message counts for that boat
+only if it comes from the pinned source, or, for readings and their clock, from the
+companion component named with ``--value-component`` (pinned to its own first address).
+Anything else that claims the boat's system id is dropped, counted per source and
+warned about once: a second process on the network cannot stop aslap commanding a boat
+with a forged HEARTBEAT, place readings, wipe a track or fake an acknowledgement.
+Before the flight starts, two sources claiming one boat's autopilot are an error.
+
+**Signing** (:mod:`.signing`, ``--signing-key``): every link's parser checks MAVLink 2
+signatures, so an unsigned or badly signed packet never reaches a boat (RADIO_STATUS and
+RADIO excepted, as ArduPilot excepts them); the pinning above applies as well.
+
+**Commands go to the pinned source only.** pymavlink's ``udpin`` link writes every
+packet to every address it has heard from (``mavutil.py``, ``mavudp.write``), so a
+stray sender would receive the fleet's commands. Here each boat has its own sender
+(:attr:`Contact.mav`) that writes to its pinned address alone, and a UDP link's own
+writer is disabled. Datagrams are read and parsed per sender address (pymavlink's
+``recv_msg`` keeps one parse buffer per link, so a packet split over datagrams of two
+senders could not be told apart).
 """
 
 from __future__ import annotations
 
 import select
 import time
+from collections import Counter
 
 from aslap.live.contact import Contact
-from aslap.live.link import NOT_VEHICLES, SOURCE_COMPONENT, drain, mavlink, open_link
+from aslap.live.link import NOT_VEHICLES, SOURCE_COMPONENT, drain, mavlink, mavutil, open_link
 
-MISSION_REPLIES = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+MISSION_REPLIES = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT")
+MISSION_REPLIES += ("MISSION_ITEM_INT",)
+#: Sender addresses parsed apart on one UDP link at most (a flood of forged addresses
+#: beyond it is dropped and counted).
+MAX_SOURCES = 64
+#: What a companion component may send (its readings and its clock).
+COMPANION_KINDS = ("NAMED_VALUE_FLOAT", "SYSTEM_TIME", "HEARTBEAT")
+
+
+class _NoBroadcast:
+    """A UDP link's own writer: refuses, so nothing can reach every address heard."""
+
+    def write(self, buf: bytes) -> None:
+        raise RuntimeError("aslap never writes to every address of a udpin link")
+
+
+class PinnedWriter:
+    """Writes to one address of a UDP link (``address``), or to a link with one peer
+    (``address`` None: serial, TCP, udpout)."""
+
+    def __init__(self, link, address):
+        self.link, self.address = link, address
+
+    def write(self, buf: bytes) -> None:
+        try:
+            if self.address is None:
+                self.link.write(buf)
+            else:
+                self.link.port.sendto(buf, self.address)
+        except OSError:
+            pass  # a link that is down: the boat's silence will say so
+
+
+def _answers_many(link) -> bool:
+    """Whether ``link`` hears from several addresses (udpin, udpbcast)."""
+    return isinstance(link, mavutil.mavudp) and (link.udp_server or link.broadcast)
 
 
 class Radio:
-    """The fleet's links (``source_system``: aslap's system id); ``note`` prints a
-    note."""
+    """The fleet's links (``source_system``: aslap's system id); ``note`` prints a line
+    (``note(line, once=key)``); ``signing``: a :class:`~.signing.Signing` or None."""
 
-    def __init__(self, source_system: int, note):
-        self.source_system, self.note = source_system, note
+    def __init__(self, source_system: int, note, signing=None):
+        self.source_system, self.note, self.signing = source_system, note, signing
         self.links: dict[str, object] = {}
         self.contacts: list[Contact] = []
+        self.started = False  # the flight is under way (before: a conflict is an error)
+        self.conflicts: list[str] = []
+        self.overflow = 0  # datagrams from addresses past MAX_SOURCES
+        self.refused: Counter = Counter()  # packets refused for their signature, per source
+        self._parsers: dict[tuple, object] = {}
+        self._peers: dict[str, object] = {}  # senders of links with one peer
         self._beat = -float("inf")
 
+    # ------------------------------------------------------------------ links
     def link_for(self, connection):
         key = connection.device
         if key not in self.links:
-            self.links[key] = open_link(connection, self.source_system, SOURCE_COMPONENT)
+            link = open_link(connection, self.source_system, SOURCE_COMPONENT)
+            if self.signing is not None:
+                self.signing.attach(link.mav)
+            if _answers_many(link):
+                link.mav.file = _NoBroadcast()
+            self.links[key] = link
         return self.links[key]
 
     def close(self) -> None:
@@ -41,14 +110,41 @@ class Radio:
             except OSError:
                 pass
 
+    def sender(self, link, address):
+        """A MAVLink sender (pymavlink ``MAVLink``) writing to ``address`` on ``link``
+        only, signing with the flight's key."""
+        mav = mavlink.MAVLink(PinnedWriter(link, address), self.source_system, SOURCE_COMPONENT)
+        if self.signing is not None:
+            self.signing.attach(mav)
+        return mav
+
+    # ------------------------------------------------------------------ sending
     def heartbeat(self, wall: float) -> None:
-        """aslap's heartbeat on every link, once a second: an onboard controller, never
-        a GCS (see :mod:`.link`)."""
+        """aslap's heartbeat once a second to every pinned boat: an onboard controller,
+        never a GCS (see :mod:`.link`). One per address, however many boats share it."""
         if wall - self._beat < 1.0:
             return
         self._beat = wall
-        for link in self.links.values():
-            link.mav.heartbeat_send(
+        if self.signing is not None:
+            self.signing.tick(wall)
+        done = set()
+        for c in self.contacts:
+            if c.mav is None or c.pin[0] in done:
+                continue
+            done.add(c.pin[0])
+            c.mav.heartbeat_send(
+                mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                mavlink.MAV_AUTOPILOT_INVALID,
+                0,
+                0,
+                mavlink.MAV_STATE_ACTIVE,
+            )
+        for key, link in self.links.items():  # a link with one peer: heard yet or not
+            if _answers_many(link) or any(c.pin and c.pin[0][0] == key for c in self.contacts):
+                continue
+            if key not in self._peers:
+                self._peers[key] = self.sender(link, None)
+            self._peers[key].heartbeat_send(
                 mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
                 mavlink.MAV_AUTOPILOT_INVALID,
                 0,
@@ -57,9 +153,12 @@ class Radio:
             )
 
     def command(self, c: Contact, command: int, *params: float) -> None:
+        if c.mav is None:
+            return
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-        c.link.mav.command_long_send(c.sysid, c.compid, command, 0, *p)
+        c.mav.command_long_send(c.sysid, c.compid, command, 0, *p)
 
+    # ------------------------------------------------------------------ hearing
     def poll(self, timeout: float) -> None:
         """Wait up to ``timeout`` s for any link, then hand every message waiting (and
         the new rows of the readings logs) to its boat."""
@@ -73,8 +172,8 @@ class Radio:
             pass
         wall = time.time()
         for key, link in self.links.items():
-            for msg in drain(link):
-                self._route(key, msg, wall)
+            for address, msg in self._receive(key, link):
+                self._route(key, address, msg, wall)
         for c in self.contacts:
             if c.tail is not None:
                 rows, notes = c.tail.poll()
@@ -85,42 +184,149 @@ class Radio:
                     if why:
                         self.note(why[1], once=(why[0], c.robot))
 
-    def _route(self, key: str, msg, wall: float) -> None:
-        src = msg.get_srcSystem()
-        kind = msg.get_type()
+    def _receive(self, key: str, link, limit: int = 1000):
+        """(source address, message) for what waits on ``link``; a UDP datagram is parsed
+        with its sender's own parser."""
+        if not isinstance(link, mavutil.mavudp):
+            return [((key, None), m) for m in drain(link, limit)]
+        out = []
+        for _ in range(limit):
+            try:
+                data, address = link.port.recvfrom(65535)
+            except OSError:  # nothing waiting (BlockingIOError), or the link is down
+                break
+            parser = self._parser(key, address)
+            if parser is None:
+                self.overflow += 1
+                continue
+            for m in parser.parse_buffer(data) or []:
+                if m.get_type() == "BAD_DATA":
+                    if self.signing is not None and "signature" in str(getattr(m, "reason", "")):
+                        self._foreign_unsigned(key, address)
+                    continue
+                out.append(((key, address), m))
+        return out
+
+    def _parser(self, key: str, address):
+        p = self._parsers.get((key, address))
+        if p is None:
+            if sum(k[0] == key for k in self._parsers) >= MAX_SOURCES:
+                return None
+            p = mavlink.MAVLink(None, self.source_system, SOURCE_COMPONENT)
+            p.robust_parsing = True
+            if self.signing is not None:
+                self.signing.attach(p)
+            self._parsers[(key, address)] = p
+        return p
+
+    def _foreign_unsigned(self, key: str, address) -> None:
+        self.refused[(key, address)] += 1
+        self.note(
+            f"{_where(key, address)}: a packet without a valid signature was refused "
+            "(further ones are counted)",
+            once=("unsigned", key, address),
+        )
+
+    def _route(self, key: str, address, msg, wall: float) -> None:
+        src, comp, kind = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
+        source = (address, src, comp)  # address: (link, sender address or None)
         for c in self.contacts:
             if c.spec.connection.device != key:
                 continue
-            if c.sysid is None:
-                if kind != "HEARTBEAT" or msg.type in NOT_VEHICLES:
+            if c.pin is None:
+                if not _autopilot_heartbeat(msg) or (c.sysid is not None and src != c.sysid):
                     continue
-                if msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+                if any(o.pin and o.pin[1] == src for o in self.contacts if o.link is c.link):
                     continue
-                if any(o.sysid == src for o in self.contacts if o is not c and o.link is c.link):
-                    continue
-                c.sysid = src
+                self._pin(c, source)
             if src != c.sysid:
                 continue
-            self._hear(c, kind, msg, wall)
+            if source == c.pin:
+                self._hear(c, kind, msg, wall)
+            elif comp == c.spec.value_component and comp != c.pin[2] and kind in COMPANION_KINDS:
+                if c.companion is None:
+                    c.companion = address
+                if address == c.companion:
+                    c.hear_companion(kind, msg, wall)
+                else:
+                    self._foreign(c, source, msg)
+            else:
+                self._foreign(c, source, msg)
             return
+
+    def _pin(self, c: Contact, source: tuple) -> None:
+        """Tie ``c`` to ``source`` ((link, address), system, component) for good."""
+        (_, address), src, comp = source
+        c.pin, c.sysid, c.compid = source, src, comp
+        c.mav = self.sender(c.link, address if _answers_many(c.link) else None)
+        self._beat = -float("inf")  # a udpin link could not answer it before
+
+    def _foreign(self, c: Contact, source: tuple, msg) -> None:
+        """A message claiming ``c``'s system from another source: dropped, counted, and
+        warned about once per source (before the start, another autopilot heartbeat is
+        a conflict that stops the flight)."""
+        place, src, comp = source
+        c.foreign[source] += 1
+        if _autopilot_heartbeat(msg):
+            line = (
+                f"{c.spec.label}: {_where(*place)} system {src} component {comp} also claims "
+                f"this boat (its autopilot is {_where(*c.pin[0])} component {c.pin[2]})"
+            )
+            if not self.started:
+                self.conflicts.append(line)
+        else:
+            line = (
+                f"{c.spec.label}: {msg.get_type()} from {_where(*place)} system {src} component "
+                f"{comp} is not from the boat's autopilot ({_where(*c.pin[0])} component "
+                f"{c.pin[2]}; a companion's readings need --value-component)"
+            )
+        self.note(
+            f"warning: {line}: dropped (further ones are counted)",
+            once=("foreign", c.robot, source),
+        )
 
     def _hear(self, c: Contact, kind: str, msg, wall: float) -> None:
         if kind == "HEARTBEAT":
-            first = c.heard is None
             c.heartbeat(msg, wall)
-            if first and c.heard is not None:
-                self._beat = -float("inf")  # a udpin link could not answer it before
         elif kind == "GLOBAL_POSITION_INT":
             c.position(msg, wall)
+        elif kind == "GPS_RAW_INT":
+            c.gps(msg, wall)
         elif kind == "SYSTEM_TIME":
             c.clock.system_time(msg.time_unix_usec, msg.time_boot_ms)
-        elif kind == "NAMED_VALUE_FLOAT" and c.tail is None:
-            why = c.value(msg, wall)
+        elif kind == "NAMED_VALUE_FLOAT" and c.tail is None and c.spec.value_component is None:
+            why = c.value(msg, wall, c.clock)
             if why:
                 self.note(why[1], once=(why[0], c.robot))
         elif kind == "MISSION_ITEM_REACHED":
-            c.reached()
+            c.reached(msg.seq)
+        elif kind == "POSITION_TARGET_GLOBAL_INT":
+            c.reported_target(msg, wall)
+        elif kind == "MISSION_CURRENT":
+            c.mission_current(msg)
         elif kind == "COMMAND_ACK":
-            c.acks[int(msg.command)] = int(msg.result)
-        if c.upload is not None and kind in MISSION_REPLIES:
-            c.upload.on_message(msg, time.monotonic())
+            if getattr(msg, "target_system", 0) in (0, self.source_system):
+                c.acks[int(msg.command)] = int(msg.result)
+        elif kind == "PARAM_VALUE":
+            c.param_value(msg)
+        elif kind == "HOME_POSITION":
+            c.home = (msg.latitude / 1e7, msg.longitude / 1e7)
+        elif kind == "STATUSTEXT":
+            c.statustext(msg)
+        if c.exchange is not None and kind in MISSION_REPLIES:
+            c.exchange.on_message(msg, time.monotonic())
+
+
+def _autopilot_heartbeat(msg) -> bool:
+    return (
+        msg.get_type() == "HEARTBEAT"
+        and msg.type not in NOT_VEHICLES
+        and msg.autopilot != mavlink.MAV_AUTOPILOT_INVALID
+    )
+
+
+def _where(key: str, address) -> str:
+    if address is None:
+        return key
+    host, port = address[:2]
+    return f"{host}:{port}"

@@ -28,6 +28,7 @@ class FlyConfig:
     steps: int | None = None
     until_sd: float | None = None
     timezone: str | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if self.command not in ("guided", "mission"):
@@ -56,8 +57,9 @@ class Stats:
 
     latency: list = field(default_factory=list)
     hold: list = field(default_factory=list)
-    tell: list = field(default_factory=list)  # the parts of latency: tell, then ask
+    tell: list = field(default_factory=list)  # the parts of latency: tell, ask, commit
     ask: list = field(default_factory=list)
+    commit: list = field(default_factory=list)
     decisions: int = 0
     readings: int = 0
     commands: int = 0

@@ -1,7 +1,8 @@
 """The start of a flight, before anything is written to the session: every boat heard
-and placed, asked for its position stream, checked to be in the area, fenced, and (with
-``--take-control``) switched to GUIDED. Each step waits for all boats at once; a boat
-that does not answer is named in one error."""
+(its autopilot pinned, no second source claiming it) with a 3-D GPS fix, asked for its
+streams, checked to be in the area, fenced, and handed over (armed in the mode aslap
+commands in, or switched to it with ``--take-control``). Each step waits for all boats
+at once; a boat that does not answer is named in one error."""
 
 from __future__ import annotations
 
@@ -11,18 +12,36 @@ import numpy as np
 
 from aslap.errors import InputError
 from aslap.field.formats import fence_polygons
-from aslap.live.link import AUTO, CUSTOM, GUIDED, MODES, fence_items, mavlink, waypoint_items
+from aslap.live.link import (
+    AUTO,
+    CUSTOM,
+    GUIDED,
+    MODES,
+    fence_items,
+    loiter_item,
+    mavlink,
+    waypoint_items,
+)
 from aslap.live.protocol import Upload
 
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0
+#: The streams asked for at 1 Hz besides: SYSTEM_TIME, GPS_RAW_INT (the fix),
+#: POSITION_TARGET_GLOBAL_INT (where the boat is going) and MISSION_CURRENT.
+ONCE_A_SECOND = (
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
+    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
+    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
+)
 #: Whole uploads tried per boat when one is cancelled or not answered.
 UPLOAD_TRIES = 3
 
 
 def connect(radio, config, say) -> None:
-    """Wait ``--connect-timeout`` for each boat's heartbeat and first fix, asking for
-    the streams (every second until both flow; not in a dry run)."""
+    """Wait ``--connect-timeout`` for each boat's heartbeat, a 3-D GPS fix and its first
+    position, asking for the streams (every second until they flow; not in a dry run).
+    Then no second source may claim a boat's autopilot (:mod:`.radio`)."""
     deadline = time.monotonic() + config.connect_timeout
     asked: dict[int, float] = {}
     while True:
@@ -40,27 +59,65 @@ def connect(radio, config, say) -> None:
                     )
                     asked[c.robot] = now
                 continue
-            flowing = c.track.latest is not None and c.clock.system is not None
+            flowing = (
+                c.track.latest is not None and c.clock.system is not None and c.fix_type is not None
+            )
             if (not flowing or c.robot not in asked) and now - asked.get(c.robot, -np.inf) > 1:
                 radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 1e6 / POSITION_HZ)
-                radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 2, 1e6)
+                for msg_id in ONCE_A_SECOND:
+                    radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6)
+                radio.command(
+                    c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION
+                )
                 asked[c.robot] = now
-        waiting = [c for c in radio.contacts if c.heard is None or c.track.latest is None]
+        waiting = [c for c in radio.contacts if _waiting(c)]
         if not waiting:
             break
         if now > deadline:
-            silent = [c.spec.label for c in waiting if c.heard is None]
-            fixless = [c.spec.label for c in waiting if c.heard is not None]
-            what = (
-                f"no heartbeat from {', '.join(silent)}"
-                if silent
-                else f"no position (GLOBAL_POSITION_INT) from {', '.join(fixless)}"
+            raise InputError(
+                f"{_why_waiting(waiting[0])} within --connect-timeout {config.connect_timeout:g} s"
             )
-            raise InputError(f"{what} within --connect-timeout {config.connect_timeout:g} s")
+    if radio.conflicts:
+        raise InputError(
+            f"{radio.conflicts[0]}: refusing to fly a boat two sources speak for (stop the "
+            "other sender, or fly with --signing-key)"
+        )
+    radio.started = True
+    link = "signed (MAVLink 2)" if radio.signing is not None else "UNAUTHENTICATED"
     for c in radio.contacts:
         say(
-            f"{c.spec.label}: system {c.sysid}, {c.mode_name}, {'armed' if c.armed else 'disarmed'}"
+            f"{c.spec.label}: system {c.sysid} component {c.compid}, {c.mode_name}, "
+            f"{'armed' if c.armed else 'disarmed'}, GPS fix type {c.fix_type} with "
+            f"{c.satellites} satellites; link {link}"
         )
+        c.handed = c.armed and c.mode == c.wanted
+        if c.mode == c.wanted and not c.armed:
+            say(
+                f"note: {c.spec.label} is in {c.mode_name} but disarmed: once armed, switch it "
+                f"out of {c.mode_name} and back (or fly with --take-control) to hand it to aslap"
+            )
+    if radio.signing is None:
+        say(
+            "warning: the link is unauthenticated: each boat is pinned to the source of its "
+            "autopilot's first heartbeat, but only MAVLink 2 signing (--signing-key) proves it"
+        )
+
+
+def _waiting(c) -> bool:
+    return c.heard is None or c.track.latest is None or not c.has_fix
+
+
+def _why_waiting(c) -> str:
+    if c.heard is None:
+        return f"no heartbeat from {c.spec.label}"
+    if c.fix_type is None:
+        return f"no GPS_RAW_INT from {c.spec.label} (its GPS fix cannot be checked)"
+    if not c.has_fix:
+        return (
+            f"{c.spec.label} has no 3-D GPS fix (GPS_RAW_INT fix type {c.fix_type}, "
+            f"{c.satellites} satellites)"
+        )
+    return f"no position (GLOBAL_POSITION_INT) from {c.spec.label}"
 
 
 def check_starts(radio, model) -> None:
@@ -121,22 +178,22 @@ def upload_all(radio, contacts, items_of, mission_type: int) -> dict[int, str | 
 
     def begin(c) -> None:
         tries[c.robot] = tries.get(c.robot, 0) + 1
-        c.upload = Upload(c.link, c.sysid, c.compid, items_of(c), mission_type)
-        c.upload.start(time.monotonic())
+        c.exchange = Upload(c.mav, c.sysid, c.compid, items_of(c), mission_type)
+        c.exchange.start(time.monotonic())
 
     for c in contacts:
         begin(c)
-    while any(c.upload is not None for c in contacts):
+    while any(c.exchange is not None for c in contacts):
         radio.heartbeat(time.time())
         radio.poll(0.01)
         now = time.monotonic()
         for c in contacts:
-            if c.upload is None:
+            if c.exchange is None:
                 continue
-            c.upload.tick(now)
-            if not c.upload.done:
+            c.exchange.tick(now)
+            if not c.exchange.done:
                 continue
-            error, c.upload = c.upload.error, None
+            error, c.exchange = c.exchange.error, None
             retry = error is not None and ("CANCELLED" in error or error.startswith("did not"))
             if retry and tries[c.robot] < UPLOAD_TRIES:
                 begin(c)
@@ -184,7 +241,10 @@ def take_control(radio, config, say) -> None:
 
         def hold(c):
             _, lat, lon = c.track.latest
-            return waypoint_items(c.sysid, c.compid, (lat, lon), (lat, lon))
+            return [
+                *waypoint_items(c.sysid, c.compid, (lat, lon)),
+                loiter_item(c.sysid, c.compid, 1, lat, lon),
+            ]
 
         errors = upload_all(radio, boats, hold, mavlink.MAV_MISSION_TYPE_MISSION)
         for c in boats:
@@ -198,6 +258,7 @@ def take_control(radio, config, say) -> None:
     )
     for c, was in switch:
         if c.mode == wanted:
+            c.handed = True
             say(f"{c.spec.label}: switched from {was} to {MODES[wanted]} (--take-control)")
         else:
             say(f"note: {c.spec.label} stays in {c.mode_name}: it did not take {MODES[wanted]}")

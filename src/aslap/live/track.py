@@ -14,7 +14,9 @@ linearly in latitude and longitude between the two GLOBAL_POSITION_INT fixes aro
 (over a few metres between fixes at ≥ 5 Hz the straight line is the boat's path to
 well under a GPS error). A reading newer than the latest fix waits for the next fix; one
 older than the earliest fix kept (:data:`KEEP` seconds of track) cannot be placed and
-is dropped.
+is dropped. Where the GPS fix was lost the track is *broken* (:meth:`Track.cut`): a
+reading between the last fix before the loss and the first after it is not placed
+(where the boat went meanwhile is unknown).
 """
 
 from __future__ import annotations
@@ -61,13 +63,22 @@ class Track:
         self.t: list[float] = []
         self.lat: list[float] = []
         self.lon: list[float] = []
+        self.breaks: list[float] = []  # boot times after which a fix was lost
+
+    def cut(self, boot_s: float) -> None:
+        """The fix was lost after ``boot_s``: drop the fixes after it (stale positions)
+        and break the track there."""
+        i = bisect.bisect_right(self.t, boot_s)
+        del self.t[i:], self.lat[i:], self.lon[i:]
+        if self.t and (not self.breaks or self.breaks[-1] < self.t[-1]):
+            self.breaks.append(self.t[-1])
 
     def add(self, boot_s: float, lat: float, lon: float) -> bool:
         """Add a fix; False if it is a reboot (time went back a second or more), after
         which the track holds only this fix."""
         reboot = bool(self.t) and boot_s < self.t[-1] - 1.0
         if reboot:
-            self.t, self.lat, self.lon = [], [], []
+            self.t, self.lat, self.lon, self.breaks = [], [], [], []
         if self.t and boot_s <= self.t[-1]:
             if boot_s == self.t[-1] or boot_s < self.t[0]:
                 return not reboot
@@ -82,6 +93,7 @@ class Track:
         if self.t[-1] - self.t[0] > 2 * KEEP:
             cut = bisect.bisect_left(self.t, self.t[-1] - KEEP)
             del self.t[:cut], self.lat[:cut], self.lon[:cut]
+            self.breaks = [b for b in self.breaks if b >= self.t[0]]
         return not reboot
 
     @property
@@ -89,8 +101,8 @@ class Track:
         return (self.t[-1], self.lat[-1], self.lon[-1]) if self.t else None
 
     def at(self, boot_s: float) -> tuple[float, float] | str:
-        """The position at ``boot_s``, or ``"wait"`` (no fix after it yet) or ``"old"``
-        (before the track kept)."""
+        """The position at ``boot_s``, or ``"wait"`` (no fix after it yet), ``"old"``
+        (before the track kept) or ``"gap"`` (where the fix was lost)."""
         if not self.t or boot_s > self.t[-1]:
             return "wait"
         if boot_s < self.t[0]:
@@ -99,6 +111,8 @@ class Track:
         if self.t[i] == boot_s:
             return self.lat[i], self.lon[i]
         t0, t1 = self.t[i - 1], self.t[i]
+        if any(t0 <= b < t1 for b in self.breaks):
+            return "gap"
         w = (boot_s - t0) / (t1 - t0)
         return (
             self.lat[i - 1] + w * (self.lat[i] - self.lat[i - 1]),
