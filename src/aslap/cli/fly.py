@@ -125,7 +125,22 @@ def _robots(text: str | None) -> list[int] | None:
     show_default=True,
     help="Seconds between refreshes of the maps.",
 )
-@click.option("--no-fence", is_flag=True, help="Upload no geofence (the boats' own stand).")
+@click.option(
+    "--fence-policy",
+    type=click.Choice(["check", "keep", "replace"]),
+    default="check",
+    show_default=True,
+    help="check: upload and enable the area as each boat's fence only where no breach could "
+    "switch its mode (FENCE_TYPE, FENCE_RADIUS, FENCE_ACTION, home), else stop; keep: touch "
+    "no fence; replace: upload and enable it all the same (the crew's consent). The crew's "
+    "fence is backed up and put back at every exit.",
+)
+@click.option("--no-fence", is_flag=True, help="The same as --fence-policy keep.")
+@click.option(
+    "--restore-fence",
+    is_flag=True,
+    help="Only put back the fences a flight killed before its exit left changed, then stop.",
+)
 @click.option(
     "--dry-run",
     is_flag=True,
@@ -175,7 +190,9 @@ def fly(
     elif signing_passphrase_file is not None:
         key = read_key(signing_passphrase_file, passphrase=True)
     # the options are its fields
-    config = FlyConfig(fence=not kw.pop("no_fence"), signing_key=key, **kw)
+    if kw.pop("no_fence"):
+        kw["fence_policy"] = "keep"
+    config = FlyConfig(signing_key=key, **kw)
     entries = []
     for text in vehicles:
         robot, conn, sysid = parse_vehicle(text)

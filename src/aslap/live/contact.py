@@ -99,6 +99,8 @@ class Contact:
         self.dropped = {"nan": 0, "range": 0, "old": 0, "nofix": 0}
         self.positions_dropped = {"zero": 0, "nofix": 0}
         self.exchange = None  # a mission or fence upload or download under way
+        self.downloaded: list = []  # the items of the last download
+        self.fence_changed = False  # aslap changed its fence: put the crew's back at exit
         self.tail = None
         self.acks: dict[int, int] = {}  # command → the latest COMMAND_ACK's result
         # --command mission: "uploading", "failed", "current" (made current, not yet

@@ -50,7 +50,7 @@ from aslap.field.folder import open_session
 from aslap.field.journal import Journal
 from aslap.field.lock import writer_lock
 from aslap.field.store import commit, take_journal, write_outputs
-from aslap.live import commands, start
+from aslap.live import commands, fencing, start
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
 from aslap.live.radio import Radio
@@ -90,15 +90,22 @@ class Flight:
             self.contacts = self.radio.contacts
             try:
                 self._open()
+                if cfg.restore_fence:
+                    start.connect(self.radio, cfg, self.say, positions=False)
+                    fencing.restore_fences(self.radio, self.folder, self.say)
+                    return self.summary()
                 start.connect(self.radio, cfg, self.say)
                 start.check_starts(self.radio, model)
-                start.upload_fences(self.radio, model, cfg, self.say)
+                fencing.prepare_fences(self.radio, model, cfg, self.folder, self.say)
                 start.take_control(self.radio, cfg, self.say)
                 self._resume()
                 self._loop()
             finally:
                 if self.journal is not None:
                     self.journal.close()
+                changed = [c for c in self.contacts if c.fence_changed]
+                if changed:
+                    fencing.restore_fences(self.radio, self.folder, self.say, changed)
                 self.radio.close()
         return self.summary()
 

@@ -10,6 +10,9 @@ import numpy as np
 from aslap.errors import InputError
 from aslap.live.link import SOURCE_SYSTEM
 
+#: What fly does with the boats' fences (:mod:`.fencing`).
+FENCE_POLICIES = ("check", "keep", "replace")
+
 
 @dataclass(frozen=True)
 class FlyConfig:
@@ -22,7 +25,8 @@ class FlyConfig:
     link_timeout: float = 5.0
     connect_timeout: float = 15.0
     maps_every: float = 30.0
-    fence: bool = True
+    fence_policy: str = "check"
+    restore_fence: bool = False
     dry_run: bool = False
     take_control: bool = False
     steps: int | None = None
@@ -31,6 +35,11 @@ class FlyConfig:
     signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self):
+        if self.fence_policy not in FENCE_POLICIES:
+            raise InputError(
+                f"--fence-policy must be one of {', '.join(FENCE_POLICIES)}, got "
+                f"{self.fence_policy!r}"
+            )
         if self.command not in ("guided", "mission"):
             raise InputError(f"--command must be guided or mission, got {self.command!r}")
         for name in ("resend", "link_timeout", "connect_timeout"):

@@ -11,18 +11,16 @@ import time
 import numpy as np
 
 from aslap.errors import InputError
-from aslap.field.formats import fence_polygons
+from aslap.live.exchange import command_until, upload_all
 from aslap.live.link import (
     AUTO,
     CUSTOM,
     GUIDED,
     MODES,
-    fence_items,
     loiter_item,
     mavlink,
     waypoint_items,
 )
-from aslap.live.protocol import Upload
 
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0
@@ -34,14 +32,13 @@ ONCE_A_SECOND = (
     mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
 )
-#: Whole uploads tried per boat when one is cancelled or not answered.
-UPLOAD_TRIES = 3
 
 
-def connect(radio, config, say) -> None:
+def connect(radio, config, say, positions: bool = True) -> None:
     """Wait ``--connect-timeout`` for each boat's heartbeat, a 3-D GPS fix and its first
     position, asking for the streams (every second until they flow; not in a dry run).
-    Then no second source may claim a boat's autopilot (:mod:`.radio`)."""
+    Then no second source may claim a boat's autopilot (:mod:`.radio`). Without
+    ``positions``, only the heartbeats are waited for (``--restore-fence``)."""
     deadline = time.monotonic() + config.connect_timeout
     asked: dict[int, float] = {}
     while True:
@@ -70,7 +67,7 @@ def connect(radio, config, say) -> None:
                     c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION
                 )
                 asked[c.robot] = now
-        waiting = [c for c in radio.contacts if _waiting(c)]
+        waiting = [c for c in radio.contacts if _waiting(c, positions)]
         if not waiting:
             break
         if now > deadline:
@@ -103,7 +100,9 @@ def connect(radio, config, say) -> None:
         )
 
 
-def _waiting(c) -> bool:
+def _waiting(c, positions: bool) -> bool:
+    if not positions:
+        return c.heard is None
     return c.heard is None or c.track.latest is None or not c.has_fix
 
 
@@ -128,94 +127,6 @@ def check_starts(radio, model) -> None:
             raise InputError(
                 f"{c.spec.label}: its position ({lat:.7f}, {lon:.7f}) is outside the session's area"
             )
-
-
-def upload_fences(radio, model, config, say) -> None:
-    """The session's area as every boat's geofence, all boats at once; a refusal is an
-    error naming ``--no-fence`` (a cancelled or unanswered upload is tried again)."""
-    if not config.fence:
-        say("note: --no-fence: no geofence uploaded; the boats' own fences stand")
-        return
-    fence = fence_polygons(model)
-    n = sum(len(p["polygon"]) for p in fence)
-    parts = sum(p["inclusion"] for p in fence)
-    if parts > 1:
-        say(
-            f"note: the area has {parts} parts; ArduPilot keeps a boat inside every inclusion "
-            "polygon unless its FENCE_OPTIONS union bit is set (AC_PolyFence_loader)"
-        )
-    if config.dry_run:
-        say(f"dry run: would upload a geofence of {n} vertices to every boat")
-        return
-    errors = upload_all(
-        radio,
-        radio.contacts,
-        lambda c: fence_items(c.sysid, c.compid, fence),
-        mavlink.MAV_MISSION_TYPE_FENCE,
-    )
-    for c in radio.contacts:
-        if errors[c.robot] is not None:
-            raise InputError(
-                f"{c.spec.label}: the geofence upload failed: the boat {errors[c.robot]}; fly "
-                "with --no-fence to go on without one"
-            )
-    # FENCE_ENABLE defaults to 0 on Rover: a fence uploaded is kept, not enforced.
-    on = mavlink.MAV_CMD_DO_FENCE_ENABLE
-    command_until(radio, radio.contacts, (on, 1), lambda c: on in c.acks)
-    for c in radio.contacts:
-        if c.acks.get(on) == mavlink.MAV_RESULT_ACCEPTED:
-            say(f"{c.spec.label}: geofence uploaded ({n} vertices) and enabled")
-        else:
-            why = "did not answer" if on not in c.acks else f"answered {c.acks[on]}"
-            say(f"note: {c.spec.label}: geofence uploaded ({n} vertices), but enabling it {why}")
-
-
-def upload_all(radio, contacts, items_of, mission_type: int) -> dict[int, str | None]:
-    """Upload ``items_of(c)`` to every boat in ``contacts`` at once (:mod:`.protocol`);
-    an upload that is cancelled or not answered is tried again, :data:`UPLOAD_TRIES` in
-    all. Returns each robot's error (None: accepted)."""
-    tries, errors = {}, {}
-
-    def begin(c) -> None:
-        tries[c.robot] = tries.get(c.robot, 0) + 1
-        c.exchange = Upload(c.mav, c.sysid, c.compid, items_of(c), mission_type)
-        c.exchange.start(time.monotonic())
-
-    for c in contacts:
-        begin(c)
-    while any(c.exchange is not None for c in contacts):
-        radio.heartbeat(time.time())
-        radio.poll(0.01)
-        now = time.monotonic()
-        for c in contacts:
-            if c.exchange is None:
-                continue
-            c.exchange.tick(now)
-            if not c.exchange.done:
-                continue
-            error, c.exchange = c.exchange.error, None
-            retry = error is not None and ("CANCELLED" in error or error.startswith("did not"))
-            if retry and tries[c.robot] < UPLOAD_TRIES:
-                begin(c)
-            else:
-                errors[c.robot] = error
-    return errors
-
-
-def command_until(radio, contacts, command: tuple, done, seconds: float = 3.0) -> None:
-    """Send COMMAND_LONG ``command`` (id, params…) to each boat in ``contacts`` every
-    half second until ``done(c)`` (its ACK, its heartbeat) or ``seconds`` have passed."""
-    pending = list(contacts)
-    deadline, sent = time.monotonic() + seconds, -np.inf
-    while pending and time.monotonic() < deadline:
-        if time.monotonic() - sent > 0.5:
-            for c in pending:
-                c.acks.pop(command[0], None)
-                radio.command(c, *command)
-            sent = time.monotonic()
-        radio.heartbeat(time.time())
-        radio.poll(0.02)
-        pending = [c for c in pending if not done(c)]
 
 
 def take_control(radio, config, say) -> None:
