@@ -137,6 +137,12 @@ def _robots(text: str | None) -> list[int] | None:
 )
 @click.option("--no-fence", is_flag=True, help="The same as --fence-policy keep.")
 @click.option(
+    "--check",
+    is_flag=True,
+    help="Connect and read, change nothing, and say per boat whether a flight would work "
+    "(exit 0) or why not (exit 2).",
+)
+@click.option(
     "--restore-fence",
     is_flag=True,
     help="Only put back the fences a flight killed before its exit left changed, then stop.",
@@ -217,6 +223,8 @@ def fly(
     if table is not None:
         for line in table.events:
             click.echo(line)
+    if config.check or config.restore_fence:
+        return
     kept = ", ".join(f"robot {r}: {n}" for r, n in summary["readings"].items())
     click.echo(
         f"fly: step {summary['step']}, {summary['log_rows']} readings in the session; "

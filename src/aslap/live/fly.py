@@ -51,8 +51,10 @@ from aslap.field.journal import Journal
 from aslap.field.lock import writer_lock
 from aslap.field.store import commit, take_journal, write_outputs
 from aslap.live import commands, fencing, start
+from aslap.live.check import check_fleet
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
+from aslap.live.health import Health
 from aslap.live.radio import Radio
 from aslap.live.settings import FlyConfig, Stats
 from aslap.live.signing import Signing
@@ -60,6 +62,8 @@ from aslap.live.tail import ReadingsTail
 
 #: The session folder's file of the last MAVLink signing timestamp (:mod:`.signing`).
 SIGNING_STAMP = "signing.json"
+#: The run's log in the session folder: every line fly said, UTC-stamped.
+RUN_LOG = "fly.log"
 
 
 class Flight:
@@ -69,7 +73,10 @@ class Flight:
 
     def __init__(self, folder, fleet: list[Vehicle], config: FlyConfig, say=print, view=None):
         self.folder, self.fleet, self.config = Path(folder), fleet, config
-        self.say, self.view = say, view
+        self._say, self.view = say, view
+        self._log, self._early = None, []  # the run's log (fly.log), lines before it opens
+        self.health = Health()
+        self._checked = -np.inf
         self.stop = False
         self.stats = Stats()
         self.contacts: list[Contact] = []
@@ -90,6 +97,15 @@ class Flight:
             self.contacts = self.radio.contacts
             try:
                 self._open()
+                if cfg.check:
+                    problems = check_fleet(self.radio, model, cfg, self.say)
+                    if problems:
+                        raise InputError(
+                            f"--check: a flight would not work ({len(problems)} problem(s); "
+                            f"the first: {problems[0]})"
+                        )
+                    self.say("check: a flight would work")
+                    return self.summary()
                 if cfg.restore_fence:
                     start.connect(self.radio, cfg, self.say, positions=False)
                     fencing.restore_fences(self.radio, self.folder, self.say)
@@ -107,6 +123,8 @@ class Flight:
                 if changed:
                     fencing.restore_fences(self.radio, self.folder, self.say, changed)
                 self.radio.close()
+                if self._log is not None:
+                    self._log.close()
         return self.summary()
 
     def summary(self) -> dict:
@@ -144,6 +162,20 @@ class Flight:
                 f"committed (step {self.session.steps})"
             )
         self.journal = Journal(self.folder)
+        self._log = open(self.folder / RUN_LOG, "a", encoding="utf-8")  # closed by run()
+        self._log.writelines(self._early)
+        self._early = []
+
+    def say(self, line: str) -> None:
+        """Print a line, and append it to the run's log ``fly.log`` (UTC-stamped) once
+        the flight is under way (before, nothing is written to the session)."""
+        self._say(line)
+        stamped = f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())} {line}\n"
+        if self._log is None:
+            self._early.append(stamped)
+        else:
+            self._log.write(stamped)
+            self._log.flush()
 
     def note(self, line: str, once=None) -> None:
         """Print ``note: line`` (a line starting ``warning:`` as it is); with ``once``
@@ -212,6 +244,10 @@ class Flight:
                 if c.exchange.done:
                     commands.uploaded(self, c)
         self.journal.sync()
+        if wall - self._checked >= 1.0:
+            self._checked = wall
+            for line in self.health.check(self.contacts, wall):
+                self.say(line)
         deciding = [c for c in self.contacts if self._ready(c)]
         if deciding:
             w0, c0 = time.perf_counter(), time.process_time()

@@ -27,6 +27,7 @@ class FlyConfig:
     maps_every: float = 30.0
     fence_policy: str = "check"
     restore_fence: bool = False
+    check: bool = False
     dry_run: bool = False
     take_control: bool = False
     steps: int | None = None

@@ -1,0 +1,109 @@
+"""``aslap fly --check``: will a flight work? Connects, listens, reads, and changes
+nothing on any boat: it asks for parameters (PARAM_REQUEST_READ) and the home position
+(MAV_CMD_REQUEST_MESSAGE), and sends no other command, no stream rate, no fence, no
+target. For each boat it prints the link's source and signing, arming and mode, the GPS
+fix and satellites, home, ``SYSID_MYGCS`` and ``SYSID_ENFORCE``, the fence parameters
+(and whether ``--fence-policy check`` would enable the area), whether readings flow, and
+the boat's clock against this computer's. Every reason a flight would not work is a
+``problem:`` line; the command then exits 2.
+"""
+
+from __future__ import annotations
+
+import time
+
+from aslap.field.formats import fence_polygons
+from aslap.live.exchange import command_until, read_params
+from aslap.live.fencing import PARAMS as FENCE_PARAMS
+from aslap.live.fencing import hazards
+from aslap.live.link import mavlink
+
+#: Seconds to listen for the streams once every boat is heard.
+LISTEN_S = 3.0
+GCS_PARAMS = ("SYSID_MYGCS", "SYSID_ENFORCE")
+
+
+def check_fleet(radio, model, config, say) -> list[str]:
+    """Say each boat's state; return the problems (empty: a flight would work)."""
+    deadline = time.monotonic() + config.connect_timeout
+    while time.monotonic() < deadline and any(c.heard is None for c in radio.contacts):
+        radio.poll(0.05)
+    end = time.monotonic() + LISTEN_S
+    while time.monotonic() < end:
+        radio.poll(0.05)
+    heard = [c for c in radio.contacts if c.mav is not None]
+    read = read_params(radio, heard, (*GCS_PARAMS, *FENCE_PARAMS)) if heard else {}
+    request = (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+    command_until(radio, [c for c in heard if c.home is None], request, lambda c: c.home)
+    problems = list(radio.conflicts)
+    fence = fence_polygons(model)
+    for c in radio.contacts:
+        problems += [f"{c.spec.label}: {p}" for p in _boat(c, read, model, fence, config, say)]
+    for p in problems:
+        say(f"problem: {p}")
+    return problems
+
+
+def _boat(c, read, model, fence, config, say) -> list[str]:
+    label = c.spec.label
+    if c.heard is None:
+        return [f"no heartbeat within --connect-timeout {config.connect_timeout:g} s"]
+    out = []
+    (_, address), sysid, compid = c.pin
+    where = f"{address[0]}:{address[1]}" if address is not None else c.spec.connection.text
+    signed = "signed" if config.signing_key is not None else "UNAUTHENTICATED (no key)"
+    say(f"{label}: link {where} system {sysid} component {compid}, {signed}")
+    say(f"{label}: {'armed' if c.armed else 'disarmed'}, {c.mode_name}")
+    fix = "no GPS_RAW_INT" if c.fix_type is None else f"fix type {c.fix_type}"
+    say(f"{label}: GPS {fix}, {c.satellites} satellites")
+    if not c.has_fix:
+        out.append(f"no 3-D GPS fix ({fix})")
+    latest = c.track.latest
+    if latest is None:
+        out.append("no position (GLOBAL_POSITION_INT) with a fix")
+    else:
+        _, inside = model.cells_of([latest[1]], [latest[2]])
+        if not inside[0]:
+            out.append(f"its position ({latest[1]:.7f}, {latest[2]:.7f}) is outside the area")
+    home = "not set" if c.home is None else f"({c.home[0]:.7f}, {c.home[1]:.7f})"
+    say(f"{label}: home {home}")
+    missing = read.get(c.robot, [])
+    p = c.params
+    gcs = {n: p[n] for n in GCS_PARAMS if n not in missing}
+    say(
+        f"{label}: "
+        + ", ".join(f"{n} {p.get(n, '?'):g}" if n in gcs else f"{n} ?" for n in GCS_PARAMS)
+    )
+    if gcs.get("SYSID_ENFORCE", 0) == 1 and gcs.get("SYSID_MYGCS") != config.source_system:
+        out.append(
+            f"SYSID_ENFORCE 1 and SYSID_MYGCS {gcs.get('SYSID_MYGCS', 0):g}: the boat ignores "
+            f"aslap's system {config.source_system} (GCS_Common.cpp, accept_packet)"
+        )
+    fence_known = all(n in p and n not in missing for n in FENCE_PARAMS)
+    say(
+        f"{label}: "
+        + ", ".join(
+            f"{n} {p[n]:g}" if n in p and n not in missing else f"{n} ?" for n in FENCE_PARAMS
+        )
+    )
+    if config.fence_policy != "keep":
+        if not fence_known:
+            out.append("its fence parameters did not answer (--fence-policy keep flies without)")
+        elif latest is not None:
+            lines = hazards(p, c.home, latest[1:], fence)
+            if lines and config.fence_policy == "check":
+                out.append(lines[0])
+    flowing = c.last_reading is not None and time.time() - c.last_reading < LISTEN_S + 1
+    if c.tail is not None:
+        flowing = True
+        say(f"{label}: readings from {c.spec.readings_log}")
+    else:
+        say(f"{label}: readings {'flowing' if flowing else 'NOT flowing'} ({c.spec.value_name!r})")
+    if not flowing:
+        out.append(f"no reading named {c.spec.value_name!r} in {LISTEN_S:g} s")
+    clock = c.clock
+    if clock.system is not None and clock.received is not None:
+        say(f"{label}: its clock is {clock.system - clock.received:+.2f} s from this computer's")
+    else:
+        say(f"{label}: its clock: no SYSTEM_TIME yet")
+    return out
