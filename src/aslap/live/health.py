@@ -96,8 +96,9 @@ class Health:
             yield (
                 "closing",
                 (
-                    f"not closing on its target ({d:.0f} m away, no closer in {wall - since:.0f} s): "
-                    "does it take commands from aslap's system id? (SYSID_ENFORCE, SYSID_MYGCS), "
+                    f"not closing on its target ({d:.0f} m away, no closer in "
+                    f"{wall - since:.0f} s): does it take commands from aslap's system id? "
+                    "(SYSID_ENFORCE, SYSID_MYGCS), "
                     "or is something holding it?"
                 ),
             )
