@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import http.server
 import os
+import tempfile
 import threading
 from functools import partial
 from pathlib import Path
@@ -39,6 +40,13 @@ def renamed_synthetic_log(path: Path, observables, latent: str):
     )
     frame.iloc[::4].to_csv(path, index=False, encoding="utf-8")
     return lat, lon
+
+
+def pytest_configure(config):
+    """The tests never read or write the user's cache (fits, downloads): a throwaway one
+    unless ``ASLAP_CACHE_DIR`` names one (as ``.ci/run`` does)."""
+    if not os.environ.get("ASLAP_CACHE_DIR"):
+        os.environ["ASLAP_CACHE_DIR"] = tempfile.mkdtemp(prefix="aslap-test-cache-")
 
 
 @pytest.fixture(scope="session")

@@ -6,6 +6,7 @@ import sys
 import time
 from pathlib import Path
 
+import distributed  # the test extra installs it: missing is a failure, not a skip
 import numpy as np
 import pandas as pd
 import pytest
@@ -203,7 +204,7 @@ def test_sigkill_part_way_then_rerun_gives_the_uninterrupted_results(tmp_path):
 
 
 def test_dask_local_cluster_gives_the_local_results(tmp_path):
-    distributed = pytest.importorskip("distributed")
+
     settings = load_sweep(sweep_file(tmp_path, horizon=6, trials=3))
     local = run_sweep(settings, tmp_path / "local", workers=1)
     with distributed.LocalCluster(

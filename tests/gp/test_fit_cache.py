@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import json
 import stat
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from aslap.data.fetch import cache_dir
 from aslap.gp import fit as fitmod
 from aslap.gp.fit import fit_gp
 from aslap.io import current_umask
@@ -110,3 +112,29 @@ def test_entries_follow_the_umask(cache):
     fit(X, y)
     (entry,) = cache.iterdir()
     assert stat.S_IMODE(entry.stat().st_mode) == 0o666 & ~current_umask()
+
+
+def test_the_key_covers_the_fitting_code_and_the_blas_library(cache, monkeypatch):
+    """Another fitting code (its source's SHA-256) or another BLAS library gets another
+    entry: no hand-bumped number decides when an old answer is stale."""
+    source = (fitmod.__file__, fitmod.kernels.__file__)
+    code = b"".join(Path(f).read_bytes() for f in source)
+    assert fitmod._code_digest() == fitmod.sha256_hex(code)
+    X, y = samples()
+    fit(X, y)
+    assert len(list(cache.iterdir())) == 1
+    monkeypatch.setattr(fitmod, "_code_digest", lambda: "0" * 64)
+    fit(X, y)
+    assert len(list(cache.iterdir())) == 2
+    blas = fitmod._blas()
+    assert blas and all(len(b) == 5 and b[2] for b in blas)  # build, version, file, …
+    monkeypatch.setattr(
+        fitmod, "_blas", lambda: [("openblas", "0.0.1", "/other/libblas.so", "x", 1)]
+    )
+    fit(X, y)
+    assert len(list(cache.iterdir())) == 3
+
+
+def test_the_tests_never_use_the_users_cache():
+    home = Path.home() / ".cache" / "aslap"
+    assert cache_dir().resolve() != home.resolve()

@@ -5,8 +5,11 @@ the fitted kernel is converted to :class:`~aslap.gp.kernels.RBF` for the mission
 
 A fit is a pure function of its inputs, so its answer is kept in the user cache
 (``fits/`` under :func:`aslap.data.fetch.cache_dir`), named by the SHA-256 of
-everything it depends on: the samples, the start and bounds, the versions of
-scikit-learn, SciPy and NumPy and the BLAS threads in effect. Building the same world
+everything it depends on: the samples, the start and bounds, the fitting code itself
+(the SHA-256 of this module's and :mod:`aslap.gp.kernels`' source, so a change to the
+fit can never read an old answer), the versions of scikit-learn, SciPy and NumPy, and
+the BLAS library in effect (its build, version, file and threads: sums split over more
+threads, or another kernel, round differently). Building the same world
 again (every ``aslap experiment`` on the same survey) then skips the fits, most of its
 build time, and gets the same hyperparameters to the bit (JSON floats round-trip).
 ``ASLAP_FIT_CACHE=0`` turns it off; an entry that cannot be read or holds no valid
@@ -15,6 +18,7 @@ answer is fitted again and replaced.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -30,6 +34,7 @@ from scipy.linalg import cho_factor, cho_solve
 from threadpoolctl import threadpool_info
 
 from aslap.data.fetch import cache_dir
+from aslap.gp import kernels
 from aslap.gp.kernels import RBF
 from aslap.io import atomic_write, json_text, sha256_hex
 
@@ -138,9 +143,25 @@ def _maximum_likelihood(
     return SpatialModel(RBF(amp, ls_out), float(k.k2.noise_level), mean)
 
 
-#: Bump when the fit itself changes (its kernel, optimiser or options): old entries are
-#: then never read.
-_FIT_FORMAT = 1
+@functools.cache
+def _code_digest() -> str:
+    """The SHA-256 of the fitting code's source (this module and the kernels)."""
+    return sha256_hex(Path(__file__).read_bytes() + Path(kernels.__file__).read_bytes())
+
+
+def _blas() -> list:
+    """The BLAS libraries loaded: (build, version, file, architecture, threads)."""
+    return sorted(
+        (
+            i["internal_api"],
+            i.get("version"),
+            i["filepath"],
+            i.get("architecture"),
+            i["num_threads"],
+        )
+        for i in threadpool_info()
+        if i["user_api"] == "blas"
+    )
 
 
 def _cache_entry(
@@ -149,15 +170,11 @@ def _cache_entry(
     """The cache file of a fit of these inputs (None: the cache is off)."""
     if os.environ.get("ASLAP_FIT_CACHE", "1") == "0":
         return None
-    # The BLAS threads in effect too: sums split over more threads round differently.
-    threads = sorted(
-        (i["internal_api"], i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"
-    )
     head = json_text(
         {
-            "format": _FIT_FORMAT,
+            "code": _code_digest(),
             "versions": [version("scikit-learn"), scipy.__version__, np.__version__],
-            "blas_threads": threads,
+            "blas": _blas(),
             "shape": list(X.shape),
             "length_scale": np.asarray(length_scale, dtype=np.float64).tolist(),
             "length_bounds": [float(v) for v in length_bounds],
