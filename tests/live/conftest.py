@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -148,3 +149,53 @@ def wait_for(predicate, timeout: float, every: float = 0.05):
             return value
         time.sleep(every)
     raise AssertionError("timed out")
+
+
+class Flying:
+    """``aslap fly`` in its own process, its output collected as it comes (so a test can
+    wait for a line, then act)."""
+
+    def __init__(self, folder: Path, vehicles: list[str], *extra):
+        args = ["fly", folder]
+        for v in vehicles:
+            args += ["--vehicle", v]
+        self.proc = subprocess.Popen(
+            command(*args, *extra),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip("\n"))
+
+    @property
+    def out(self) -> str:
+        return "\n".join(self.lines)
+
+    def said(self, text: str) -> bool:
+        return any(text in line for line in self.lines)
+
+    def wait_said(self, text: str, timeout: float = 60) -> None:
+        wait_for(lambda: self.said(text) or self.proc.poll() is not None, timeout)
+        assert self.said(text), f"fly never said {text!r}:\n{self.out}"
+
+    def stop(self, sig=signal.SIGINT, timeout: float = 60) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self._reader.join(5)
+        return self.proc.returncode
+
+
+def vehicles(port: int, n: int = 2) -> list[str]:
+    return [f"{r}=udpin:127.0.0.1:{port + r}" for r in range(n)]

@@ -19,6 +19,7 @@ import pytest
 from aslap.field.folder import open_session
 from aslap.field.formats import fence_polygons
 from aslap.live.link import POSITION_ONLY, degrees_e7, mavlink
+from aslap.live.track import distance_m
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, command, fly, free_ports, interrupt, log_of, wait_for
@@ -51,14 +52,33 @@ def is_subsequence(small: list, big: list) -> bool:
     return all(any(x == y for y in it) for x in small)
 
 
-def check_readings(folder, lines: list[dict]) -> None:
-    """Every reading kept was sent by its boat, once."""
+def check_readings(folder, lines: list[dict], slack_m: float = 2.0) -> None:
+    """Every reading a boat sent that reached fly (not lost on the way) between the first
+    and the last one kept is kept once, at the boat's true place at its time (within
+    ``slack_m``), and at its own time (one clock offset per boat): none lost, none
+    twice, none misplaced, none made up. Readings are matched by value (float32 draws
+    of a continuous field, so distinct)."""
     log = log_of(folder)
-    assert not log.duplicated(["robot", "time"]).any()
     for r in (0, 1):
-        sent = {d["value"] for d in lines if d.get("robot") == r and d.get("event") == "reading"}
-        kept = set(log.loc[log["robot"] == r, "value"].astype(np.float32).astype(float))
-        assert kept and kept <= sent, (r, sorted(kept - sent)[:5])
+        sent = [d for d in lines if d.get("robot") == r and d.get("event") == "reading"]
+        by_value = {d["value"]: d for d in sent}
+        assert len(by_value) == len(sent)  # the values tell the readings apart
+        kept = log[log["robot"] == r]
+        assert len(kept) > 0
+        matched = [by_value.get(float(np.float32(v))) for v in kept["value"]]
+        assert all(m is not None for m in matched), "a kept reading no boat sent"
+        times = [m["sim_time"] for m in matched]
+        assert len(set(times)) == len(times), "a reading kept twice"
+        offsets = kept["time"].to_numpy() - np.array(times)
+        assert np.ptp(offsets) < 0.01, "readings kept at the wrong time"
+        for m, (_, row) in zip(matched, kept.iterrows(), strict=True):
+            d = distance_m(m["lat"], m["lon"], row["lat"], row["lon"])
+            assert d <= slack_m, (r, m["sim_time"], d)
+        span = (min(times), max(times))
+        arrived = {
+            d["sim_time"] for d in sent if not d["lost"] and span[0] <= d["sim_time"] <= span[1]
+        }
+        assert arrived == set(times), (r, sorted(arrived - set(times))[:5])
 
 
 def test_a_flight_under_loss_with_a_crew_takeover_an_outage_and_ctrl_c(

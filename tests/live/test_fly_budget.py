@@ -4,11 +4,11 @@ with guided), and a boat home for good is no longer commanded."""
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from aslap.field.store import new_session, open_session
 from aslap.live.link import mavlink
+from aslap.live.track import distance_m
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, fly, free_ports
@@ -31,6 +31,8 @@ def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode)
             "--command",
             mode,
             "--take-control",
+            "--fence-policy",
+            "keep",
             "--steps",
             "60",
         )
@@ -39,11 +41,19 @@ def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode)
     assert res.returncode == 0, res.stderr + res.stdout
     sess, _ = open_session(folder)
     status = sess.budget_status()
+    covered = sess.covered()
     for r in (0, 1):
         assert f"robot {r} (udpin:127.0.0.1:{port + r}): home for good" in res.stdout
         assert status[r]["home_for_good"] and sess.position[r] == sess.home[r]
-        # Charged what the fixes covered; the plan kept the reserve in hand.
-        assert status[r]["budget_left_m"] > -0.5 * cell
+        # Within its budget: the plan kept the reserve (a tenth of it) in hand.
+        assert 0.0 <= status[r]["budget_left_m"] <= status[r]["budget_m"]
+        # Charged the path of its readings' fixes from its start: the boat's own path
+        # through the places it read at, to GPS precision (no GPS noise here).
+        read = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "reading"]
+        kept = {float(v) for v in sess.log.loc[sess.log["robot"] == r, "value"]}
+        places = [(start[0], start[1])] + [(d["lat"], d["lon"]) for d in read if d["value"] in kept]
+        path = sum(distance_m(*a, *b) for a, b in zip(places, places[1:], strict=False))
+        assert covered[r] == pytest.approx(path, rel=0.01, abs=2.0), (covered[r], path)
     if mode == "mission":
         counts = [
             d["fields"]["count"]
@@ -58,4 +68,3 @@ def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode)
             for r in (0, 1)
             for d in received(boats, "MISSION_COUNT", r)
         )
-    assert np.isfinite(sess.covered()).all()

@@ -1,0 +1,340 @@
+"""Safe on real boats (issue 24), against rehearsal boats that follow ArduPilot's source:
+a forger on the network is neither heard nor answered; signing at 20 % loss; the GPS
+fix at the start and lost mid-mission; the crew's own go-to in GUIDED; nothing received
+lost to ``kill -9``; readings that stop, and a boat that ignores aslap, said."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from aslap.cli import main
+from aslap.field.folder import open_session
+from aslap.live.signing import wall_stamp
+from tests.field.conftest import centre_start
+
+from .conftest import Boats, Flying, fly, free_ports, log_of, vehicles, wait_for
+from .test_fly_errors import refused
+
+KEEP = ("--fence-policy", "keep")
+
+
+def forger(tmp_path, port: int, sysid: int, seconds: float, key: bytes | None = None):
+    out = tmp_path / f"forger-{port}.json"
+    args = [sys.executable, "-m", "tests.live.forger", str(port), str(sysid), str(out)]
+    args.append(str(seconds))
+    if key is not None:
+        args.append(key.hex())
+    return subprocess.Popen(args), out
+
+
+def events(boats: Boats, robot: int, kind: str) -> list[dict]:
+    return [d for d in boats.lines() if d.get("robot") == robot and d.get("event") == kind]
+
+
+def test_a_forger_with_the_boats_system_ids_is_neither_heard_nor_answered(
+    tmp_path, model_dir, model, session_dir
+):
+    """A third process forges heartbeats (MANUAL), readings, positions, arrivals, a
+    target report and acknowledgements from another port and component, for both
+    boats: nothing it sends is kept or acted on, and it receives nothing."""
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, start=centre_start(model))
+    flight = Flying(session_dir, vehicles(port), *KEEP, "--steps", "4")
+    forgers = []
+    try:
+        flight.wait_said("link UNAUTHENTICATED")
+        forgers = [forger(tmp_path, port + r, r + 1, 6.0) for r in (0, 1)]
+        assert flight.proc.wait(120) == 0, flight.out
+    finally:
+        for p, _ in forgers:
+            p.wait(30)
+        boats.stop()
+        flight.stop()
+    out = flight.out
+    for r, (_, heard) in enumerate(forgers):
+        assert json.loads(heard.read_text()) == [], "the forger received aslap's packets"
+        assert f"robot {r} (udpin:127.0.0.1:{port + r}): " in out
+        assert "also claims this boat" in out
+    assert "stopped commanding it" not in out  # the forged MANUAL heartbeats changed nothing
+    assert "every boat made 4 decision(s)" in out
+    log = log_of(session_dir)
+    assert not np.isclose(log["lat"], 1.0).any() and not (log["value"] == 0.5).any()
+    sent = {(d["robot"], d["value"]) for d in boats.lines() if d.get("event") == "reading"}
+    assert set(zip(log["robot"], log["value"], strict=True)) <= sent
+
+
+def test_a_forger_before_the_start_stops_the_flight(tmp_path, model_dir, model, session_dir):
+    """Two sources claiming one autopilot before the flight starts: one error line."""
+    port = free_ports(2)
+    proc, _ = forger(tmp_path, port, 1, 8.0)
+    boats = None
+    try:
+        wait_for(lambda: proc.poll() is None, 5)
+        boats = Boats(tmp_path, model_dir, port, start=centre_start(model))
+        res = fly(session_dir, vehicles(port), *KEEP, "--steps", "1", timeout=60)
+    finally:
+        proc.wait(30)
+        if boats is not None:
+            boats.stop()
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "also claims this boat" in err[0] and "refusing to fly" in err[0]
+
+
+def test_signed_boats_at_20_percent_loss_take_only_signed_packets(
+    tmp_path, model_dir, model, session_dir
+):
+    key = os.urandom(32)
+    keyfile = tmp_path / "fleet.key"
+    keyfile.write_bytes(key.hex().encode())
+    port = free_ports(2)
+    boats = Boats(
+        tmp_path,
+        model_dir,
+        port,
+        "--signing-key",
+        keyfile,
+        "--loss",
+        "0.2",
+        start=centre_start(model),
+    )
+    flight = Flying(session_dir, vehicles(port), *KEEP, "--signing-key", keyfile, "--steps", "3")
+    forgers = []
+    try:
+        flight.wait_said("link signed (MAVLink 2)")
+        forgers = [forger(tmp_path, port + r, r + 1, 5.0, key=os.urandom(32)) for r in (0, 1)]
+        assert flight.proc.wait(120) == 0, flight.out
+    finally:
+        for p, _ in forgers:
+            p.wait(30)
+        boats.stop()
+        flight.stop()
+    assert "every boat made 3 decision(s)" in flight.out
+    for _, heard in forgers:
+        assert json.loads(heard.read_text()) == []
+    assert "a packet without a valid signature was refused" in flight.out
+    assert (session_dir / "signing.json").exists()
+    # Every packet the boats took from fly was signed (a boat drops the rest).
+    assert not any(d.get("event") == "refused" for d in boats.lines())
+    log = log_of(session_dir)
+    assert not (log["value"] == 0.5).any()
+    # The timestamp kept in the session folder is ahead of any fly signed.
+    stamp = json.loads((session_dir / "signing.json").read_text())["timestamp"]
+    assert stamp > wall_stamp()
+
+
+def test_a_boat_without_a_3d_fix_at_the_start_is_an_error(tmp_path, model_dir, model, session_dir):
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--fix-after", "100000", start=centre_start(model))
+    try:
+        message = refused(
+            session_dir,
+            [
+                "--vehicle",
+                vehicles(port)[0],
+                "--vehicle",
+                vehicles(port)[1],
+                "--connect-timeout",
+                "3",
+                *KEEP,
+            ],
+        )
+    finally:
+        boats.stop()
+    assert "has no 3-D GPS fix (GPS_RAW_INT fix type 1" in message
+
+
+def test_a_fix_lost_mid_mission_stops_commands_and_places_no_reading_then_resumes(
+    tmp_path, model_dir, model, session_dir
+):
+    """Robot 0 loses its fix for 10 s (simulated) at 60 s: aslap stops commanding it,
+    places none of its readings of that time, says so once, and resumes."""
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--gps-loss", "0:60:10", start=centre_start(model))
+    flight = Flying(session_dir, vehicles(port), *KEEP)
+    try:
+        wait_for(lambda: any(d.get("sim_time", 0) > 110 for d in boats.lines()), 90)
+    finally:
+        code = flight.stop()
+        boats.stop()
+    assert code == 0, flight.out
+    out = flight.out
+    lost = [line for line in flight.lines if "robot 0" in line and "GPS fix lost" in line]
+    assert len(lost) == 1, out
+    after = out[out.index(lost[0]) :]
+    assert "robot 0 (udpin" in after and "commanding it from" in after
+    log = log_of(session_dir)
+    during = {d["value"] for d in events(boats, 0, "reading") if 60.0 <= d["sim_time"] < 70.0}
+    assert during and not set(log.loc[log["robot"] == 0, "value"]) & during
+    assert (log["lat"] != 0).all()
+    # No target reached robot 0 from a second after the loss until the fix was back.
+    got = [
+        d["sim_time"]
+        for d in boats.lines()
+        if d.get("robot") == 0 and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
+    ]
+    assert not [t for t in got if 61.0 < t < 70.0]
+    assert [t for t in got if t > 70.0]
+
+
+def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model, session_dir):
+    inside = np.flatnonzero(model.world.grid.mask)
+    glat, glon = model.cell_degrees([inside[0]])
+    goal = f"{glat[0]:.7f},{glon[0]:.7f}"
+    port = free_ports(2)
+    boats = Boats(
+        tmp_path, model_dir, port, "--crew-goto", f"0:40:{goal}", start=centre_start(model)
+    )
+    flight = Flying(session_dir, vehicles(port), *KEEP)
+    try:
+        wait_for(lambda: any(d.get("sim_time", 0) > 100 for d in boats.lines()), 90)
+    finally:
+        code = flight.stop()
+        boats.stop()
+    assert code == 0, flight.out
+    assert "the crew gave it a target of their own" in flight.out
+    crew = events(boats, 0, "crew-target")
+    assert crew and crew[0]["sim_time"] >= 40
+    late = [
+        d["sim_time"]
+        for d in boats.lines()
+        if d.get("robot") == 0
+        and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
+        and d["sim_time"] > crew[0]["sim_time"] + 3.0
+    ]
+    assert late == [], "aslap overrode the crew's go-to"
+    assert [
+        d
+        for d in boats.lines()
+        if d.get("robot") == 1
+        and d.get("sim_time", 0) > 60
+        and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
+    ], "boat 1 stopped"
+
+
+def test_kill_9_while_every_boat_is_in_manual_loses_no_reading(
+    tmp_path, model_dir, model, session_dir
+):
+    """No boat is commanded, so no decision commits anything: the journal holds what
+    came in, and both a resumed fly and session recover take it in."""
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--mode", "MANUAL", start=centre_start(model))
+    journal = session_dir / "journal.csv"
+    try:
+        flight = Flying(session_dir, vehicles(port), *KEEP)
+        wait_for(lambda: journal.exists() and len(journal.read_text().splitlines()) > 10, 60)
+        flight.stop(signal.SIGKILL)
+        kept = journal.read_text().splitlines()[1:]
+        assert open_session(session_dir)[0].n_readings == 0  # nothing was committed
+        assert main(["session", "recover", str(session_dir)]) == 0
+    finally:
+        boats.stop()
+    log = log_of(session_dir)
+    rows = {tuple(float(v) for v in line.split(",")) for line in kept}
+    logged = {tuple(r) for r in log[["robot", "time", "lat", "lon", "value"]].to_numpy()}
+    assert rows <= logged and len(rows) >= 10
+    assert journal.read_text().splitlines() == ["robot,time,lat,lon,value"]  # taken in
+
+
+def test_a_boat_that_ignores_aslap_and_a_sensor_that_stops_are_said(
+    tmp_path, model_dir, model, session_dir
+):
+    """SYSID_ENFORCE 1: robot 0 takes commands from the GCS (255) only, so it never
+    closes on its target; robot 1's sensor stops: each gets a warning line."""
+    port = free_ports(2)
+    boats = Boats(
+        tmp_path,
+        model_dir,
+        port,
+        "--param",
+        "SYSID_ENFORCE=1",
+        "--sensor-stop",
+        "1:30:500",
+        start=centre_start(model),
+    )
+    flight = Flying(session_dir, vehicles(port), *KEEP)
+    try:
+        wait_for(
+            lambda: flight.said("not closing on its target") and flight.said("no reading for"), 90
+        )
+    finally:
+        code = flight.stop()
+        boats.stop()
+    assert code == 0, flight.out
+    closing = [line for line in flight.lines if "not closing" in line]
+    assert closing[0].startswith("warning: robot 0") and "SYSID_ENFORCE" in closing[0]
+    silent = [line for line in flight.lines if "no reading for" in line]
+    assert silent[0].startswith("warning: robot 1")
+    assert (session_dir / "fly.log").read_text().count("not closing on its target") >= 1
+
+
+@pytest.mark.parametrize("how", ["steps", "ctrl-c", "kill-9"])
+def test_the_crews_fence_is_put_back(tmp_path, model_dir, model, session_dir, how):
+    """The boats' own fence (a circle of the crew's) is downloaded before aslap uploads
+    the area, and put back with FENCE_ENABLE at the end of the flight: after --steps,
+    after Ctrl-C, and by --restore-fence after kill -9."""
+    lat, lon = centre_start(model)
+    port = free_ports(2)
+    boats = Boats(
+        tmp_path,
+        model_dir,
+        port,
+        "--param",
+        "FENCE_RADIUS=5000",
+        "--crew-fence-circle",
+        f"{lat},{lon},900",
+        start=(lat, lon),
+    )
+    try:
+        if how == "steps":
+            res = fly(session_dir, vehicles(port), "--steps", "2")
+            assert res.returncode == 0, res.stdout + res.stderr
+            out = res.stdout
+        else:
+            flight = Flying(session_dir, vehicles(port))
+            flight.wait_said("geofence uploaded")
+            flight.wait_said("step 1:")
+            code = flight.stop(signal.SIGINT if how == "ctrl-c" else signal.SIGKILL)
+            out = flight.out
+            if how == "kill-9":
+                assert (session_dir / "fence-backup" / "robot-0.json").exists()
+                res = fly(session_dir, vehicles(port), "--restore-fence")
+                assert res.returncode == 0, res.stdout + res.stderr
+                out = res.stdout
+            else:
+                assert code == 0, out
+    finally:
+        boats.stop()
+    for r in (0, 1):
+        fences = events(boats, r, "fence")
+        assert len(fences) == 2  # the area, then the crew's own again
+        assert fences[0]["polygons"] and not fences[0]["circles"]
+        assert fences[-1]["circles"] == [[lat, lon, 900.0, True]] and not fences[-1]["polygons"]
+        assert f"robot {r} (udpin:127.0.0.1:{port + r}): the crew's fence put back" in out
+    assert not (session_dir / "fence-backup").exists()
+
+
+def test_rovers_default_circle_fence_with_a_small_radius_is_refused(
+    tmp_path, model_dir, model, session_dir
+):
+    """FENCE_TYPE 6 (circle + polygon) with FENCE_RADIUS 30 m round home: enabling it
+    would send a boat out of the circle to RTL: refused before anything is uploaded."""
+    port = free_ports(2)
+    boats = Boats(
+        tmp_path, model_dir, port, "--param", "FENCE_RADIUS=30", start=centre_start(model)
+    )
+    try:
+        v = vehicles(port)
+        message = refused(session_dir, ["--vehicle", v[0], "--vehicle", v[1]])
+    finally:
+        boats.stop()
+    assert "FENCE_RADIUS 30 m" in message and "RTL" in message
+    assert "--fence-policy keep" in message
+    assert not [d for d in boats.lines() if d.get("type") == "MISSION_COUNT"]
