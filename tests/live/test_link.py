@@ -185,7 +185,7 @@ def upload_over_loopback(items, accept, loss: float = 0.0, seed: int = 3) -> Upl
     try:
         boat.mav.heartbeat_send(11, 3, 0, 0, 0)  # so the udpin side knows where the boat is
         time.sleep(0.05)
-        up = Upload(Lossy(ground, rng, loss), 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
+        up = Upload(Lossy(ground, rng, loss).mav, 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
         rx = Receive(Lossy(boat, rng, loss), accept)
         up.start(time.monotonic())
         deadline = time.monotonic() + 60
@@ -236,7 +236,7 @@ def test_an_upload_nobody_answers_gives_up_after_five_retries():
     class Dead:
         mav = mavlink.MAVLink(Wire(), srcSystem=250, srcComponent=191)
 
-    up = Upload(Dead, 1, 1, [], mavlink.MAV_MISSION_TYPE_FENCE)
+    up = Upload(Dead.mav, 1, 1, [], mavlink.MAV_MISSION_TYPE_FENCE)
     up.start(0.0)
     t = 0.0
     while not up.done:

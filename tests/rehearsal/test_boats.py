@@ -180,7 +180,7 @@ def test_the_crew_taking_over_stops_the_boat_and_guided_again_waits_for_a_new_ta
 def test_auto_flies_the_uploaded_mission_and_reports_its_seq(model):
     (boat,), (g,), _ = fleet_of(model)
     home, wp = boat.position, boat.to_latlon(20.0, 0.0)
-    up = Upload(g, 1, 1, waypoint_items(1, 1, home, wp), mavlink.MAV_MISSION_TYPE_MISSION)
+    up = Upload(g.mav, 1, 1, waypoint_items(1, 1, home, wp), mavlink.MAV_MISSION_TYPE_MISSION)
     up.start(0.0)
     g.run(0.0, 1.0, up)
     assert up.done and up.error is None
@@ -288,7 +288,7 @@ def test_a_fence_too_big_for_the_storage_is_refused_and_a_bad_one_too(model):
     bad[0].param1 = bad[1].param1 = bad[2].param1 = bad[3].param1 = 2.0
     results = []
     for t, items in enumerate((five, bad, fence_items(1, 1, fence))):
-        up = Upload(g, 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
+        up = Upload(g.mav, 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
         up.start(2.0 * t)
         g.run(2.0 * t, 2.0 * t + 2.0, up)
         results.append(up.error)
@@ -309,7 +309,7 @@ def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge
     )
     boat = fleet.boats[0]
     fence = square(boat, 50.0)
-    up = Upload(ground, 1, 1, fence_items(1, 1, fence), mavlink.MAV_MISSION_TYPE_FENCE)
+    up = Upload(ground.mav, 1, 1, fence_items(1, 1, fence), mavlink.MAV_MISSION_TYPE_FENCE)
     try:
         deadline, started = time.monotonic() + 10, False
         while not up.done and time.monotonic() < deadline:

@@ -328,7 +328,9 @@ class Flight:
             _, hlat, hlon = c.track.latest
             route = c.route if c.route else [(lat, lon)]
             items = waypoint_items(c.sysid, c.compid, (hlat, hlon), *route)
-            c.upload = Upload(c.link, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_MISSION)
+            c.upload = Upload(
+                c.link.mav, c.sysid, c.compid, items, mavlink.MAV_MISSION_TYPE_MISSION
+            )
             c.upload.start(now)
             c.mission_state = "uploading"
         self.stats.commands += 1

@@ -121,7 +121,7 @@ def upload_all(radio, contacts, items_of, mission_type: int) -> dict[int, str | 
 
     def begin(c) -> None:
         tries[c.robot] = tries.get(c.robot, 0) + 1
-        c.upload = Upload(c.link, c.sysid, c.compid, items_of(c), mission_type)
+        c.upload = Upload(c.link.mav, c.sysid, c.compid, items_of(c), mission_type)
         c.upload.start(time.monotonic())
 
     for c in contacts:
