@@ -1,6 +1,7 @@
 """The rehearsal boats (``aslap boats``) against numbers worked out by hand: arrival after
-d/v simulated seconds, the streams' rates, the readings' mean and sd, the fence held at
-its edge; stepped by a fake clock through a byte buffer, and once over loopback UDP."""
+d/v simulated seconds, the streams' rates, the readings' mean and sd, the fence held its
+margin inside the edge; stepped by a fake clock through a byte buffer, and once over
+loopback UDP."""
 
 from __future__ import annotations
 
@@ -300,7 +301,7 @@ def test_a_fence_too_big_for_the_storage_is_refused_and_a_bad_one_too(model):
     assert kinds(events) == ["fence-refused"] * 2 + ["fence"]
 
 
-def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge(model):
+def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_its_margin_inside(model):
     port = free_ports(1)
     ground = open_link(parse_connection(f"udpin:127.0.0.1:{port}"), 250, 191)
     events: list = []
@@ -322,7 +323,7 @@ def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge
             up.tick(time.monotonic())
             time.sleep(0.002)
         assert up.done and up.error is None
-        got = boat.fence.polygons
+        got = boat.fencing.fence.polygons
         assert [inc for inc, _ in got] == [True]
         assert np.allclose(got[0][1], fence[0]["polygon"], atol=1.5e-7)
         ground.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_FENCE_ENABLE, 0, 1, 0, 0, 0, 0, 0, 0)
@@ -335,8 +336,9 @@ def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_at_its_edge
     finally:
         fleet.close()
         ground.close()
-    assert boat.x == pytest.approx(50.0, abs=0.05) and boat.y == pytest.approx(0.0, abs=0.05)
-    assert boat.fence.region(boat.to_xy, union=False).allows(boat.x, boat.y)
+    # AC_Avoid stops it FENCE_MARGIN (2 m) short of the edge (fencing.py)
+    assert boat.x == pytest.approx(48.0, abs=0.05) and boat.y == pytest.approx(0.0, abs=0.05)
+    assert boat.fencing.fence.region(boat.to_xy, union=False).allows(boat.x, boat.y)
     assert kinds(events) == ["fence", "fence-enabled", "target"]  # and never reached
     fence_event = [e for e in events if e.get("event") == "fence"][0]
     assert np.allclose(fence_event["polygons"][0], fence[0]["polygon"], atol=1.5e-7)

@@ -95,6 +95,34 @@ from aslap.cli.base import cli, parse_start
     help="Inside any inclusion area counts as inside (ArduPilot's FENCE_OPTIONS union "
     "bit); by default a boat must be inside every one, as ArduPilot's default.",
 )
+@click.option(
+    "--param",
+    "params",
+    multiple=True,
+    metavar="NAME=VALUE",
+    help="An ArduPilot parameter every boat starts with (e.g. FENCE_RADIUS=30, "
+    "SYSID_ENFORCE=1). Repeatable.",
+)
+@click.option(
+    "--crew-fence-circle",
+    "crew_circles",
+    multiple=True,
+    metavar="LAT,LON,RADIUS",
+    help="An inclusion circle (radius in m) already stored as the crew's fence on every "
+    "boat; an upload replaces it. Repeatable.",
+)
+@click.option(
+    "--signing-key",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="MAVLink 2 signing: a file with the 32-byte key (raw or 64 hex digits).",
+)
+@click.option(
+    "--signing-passphrase-file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="MAVLink 2 signing: a file with the passphrase (the key is its SHA-256).",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(
     "--duration", type=float, default=None, help="Stop after this many simulated seconds."
@@ -114,18 +142,35 @@ def boats(
     truth: Path | None,
     disarmed: bool,
     record: Path | None,
+    params: tuple[str, ...],
+    crew_circles: tuple[str, ...],
+    signing_key: Path | None,
+    signing_passphrase_file: Path | None,
     **kw,
 ) -> None:
     """Simulated ArduPilot Rover boats, one per robot of TEAM, each sending to
     udpout:HOST:PORT+i as system SYSID_BASE+i, reading the model's truth; until Ctrl-C,
     SIGTERM or --duration."""
+    from aslap.errors import InputError
     from aslap.field.model import Model
+    from aslap.live.signing import read_key
     from aslap.rehearsal import boats as fleet_boats
+    from aslap.rehearsal.params import parse_param
 
+    if signing_key is not None and signing_passphrase_file is not None:
+        raise InputError("give --signing-key or --signing-passphrase-file, not both")
+    key = None
+    if signing_key is not None:
+        key = read_key(signing_key)
+    elif signing_passphrase_file is not None:
+        key = read_key(signing_passphrase_file, passphrase=True)
     config = fleet_boats.BoatsConfig(
         outages=tuple(fleet_boats.parse_outage(t) for t in outages),
         mode_switches=tuple(fleet_boats.parse_mode_switch(t) for t in mode_switches),
         armed=not disarmed,
+        params=tuple(parse_param(t) for t in params),
+        crew_fence=tuple(fleet_boats.parse_circle(t) for t in crew_circles),
+        signing_key=key,
         **kw,
     )
     places = [parse_start(t) for t in starts]

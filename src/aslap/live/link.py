@@ -133,8 +133,9 @@ def open_link(conn: Connection, source_system: int, source_component: int):
     return link
 
 
-def drain(link, limit: int = 1000):
-    """The messages waiting on ``link`` (without blocking), at most ``limit``."""
+def drain(link, limit: int = 1000, bad_data: bool = False):
+    """The messages waiting on ``link`` (without blocking), at most ``limit``; BAD_DATA
+    (a packet that did not parse, or that signing refused) only with ``bad_data``."""
     out = []
     for _ in range(limit):
         try:
@@ -143,7 +144,7 @@ def drain(link, limit: int = 1000):
             break
         if msg is None:
             break
-        if msg.get_type() != "BAD_DATA":
+        if bad_data or msg.get_type() != "BAD_DATA":
             out.append(msg)
     return out
 

@@ -55,7 +55,6 @@ from typing import Protocol
 
 import numpy as np
 
-from aslap.live.fence import Fence, Region
 from aslap.live.link import (
     ARMED,
     AUTO,
@@ -65,9 +64,13 @@ from aslap.live.link import (
     MODES,
     degrees_e7,
     mavlink,
+    mission_item,
     value_name,
 )
-from aslap.live.protocol import Receive, result_name
+from aslap.live.protocol import Receive, Send
+from aslap.rehearsal.fencing import Fencing, circle_items
+from aslap.rehearsal.guard import Guard
+from aslap.rehearsal.params import Params
 
 EARTH_RADIUS_M = 6378137.0  # AP_Common/Location.cpp, LOCATION_SCALING_FACTOR
 GLOBAL_FRAMES = {
@@ -82,9 +85,11 @@ GLOBAL_FRAMES = {
 # each "ignored" when any of its bits is set.
 POS_IGNORE = 0b11
 ACC_IGNORE = 0b11 << 6
-HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT = 0, 2, 33
+HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT, HOME_POSITION = 0, 2, 33, 242
 #: The streams SET_MESSAGE_INTERVAL can change, and their default intervals (s).
 STREAMS = {HEARTBEAT: 1.0, SYSTEM_TIME: 1.0, GLOBAL_POSITION_INT: 1.0}
+REQUESTABLE = {*STREAMS, HOME_POSITION}  # MAV_CMD_REQUEST_MESSAGE
+PARAM_MESSAGES = {"PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET"}
 RTL = mavlink.ROVER_MODE_RTL
 
 
@@ -102,7 +107,10 @@ class BoatSpec:
     (m/s), arrival radius (m), reading rate (Hz), GPS noise sd (m), message loss
     probability, outages as (start, end) and mode switches as (time, mode number) in
     simulated seconds, initial mode and arming, fence storage (items, None: no limit),
-    union of inclusion areas, and how much faster than the wall clock it runs."""
+    union of inclusion areas, how much faster than the wall clock it runs, parameters
+    set at boot as (name, value) (:mod:`.params`), the crew's fence already stored as
+    inclusion circles (lat, lon, radius m), and the MAVLink 2 signing key (32 bytes,
+    None: no signing)."""
 
     robot: int
     sysid: int
@@ -119,6 +127,9 @@ class BoatSpec:
     fence_capacity: int | None = None
     fence_union: bool = False
     speedup: float = 1.0
+    params: tuple[tuple[str, float], ...] = ()
+    crew_fence: tuple[tuple[float, float, float], ...] = ()
+    signing_key: bytes | None = None
 
 
 class _Gate:
@@ -165,10 +176,6 @@ class Boat:
         self._notify = False  # MISSION_ITEM_REACHED still owed for the goal
         self.mission: list = []  # MISSION_ITEM_INT of the last accepted mission
         self.current = 0
-        self.fence: Fence | None = None
-        self._region: Region | None = None
-        self.fence_enabled = False  # Rover's FENCE_ENABLE defaults to 0 (AC_Fence.cpp)
-        self._blocked: tuple | None = None  # (position, goal) where the fence holds it
         self.intervals: dict[int, float | None] = dict(STREAMS)
         self._due = dict.fromkeys(STREAMS, 0.0)
         self._next_reading = 0.0
@@ -176,6 +183,15 @@ class Boat:
         self._receive = Receive(self, self._accept)
         north = EARTH_RADIUS_M * math.pi / 180  # metres per degree of latitude
         self._m_per_deg = (north, north * math.cos(math.radians(spec.start[0])))
+        boot = [("SYSID_THISMAV", spec.sysid), ("WP_RADIUS", spec.wp_radius)]
+        boot.append(("FENCE_OPTIONS", 2 if spec.fence_union else 0))
+        self.params = Params(*boot, *spec.params)
+        self.fencing = Fencing(self.params, self.to_xy, circle_items(spec.crew_fence), self._event)
+        self.guard = Guard(self.params, spec.sysid, spec.signing_key, self._event)
+        for mav in (self.mav, getattr(link, "mav", None)):  # what it sends, what it parses
+            self.guard.attach(mav)
+        self._send = Send(self, self._items_of, lambda: self._receive.active)
+        self._homed = False  # HOME_POSITION sent once at the start
 
     # ------------------------------------------------------------------ frame, faults
     def to_xy(self, lat: float, lon: float) -> tuple[float, float]:
@@ -211,7 +227,7 @@ class Boat:
     def handle(self, msg, sim_now: float) -> None:
         """One message from the link (loss and outages apply here)."""
         self.now = sim_now
-        if not self.hears_and_speaks(sim_now):
+        if not self.hears_and_speaks(sim_now) or not self.guard.accepts(msg):
             return
         if self.log is not None:
             src = [msg.get_srcSystem(), msg.get_srcComponent()]
@@ -238,6 +254,10 @@ class Boat:
             self._event("fence-refused", result="MAV_MISSION_NO_SPACE", items=msg.count)
         elif kind in ("MISSION_COUNT", "MISSION_ITEM_INT"):
             self._receive.on_message(msg, sim_now / self.spec.speedup)
+        elif kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT"):
+            self._send.on_message(msg)
+        elif kind in PARAM_MESSAGES:
+            self.params.handle(msg, self.mav)
 
     def _too_big(self, msg) -> bool:
         cap, fence = self.spec.fence_capacity, mavlink.MAV_MISSION_TYPE_FENCE
@@ -257,17 +277,13 @@ class Boat:
         if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(int(p1), int(p2))
         if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            if int(p1) in STREAMS:
+            if int(p1) in REQUESTABLE:
                 self._send_stream(int(p1))
-            return _result(int(p1) in STREAMS)
+            return _result(int(p1) in REQUESTABLE)
         if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
             return _result(self._set_current(int(p1)))
-        if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:  # FENCE_ENABLE: 0 off, 1 on
-            if int(p1) not in (0, 1):
-                return mavlink.MAV_RESULT_UNSUPPORTED
-            self.fence_enabled = bool(p1)
-            self._event("fence-enabled" if self.fence_enabled else "fence-disabled")
-            return mavlink.MAV_RESULT_ACCEPTED
+        if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:
+            return self.fencing.command(p1, p2)
         return mavlink.MAV_RESULT_UNSUPPORTED
 
     def _set_mode_common(self, base_mode: int, custom_mode: int) -> int:
@@ -283,6 +299,7 @@ class Boat:
         if mode == self.mode:
             return True
         self.mode = mode
+        self.fencing.recovery_start(self.now)  # Rover::set_mode
         if mode == GUIDED:
             self.target, self._notify = None, False
         elif mode == AUTO:
@@ -333,15 +350,14 @@ class Boat:
             return mavlink.MAV_MISSION_ACCEPTED
         if mission_type != mavlink.MAV_MISSION_TYPE_FENCE:
             return mavlink.MAV_MISSION_UNSUPPORTED
-        fence = Fence.from_items(items)
-        if isinstance(fence, int):
-            self._event("fence-refused", result=result_name(fence), items=len(items))
-            return fence
-        self.fence = fence if items else None
-        self._region = fence.region(self.to_xy, self.spec.fence_union) if items else None
-        self._blocked = None
-        self._event("fence", **fence.as_record())
-        return mavlink.MAV_MISSION_ACCEPTED
+        return self.fencing.load(items)
+
+    def _items_of(self, mission_type: int) -> list | None:
+        """A download's items: the mission (home alone if none: AP_Mission), the fence."""
+        if mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            return self.fencing.items
+        home = mission_item(0, 0, 0, mavlink.MAV_CMD_NAV_WAYPOINT, *self.spec.start, 0, 0)
+        return (self.mission or [home]) if mission_type == 0 else None
 
     # ------------------------------------------------------------------ the clock
     def step(self, sim_now: float) -> None:
@@ -352,6 +368,11 @@ class Boat:
         while self._switches and self._switches[0][0] <= sim_now:
             self.set_mode(self._switches.pop(0)[1], "switch")
         self._move(dt)
+        self.fencing.step(self, sim_now)
+        self.guard.tick()
+        if not self._homed:
+            self._homed = True
+            self._send_stream(HOME_POSITION)
         self._receive.tick(sim_now / self.spec.speedup)
         for msg_id, interval in self.intervals.items():
             if interval is not None and sim_now >= self._due[msg_id]:
@@ -390,10 +411,12 @@ class Boat:
         d = math.hypot(dx, dy)
         if d > 0:
             f = min(self.spec.speed * dt / d, 1.0)
-            x, y = self._fenced(self.x + f * dx, self.y + f * dy, goal)
+            here, end = (self.x, self.y), (self.x + f * dx, self.y + f * dy)
+            x, y = self.fencing.clip(here, end, goal, self.mode)
             self.vx, self.vy = (x - self.x) / dt, (y - self.y) / dt
             self.x, self.y = x, y
-        if self._notify and math.hypot(goal[0] - self.x, goal[1] - self.y) <= self.spec.wp_radius:
+        radius = self.params["WP_RADIUS"]
+        if self._notify and math.hypot(goal[0] - self.x, goal[1] - self.y) <= radius:
             self._arrive()
 
     def _arrive(self) -> None:
@@ -409,17 +432,6 @@ class Boat:
             if later:
                 self.current, self._notify = later[0], True
                 self.mav.mission_current_send(self.current, len(self.mission))
-
-    def _fenced(self, x: float, y: float, goal) -> tuple[float, float]:
-        """The end of the move from here to (x, y) that the fence allows."""
-        if self._region is None or not self.fence_enabled:
-            return x, y
-        here = (self.x, self.y)
-        if self._blocked == (here, goal):  # held at the edge: the same cut again
-            return here
-        end = self._region.clip(here, (x, y))
-        self._blocked = (end, goal) if end != (x, y) else None
-        return end
 
     # ------------------------------------------------------------------ sending
     def _boot_ms(self) -> int:
@@ -446,6 +458,9 @@ class Boat:
             north, east = int(round(self.vy * 100)), int(round(self.vx * 100))  # cm/s
             lat, lon = degrees_e7(lat), degrees_e7(lon)
             self.mav.global_position_int_send(self._boot_ms(), lat, lon, 0, 0, north, east, 0, hdg)
+        elif msg_id == HOME_POSITION:  # the start; q the identity (GCS_Common.cpp send_home)
+            lat, lon = (degrees_e7(v) for v in self.spec.start)
+            self.mav.home_position_send(lat, lon, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0)
 
 
 def _result(ok: bool) -> int:

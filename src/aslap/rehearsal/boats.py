@@ -38,6 +38,7 @@ from aslap.field.model import Model
 from aslap.field.team import parse_team
 from aslap.live.link import MODE_NUMBERS, MODES, drain, mavlink, open_link, parse_connection
 from aslap.rehearsal.boat import Boat, BoatSpec
+from aslap.rehearsal.params import check as check_param
 
 TICK_S = 0.01  # the longest wait in select (wall seconds)
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -99,6 +100,28 @@ def parse_mode_switch(text: str) -> ModeSwitch:
     )
 
 
+def parse_circle(text: str) -> tuple[float, float, float]:
+    """``LAT,LON,RADIUS`` (degrees, degrees, metres: ``--crew-fence-circle``)."""
+    parts = [p.strip() for p in str(text).split(",")]
+    form = "LAT,LON,RADIUS, e.g. 45.5,-73.6,150"
+    if len(parts) != 3:
+        raise InputError(f"--crew-fence-circle {text!r}: expected {form}")
+    try:
+        lat, lon, radius = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(f"--crew-fence-circle {text!r}: expected {form}") from None
+    return check_circle(lat, lon, radius)
+
+
+def check_circle(lat: float, lon: float, radius: float) -> tuple[float, float, float]:
+    if not (abs(lat) <= 90 and abs(lon) <= 180 and 0 < radius < math.inf):
+        raise InputError(
+            f"--crew-fence-circle {lat},{lon},{radius}: expected a latitude within ±90, a "
+            "longitude within ±180 (degrees) and a radius > 0 m"
+        )
+    return float(lat), float(lon), float(radius)
+
+
 def check_mode(name: str, option: str) -> str:
     """A Rover mode name, upper-cased; an InputError lists the valid ones."""
     mode = str(name).strip().upper()
@@ -113,7 +136,10 @@ def check_mode(name: str, option: str) -> str:
 class BoatsConfig:
     """The fleet's settings (``aslap boats``'s options): see :class:`~.boat.BoatSpec`
     for what each boat does with them. ``duration``: stop after this many simulated
-    seconds (None: run until stopped)."""
+    seconds (None: run until stopped). ``params``: (name, value) pairs set on every boat
+    at boot (``--param``); ``crew_fence``: inclusion circles (lat, lon, radius m) already
+    stored on every boat (``--crew-fence-circle``); ``signing_key``: 32 bytes
+    (``--signing-key``, ``--signing-passphrase-file``), None for no signing."""
 
     host: str = "127.0.0.1"
     port: int = 14551
@@ -132,6 +158,9 @@ class BoatsConfig:
     fence_union: bool = False
     seed: int = 0
     duration: float | None = None
+    params: tuple[tuple[str, float], ...] = ()
+    crew_fence: tuple[tuple[float, float, float], ...] = ()
+    signing_key: bytes | None = None
 
     def __post_init__(self):
         positive = {"--speed": self.speed, "--rate": self.rate, "--speedup": self.speedup}
@@ -154,6 +183,10 @@ class BoatsConfig:
         if not 0 < self.port < 65536:
             raise InputError(f"--port must be 1..65535, got {self.port}")
         object.__setattr__(self, "mode", check_mode(self.mode, "--mode"))
+        object.__setattr__(self, "params", tuple(check_param(n, v) for n, v in self.params))
+        object.__setattr__(self, "crew_fence", tuple(check_circle(*c) for c in self.crew_fence))
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise InputError(f"--signing-key: a key has 32 bytes, got {len(self.signing_key)}")
 
     def spec(self, robot: int, start: tuple[float, float]) -> BoatSpec:
         """Robot ``robot``'s boat."""
@@ -175,6 +208,9 @@ class BoatsConfig:
             fence_capacity=self.fence_capacity,
             fence_union=self.fence_union,
             speedup=self.speedup,
+            params=self.params,
+            crew_fence=self.crew_fence,
+            signing_key=self.signing_key,
         )
 
 
@@ -269,7 +305,7 @@ class Fleet:
         """Hand each boat what its link holds and step it; returns the simulated time."""
         now = self.sim_time()
         for boat, link in zip(self.boats, self.links, strict=True):
-            for msg in drain(link):
+            for msg in drain(link, bad_data=True):  # refused signed packets: BAD_DATA
                 boat.handle(msg, now)
             boat.step(now)
         return now
@@ -343,6 +379,9 @@ def _plain(value):
     return str(value)
 
 
+REASONS = {"switch": "crew switch", "fence": "fence breach"}
+
+
 def describe(entry: dict) -> str | None:
     """The line ``aslap boats`` prints for a log entry, or None (a message received, a
     reading, a target sent again unchanged)."""
@@ -350,7 +389,7 @@ def describe(entry: dict) -> str | None:
     if kind is None or kind == "reading" or (kind == "target" and e.get("repeat")):
         return None
     if kind == "mode":
-        text = f"mode {e['mode']} ({'crew switch' if e['reason'] == 'switch' else 'commanded'})"
+        text = f"mode {e['mode']} ({REASONS.get(e['reason'], 'commanded')})"
     elif kind == "mode-refused":
         text = f"mode {e['mode']} refused"
     elif kind == "target":
@@ -363,6 +402,17 @@ def describe(entry: dict) -> str | None:
         text = f"fence of {e['items']} item(s) refused ({e['result']})"
     elif kind == "mission":
         text = f"mission of {e['items']} item(s) accepted"
+    elif kind in ("fence-enabled", "fence-disabled"):
+        text = f"{kind}: {', '.join(e.get('types', [])) or 'no type'} on"
+    elif kind == "fence-breach":
+        text = (
+            f"fence breached ({', '.join(e['types'])}, {e['distance']:g} m out): "
+            f"FENCE_ACTION {e['action']}, now {e['mode']}"
+        )
+    elif kind == "refused":
+        text = f"refused a packet from {e['src'][0]}/{e['src'][1]} ({e['reason']}); more unlogged"
+    elif kind == "disarmed" and e.get("reason") == "fence":
+        text = "disarmed (fence breach)"
     else:
         text = kind
     return f"boats: {e['sim_time']:9.2f} s robot {e['robot']}: {text}"
