@@ -27,13 +27,13 @@ its sign, clamped to its type's range, truncated; a REAL32 one is kept as a floa
 
 **The protocol** (``libraries/GCS_MAVLink/GCS_Param.cpp``): PARAM_REQUEST_READ with
 ``param_index`` −1 looks the name up, any other index the parameter at that index (an
-unknown name or index: no answer at all); the PARAM_VALUE echoes the request's index.
-PARAM_REQUEST_LIST sends every parameter, index by index. PARAM_SET of an unknown name
-is dropped without an answer; otherwise the value is set and the parameter is sent
-back, as ``AP_Param::save`` sends it, with index −1. PARAM_VALUE carries the value as
-the float of the number (an integer parameter's 6 as 6.0, not its bytes), its
-MAV_PARAM_TYPE, the parameter count and the index. The order of the parameters (their
-index) is alphabetical here; ArduPilot's follows its tables.
+unknown name or index: no answer at all); the PARAM_VALUE echoes the request's index
+(−1, a uint16 on the wire, as 65535). PARAM_REQUEST_LIST sends every parameter, index by
+index. PARAM_SET of an unknown name is dropped without an answer; otherwise the value is
+set and the parameter is sent back, as ``AP_Param::save`` sends it, with index −1.
+PARAM_VALUE carries the value as the float of the number (an integer parameter's 6 as
+6.0, not its bytes), its MAV_PARAM_TYPE, the parameter count and the index. The order of
+the parameters (their index) is alphabetical here; ArduPilot's follows its tables.
 """
 
 from __future__ import annotations
@@ -161,7 +161,8 @@ class Params(dict):
             self._send(mav, name, -1)
 
     def _send(self, mav, name: str, index: int) -> None:
-        mav.param_value_send(name.encode(), self[name], DEFAULTS[name].type, len(NAMES), index)
+        kind = DEFAULTS[name].type  # param_index is a uint16 here: ArduPilot's −1 is 65535
+        mav.param_value_send(name.encode(), self[name], kind, len(NAMES), index & 0xFFFF)
 
 
 def _name(param_id) -> str:
