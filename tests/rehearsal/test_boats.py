@@ -364,6 +364,11 @@ def run(args: list[str]) -> tuple[int, list[str], list[str]]:
         (["--start", "45.6"], "--start"),
         (["--mode", "TAKEOFF"], "--mode"),
         (["--speedup", "0"], "--speedup"),
+        (["--param", "NO_SUCH=1"], "--param"),
+        (["--crew-fence-circle", "45.5,-73.6"], "--crew-fence-circle"),
+        (["--crew-fence-circle", "45.5,-73.6,0"], "--crew-fence-circle"),
+        (["--signing-key", "/no/such/key"], "--signing-key"),
+        (["--signing-passphrase-file", "/no/such/file"], "--signing-passphrase-file"),
     ],
 )
 def test_bad_input_is_one_error_line_and_exit_2(model_dir, model, extra, named):

@@ -1,5 +1,6 @@
-"""One simulated ArduPilot Rover boat: its motion, its geofence and the vehicle side of
-the MAVLink link, driven by a clock so that tests can step it without sockets.
+"""One simulated ArduPilot Rover boat: its motion, its geofence (:mod:`.fencing`), its
+parameters (:mod:`.params`), what it refuses to hear (:mod:`.guard`) and the vehicle
+side of the MAVLink link, driven by a clock so that tests can step it without sockets.
 
 What it follows in ArduPilot (the files named are ArduPilot's):
 
@@ -24,17 +25,25 @@ What it follows in ArduPilot (the files named are ArduPilot's):
   x and y only, so 0x0DFC (z ignored) is a position target. Each accepted target
   re-arms the arrival notice (``AR_WPNav`` clears ``_reached_destination``;
   ``mode_guided.cpp`` sets ``send_notification``): MISSION_ITEM_REACHED seq 0 once, on
-  coming within ``wp_radius``. A target never times out. The boat drives straight at
+  coming within WP_RADIUS. A target never times out. The boat drives straight at
   ``speed`` and stops on the point (no turning or acceleration is modelled).
 - **Commands** (``GCS_Common.cpp``): COMPONENT_ARM_DISARM, DO_SET_MODE,
   SET_MESSAGE_INTERVAL (0 → the default interval, −1 → off, under 1 ms → 1 ms, over
-  60 s → 60 s; a message it does not stream → FAILED), REQUEST_MESSAGE,
-  DO_SET_MISSION_CURRENT (FAILED for a seq beyond the mission); the rest UNSUPPORTED.
-  COMMAND_INT carries the same commands.
+  60 s → 60 s; a message it does not stream → FAILED), REQUEST_MESSAGE (the streams and
+  HOME_POSITION, which also goes out once at the start: ``send_home``),
+  DO_SET_MISSION_CURRENT (FAILED for a seq beyond the mission), DO_FENCE_ENABLE
+  (:mod:`.fencing`); the rest UNSUPPORTED. COMMAND_INT carries the same commands.
 - **Missions and fences** (``GCS_MAVLink/MissionItemProtocol.cpp``): uploads go through
-  :class:`~aslap.live.protocol.Receive`; a fence count beyond the storage
-  (``fence_capacity``) is refused at MISSION_COUNT with MAV_MISSION_NO_SPACE; what a
-  fence may hold and how it is enforced is :mod:`aslap.live.fence`'s.
+  :class:`~aslap.live.protocol.Receive`, downloads through
+  :class:`~aslap.live.protocol.Send` (the mission, item 0 home; the fence as stored:
+  the crew's circles until an upload replaces them); a fence count beyond the storage
+  (``fence_capacity``) is refused at MISSION_COUNT with MAV_MISSION_NO_SPACE. What a
+  fence may hold is :mod:`aslap.live.fence`'s; which types are on, the breach check
+  and action (RTL by default, in any mode) and the stop FENCE_MARGIN short of the edge
+  (AC_Avoid) are :mod:`.fencing`'s.
+- **Parameters** (``GCS_Param.cpp``): PARAM_REQUEST_READ, PARAM_REQUEST_LIST and
+  PARAM_SET on :attr:`Boat.params` (:mod:`.params`). **SYSID_ENFORCE** and **signing**
+  (``accept_packet``, ``GCS_Signing.cpp``): :mod:`.guard`, before anything is handled.
 - **Geometry**: a local metric frame around the start, equirectangular on a sphere of
   the WGS 84 equatorial radius, as ArduPilot measures distances
   (``Location::get_distance_NE``, ``libraries/AP_Common/Location.cpp``): within 0.5 % of
