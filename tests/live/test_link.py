@@ -69,7 +69,7 @@ def test_mavlink2_is_set_in_one_place_and_holds_in_a_fresh_interpreter():
 
 
 def test_a_position_target_is_position_only_in_the_global_int_frame():
-    msgs, raw = sent(lambda link: position_target(link, 3, 1, 45.5012345, -73.5678901, 1234))
+    msgs, raw = sent(lambda link: position_target(link.mav, 3, 1, 45.5012345, -73.5678901, 1234))
     assert raw[0] == 0xFD  # the MAVLink 2 magic
     (m,) = msgs
     assert m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"

@@ -327,7 +327,7 @@ def test_a_fence_uploaded_over_udp_arrives_intact_and_holds_the_boat_its_margin_
         assert [inc for inc, _ in got] == [True]
         assert np.allclose(got[0][1], fence[0]["polygon"], atol=1.5e-7)
         ground.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_FENCE_ENABLE, 0, 1, 0, 0, 0, 0, 0, 0)
-        position_target(ground, 1, 1, *boat.to_latlon(200.0, 0.0), 0)  # 200 m east: outside
+        position_target(ground.mav, 1, 1, *boat.to_latlon(200.0, 0.0), 0)  # 200 m east: outside
         t_end = fleet.sim_time() + 60.0  # 50 m at 1.5 m/s is 33 s
         while fleet.sim_time() < t_end:
             fleet.tick()

@@ -263,6 +263,13 @@ def restore_fences(radio, folder: Path, say, boats=None) -> None:
         lambda c: backup_items(docs[c.robot], c.sysid, c.compid),
         mavlink.MAV_MISSION_TYPE_FENCE,
     )
+    # Both: on ArduPilot 4.6 and later DO_FENCE_ENABLE no longer sets FENCE_ENABLE (it
+    # enables the types, AC_Fence::enable), so setting the parameter back to the value it
+    # still has would leave the fence on; before 4.6 it set the parameter.
+    enable_cmd = mavlink.MAV_CMD_DO_FENCE_ENABLE
+    for on in (0.0, 1.0):
+        group = [c for c in boats if (float(docs[c.robot]["params"]["FENCE_ENABLE"]) != 0) == on]
+        command_until(radio, group, (enable_cmd, on), lambda c: enable_cmd in c.acks)
     for c in boats:
         enable = float(docs[c.robot]["params"]["FENCE_ENABLE"])
         c.params.pop("FENCE_ENABLE", None)
