@@ -22,6 +22,11 @@ from tests.field.conftest import centre_start
 ENTRY = "from aslap.cli import console_main; console_main()"
 #: Boats fast enough that a leg of a cell (≈ 41 m) takes a fraction of a second.
 FAST = ["--speed", "5", "--speedup", "20", "--rate", "1"]
+#: Rover's default circle fence (FENCE_RADIUS 300 m round home) is smaller than the test
+#: lake (its vertices lie 222–353 m from the centre): fly would rightly refuse to enable
+#: the area as the fence (test_fly_safety). The other tests' boats have a wider circle;
+#: a test's own --param FENCE_RADIUS comes later and wins.
+WIDE_CIRCLE = ["--param", "FENCE_RADIUS=1000"]
 
 
 def command(*args) -> list[str]:
@@ -72,6 +77,7 @@ class Boats:
                 "--record",
                 self.record,
                 *FAST,
+                *WIDE_CIRCLE,
                 *extra,
             ),
             stdout=self.out,

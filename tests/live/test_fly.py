@@ -217,17 +217,21 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         )
         assert any(d.get("robot") == r and d.get("event") == "fence-enabled" for d in boats.lines())
         fences = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "fence"]
-        assert len(fences) == 2, r  # once per run
-        for g, w in zip(fences[-1]["polygons"], want, strict=True):
+        # The area once per run, then (the run that ended) the crew's empty fence again;
+        # the killed run's backup was kept, so the crew's fence is what went back.
+        assert len(fences) == 3, r
+        assert not fences[-1]["polygons"] and not fences[-1]["circles"]
+        for g, w in zip(fences[1]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
-    # GLOBAL_POSITION_INT asked for at 5 Hz, SYSTEM_TIME at 1 Hz (intervals in µs)
+    # GLOBAL_POSITION_INT asked for at 5 Hz; SYSTEM_TIME, GPS_RAW_INT,
+    # POSITION_TARGET_GLOBAL_INT and MISSION_CURRENT at 1 Hz (intervals in µs)
     asked = {
         (d["fields"]["param1"], d["fields"]["param2"])
         for d in boats.lines()
         if d.get("type") == "COMMAND_LONG"
         and d["fields"]["command"] == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
     }
-    assert asked == {(33.0, 200_000.0), (2.0, 1_000_000.0)}
+    assert asked == {(33.0, 200_000.0)} | {(m, 1_000_000.0) for m in (2.0, 24.0, 87.0, 42.0)}
     after = json.loads(state.read_text())
     assert after["step"] > first["step"]
     assert (session_dir / "readings.csv").read_bytes().startswith(committed)
@@ -251,7 +255,7 @@ def test_a_dry_run_reads_and_plans_but_sends_nothing(tmp_path, model_dir, model,
     finally:
         boats.stop()
     assert res.returncode == 0, res.stderr + res.stdout
-    assert "dry run: would upload a geofence" in res.stdout
+    assert "dry run: would check the boats' fences and upload one of" in res.stdout
     assert "dry run: would send robot 0" in res.stdout
     heard = {d["type"] for d in boats.lines() if "type" in d}
     assert heard == {"HEARTBEAT"}, heard
@@ -322,7 +326,7 @@ def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_d
     for r in (0, 1):
         lines = [d for d in boats.lines() if d.get("robot") == r]
         fences = [d for d in lines if d.get("event") == "fence"]
-        assert len(fences) == 1
+        assert len(fences) == 2 and not fences[1]["polygons"]  # the area, the crew's again
         for g, w in zip(fences[0]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
         got = distinct(

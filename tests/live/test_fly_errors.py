@@ -108,6 +108,9 @@ def test_a_boat_outside_the_area_at_the_start(tmp_path, model_dir, model, sessio
 
 
 def test_a_refused_fence_stops_the_flight_unless_no_fence(tmp_path, model_dir, model, session_dir):
+    """The boats' storage takes 10 fence items: the upload is refused, the flight stops
+    and the crew's (empty) fence is put back; --no-fence (--fence-policy keep) flies
+    without touching it."""
     port = free_ports(2)
     boats = Boats(tmp_path, model_dir, port, "--fence-capacity", "10", start=centre_start(model))
     vehicles = [
@@ -119,15 +122,17 @@ def test_a_refused_fence_stops_the_flight_unless_no_fence(tmp_path, model_dir, m
     try:
         line = refused(session_dir, vehicles)
         assert "the geofence upload failed: the boat refused it (MAV_MISSION_NO_SPACE)" in line
-        assert "--no-fence" in line
+        assert "--fence-policy keep" in line
+        before = [d for d in boats.lines() if d.get("event") == "fence"]
+        assert len(before) == 2 and all(not d["polygons"] and not d["circles"] for d in before)
         res = fly(
             session_dir, [v for v in vehicles if v != "--vehicle"], "--no-fence", "--steps", "1"
         )
     finally:
         boats.stop()
     assert res.returncode == 0, res.stderr + res.stdout
-    assert "note: --no-fence: no geofence uploaded" in res.stdout
-    assert not any(d.get("event") == "fence" for d in boats.lines())
+    assert "note: --fence-policy keep: no geofence uploaded" in res.stdout
+    assert [d for d in boats.lines() if d.get("event") == "fence"] == before
 
 
 def test_bad_readings_are_dropped_with_a_note(tmp_path, model_dir, model, session_dir):

@@ -21,6 +21,9 @@ def received(boats: Boats, kind: str, robot: int | None = None) -> list[dict]:
 
 
 def test_missions_from_a_fleet_file_with_take_control(tmp_path, model_dir, model, session_dir):
+    """--command mission over four decisions against boats that follow AP_Mission's
+    states: each mission stays RUNNING (it ends in LOITER_UNLIM), so making its first
+    waypoint current flies it at once."""
     port = free_ports(2)
     fleet = tmp_path / "fleet.toml"
     fleet.write_text(
@@ -41,7 +44,7 @@ def test_missions_from_a_fleet_file_with_take_control(tmp_path, model_dir, model
             "mission",
             "--take-control",
             "--steps",
-            "2",
+            "4",
         )
     finally:
         boats.stop()
@@ -55,24 +58,29 @@ def test_missions_from_a_fleet_file_with_take_control(tmp_path, model_dir, model
     lat, lon = model.cell_degrees(range(model.world.grid.n_cells))
     for r in (0, 1):
         counts = [
-            d
+            d["fields"]["count"]
             for d in received(boats, "MISSION_COUNT", r)
             if d["fields"]["mission_type"] == mavlink.MAV_MISSION_TYPE_MISSION
         ]
-        assert counts and all(d["fields"]["count"] == 2 for d in counts)
+        # The holding mission of --take-control [home, LOITER_UNLIM here], then each
+        # decision's [home, waypoint, LOITER_UNLIM there]: it never completes.
+        assert counts[0] == 2 and set(counts[1:]) == {3}, counts
         items = [
             d["fields"]
             for d in received(boats, "MISSION_ITEM_INT", r)
             if d["fields"]["mission_type"] == mavlink.MAV_MISSION_TYPE_MISSION
-            and d["fields"]["seq"] == 1
+            and d["fields"]["seq"] in (1, 2)
         ]
+        assert items[0]["command"] == mavlink.MAV_CMD_NAV_LOITER_UNLIM  # holding
         waypoints = []
-        for f in items:
-            assert f["command"] == mavlink.MAV_CMD_NAV_WAYPOINT
+        for f, g in zip(items[1::2], items[2::2], strict=False):
+            assert f["command"] == mavlink.MAV_CMD_NAV_WAYPOINT and f["seq"] == 1
+            assert g["command"] == mavlink.MAV_CMD_NAV_LOITER_UNLIM and g["seq"] == 2
+            assert (g["x"], g["y"]) == (f["x"], f["y"])
             if not waypoints or waypoints[-1] != (f["x"], f["y"]):
                 waypoints.append((f["x"], f["y"]))
         wanted = [(round(lat[c] * 1e7), round(lon[c] * 1e7)) for c in plans[r]]
-        assert waypoints[1:] == wanted  # after the holding mission --take-control gave
+        assert waypoints == wanted
         current = [
             d
             for d in received(boats, "COMMAND_LONG", r)
