@@ -104,3 +104,51 @@ def busy(c: Contact) -> bool:
     return c.exchange is not None or (
         c.mission_state == "current" and mavlink.MAV_CMD_DO_SET_MISSION_CURRENT not in c.acks
     )
+
+
+def set_targets(flight, deciding: list, lat, lon, budgets) -> list:
+    """Give each boat decided for its new waypoint (``lat``, ``lon``: every robot's, in
+    degrees), or with a budget its way home (one mission of every cell with
+    ``--command mission``); a boat home for good is no longer commanded. Returns the
+    boats to send to."""
+    session, out = flight.session, []
+    for c in deciding:
+        r = c.robot
+        if budgets is not None and budgets[r]["home_for_good"]:
+            c.finished = True
+            flight.say(f"{c.spec.label}: home for good; aslap no longer commands it")
+            continue
+        c.set_target(float(lat[r]), float(lon[r]), int(session.waypoints[r]))
+        c.route = None
+        if (
+            budgets is not None
+            and budgets[r]["heading_home"]
+            and flight.config.command == "mission"
+        ):
+            cells = session.way_home(r)  # the whole way home, as one mission
+            if cells:
+                wlat, wlon = session.model.cell_degrees(cells)
+                c.route = list(zip(wlat.tolist(), wlon.tolist(), strict=True))
+                c.set_target(c.route[-1][0], c.route[-1][1], int(cells[-1]))
+        out.append(c)
+    return out
+
+
+def deliver(flight, seconds: float = 10.0) -> None:
+    """Before a planned stop: finish the mission uploads under way (no new decision)
+    for up to ``seconds``, so the last decision reaches its boat."""
+    deadline = time.monotonic() + seconds
+    while not flight.stop and time.monotonic() < deadline:
+        pending = [c for c in flight.contacts if busy(c)]
+        if not pending:
+            return
+        flight.radio.heartbeat(time.time())
+        flight.radio.poll(0.02)
+        now = time.monotonic()
+        for c in pending:
+            if c.exchange is not None:
+                c.exchange.tick(now)
+                if c.exchange.done:
+                    uploaded(flight, c)
+            else:
+                keep_sending(flight, c, now)

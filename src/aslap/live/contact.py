@@ -141,6 +141,20 @@ class Contact:
             and self.track.latest is not None
         )
 
+    def why_not(self) -> str:
+        """Why a boat that was commanded no longer is (for the line that says so)."""
+        if self.lost:
+            return "link lost"
+        if not self.has_fix:
+            return f"GPS fix lost (fix type {self.fix_type}, {self.satellites} satellites)"
+        if self.crew_target is not None:
+            lat, lon = self.crew_target[0] / 1e7, self.crew_target[1] / 1e7
+            return (
+                f"the crew gave it a target of their own ({lat:.7f}, {lon:.7f}); it stays "
+                f"theirs until it leaves {self.mode_name} and is handed over again"
+            )
+        return self.mode_name + ("" if self.armed else ", disarmed")
+
     def heartbeat(self, msg, wall: float) -> None:
         if msg.type in NOT_VEHICLES or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return  # a companion computer or a ground station on the same system

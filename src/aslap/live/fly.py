@@ -1,39 +1,29 @@
-"""``aslap fly``: a session that commands its boats itself, over MAVLink.
+"""``aslap fly``: a session that commands its boats itself, over MAVLink (the whole
+sequence, with the ArduPilot sources it follows: ``docs/live.md``).
 
 One loop, one thread, no blocking call: every link is polled with ``select``, every
-exchange with a boat (the fence upload, a mission upload, a command) is a state machine
-ticked by the loop, so a boat that stops answering never holds up another
-(qgroundcontrol #3471).
+exchange with a boat is a state machine ticked by the loop, so a boat that stops
+answering never holds up another (qgroundcontrol #3471).
 
-1. **Start.** Take the session's writers' lock (for the whole flight), open the links,
-   send aslap's own heartbeat (``MAV_TYPE_ONBOARD_CONTROLLER``, system 250, component
-   191: never the crew's GCS id 255), and wait ``--connect-timeout`` for each boat's
-   heartbeat and first fix. Ask for GLOBAL_POSITION_INT at 5 Hz
-   (MAV_CMD_SET_MESSAGE_INTERVAL) and SYSTEM_TIME at 1 Hz. Check that every boat is in
-   the area, then upload the area as each boat's geofence (:mod:`.protocol`,
-   ``MAV_MISSION_TYPE_FENCE``). Until then nothing is written to the session.
-2. **Readings** (NAMED_VALUE_FLOAT, or the rows of ``--readings-log``) are checked
-   (finite, within ±10 sd of the survey), placed on the track (:mod:`.track`) and wait
-   to be told.
-3. **Arrival.** A boat has arrived when its latest fix is within the acceptance radius
-   of its target (half a cell, or ``--radius``), or on MISSION_ITEM_REACHED near it.
-4. **Decision** (Algorithm 1, lines 7–13, for the boats that arrived): once an arrived
-   boat has a reading from its target cell (or, failing that, after ``--resend``
-   seconds, any reading since it was sent), the session is told every reading since
-   the last decision, plans, and the new waypoints of the arrived boats leave at once;
-   then the step is committed as ``session step`` commits it, and the light outputs
-   (``next.geojson``, the plans) are written. Maps are refreshed at most every
-   ``--maps-every`` seconds. A boat that needs a target for another reason (the
-   start, a return to GUIDED, a lost link back) is decided on its next reading, from
-   where it is.
-5. **Commands.** In GUIDED, SET_POSITION_TARGET_GLOBAL_INT (position only) is re-sent
-   every ``--resend`` seconds until arrival; with ``--command mission`` a one-waypoint
-   mission is uploaded and made current. Only armed boats in GUIDED (AUTO) are
-   commanded; aslap never arms a boat and switches none to GUIDED unless
-   ``--take-control``.
-6. **Stop.** ``--steps N`` (every boat made N decisions in this run), ``--until-sd X``
-   (φ̂'s mean sd below X), or Ctrl-C: commands stop (boats in GUIDED hold at their last
-   target), the readings not yet told are told and committed, the maps written.
+1. **Start** (:mod:`.start`, :mod:`.fencing`; nothing is written to the session until
+   it has worked): the writers' lock; the links; aslap's heartbeat (an onboard
+   controller, system 250, never the GCS's 255); each boat pinned to its autopilot's
+   source (:mod:`.radio`) with a 3-D fix, its streams asked for, in the area; the
+   crew's fence read, backed up and, where safe, replaced by the area; the boats
+   handed over. Then an earlier flight's journal is taken in.
+2. **Readings** (NAMED_VALUE_FLOAT from the autopilot or ``--value-component``, or
+   ``--readings-log``) are checked, placed on the track (:mod:`.track`) and journaled
+   (:mod:`aslap.field.journal`).
+3. **Arrival**: the latest fix within the acceptance radius of the target, or
+   MISSION_ITEM_REACHED near it.
+4. **Decision** (Algorithm 1, lines 7–13, for the boats that arrived, once a reading
+   from the target cell is in, or ``--resend`` s later any reading since): the
+   journal synced, the readings told, the plan asked, the step committed, and only
+   then the commands sent (:mod:`.commands`); then the light outputs, the maps at most
+   every ``--maps-every`` s.
+5. **Stalls** are said (:mod:`.health`); every line goes to the run's log ``fly.log``.
+6. **Stop**: ``--steps N``, ``--until-sd X``, Ctrl-C, SIGTERM or SIGHUP: commands stop,
+   what is left is told and committed, the crew's fences put back.
 """
 
 from __future__ import annotations
@@ -264,7 +254,7 @@ class Flight:
             c.decisions >= cfg.steps or c.finished for c in self.contacts
         ):
             self.say(f"every boat made {cfg.steps} decision(s): stopping")
-            self._deliver()
+            commands.deliver(self)
             self.stop = True
 
     def _status(self, c: Contact, wall: float) -> None:
@@ -288,22 +278,7 @@ class Flight:
         elif not ok and c.commanding:
             c.commanding = False
             c.target, c.arrived_at, c.need_boot, c.exchange = None, None, None, None
-            self.say(f"{c.spec.label}: {self._why_not(c)}: aslap stopped commanding it")
-
-    @staticmethod
-    def _why_not(c: Contact) -> str:
-        """Why a boat that was commanded no longer is."""
-        if c.lost:
-            return "link lost"
-        if not c.has_fix:
-            return f"GPS fix lost (fix type {c.fix_type}, {c.satellites} satellites)"
-        if c.crew_target is not None:
-            lat, lon = c.crew_target[0] / 1e7, c.crew_target[1] / 1e7
-            return (
-                f"the crew gave it a target of their own ({lat:.7f}, {lon:.7f}); it stays "
-                f"theirs until it leaves {c.mode_name} and is handed over again"
-            )
-        return c.mode_name + ("" if c.armed else ", disarmed")
+            self.say(f"{c.spec.label}: {c.why_not()}: aslap stopped commanding it")
 
     def _ready(self, c: Contact) -> bool:
         if not c.commanding or c.finished:
@@ -362,25 +337,7 @@ class Flight:
         budgets = session.budget_status()
         for n in session.notes:
             self.say(n)
-        for c in list(deciding):
-            r = c.robot
-            if budgets is not None and budgets[r]["home_for_good"]:
-                c.finished = True
-                deciding.remove(c)
-                self.say(f"{c.spec.label}: home for good; aslap no longer commands it")
-                continue
-            c.set_target(float(lat[r]), float(lon[r]), int(session.waypoints[r]))
-            c.route = None
-            if (
-                budgets is not None
-                and budgets[r]["heading_home"]
-                and self.config.command == "mission"
-            ):
-                cells = session.way_home(r)  # the whole way home, as one mission
-                if cells:
-                    wlat, wlon = session.model.cell_degrees(cells)
-                    c.route = list(zip(wlat.tolist(), wlon.tolist(), strict=True))
-                    c.set_target(c.route[-1][0], c.route[-1][1], int(cells[-1]))
+        deciding = commands.set_targets(self, deciding, lat, lon, budgets)
         t_planned = time.perf_counter()
         self._commit(maps=False, outputs=False)
         self.stats.commit.append(time.perf_counter() - t_planned)
@@ -402,7 +359,7 @@ class Flight:
             sd = float(np.mean(session.latent()[1]))
             if sd < self.config.until_sd:
                 self.say(f"φ̂'s mean sd {sd:.4g} < --until-sd {self.config.until_sd:g}: stopping")
-                self._deliver()
+                commands.deliver(self)
                 self.stop = True
 
     def _commit(self, maps: bool, outputs: bool = True) -> None:
@@ -418,25 +375,6 @@ class Flight:
         write_outputs(self.folder, self.session, maps=due, since=self._maps_step)
         if due:
             self._maps_at, self._maps_step = time.monotonic(), self.session.steps
-
-    def _deliver(self, seconds: float = 10.0) -> None:
-        """Before a planned stop: finish the mission uploads under way (no new decision)
-        for up to ``seconds``, so the last decision reaches its boat."""
-        deadline = time.monotonic() + seconds
-        while not self.stop and time.monotonic() < deadline:
-            busy = [c for c in self.contacts if commands.busy(c)]
-            if not busy:
-                return
-            self.radio.heartbeat(time.time())
-            self.radio.poll(0.02)
-            now = time.monotonic()
-            for c in busy:
-                if c.exchange is not None:
-                    c.exchange.tick(now)
-                    if c.exchange.done:
-                        commands.uploaded(self, c)
-                else:
-                    commands.keep_sending(self, c, now)
 
     def _finish(self) -> None:
         """Tell and commit what is left (a last plan that moves no boat), write the maps."""
