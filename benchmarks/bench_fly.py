@@ -4,7 +4,8 @@ process) over loopback UDP.
     python benchmarks/bench_fly.py --data lac-hertel [--parts latency,intake,rehearsal]
 
 - **latency**: per decision, the seconds from its inputs being complete (the boat has
-  arrived and its reading there is placed) to the last command leaving the socket, and
+  arrived and its reading there is placed) to the last command leaving the socket (the
+  journal synced, the tell, the ask and the commit, which come before any command), and
   from the arrival itself to then (which adds the wait for that reading); median and
   p95, on Lac Hertel's default grid (455 water cells) and on 2.1 m cells (≈ 10 000).
 - **cpu**: fly's CPU seconds per wall second outside decisions, boats in real time.
@@ -16,6 +17,9 @@ process) over loopback UDP.
 - **rehearsal**: two boats, ``--decisions`` decisions each at ``--speedup 20``: wall time
   and final MSE of φ̂ against the truth, paired with ``session replay`` of as many steps
   on the same seeds (the same truth and noise model; fly also reads along the legs).
+
+The boats' fences are left alone (``--fence-policy keep``): fencing is a start-up step
+and takes no part in what is measured.
 """
 
 from __future__ import annotations
@@ -151,7 +155,7 @@ def latency(args, tmp: Path) -> None:
     print("## Decision latency (2 boats, speedup 20)\n")
     print(
         "| grid | water cells | decisions | inputs → command, median / p95 (ms) | "
-        "of which tell / ask, p95 (ms) | arrival → command, median / p95 (ms) |"
+        "of which tell / ask / commit, p95 (ms) | arrival → command, median / p95 (ms) |"
     )
     print("|---|---|---|---|---|---|")
     for label, kw, decisions in (
@@ -159,13 +163,13 @@ def latency(args, tmp: Path) -> None:
         ("2.1 m cells", {"cell_size": 2.1}, args.decisions_fine),
     ):
         model, mdir = fitted(args, tmp, f"model-{label}", **kw)
-        config = FlyConfig(steps=decisions, maps_every=30)
+        config = FlyConfig(steps=decisions, maps_every=30, fence_policy="keep")
         f, _ = fly_boats(mdir, tmp / f"lat-{label}", 2, "temp_c:1,ph:1", config, "--speedup", 20)
         s = f.stats
         print(
             f"| {label} | {model.world.grid.n_cells} | {s.decisions} | "
             f"{pct(s.latency, 50):.1f} / {pct(s.latency, 95):.1f} | "
-            f"{pct(s.tell, 95):.1f} / {pct(s.ask, 95):.1f} | "
+            f"{pct(s.tell, 95):.1f} / {pct(s.ask, 95):.1f} / {pct(s.commit, 95):.1f} | "
             f"{pct(s.hold, 50):.0f} / {pct(s.hold, 95):.0f} |"
         )
     print()
@@ -177,7 +181,7 @@ def cpu(args, tmp: Path) -> None:
     print("|---|---|---|---|---|")
     for label, kw in (("default", {}), ("2.1 m cells", {"cell_size": 2.1})):
         model, mdir = fitted(args, tmp, f"model-cpu-{label}", **kw)
-        config = FlyConfig(maps_every=30)
+        config = FlyConfig(maps_every=30, fence_policy="keep")
         f, _ = fly_boats(
             mdir, tmp / f"cpu-{label}", 2, "temp_c:1,ph:1", config, seconds=args.cpu_seconds
         )
@@ -197,7 +201,7 @@ def intake(args, tmp: Path) -> None:
     for n in (2, 8):
         team = f"temp_c:{n // 2},ph:{n // 2}"
         for rate in (float(r) for r in args.rates.split(",")):
-            config = FlyConfig(maps_every=30)
+            config = FlyConfig(maps_every=30, fence_policy="keep")
             f, _ = fly_boats(
                 mdir,
                 tmp / f"intake-{n}-{rate:g}",
