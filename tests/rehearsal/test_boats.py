@@ -196,9 +196,10 @@ def test_commands_are_answered_as_ardupilot_answers_them(model):
     command(g, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, mavlink.ROVER_MODE_HOLD)
     command(g, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, 99)  # no such Rover mode
     command(g, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0)
-    command(g, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 100_000)  # ATTITUDE: not streamed
+    command(g, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30, 100_000)  # ATTITUDE: it can send it
+    command(g, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 147, 100_000)  # BATTERY_STATUS: it cannot
     command(g, mavlink.MAV_CMD_NAV_TAKEOFF)
-    command(g, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 3)  # no mission
+    command(g, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 3)  # no mission: not a valid index
     g.mav.set_mode_send(1, CUSTOM, mavlink.ROVER_MODE_MANUAL)
     g.run(0.0, 2.0)
     R = mavlink
@@ -206,9 +207,10 @@ def test_commands_are_answered_as_ardupilot_answers_them(model):
         (R.MAV_CMD_DO_SET_MODE, R.MAV_RESULT_ACCEPTED),
         (R.MAV_CMD_DO_SET_MODE, R.MAV_RESULT_FAILED),
         (R.MAV_CMD_COMPONENT_ARM_DISARM, R.MAV_RESULT_ACCEPTED),
+        (R.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_RESULT_ACCEPTED),
         (R.MAV_CMD_SET_MESSAGE_INTERVAL, R.MAV_RESULT_FAILED),
         (R.MAV_CMD_NAV_TAKEOFF, R.MAV_RESULT_UNSUPPORTED),
-        (R.MAV_CMD_DO_SET_MISSION_CURRENT, R.MAV_RESULT_FAILED),
+        (R.MAV_CMD_DO_SET_MISSION_CURRENT, R.MAV_RESULT_DENIED),
         (R.MAVLINK_MSG_ID_SET_MODE, R.MAV_RESULT_ACCEPTED),
     ]
     assert all(m.target_system == 250 and m.target_component == 191 for m in g.of("COMMAND_ACK"))
@@ -216,6 +218,7 @@ def test_commands_are_answered_as_ardupilot_answers_them(model):
     assert beat.custom_mode == mavlink.ROVER_MODE_MANUAL and not beat.base_mode & ARMED
     assert beat.type == mavlink.MAV_TYPE_SURFACE_BOAT and beat.base_mode & CUSTOM
     assert beat.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert abs(len(g.of("ATTITUDE", 0.5, 1.5)) - 10) <= 1  # 10 Hz once asked for
 
 
 def test_set_message_interval_sets_the_position_rate_asked_for(model):

@@ -1,49 +1,55 @@
 """One simulated ArduPilot Rover boat: its motion, its geofence and the vehicle side of
 the MAVLink link, driven by a clock so that tests can step it without sockets.
 
-What it follows in ArduPilot (the files named are ArduPilot's):
+What it follows in ArduPilot (the files named are ArduPilot's; the details are in the
+modules that do each part):
 
-- **Heartbeat** (``GCS_Common.cpp`` ``send_heartbeat``, ``Rover/GCS_MAVLink_Rover.cpp``
-  ``frame_type``/``base_mode``): MAV_TYPE_SURFACE_BOAT, MAV_AUTOPILOT_ARDUPILOTMEGA,
-  base_mode CUSTOM_MODE_ENABLED (| SAFETY_ARMED), custom_mode the Rover mode number
-  (``Rover/mode.h``), system status STANDBY in HOLD and ACTIVE otherwise.
+- **Streams** (:mod:`.streams`): HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT, GPS_RAW_INT,
+  MISSION_CURRENT and POSITION_TARGET_GLOBAL_INT, ATTITUDE and HOME_POSITION on request.
+- **Commands** (:mod:`.commands`): arming, modes, message intervals, REQUEST_MESSAGE,
+  DO_SET_MISSION_CURRENT, DO_FENCE_ENABLE.
 - **Modes** (``Rover/mode.cpp``, ``mode_guided.cpp``, ``mode_auto.cpp``,
-  ``mode_rtl.cpp``): setting the mode already in force changes nothing; entering GUIDED
-  drops any old target (it starts in loiter/stop); AUTO refuses without a mission beyond
-  home (``AP_Mission::present``) and resumes from its current item, item 0 being home
-  (``libraries/AP_Mission``); RTL drives home, here the start; HOLD, MANUAL and the
-  rest stand still (no pilot here); a disarmed boat never moves. SET_MODE and
-  MAV_CMD_DO_SET_MODE need the CUSTOM_MODE flag, and a mode Rover refuses gives
-  MAV_RESULT_FAILED (``GCS_Common.cpp`` ``_set_mode_common``); SET_MODE is answered
-  with a COMMAND_ACK for command 11, as ArduPilot does.
-- **Position targets** (``Rover/GCS_Mavlink.cpp``, now ``GCS_MAVLink_Rover.cpp``,
+  ``mode_loiter.cpp``, ``mode_rtl.cpp``): setting the mode already in force changes
+  nothing; armed, a mode that needs a position is refused without one (``Mode::enter``);
+  a boat entering GUIDED (or LOITER) loiters where it is (``ModeGuided::_enter``,
+  ``start_loiter``), an old target dropped; AUTO is :mod:`.mission`'s; RTL drives home,
+  here the start; HOLD, MANUAL, ACRO and the rest stand still (no pilot here); a
+  disarmed boat never moves. SET_MODE is answered with a COMMAND_ACK for command 11.
+- **Position targets** (``Rover/GCS_MAVLink_Rover.cpp``,
   ``handle_set_position_target_global_int``): dropped without an answer unless in
   GUIDED, in a global frame (GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_TERRAIN_ALT and their
   _INT forms), with the position used (type_mask bits 0 and 1 clear), acceleration
   ignored (bit 6 or 7 set) and a valid lat/lon; Rover's masks (``Rover/defines.h``) cover
   x and y only, so 0x0DFC (z ignored) is a position target. Each accepted target
-  re-arms the arrival notice (``AR_WPNav`` clears ``_reached_destination``;
-  ``mode_guided.cpp`` sets ``send_notification``): MISSION_ITEM_REACHED seq 0 once, on
-  coming within ``wp_radius``. A target never times out. The boat drives straight at
-  ``speed`` and stops on the point (no turning or acceleration is modelled).
-- **Commands** (``GCS_Common.cpp``): COMPONENT_ARM_DISARM, DO_SET_MODE,
-  SET_MESSAGE_INTERVAL (0 → the default interval, −1 → off, under 1 ms → 1 ms, over
-  60 s → 60 s; a message it does not stream → FAILED), REQUEST_MESSAGE,
-  DO_SET_MISSION_CURRENT (FAILED for a seq beyond the mission); the rest UNSUPPORTED.
-  COMMAND_INT carries the same commands.
+  re-arms the arrival notice (``ModeGuided::set_desired_location`` sets
+  ``send_notification``): MISSION_ITEM_REACHED seq 0 once, on coming within
+  WP_RADIUS (``ModeGuided::update``), then the boat loiters there. A target never
+  times out. The boat drives straight at ``speed`` and stops on the point (no turning
+  or acceleration is modelled).
 - **Missions and fences** (``GCS_MAVLink/MissionItemProtocol.cpp``): uploads go through
   :class:`~aslap.live.protocol.Receive`; a fence count beyond the storage
   (``fence_capacity``) is refused at MISSION_COUNT with MAV_MISSION_NO_SPACE; what a
-  fence may hold and how it is enforced is :mod:`aslap.live.fence`'s.
+  fence may hold and how it is enforced is :mod:`aslap.live.fence`'s. MISSION_CLEAR_ALL
+  is refused (MAV_MISSION_ERROR) during an upload or while the mission is RUNNING
+  (``MissionItemProtocol::handle_mission_clear_all``, ``AP_Mission::clear``);
+  MISSION_SET_CURRENT (``handle_mission_set_current``) is ``set_current_cmd`` and, if
+  that succeeds, MISSION_CURRENT with the seq asked for.
+- **Parameters**: ``params`` (a dict, name → value) holds ``WP_RADIUS`` (from
+  ``wp_radius``), ``MIS_DONE_BEHAV`` 0, ``MIS_RESTART`` 0 and ``FS_EKF_ACTION`` 1
+  (ArduPilot's defaults, ``Rover/Parameters.cpp``, ``AP_Mission.cpp``), then
+  ``BoatSpec.params`` over them.
+- **GPS** (:mod:`.gps`), **readings** (:mod:`.readings`).
 - **Geometry**: a local metric frame around the start, equirectangular on a sphere of
   the WGS 84 equatorial radius, as ArduPilot measures distances
   (``Location::get_distance_NE``, ``libraries/AP_Common/Location.cpp``): within 0.5 % of
   true distances at lake scale, which is all a rehearsal needs.
 
 Faults: ``loss`` drops each message out and in with that probability; in an outage the
-boat sends and hears nothing; ``mode_switches`` are the crew taking over. All times are
-simulated seconds; the mission protocol's own timeouts run on the wall clock
-(``sim_now / speedup``), as they are the link's.
+boat sends and hears nothing; ``mode_switches`` are the crew taking over, and
+``crew_gotos`` the crew's ground station (system 255) sending the boat somewhere in
+GUIDED (switching it to GUIDED first if need be). All times are simulated seconds; the
+mission protocol's own timeouts run on the wall clock (``sim_now / speedup``), as they
+are the link's.
 """
 
 from __future__ import annotations
@@ -56,18 +62,13 @@ from typing import Protocol
 import numpy as np
 
 from aslap.live.fence import Fence, Region
-from aslap.live.link import (
-    ARMED,
-    AUTO,
-    CUSTOM,
-    GUIDED,
-    HOLD,
-    MODES,
-    degrees_e7,
-    mavlink,
-    value_name,
-)
+from aslap.live.link import AUTO, GUIDED, HOLD, MODES, degrees_e7, mavlink
 from aslap.live.protocol import Receive, result_name
+from aslap.rehearsal import streams
+from aslap.rehearsal.commands import command, set_mode_common
+from aslap.rehearsal.gps import GPS, NEEDS_POSITION
+from aslap.rehearsal.mission import Auto
+from aslap.rehearsal.readings import Readings, _next_due
 
 EARTH_RADIUS_M = 6378137.0  # AP_Common/Location.cpp, LOCATION_SCALING_FACTOR
 GLOBAL_FRAMES = {
@@ -82,10 +83,10 @@ GLOBAL_FRAMES = {
 # each "ignored" when any of its bits is set.
 POS_IGNORE = 0b11
 ACC_IGNORE = 0b11 << 6
-HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT = 0, 2, 33
-#: The streams SET_MESSAGE_INTERVAL can change, and their default intervals (s).
-STREAMS = {HEARTBEAT: 1.0, SYSTEM_TIME: 1.0, GLOBAL_POSITION_INT: 1.0}
-RTL = mavlink.ROVER_MODE_RTL
+STREAMS = streams.STREAMS
+RTL, LOITER = mavlink.ROVER_MODE_RTL, mavlink.ROVER_MODE_LOITER
+#: ArduPilot's defaults for the parameters a boat reads (WP_RADIUS comes from the spec).
+PARAMS = {"MIS_DONE_BEHAV": 0.0, "MIS_RESTART": 0.0, "FS_EKF_ACTION": 1.0}
 
 
 class Probe(Protocol):
@@ -102,7 +103,11 @@ class BoatSpec:
     (m/s), arrival radius (m), reading rate (Hz), GPS noise sd (m), message loss
     probability, outages as (start, end) and mode switches as (time, mode number) in
     simulated seconds, initial mode and arming, fence storage (items, None: no limit),
-    union of inclusion areas, and how much faster than the wall clock it runs."""
+    union of inclusion areas, how much faster than the wall clock it runs, parameters
+    ((name, value) pairs over :data:`PARAMS`), the first fix (s), GPS losses and sensor
+    stops as (start, end) (s), the readings' component id (None: the autopilot's), the
+    companion's boot (s after the autopilot's) and the crew's go-tos as (time, lat,
+    lon) (s, degrees)."""
 
     robot: int
     sysid: int
@@ -119,6 +124,13 @@ class BoatSpec:
     fence_capacity: int | None = None
     fence_union: bool = False
     speedup: float = 1.0
+    params: tuple[tuple[str, float], ...] = ()
+    fix_after: float = 0.0
+    gps_losses: tuple[tuple[float, float], ...] = ()
+    sensor_stops: tuple[tuple[float, float], ...] = ()
+    value_component: int | None = None
+    companion_boot_offset: float = 7.3
+    crew_gotos: tuple[tuple[float, float, float], ...] = ()
 
 
 class _Gate:
@@ -153,29 +165,35 @@ class Boat:
         log: Callable[[dict], None] | None = None,
     ):
         self.spec, self.probe, self.rng = spec, probe, rng
+        north = EARTH_RADIUS_M * math.pi / 180  # metres per degree of latitude
+        self._m_per_deg = (north, north * math.cos(math.radians(spec.start[0])))
         self.unix_start, self.log = unix_start, log
+        self.params: dict[str, float] = {"WP_RADIUS": float(spec.wp_radius), **PARAMS}
+        self.params.update({str(k): float(v) for k, v in spec.params})
         self._gate = _Gate(self, link)
         self.mav = mavlink.MAVLink(self._gate, spec.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
         self.now, self._last = 0.0, 0.0
-        self.x = self.y = self.vx = self.vy = 0.0  # local metres east, north; m/s
+        self.x = self.y = self.vx = self.vy = self.yaw = 0.0  # m east, north; m/s; rad
         self.mode, self.armed = spec.mode, spec.armed
+        self.gps = GPS(spec.fix_after, spec.gps_losses)
+        if self.gps.fix:
+            self.gps.last = (0.0, 0.0)
         self.target: tuple[float, float] | None = None  # GUIDED, local metres
         self._target_e7: tuple[int, int] | None = None  # as sent
+        self._loiter = (0.0, 0.0) if self.gps.fix else None  # GUIDED, LOITER: local m
         self._notify = False  # MISSION_ITEM_REACHED still owed for the goal
-        self.mission: list = []  # MISSION_ITEM_INT of the last accepted mission
-        self.current = 0
+        self.auto = Auto(self)
         self.fence: Fence | None = None
         self._region: Region | None = None
         self.fence_enabled = False  # Rover's FENCE_ENABLE defaults to 0 (AC_Fence.cpp)
         self._blocked: tuple | None = None  # (position, goal) where the fence holds it
         self.intervals: dict[int, float | None] = dict(STREAMS)
         self._due = dict.fromkeys(STREAMS, 0.0)
-        self._next_reading = 0.0
+        self.readings = Readings(self)
         self._switches = sorted(spec.mode_switches)
+        self._gotos = sorted(spec.crew_gotos)
         self._receive = Receive(self, self._accept)
-        north = EARTH_RADIUS_M * math.pi / 180  # metres per degree of latitude
-        self._m_per_deg = (north, north * math.cos(math.radians(spec.start[0])))
 
     # ------------------------------------------------------------------ frame, faults
     def to_xy(self, lat: float, lon: float) -> tuple[float, float]:
@@ -193,6 +211,10 @@ class Boat:
     def position(self) -> tuple[float, float]:
         """The true (lat, lon)."""
         return self.to_latlon(self.x, self.y)
+
+    def position_e7(self) -> tuple[int, int]:
+        lat, lon = self.position
+        return degrees_e7(lat), degrees_e7(lon)
 
     def hears_and_speaks(self, sim_now: float) -> bool:
         """False in an outage, and with probability ``loss`` otherwise (one draw)."""
@@ -219,17 +241,22 @@ class Boat:
         if getattr(msg, "target_system", None) not in (0, self.spec.sysid):
             return
         kind, peer = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
+        mission = self.auto.mission
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            result = self._command(msg)
-            self.mav.command_ack_send(msg.command, result, 0, 0, *peer)
+            self.mav.command_ack_send(msg.command, command(self, msg), 0, 0, *peer)
         elif kind == "SET_MODE":
-            result = self._set_mode_common(msg.base_mode, msg.custom_mode)
+            result = set_mode_common(self, msg.base_mode, msg.custom_mode)
             self.mav.command_ack_send(mavlink.MAVLINK_MSG_ID_SET_MODE, result, 0, 0, *peer)
         elif kind == "MISSION_SET_CURRENT":
-            if self._set_current(msg.seq):
-                self.mav.mission_current_send(self.current, len(self.mission))
+            if mission.set_current_cmd(msg.seq):
+                streams.mission_current(self, msg.seq)
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
             self._position_target(msg)
+        elif kind == "MISSION_CLEAR_ALL" and msg.mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
+            ok = not self._receive.active and mission.clear()
+            result = mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_ERROR
+            self.mav.mission_ack_send(*peer, result, msg.mission_type)
+            self._event("mission" if ok else "mission-clear-refused", items=mission.total)
         elif kind == "MISSION_CLEAR_ALL":
             self._accept([], msg.mission_type)
             self.mav.mission_ack_send(*peer, mavlink.MAV_MISSION_ACCEPTED, msg.mission_type)
@@ -243,73 +270,23 @@ class Boat:
         cap, fence = self.spec.fence_capacity, mavlink.MAV_MISSION_TYPE_FENCE
         return msg.mission_type == fence and cap is not None and msg.count > cap
 
-    def _command(self, msg) -> int:
-        c, p1, p2 = msg.command, msg.param1, msg.param2
-        if c == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p1 not in (0.0, 1.0):
-                return mavlink.MAV_RESULT_UNSUPPORTED
-            if self.armed != bool(p1):
-                self.armed = bool(p1)
-                self._event("armed" if self.armed else "disarmed")
-            return mavlink.MAV_RESULT_ACCEPTED
-        if c == mavlink.MAV_CMD_DO_SET_MODE:
-            return self._set_mode_common(int(p1), int(p2))
-        if c == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(p1), int(p2))
-        if c == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            if int(p1) in STREAMS:
-                self._send_stream(int(p1))
-            return _result(int(p1) in STREAMS)
-        if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
-            return _result(self._set_current(int(p1)))
-        if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:  # FENCE_ENABLE: 0 off, 1 on
-            if int(p1) not in (0, 1):
-                return mavlink.MAV_RESULT_UNSUPPORTED
-            self.fence_enabled = bool(p1)
-            self._event("fence-enabled" if self.fence_enabled else "fence-disabled")
-            return mavlink.MAV_RESULT_ACCEPTED
-        return mavlink.MAV_RESULT_UNSUPPORTED
-
-    def _set_mode_common(self, base_mode: int, custom_mode: int) -> int:
-        if not int(base_mode) & CUSTOM:
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        return _result(self.set_mode(custom_mode, "command"))
-
     def set_mode(self, mode: int, reason: str) -> bool:
         """Enter Rover mode ``mode`` (see the module notes); False if refused."""
-        if mode not in MODES or (mode == AUTO and len(self.mission) < 2):
+        if mode == self.mode and mode in MODES:
+            return True
+        no_position = self.armed and mode in NEEDS_POSITION and not self.gps.position_ok()
+        if mode not in MODES or no_position or (mode == AUTO and not self.auto.enter()):
             self._event("mode-refused", mode=MODES.get(mode, str(mode)), reason=reason)
             return False
-        if mode == self.mode:
-            return True
+        if self.mode == AUTO:
+            self.auto.exit()
         self.mode = mode
-        if mode == GUIDED:
+        if mode in (GUIDED, LOITER):
             self.target, self._notify = None, False
-        elif mode == AUTO:
-            self.current = max(self.current, 1)
-            self._notify = True
+            self._loiter = (self.x, self.y) if self.gps.position_ok() else None
         elif mode == RTL:
             self._notify = True
         self._event("mode", mode=MODES[mode], reason=reason)
-        return True
-
-    def _set_interval(self, msg_id: int, interval_us: int) -> int:
-        if msg_id not in STREAMS:
-            return mavlink.MAV_RESULT_FAILED
-        if interval_us == 0:
-            interval = STREAMS[msg_id]
-        elif interval_us == -1:
-            interval = None
-        else:
-            interval = min(max(interval_us, 1000), 60_000_000) / 1e6
-        self.intervals[msg_id] = interval
-        self._due[msg_id] = self.now + (interval or 0.0)
-        return mavlink.MAV_RESULT_ACCEPTED
-
-    def _set_current(self, seq: int) -> bool:
-        if not 0 <= seq < len(self.mission):
-            return False
-        self.current, self._notify = seq, True
         return True
 
     def _position_target(self, msg) -> None:
@@ -319,16 +296,19 @@ class Boat:
             return
         if abs(msg.lat_int) > 90e7 or abs(msg.lon_int) > 180e7:
             return
-        lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
-        repeat = self.target is not None and self._target_e7 == (msg.lat_int, msg.lon_int)
-        self.target, self._notify = self.to_xy(lat, lon), True
-        self._target_e7 = (msg.lat_int, msg.lon_int)
-        self._event("target", lat=lat, lon=lon, repeat=repeat)
+        repeat = self._take_target(msg.lat_int, msg.lon_int)
+        self._event("target", lat=msg.lat_int / 1e7, lon=msg.lon_int / 1e7, repeat=repeat)
+
+    def _take_target(self, lat_e7: int, lon_e7: int) -> bool:
+        """GUIDED's new target; True if it is the one it had."""
+        repeat = self.target is not None and self._target_e7 == (lat_e7, lon_e7)
+        self.target, self._notify = self.to_xy(lat_e7 / 1e7, lon_e7 / 1e7), True
+        self._target_e7 = (lat_e7, lon_e7)
+        return repeat
 
     def _accept(self, items: list, mission_type: int) -> int:
         if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
-            self.mission, self.current = list(items), 1 if len(items) > 1 else 0
-            self._notify = True
+            self.auto.mission.replace(items)  # state and index stay (AP_Mission::truncate)
             self._event("mission", items=len(items))
             return mavlink.MAV_MISSION_ACCEPTED
         if mission_type != mavlink.MAV_MISSION_TYPE_FENCE:
@@ -345,41 +325,72 @@ class Boat:
 
     # ------------------------------------------------------------------ the clock
     def step(self, sim_now: float) -> None:
-        """Advance to simulated time ``sim_now`` (s): mode switches, motion, the upload's
-        timeouts, and whatever streams are due."""
+        """Advance to simulated time ``sim_now`` (s): mode switches and the crew, the GPS,
+        motion, AUTO, the upload's timeouts, and whatever streams are due."""
         self.now = sim_now
         dt, self._last = max(sim_now - self._last, 0.0), sim_now
         while self._switches and self._switches[0][0] <= sim_now:
             self.set_mode(self._switches.pop(0)[1], "switch")
+        while self._gotos and self._gotos[0][0] <= sim_now:
+            self._crew_goto(*self._gotos.pop(0)[1:])
+        for kind in self.gps.update(sim_now, (self.x, self.y), self.armed):
+            self._event(kind)
+            failsafe = kind == "ekf-failsafe" and self.params["FS_EKF_ACTION"] != 0
+            if failsafe and self.mode in NEEDS_POSITION:
+                self.set_mode(HOLD, "ekf-failsafe")
         self._move(dt)
+        if self.mode == AUTO:
+            self.auto.update(self.gps.has_origin)
         self._receive.tick(sim_now / self.spec.speedup)
         for msg_id, interval in self.intervals.items():
             if interval is not None and sim_now >= self._due[msg_id]:
-                self._send_stream(msg_id)
+                streams.send(self, msg_id)
                 self._due[msg_id] = _next_due(self._due[msg_id], interval, sim_now)
-        if sim_now >= self._next_reading:
-            self._next_reading = _next_due(self._next_reading, 1 / self.spec.rate, sim_now)
-            lat, lon = self.position
-            value = self.probe.read(lat, lon, self.rng)
-            if value is not None:
-                value = float(np.float32(value))  # as it goes on the wire
-                self.mav.named_value_float_send(
-                    self._boot_ms(), value_name(self.probe.name).encode(), value
-                )
-                self._event("reading", value=value, lat=lat, lon=lon, lost=not self._gate.passed)
+        self.readings.step()
+
+    def _crew_goto(self, lat: float, lon: float) -> None:
+        """The crew's ground station (system 255) sends the boat to (lat, lon)."""
+        if self.mode != GUIDED and not self.set_mode(GUIDED, "crew"):
+            return
+        self._take_target(degrees_e7(lat), degrees_e7(lon))
+        self._event("crew-target", lat=lat, lon=lon, src=[255, 190])
 
     def goal(self) -> tuple[float, float] | None:
         """Where the boat is driving to (local metres), or None."""
-        if not self.armed:
-            return None
-        if self.mode == GUIDED:
-            return self.target
-        if self.mode == AUTO and 0 < self.current < len(self.mission):
-            it = self.mission[self.current]
-            return self.to_xy(it.x / 1e7, it.y / 1e7)
+        if not self.armed or not (self.gps.fix and self.gps.has_origin):
+            return None  # it cannot navigate without a position
+        if self.mode in (GUIDED, LOITER):
+            if self.target is not None and self.mode == GUIDED:
+                return self.target
+            return self._loiter
+        if self.mode == AUTO:
+            return self.auto.point
         if self.mode == RTL:
             return (0.0, 0.0)
         return None
+
+    def desired_e7(self) -> tuple[int, int] | None:
+        """``get_desired_location`` of the mode (lat, lon × 1e7), or None."""
+        if self.mode == GUIDED and self.target is not None:
+            return self._target_e7
+        if self.mode in (GUIDED, LOITER) and self._loiter is not None:
+            return tuple(map(degrees_e7, self.to_latlon(*self._loiter)))
+        if self.mode == AUTO:
+            return self.auto.desired_e7()
+        if self.mode == RTL:
+            return tuple(map(degrees_e7, self.spec.start))
+        return None
+
+    def reached(self, point: tuple[float, float] | None) -> bool:
+        """Whether the boat is within WP_RADIUS of ``point`` (local metres)."""
+        radius = self.params["WP_RADIUS"]
+        return point is not None and math.hypot(point[0] - self.x, point[1] - self.y) <= radius
+
+    def on_reached(self, seq: int) -> None:
+        """MISSION_ITEM_REACHED ``seq`` (``send_mission_item_reached_message``)."""
+        self.mav.mission_item_reached_send(seq)
+        lat, lon = self.position
+        self._event("reached", seq=seq, mode=MODES[self.mode], lat=lat, lon=lon)
 
     def _move(self, dt: float) -> None:
         goal = self.goal()
@@ -393,22 +404,15 @@ class Boat:
             x, y = self._fenced(self.x + f * dx, self.y + f * dy, goal)
             self.vx, self.vy = (x - self.x) / dt, (y - self.y) / dt
             self.x, self.y = x, y
-        if self._notify and math.hypot(goal[0] - self.x, goal[1] - self.y) <= self.spec.wp_radius:
-            self._arrive()
-
-    def _arrive(self) -> None:
-        self._notify = False
-        seq = self.current if self.mode == AUTO else 0
-        if self.mode != RTL:
-            self.mav.mission_item_reached_send(seq)
-        lat, lon = self.position
-        self._event("reached", seq=seq, mode=MODES[self.mode], lat=lat, lon=lon)
-        if self.mode == AUTO:  # on to the next waypoint, if any (AP_Mission)
-            wp = mavlink.MAV_CMD_NAV_WAYPOINT
-            later = [it.seq for it in self.mission[self.current + 1 :] if it.command == wp]
-            if later:
-                self.current, self._notify = later[0], True
-                self.mav.mission_current_send(self.current, len(self.mission))
+            if self.vx or self.vy:
+                self.yaw = math.atan2(self.vx, self.vy)
+        if self._notify and self.mode in (GUIDED, RTL) and self.reached(goal):
+            self._notify = False
+            if self.mode == GUIDED:
+                self.on_reached(0)
+            else:
+                lat, lon = self.position
+                self._event("reached", seq=0, mode=MODES[self.mode], lat=lat, lon=lon)
 
     def _fenced(self, x: float, y: float, goal) -> tuple[float, float]:
         """The end of the move from here to (x, y) that the fence allows."""
@@ -421,39 +425,6 @@ class Boat:
         self._blocked = (end, goal) if end != (x, y) else None
         return end
 
-    # ------------------------------------------------------------------ sending
-    def _boot_ms(self) -> int:
+    def boot_ms(self) -> int:
+        """The autopilot's ``time_boot_ms``."""
         return int(self.now * 1000) & 0xFFFFFFFF
-
-    def _send_stream(self, msg_id: int) -> None:
-        if msg_id == HEARTBEAT:
-            base = CUSTOM | (ARMED if self.armed else 0)
-            status = mavlink.MAV_STATE_STANDBY if self.mode == HOLD else mavlink.MAV_STATE_ACTIVE
-            boat, ardupilot = mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
-            self.mav.heartbeat_send(boat, ardupilot, base, self.mode, status)
-        elif msg_id == SYSTEM_TIME:
-            usec = int(round((self.unix_start + self.now) * 1e6))
-            self.mav.system_time_send(usec, self._boot_ms())
-        elif msg_id == GLOBAL_POSITION_INT:
-            x, y = self.x, self.y
-            if self.spec.gps_noise > 0:  # the fix, not the boat
-                ex, ey = self.spec.gps_noise * self.rng.standard_normal(2)
-                x, y = x + float(ex), y + float(ey)
-            lat, lon = self.to_latlon(x, y)
-            hdg = 65535  # unknown, when standing still
-            if self.vx or self.vy:
-                hdg = int(math.degrees(math.atan2(self.vx, self.vy)) % 360 * 100)
-            north, east = int(round(self.vy * 100)), int(round(self.vx * 100))  # cm/s
-            lat, lon = degrees_e7(lat), degrees_e7(lon)
-            self.mav.global_position_int_send(self._boot_ms(), lat, lon, 0, 0, north, east, 0, hdg)
-
-
-def _result(ok: bool) -> int:
-    return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_FAILED
-
-
-def _next_due(due: float, interval: float, now: float) -> float:
-    """The next time a stream is due: one interval on, or one interval from now if it
-    fell behind (a stream never bursts to catch up, as ArduPilot's scheduler)."""
-    due += interval
-    return due if due > now else now + interval
