@@ -365,6 +365,14 @@ def run(args: list[str]) -> tuple[int, list[str], list[str]]:
         (["--start", "45.6"], "--start"),
         (["--mode", "TAKEOFF"], "--mode"),
         (["--speedup", "0"], "--speedup"),
+        (["--gps-loss", "2:0:10"], "--gps-loss"),
+        (["--gps-loss", "0:10"], "--gps-loss"),
+        (["--fix-after", "-1"], "--fix-after"),
+        (["--sensor-stop", "0:soon:5"], "--sensor-stop"),
+        (["--value-component", "1"], "--value-component"),
+        (["--crew-goto", "0:5:95,6"], "--crew-goto"),
+        (["--crew-goto", "0:5:45.5"], "--crew-goto"),
+        (["--crew-goto", "3:5:45.5,6.5"], "--crew-goto"),
     ],
 )
 def test_bad_input_is_one_error_line_and_exit_2(model_dir, model, extra, named):

@@ -95,6 +95,43 @@ from aslap.cli.base import cli, parse_start
     help="Inside any inclusion area counts as inside (ArduPilot's FENCE_OPTIONS union "
     "bit); by default a boat must be inside every one, as ArduPilot's default.",
 )
+@click.option(
+    "--gps-loss",
+    "gps_losses",
+    multiple=True,
+    metavar="ROBOT:START:SECONDS",
+    help="A robot's GPS has no fix for a while (ArduPilot then sends its last position, "
+    "and its EKF failsafe puts it in HOLD after 1 s). Repeatable.",
+)
+@click.option(
+    "--fix-after",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="No GPS fix before this many simulated seconds (GLOBAL_POSITION_INT at 0, 0).",
+)
+@click.option(
+    "--sensor-stop",
+    "sensor_stops",
+    multiple=True,
+    metavar="ROBOT:START:SECONDS",
+    help="A robot's sensor sends no reading for a while. Repeatable.",
+)
+@click.option(
+    "--value-component",
+    type=int,
+    default=None,
+    metavar="COMPID",
+    help="Readings come from a companion computer with this component id (its own "
+    "heartbeat and boot clock), not from the autopilot.",
+)
+@click.option(
+    "--crew-goto",
+    "crew_gotos",
+    multiple=True,
+    metavar="ROBOT:TIME:LAT,LON",
+    help="The crew's ground station sends a robot somewhere in GUIDED. Repeatable.",
+)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(
     "--duration", type=float, default=None, help="Stop after this many simulated seconds."
@@ -111,6 +148,9 @@ def boats(
     starts: tuple[str, ...],
     outages: tuple[str, ...],
     mode_switches: tuple[str, ...],
+    gps_losses: tuple[str, ...],
+    sensor_stops: tuple[str, ...],
+    crew_gotos: tuple[str, ...],
     truth: Path | None,
     disarmed: bool,
     record: Path | None,
@@ -125,6 +165,9 @@ def boats(
     config = fleet_boats.BoatsConfig(
         outages=tuple(fleet_boats.parse_outage(t) for t in outages),
         mode_switches=tuple(fleet_boats.parse_mode_switch(t) for t in mode_switches),
+        gps_losses=tuple(fleet_boats.parse_gps_loss(t) for t in gps_losses),
+        sensor_stops=tuple(fleet_boats.parse_sensor_stop(t) for t in sensor_stops),
+        crew_gotos=tuple(fleet_boats.parse_crew_goto(t) for t in crew_gotos),
         armed=not disarmed,
         **kw,
     )

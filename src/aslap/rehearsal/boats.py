@@ -38,6 +38,19 @@ from aslap.field.model import Model
 from aslap.field.team import parse_team
 from aslap.live.link import MODE_NUMBERS, MODES, drain, mavlink, open_link, parse_connection
 from aslap.rehearsal.boat import Boat, BoatSpec
+from aslap.rehearsal.events import describe
+from aslap.rehearsal.options import (
+    CrewGoto,
+    Window,
+    check_params,
+    fields,
+    number,
+    parse_crew_goto,
+    parse_gps_loss,
+    parse_sensor_stop,
+)
+
+__all__ = ["describe", "parse_crew_goto", "parse_gps_loss", "parse_sensor_stop"]
 
 TICK_S = 0.01  # the longest wait in select (wall seconds)
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
@@ -61,40 +74,22 @@ class ModeSwitch:
     mode: str
 
 
-def _fields(text: str, option: str, form: str, n: int) -> list[str]:
-    parts = str(text).split(":")
-    if len(parts) != n or not all(p.strip() for p in parts):
-        raise InputError(f"{option} {text!r}: expected {form}")
-    return [p.strip() for p in parts]
-
-
-def _number(text: str, option: str, what: str, integer: bool = False) -> float:
-    try:
-        value = int(text) if integer else float(text)
-    except ValueError:
-        kind = "an integer" if integer else "a number"
-        raise InputError(f"{option}: {what} must be {kind}, got {text!r}") from None
-    if not math.isfinite(value) or value < 0:
-        raise InputError(f"{option}: {what} must be finite and at least 0, got {text}")
-    return value
-
-
 def parse_outage(text: str) -> Outage:
     """``ROBOT:START:SECONDS`` (simulated seconds)."""
-    r, a, d = _fields(text, "--outage", "ROBOT:START:SECONDS, e.g. 0:30:10", 3)
+    r, a, d = fields(text, "--outage", "ROBOT:START:SECONDS, e.g. 0:30:10", 3)
     return Outage(
-        int(_number(r, "--outage", "ROBOT", True)),
-        _number(a, "--outage", "START"),
-        _number(d, "--outage", "SECONDS"),
+        int(number(r, "--outage", "ROBOT", True)),
+        number(a, "--outage", "START"),
+        number(d, "--outage", "SECONDS"),
     )
 
 
 def parse_mode_switch(text: str) -> ModeSwitch:
     """``ROBOT:TIME:MODE``, MODE a Rover mode name (MANUAL, HOLD, GUIDED …)."""
-    r, t, mode = _fields(text, "--mode-switch", "ROBOT:TIME:MODE, e.g. 0:20:MANUAL", 3)
+    r, t, mode = fields(text, "--mode-switch", "ROBOT:TIME:MODE, e.g. 0:20:MANUAL", 3)
     return ModeSwitch(
-        int(_number(r, "--mode-switch", "ROBOT", True)),
-        _number(t, "--mode-switch", "TIME"),
+        int(number(r, "--mode-switch", "ROBOT", True)),
+        number(t, "--mode-switch", "TIME"),
         check_mode(mode, "--mode-switch"),
     )
 
@@ -113,7 +108,11 @@ def check_mode(name: str, option: str) -> str:
 class BoatsConfig:
     """The fleet's settings (``aslap boats``'s options): see :class:`~.boat.BoatSpec`
     for what each boat does with them. ``duration``: stop after this many simulated
-    seconds (None: run until stopped)."""
+    seconds (None: run until stopped); ``params``: (name, value) pairs for every boat;
+    ``fix_after``: every boat's first fix (simulated s); ``gps_losses``,
+    ``sensor_stops``, ``crew_gotos``: per robot; ``value_component``: the readings'
+    component id (None: the autopilot's), its boot ``companion_boot_offset`` s after
+    the autopilot's."""
 
     host: str = "127.0.0.1"
     port: int = 14551
@@ -132,6 +131,13 @@ class BoatsConfig:
     fence_union: bool = False
     seed: int = 0
     duration: float | None = None
+    params: tuple[tuple[str, float], ...] = ()
+    fix_after: float = 0.0
+    gps_losses: tuple[Window, ...] = ()
+    sensor_stops: tuple[Window, ...] = ()
+    value_component: int | None = None
+    companion_boot_offset: float = 7.3
+    crew_gotos: tuple[CrewGoto, ...] = ()
 
     def __post_init__(self):
         positive = {"--speed": self.speed, "--rate": self.rate, "--speedup": self.speedup}
@@ -154,6 +160,19 @@ class BoatsConfig:
         if not 0 < self.port < 65536:
             raise InputError(f"--port must be 1..65535, got {self.port}")
         object.__setattr__(self, "mode", check_mode(self.mode, "--mode"))
+        object.__setattr__(self, "params", check_params(self.params))
+        for option, value in (
+            ("--fix-after", self.fix_after),
+            ("companion_boot_offset", self.companion_boot_offset),
+        ):
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"{option} must be simulated seconds ≥ 0, got {value}")
+        vc = self.value_component
+        if vc is not None and not (2 <= vc <= 255 and vc != AUTOPILOT):
+            raise InputError(
+                f"--value-component must be a MAVLink component id 2..255 other than the "
+                f"autopilot's ({AUTOPILOT}), got {vc}"
+            )
 
     def spec(self, robot: int, start: tuple[float, float]) -> BoatSpec:
         """Robot ``robot``'s boat."""
@@ -166,7 +185,7 @@ class BoatsConfig:
             rate=self.rate,
             gps_noise=self.gps_noise,
             loss=self.loss,
-            outages=tuple((o.start, o.start + o.seconds) for o in self.outages if o.robot == robot),
+            outages=_windows(self.outages, robot),
             mode_switches=tuple(
                 (m.time, MODE_NUMBERS[m.mode]) for m in self.mode_switches if m.robot == robot
             ),
@@ -175,7 +194,18 @@ class BoatsConfig:
             fence_capacity=self.fence_capacity,
             fence_union=self.fence_union,
             speedup=self.speedup,
+            params=self.params,
+            fix_after=self.fix_after,
+            gps_losses=_windows(self.gps_losses, robot),
+            sensor_stops=_windows(self.sensor_stops, robot),
+            value_component=self.value_component,
+            companion_boot_offset=self.companion_boot_offset,
+            crew_gotos=tuple((g.time, g.lat, g.lon) for g in self.crew_gotos if g.robot == robot),
         )
+
+
+def _windows(windows, robot: int) -> tuple[tuple[float, float], ...]:
+    return tuple((w.start, w.start + w.seconds) for w in windows if w.robot == robot)
 
 
 @dataclass(frozen=True)
@@ -233,7 +263,13 @@ def build_boats(
         raise InputError(
             f"the team has {N} robot(s); give one --start each or one for all, got {len(starts)}"
         )
-    for what, robots in (("--outage", config.outages), ("--mode-switch", config.mode_switches)):
+    for what, robots in (
+        ("--outage", config.outages),
+        ("--mode-switch", config.mode_switches),
+        ("--gps-loss", config.gps_losses),
+        ("--sensor-stop", config.sensor_stops),
+        ("--crew-goto", config.crew_gotos),
+    ):
         for item in robots:
             if not 0 <= item.robot < N:
                 raise InputError(f"{what}: no robot {item.robot}; the team's robots are 0..{N - 1}")
@@ -341,28 +377,3 @@ def _plain(value):
     if isinstance(value, np.generic):
         return value.item()
     return str(value)
-
-
-def describe(entry: dict) -> str | None:
-    """The line ``aslap boats`` prints for a log entry, or None (a message received, a
-    reading, a target sent again unchanged)."""
-    e, kind = entry, entry.get("event")
-    if kind is None or kind == "reading" or (kind == "target" and e.get("repeat")):
-        return None
-    if kind == "mode":
-        text = f"mode {e['mode']} ({'crew switch' if e['reason'] == 'switch' else 'commanded'})"
-    elif kind == "mode-refused":
-        text = f"mode {e['mode']} refused"
-    elif kind == "target":
-        text = f"target accepted {e['lat']:.7f},{e['lon']:.7f}"
-    elif kind == "reached":
-        text = f"reached ({e['mode']}, seq {e['seq']}) at {e['lat']:.7f},{e['lon']:.7f}"
-    elif kind == "fence":
-        text = f"fence accepted: {len(e['polygons'])} polygon(s), {len(e['circles'])} circle(s)"
-    elif kind == "fence-refused":
-        text = f"fence of {e['items']} item(s) refused ({e['result']})"
-    elif kind == "mission":
-        text = f"mission of {e['items']} item(s) accepted"
-    else:
-        text = kind
-    return f"boats: {e['sim_time']:9.2f} s robot {e['robot']}: {text}"
