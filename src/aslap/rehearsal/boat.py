@@ -333,12 +333,14 @@ class Boat:
             self.set_mode(self._switches.pop(0)[1], "switch")
         while self._gotos and self._gotos[0][0] <= sim_now:
             self._crew_goto(*self._gotos.pop(0)[1:])
-        for kind in self.gps.update(sim_now, (self.x, self.y), self.armed):
+        for kind in self.gps.update(sim_now, self.armed):
             self._event(kind)
             failsafe = kind == "ekf-failsafe" and self.params["FS_EKF_ACTION"] != 0
             if failsafe and self.mode in NEEDS_POSITION:
                 self.set_mode(HOLD, "ekf-failsafe")
         self._move(dt)
+        if self.gps.fix:
+            self.gps.last = (self.x, self.y)
         if self.mode == AUTO:
             self.auto.update(self.gps.has_origin)
         self._receive.tick(sim_now / self.spec.speedup)

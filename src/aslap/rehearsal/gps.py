@@ -54,7 +54,7 @@ class GPS:
         self.fix = self.has_fix(0.0)
         self.last: tuple[float, float] | None = None  # last fix, local metres
         self.failsafe = False
-        self._fails, self._next_check = 0, 0.0
+        self._fails, self._checks = 0, 0  # ekf_check's fail_count, checks run
 
     def has_fix(self, t: float) -> bool:
         return t >= self.fix_after and not any(a <= t < b for a, b in self.losses)
@@ -71,17 +71,16 @@ class GPS:
     def satellites(self) -> int:
         return SATS_FIX if self.fix else SATS_NO_FIX
 
-    def update(self, t: float, here: tuple[float, float], armed: bool) -> list[str]:
-        """Step to ``t`` with the boat at ``here``; the events that happened."""
+    def update(self, t: float, armed: bool) -> list[str]:
+        """Step to ``t`` (the fix, then the EKF checks due); the events that happened.
+        The boat records each fix's position in :attr:`last` after moving."""
         events = []
         fix = self.has_fix(t)
         if fix != self.fix:
             events.append("gps-fix" if fix else "gps-lost")
             self.fix = fix
-        if fix:
-            self.last = here
-        while t >= self._next_check:
-            self._next_check += CHECK_S
+        while t + 1e-9 >= self._checks * CHECK_S:
+            self._checks += 1
             events += self._ekf_check(armed)
         return events
 
