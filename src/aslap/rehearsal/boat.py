@@ -15,17 +15,7 @@ modules that do each part):
   ``start_loiter``), an old target dropped; AUTO is :mod:`.mission`'s; RTL drives home,
   here the start; HOLD, MANUAL, ACRO and the rest stand still (no pilot here); a
   disarmed boat never moves. SET_MODE is answered with a COMMAND_ACK for command 11.
-- **Position targets** (``Rover/GCS_MAVLink_Rover.cpp``,
-  ``handle_set_position_target_global_int``): dropped without an answer unless in
-  GUIDED, in a global frame (GLOBAL, GLOBAL_RELATIVE_ALT, GLOBAL_TERRAIN_ALT and their
-  _INT forms), with the position used (type_mask bits 0 and 1 clear), acceleration
-  ignored (bit 6 or 7 set) and a valid lat/lon; Rover's masks (``Rover/defines.h``) cover
-  x and y only, so 0x0DFC (z ignored) is a position target. Each accepted target
-  re-arms the arrival notice (``ModeGuided::set_desired_location`` sets
-  ``send_notification``): MISSION_ITEM_REACHED seq 0 once, on coming within
-  WP_RADIUS (``ModeGuided::update``), then the boat loiters there. A target never
-  times out. The boat drives straight at ``speed`` and stops on the point (no turning
-  or acceleration is modelled).
+- **Position targets** and the crew's go-tos: :mod:`.guided`.
 - **Missions and fences** (``GCS_MAVLink/MissionItemProtocol.cpp``): uploads go through
   :class:`~aslap.live.protocol.Receive`; a fence count beyond the storage
   (``fence_capacity``) is refused at MISSION_COUNT with MAV_MISSION_NO_SPACE; what a
@@ -67,22 +57,11 @@ from aslap.live.protocol import Receive, result_name
 from aslap.rehearsal import streams
 from aslap.rehearsal.commands import command, set_mode_common
 from aslap.rehearsal.gps import GPS, NEEDS_POSITION
+from aslap.rehearsal.guided import crew_goto, position_target
 from aslap.rehearsal.mission import Auto
 from aslap.rehearsal.readings import Readings, _next_due
 
 EARTH_RADIUS_M = 6378137.0  # AP_Common/Location.cpp, LOCATION_SCALING_FACTOR
-GLOBAL_FRAMES = {
-    mavlink.MAV_FRAME_GLOBAL,
-    mavlink.MAV_FRAME_GLOBAL_INT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-    mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-    mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-}
-# Rover/defines.h: Rover tests only x, y (bits 0, 1) and their accelerations (bits 6, 7),
-# each "ignored" when any of its bits is set.
-POS_IGNORE = 0b11
-ACC_IGNORE = 0b11 << 6
 STREAMS = streams.STREAMS
 RTL, LOITER = mavlink.ROVER_MODE_RTL, mavlink.ROVER_MODE_LOITER
 #: ArduPilot's defaults for the parameters a boat reads (WP_RADIUS comes from the spec).
@@ -251,7 +230,7 @@ class Boat:
             if mission.set_current_cmd(msg.seq):
                 streams.mission_current(self, msg.seq)
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT":
-            self._position_target(msg)
+            position_target(self, msg)
         elif kind == "MISSION_CLEAR_ALL" and msg.mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
             ok = not self._receive.active and mission.clear()
             result = mavlink.MAV_MISSION_ACCEPTED if ok else mavlink.MAV_MISSION_ERROR
@@ -289,23 +268,6 @@ class Boat:
         self._event("mode", mode=MODES[mode], reason=reason)
         return True
 
-    def _position_target(self, msg) -> None:
-        if self.mode != GUIDED or msg.coordinate_frame not in GLOBAL_FRAMES:
-            return
-        if msg.type_mask & POS_IGNORE or not msg.type_mask & ACC_IGNORE:
-            return
-        if abs(msg.lat_int) > 90e7 or abs(msg.lon_int) > 180e7:
-            return
-        repeat = self._take_target(msg.lat_int, msg.lon_int)
-        self._event("target", lat=msg.lat_int / 1e7, lon=msg.lon_int / 1e7, repeat=repeat)
-
-    def _take_target(self, lat_e7: int, lon_e7: int) -> bool:
-        """GUIDED's new target; True if it is the one it had."""
-        repeat = self.target is not None and self._target_e7 == (lat_e7, lon_e7)
-        self.target, self._notify = self.to_xy(lat_e7 / 1e7, lon_e7 / 1e7), True
-        self._target_e7 = (lat_e7, lon_e7)
-        return repeat
-
     def _accept(self, items: list, mission_type: int) -> int:
         if mission_type == mavlink.MAV_MISSION_TYPE_MISSION:
             self.auto.mission.replace(items)  # state and index stay (AP_Mission::truncate)
@@ -332,7 +294,7 @@ class Boat:
         while self._switches and self._switches[0][0] <= sim_now:
             self.set_mode(self._switches.pop(0)[1], "switch")
         while self._gotos and self._gotos[0][0] <= sim_now:
-            self._crew_goto(*self._gotos.pop(0)[1:])
+            crew_goto(self, *self._gotos.pop(0)[1:])
         for kind in self.gps.update(sim_now, self.armed):
             self._event(kind)
             failsafe = kind == "ekf-failsafe" and self.params["FS_EKF_ACTION"] != 0
@@ -349,13 +311,6 @@ class Boat:
                 streams.send(self, msg_id)
                 self._due[msg_id] = _next_due(self._due[msg_id], interval, sim_now)
         self.readings.step()
-
-    def _crew_goto(self, lat: float, lon: float) -> None:
-        """The crew's ground station (system 255) sends the boat to (lat, lon)."""
-        if self.mode != GUIDED and not self.set_mode(GUIDED, "crew"):
-            return
-        self._take_target(degrees_e7(lat), degrees_e7(lon))
-        self._event("crew-target", lat=lat, lon=lon, src=[255, 190])
 
     def goal(self) -> tuple[float, float] | None:
         """Where the boat is driving to (local metres), or None."""
