@@ -19,6 +19,7 @@ import pytest
 from aslap.field.folder import open_session
 from aslap.field.formats import fence_polygons
 from aslap.live.link import POSITION_ONLY, degrees_e7, mavlink
+from aslap.live.track import distance_m
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, command, fly, free_ports, interrupt, log_of, wait_for
@@ -51,14 +52,33 @@ def is_subsequence(small: list, big: list) -> bool:
     return all(any(x == y for y in it) for x in small)
 
 
-def check_readings(folder, lines: list[dict]) -> None:
-    """Every reading kept was sent by its boat, once."""
+def check_readings(folder, lines: list[dict], slack_m: float = 2.0) -> None:
+    """Every reading a boat sent that reached fly (not lost on the way) between the first
+    and the last one kept is kept once, at the boat's true place at its time (within
+    ``slack_m``), and at its own time (one clock offset per boat): none lost, none
+    twice, none misplaced, none made up. Readings are matched by value (float32 draws
+    of a continuous field, so distinct)."""
     log = log_of(folder)
-    assert not log.duplicated(["robot", "time"]).any()
     for r in (0, 1):
-        sent = {d["value"] for d in lines if d.get("robot") == r and d.get("event") == "reading"}
-        kept = set(log.loc[log["robot"] == r, "value"].astype(np.float32).astype(float))
-        assert kept and kept <= sent, (r, sorted(kept - sent)[:5])
+        sent = [d for d in lines if d.get("robot") == r and d.get("event") == "reading"]
+        by_value = {d["value"]: d for d in sent}
+        assert len(by_value) == len(sent)  # the values tell the readings apart
+        kept = log[log["robot"] == r]
+        assert len(kept) > 0
+        matched = [by_value.get(float(np.float32(v))) for v in kept["value"]]
+        assert all(m is not None for m in matched), "a kept reading no boat sent"
+        times = [m["sim_time"] for m in matched]
+        assert len(set(times)) == len(times), "a reading kept twice"
+        offsets = kept["time"].to_numpy() - np.array(times)
+        assert np.ptp(offsets) < 0.01, "readings kept at the wrong time"
+        for m, (_, row) in zip(matched, kept.iterrows(), strict=True):
+            d = distance_m(m["lat"], m["lon"], row["lat"], row["lon"])
+            assert d <= slack_m, (r, m["sim_time"], d)
+        span = (min(times), max(times))
+        arrived = {
+            d["sim_time"] for d in sent if not d["lost"] and span[0] <= d["sim_time"] <= span[1]
+        }
+        assert arrived == set(times), (r, sorted(arrived - set(times))[:5])
 
 
 def test_a_flight_under_loss_with_a_crew_takeover_an_outage_and_ctrl_c(
@@ -197,17 +217,21 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         )
         assert any(d.get("robot") == r and d.get("event") == "fence-enabled" for d in boats.lines())
         fences = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "fence"]
-        assert len(fences) == 2, r  # once per run
-        for g, w in zip(fences[-1]["polygons"], want, strict=True):
+        # The area once per run, then (the run that ended) the crew's empty fence again;
+        # the killed run's backup was kept, so the crew's fence is what went back.
+        assert len(fences) == 3, r
+        assert not fences[-1]["polygons"] and not fences[-1]["circles"]
+        for g, w in zip(fences[1]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
-    # GLOBAL_POSITION_INT asked for at 5 Hz, SYSTEM_TIME at 1 Hz (intervals in µs)
+    # GLOBAL_POSITION_INT asked for at 5 Hz; SYSTEM_TIME, GPS_RAW_INT,
+    # POSITION_TARGET_GLOBAL_INT and MISSION_CURRENT at 1 Hz (intervals in µs)
     asked = {
         (d["fields"]["param1"], d["fields"]["param2"])
         for d in boats.lines()
         if d.get("type") == "COMMAND_LONG"
         and d["fields"]["command"] == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
     }
-    assert asked == {(33.0, 200_000.0), (2.0, 1_000_000.0)}
+    assert asked == {(33.0, 200_000.0)} | {(m, 1_000_000.0) for m in (2.0, 24.0, 87.0, 42.0)}
     after = json.loads(state.read_text())
     assert after["step"] > first["step"]
     assert (session_dir / "readings.csv").read_bytes().startswith(committed)
@@ -231,7 +255,7 @@ def test_a_dry_run_reads_and_plans_but_sends_nothing(tmp_path, model_dir, model,
     finally:
         boats.stop()
     assert res.returncode == 0, res.stderr + res.stdout
-    assert "dry run: would upload a geofence" in res.stdout
+    assert "dry run: would check the boats' fences and upload one of" in res.stdout
     assert "dry run: would send robot 0" in res.stdout
     heard = {d["type"] for d in boats.lines() if "type" in d}
     assert heard == {"HEARTBEAT"}, heard
@@ -302,7 +326,7 @@ def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_d
     for r in (0, 1):
         lines = [d for d in boats.lines() if d.get("robot") == r]
         fences = [d for d in lines if d.get("event") == "fence"]
-        assert len(fences) == 1
+        assert len(fences) == 2 and not fences[1]["polygons"]  # the area, the crew's again
         for g, w in zip(fences[0]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
         got = distinct(

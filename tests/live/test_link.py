@@ -69,7 +69,7 @@ def test_mavlink2_is_set_in_one_place_and_holds_in_a_fresh_interpreter():
 
 
 def test_a_position_target_is_position_only_in_the_global_int_frame():
-    msgs, raw = sent(lambda link: position_target(link, 3, 1, 45.5012345, -73.5678901, 1234))
+    msgs, raw = sent(lambda link: position_target(link.mav, 3, 1, 45.5012345, -73.5678901, 1234))
     assert raw[0] == 0xFD  # the MAVLink 2 magic
     (m,) = msgs
     assert m.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
@@ -185,7 +185,7 @@ def upload_over_loopback(items, accept, loss: float = 0.0, seed: int = 3) -> Upl
     try:
         boat.mav.heartbeat_send(11, 3, 0, 0, 0)  # so the udpin side knows where the boat is
         time.sleep(0.05)
-        up = Upload(Lossy(ground, rng, loss), 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
+        up = Upload(Lossy(ground, rng, loss).mav, 1, 1, items, mavlink.MAV_MISSION_TYPE_FENCE)
         rx = Receive(Lossy(boat, rng, loss), accept)
         up.start(time.monotonic())
         deadline = time.monotonic() + 60
@@ -236,7 +236,7 @@ def test_an_upload_nobody_answers_gives_up_after_five_retries():
     class Dead:
         mav = mavlink.MAVLink(Wire(), srcSystem=250, srcComponent=191)
 
-    up = Upload(Dead, 1, 1, [], mavlink.MAV_MISSION_TYPE_FENCE)
+    up = Upload(Dead.mav, 1, 1, [], mavlink.MAV_MISSION_TYPE_FENCE)
     up.start(0.0)
     t = 0.0
     while not up.done:

@@ -117,3 +117,33 @@ def test_the_crew_goto_switches_to_guided_and_drives_there(model):
     assert boat.y == pytest.approx(20.0, abs=0.02)
     sent = {(m.lat_int, m.lon_int) for m in g.of("POSITION_TARGET_GLOBAL_INT", 6.0)}
     assert sent == {(e7(lat), e7(lon))}
+
+
+def test_fs_ekf_action_report_only_keeps_the_mode(model):
+    """FS_EKF_ACTION 2 (FS_EKF_REPORT_ONLY): the failsafe is raised, the mode kept;
+    0 (FS_EKF_DISABLE) the same; 1 (the default, params.py) holds."""
+    losses = (parse_gps_loss("0:10:20"),)
+    for action, mode in (
+        (2, R.ROVER_MODE_GUIDED),
+        (0, R.ROVER_MODE_GUIDED),
+        (1, R.ROVER_MODE_HOLD),
+    ):
+        (boat,), (g,), events = fleet_of(
+            model, gps_losses=losses, params=(("FS_EKF_ACTION", action),)
+        )
+        target(g, *boat.to_latlon(0.0, 100.0))
+        g.run(0.0, 15.0)
+        assert boat.mode == mode and boat.gps.failsafe
+        assert {m.system_status for m in g.of("HEARTBEAT", 11.0)} == {R.MAV_STATE_CRITICAL}
+        assert "ekf-failsafe" in kinds(events)
+
+
+def test_home_position_waits_for_the_first_fix(model):
+    """AP_AHRS::set_home sends HOME_POSITION when home is set (the first fix);
+    send_home_position sends nothing before: REQUEST_MESSAGE 242 is ACCEPTED, unanswered."""
+    (boat,), (g,), _ = fleet_of(model, fix_after=10.0)
+    command(g, R.MAV_CMD_REQUEST_MESSAGE, 242)
+    g.run(0.0, 12.0)
+    homes = [t for t, m in g.heard if m.get_type() == "HOME_POSITION"]
+    assert homes == [10.0]
+    assert (R.MAV_CMD_REQUEST_MESSAGE, R.MAV_RESULT_ACCEPTED) in acks(g)

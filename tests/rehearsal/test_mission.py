@@ -25,7 +25,7 @@ def upload(g, boat, t: float, *places, loiter_last: bool = False) -> float:
     items = waypoint_items(1, 1, home, *(boat.to_latlon(*p) for p in places))
     if loiter_last:
         items[-1].command = R.MAV_CMD_NAV_LOITER_UNLIM
-    up = Upload(g, 1, 1, items, R.MAV_MISSION_TYPE_MISSION)
+    up = Upload(g.mav, 1, 1, items, R.MAV_MISSION_TYPE_MISSION)
     up.start(t)
     g.run(t, t + 1.0, up)
     assert up.done and up.error is None
@@ -49,7 +49,7 @@ def at(boat, x: float, y: float) -> bool:
 
 
 def test_mission_done_hold_stays_in_auto_and_set_current_waits_for_auto(model):
-    """A finished mission (MIS_DONE_BEHAV 0) holds in AUTO; set_current_cmd only loads."""
+    """A finished mission (MIS_DONE_BEHAVE 0) holds in AUTO; set_current_cmd only loads."""
     (boat,), (g,), events = fleet_of(model)
     t = upload(g, boat, 0.0, (20.0, 0.0))
     mode(g, AUTO)
@@ -146,8 +146,8 @@ def test_clear_all_is_refused_while_the_mission_runs(model):
 
 
 def test_mission_done_manual_switches_to_manual(model):
-    """MIS_DONE_BEHAV 3: ModeAuto::exit_mission sets MANUAL (reason MISSION_END)."""
-    (boat,), (g,), events = fleet_of(model, params=(("MIS_DONE_BEHAV", 3),))
+    """MIS_DONE_BEHAVE 3: ModeAuto::exit_mission sets MANUAL (reason MISSION_END)."""
+    (boat,), (g,), events = fleet_of(model, params=(("MIS_DONE_BEHAVE", 3),))
     t = upload(g, boat, 0.0, (20.0, 0.0))
     mode(g, AUTO)
     g.run(t, 30.0)
@@ -158,8 +158,8 @@ def test_mission_done_manual_switches_to_manual(model):
 
 
 def test_mission_done_loiter_loiters_at_the_last_waypoint(model):
-    """MIS_DONE_BEHAV 1: start_loiter; the loiter point is the target reported."""
-    (boat,), (g,), _ = fleet_of(model, params=(("MIS_DONE_BEHAV", 1),))
+    """MIS_DONE_BEHAVE 1: start_loiter; the loiter point is the target reported."""
+    (boat,), (g,), _ = fleet_of(model, params=(("MIS_DONE_BEHAVE", 1),))
     t = upload(g, boat, 0.0, (20.0, 0.0))
     mode(g, AUTO)
     g.run(t, 30.0)

@@ -59,6 +59,28 @@ def _robots(text: str | None) -> list[int] | None:
     "NAMED_VALUE_FLOAT.",
 )
 @click.option(
+    "--value-component",
+    "value_components",
+    multiple=True,
+    metavar="ROBOT=COMPID",
+    help="Take a robot's readings from this MAVLink component (a companion computer, on "
+    "its own clock) instead of the autopilot's.",
+)
+@click.option(
+    "--signing-key",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="MAVLink 2 signing: a file holding the 32-byte key (raw or 64 hex digits). "
+    "Everything sent is signed; nothing unsigned or badly signed is taken.",
+)
+@click.option(
+    "--signing-passphrase-file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="MAVLink 2 signing with the key ground stations derive from a passphrase "
+    "(SHA-256), read from this file.",
+)
+@click.option(
     "--command",
     type=click.Choice(["guided", "mission"]),
     default="guided",
@@ -103,7 +125,28 @@ def _robots(text: str | None) -> list[int] | None:
     show_default=True,
     help="Seconds between refreshes of the maps.",
 )
-@click.option("--no-fence", is_flag=True, help="Upload no geofence (the boats' own stand).")
+@click.option(
+    "--fence-policy",
+    type=click.Choice(["check", "keep", "replace"]),
+    default="check",
+    show_default=True,
+    help="check: upload and enable the area as each boat's fence only where no breach could "
+    "switch its mode (FENCE_TYPE, FENCE_RADIUS, FENCE_ACTION, home), else stop; keep: touch "
+    "no fence; replace: upload and enable it all the same (the crew's consent). The crew's "
+    "fence is backed up and put back at every exit.",
+)
+@click.option("--no-fence", is_flag=True, help="The same as --fence-policy keep.")
+@click.option(
+    "--check",
+    is_flag=True,
+    help="Connect and read, change nothing, and say per boat whether a flight would work "
+    "(exit 0) or why not (exit 2).",
+)
+@click.option(
+    "--restore-fence",
+    is_flag=True,
+    help="Only put back the fences a flight killed before its exit left changed, then stop.",
+)
 @click.option(
     "--dry-run",
     is_flag=True,
@@ -119,7 +162,18 @@ def _robots(text: str | None) -> list[int] | None:
 @click.option(
     "--timezone", default=None, help="The zone of --readings-log times written without one."
 )
-def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw) -> None:
+def fly(
+    folder: Path,
+    vehicles,
+    fleet,
+    robots,
+    value_names,
+    readings_logs,
+    value_components,
+    signing_key,
+    signing_passphrase_file,
+    **kw,
+) -> None:
     """Fly the session in FOLDER: read each boat's readings and position over MAVLink,
     decide on arrival, send the next waypoint, commit every step. The crew stays in
     charge: only armed boats in GUIDED are commanded. Ctrl-C stops commanding and
@@ -129,11 +183,22 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
     from aslap.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
     from aslap.live.fly import Flight
     from aslap.live.settings import FlyConfig
+    from aslap.live.signing import read_key
     from aslap.live.view import Table
 
     if kw["timezone"] is not None:
         kw["timezone"] = validate_timezone(kw["timezone"])
-    config = FlyConfig(fence=not kw.pop("no_fence"), **kw)  # the options are its fields
+    if signing_key is not None and signing_passphrase_file is not None:
+        raise InputError("give --signing-key or --signing-passphrase-file, not both")
+    key = None
+    if signing_key is not None:
+        key = read_key(signing_key)
+    elif signing_passphrase_file is not None:
+        key = read_key(signing_passphrase_file, passphrase=True)
+    # the options are its fields
+    if kw.pop("no_fence"):
+        kw["fence_policy"] = "keep"
+    config = FlyConfig(signing_key=key, **kw)
     entries = []
     for text in vehicles:
         robot, conn, sysid = parse_vehicle(text)
@@ -150,6 +215,7 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
         _robots(robots),
         parse_pairs(value_names, "--value-name"),
         parse_pairs(readings_logs, "--readings-log"),
+        parse_pairs(value_components, "--value-component"),
     )
     table = Table() if sys.stdout.isatty() else None
     say = table.say if table is not None else (lambda line: click.echo(line))
@@ -157,6 +223,8 @@ def fly(folder: Path, vehicles, fleet, robots, value_names, readings_logs, **kw)
     if table is not None:
         for line in table.events:
             click.echo(line)
+    if config.check or config.restore_fence:
+        return
     kept = ", ".join(f"robot {r}: {n}" for r, n in summary["readings"].items())
     click.echo(
         f"fly: step {summary['step']}, {summary['log_rows']} readings in the session; "

@@ -1,5 +1,6 @@
-"""One simulated ArduPilot Rover boat: its motion, its geofence and the vehicle side of
-the MAVLink link, driven by a clock so that tests can step it without sockets.
+"""One simulated ArduPilot Rover boat: its motion, its geofence (:mod:`.fencing`), its
+parameters (:mod:`.params`), what it refuses to hear (:mod:`.guard`) and the vehicle
+side of the MAVLink link, driven by a clock so that tests can step it without sockets.
 
 What it follows in ArduPilot (the files named are ArduPilot's; the details are in the
 modules that do each part):
@@ -7,7 +8,10 @@ modules that do each part):
 - **Streams** (:mod:`.streams`): HEARTBEAT, SYSTEM_TIME, GLOBAL_POSITION_INT, GPS_RAW_INT,
   MISSION_CURRENT and POSITION_TARGET_GLOBAL_INT, ATTITUDE and HOME_POSITION on request.
 - **Commands** (:mod:`.commands`): arming, modes, message intervals, REQUEST_MESSAGE,
-  DO_SET_MISSION_CURRENT, DO_FENCE_ENABLE.
+  DO_SET_MISSION_CURRENT, DO_FENCE_ENABLE (:mod:`.fencing`'s).
+- **Home** (``AP_AHRS::set_home``, which sends HOME_POSITION to every link): the start,
+  set with the first fix (the boat cannot move before it); HOME_POSITION goes out then,
+  once, and on request after (:mod:`.streams`: nothing while home is not set).
 - **Modes** (``Rover/mode.cpp``, ``mode_guided.cpp``, ``mode_auto.cpp``,
   ``mode_loiter.cpp``, ``mode_rtl.cpp``): setting the mode already in force changes
   nothing; armed, a mode that needs a position is refused without one (``Mode::enter``);
@@ -17,17 +21,21 @@ modules that do each part):
   disarmed boat never moves. SET_MODE is answered with a COMMAND_ACK for command 11.
 - **Position targets** and the crew's go-tos: :mod:`.guided`.
 - **Missions and fences** (``GCS_MAVLink/MissionItemProtocol.cpp``): uploads go through
-  :class:`~aslap.live.protocol.Receive`; a fence count beyond the storage
-  (``fence_capacity``) is refused at MISSION_COUNT with MAV_MISSION_NO_SPACE; what a
-  fence may hold and how it is enforced is :mod:`aslap.live.fence`'s. MISSION_CLEAR_ALL
-  is refused (MAV_MISSION_ERROR) during an upload or while the mission is RUNNING
-  (``MissionItemProtocol::handle_mission_clear_all``, ``AP_Mission::clear``);
-  MISSION_SET_CURRENT (``handle_mission_set_current``) is ``set_current_cmd`` and, if
-  that succeeds, MISSION_CURRENT with the seq asked for.
-- **Parameters**: ``params`` (a dict, name → value) holds ``WP_RADIUS`` (from
-  ``wp_radius``), ``MIS_DONE_BEHAV`` 0, ``MIS_RESTART`` 0 and ``FS_EKF_ACTION`` 1
-  (ArduPilot's defaults, ``Rover/Parameters.cpp``, ``AP_Mission.cpp``), then
-  ``BoatSpec.params`` over them.
+  :class:`~aslap.live.protocol.Receive`, downloads through :class:`~aslap.live.protocol.Send`
+  (the mission, item 0 home; the fence as stored: the crew's circles until an upload
+  replaces them); a fence count beyond the storage (``fence_capacity``) is refused at
+  MISSION_COUNT with MAV_MISSION_NO_SPACE. What a fence may hold is
+  :mod:`aslap.live.fence`'s; which types are on, the breach check and action (RTL by
+  default, in any mode) and the stop FENCE_MARGIN short of the edge (AC_Avoid) are
+  :mod:`.fencing`'s. MISSION_CLEAR_ALL is refused (MAV_MISSION_ERROR) during an upload
+  or while the mission is RUNNING (``MissionItemProtocol::handle_mission_clear_all``,
+  ``AP_Mission::clear``); MISSION_SET_CURRENT (``handle_mission_set_current``) is
+  ``set_current_cmd`` and, if that succeeds, MISSION_CURRENT with the seq asked for.
+- **Parameters** (``GCS_Param.cpp``): PARAM_REQUEST_READ, PARAM_REQUEST_LIST and
+  PARAM_SET on :attr:`Boat.params` (:mod:`.params`: Rover's defaults, then the spec's
+  system id, WP_RADIUS and union option, then ``BoatSpec.params``). **SYSID_ENFORCE**
+  and **signing** (``accept_packet``, ``GCS_Signing.cpp``): :mod:`.guard`, before
+  anything is handled.
 - **GPS** (:mod:`.gps`), **readings** (:mod:`.readings`).
 - **Geometry**: a local metric frame around the start, equirectangular on a sphere of
   the WGS 84 equatorial radius, as ArduPilot measures distances
@@ -51,21 +59,21 @@ from typing import Protocol
 
 import numpy as np
 
-from aslap.live.fence import Fence, Region
-from aslap.live.link import AUTO, GUIDED, HOLD, MODES, degrees_e7, mavlink
-from aslap.live.protocol import Receive, result_name
+from aslap.live.link import AUTO, GUIDED, HOLD, MODES, degrees_e7, mavlink, mission_item
+from aslap.live.protocol import Receive, Send
 from aslap.rehearsal import streams
 from aslap.rehearsal.commands import command, set_mode_common
-from aslap.rehearsal.gps import GPS, NEEDS_POSITION
+from aslap.rehearsal.fencing import Fencing, circle_items
+from aslap.rehearsal.gps import GPS, NEEDS_POSITION, ekf_failsafe_holds
+from aslap.rehearsal.guard import Guard
 from aslap.rehearsal.guided import crew_goto, position_target
 from aslap.rehearsal.mission import Auto
+from aslap.rehearsal.params import Params
 from aslap.rehearsal.readings import Readings, _next_due
 
 EARTH_RADIUS_M = 6378137.0  # AP_Common/Location.cpp, LOCATION_SCALING_FACTOR
-STREAMS = streams.STREAMS
 RTL, LOITER = mavlink.ROVER_MODE_RTL, mavlink.ROVER_MODE_LOITER
-#: ArduPilot's defaults for the parameters a boat reads (WP_RADIUS comes from the spec).
-PARAMS = {"MIS_DONE_BEHAV": 0.0, "MIS_RESTART": 0.0, "FS_EKF_ACTION": 1.0}
+PARAM_MESSAGES = {"PARAM_REQUEST_READ", "PARAM_REQUEST_LIST", "PARAM_SET"}
 
 
 class Probe(Protocol):
@@ -83,10 +91,11 @@ class BoatSpec:
     probability, outages as (start, end) and mode switches as (time, mode number) in
     simulated seconds, initial mode and arming, fence storage (items, None: no limit),
     union of inclusion areas, how much faster than the wall clock it runs, parameters
-    ((name, value) pairs over :data:`PARAMS`), the first fix (s), GPS losses and sensor
-    stops as (start, end) (s), the readings' component id (None: the autopilot's), the
-    companion's boot (s after the autopilot's) and the crew's go-tos as (time, lat,
-    lon) (s, degrees)."""
+    set at boot as (name, value) (:mod:`.params`), the crew's fence already stored as
+    inclusion circles (lat, lon, radius m), the MAVLink 2 signing key (32 bytes, None:
+    no signing), the first fix (s), GPS losses and sensor stops as (start, end) (s), the
+    readings' component id (None: the autopilot's), the companion's boot (s after the
+    autopilot's) and the crew's go-tos as (time, lat, lon) (s, degrees)."""
 
     robot: int
     sysid: int
@@ -104,6 +113,8 @@ class BoatSpec:
     fence_union: bool = False
     speedup: float = 1.0
     params: tuple[tuple[str, float], ...] = ()
+    crew_fence: tuple[tuple[float, float, float], ...] = ()
+    signing_key: bytes | None = None
     fix_after: float = 0.0
     gps_losses: tuple[tuple[float, float], ...] = ()
     sensor_stops: tuple[tuple[float, float], ...] = ()
@@ -147,8 +158,9 @@ class Boat:
         north = EARTH_RADIUS_M * math.pi / 180  # metres per degree of latitude
         self._m_per_deg = (north, north * math.cos(math.radians(spec.start[0])))
         self.unix_start, self.log = unix_start, log
-        self.params: dict[str, float] = {"WP_RADIUS": float(spec.wp_radius), **PARAMS}
-        self.params.update({str(k): float(v) for k, v in spec.params})
+        boot = [("SYSID_THISMAV", spec.sysid), ("WP_RADIUS", spec.wp_radius)]
+        boot.append(("FENCE_OPTIONS", 2 if spec.fence_union else 0))
+        self.params = Params(*boot, *spec.params)
         self._gate = _Gate(self, link)
         self.mav = mavlink.MAVLink(self._gate, spec.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
@@ -163,16 +175,18 @@ class Boat:
         self._loiter = (0.0, 0.0) if self.gps.fix else None  # GUIDED, LOITER: local m
         self._notify = False  # MISSION_ITEM_REACHED still owed for the goal
         self.auto = Auto(self)
-        self.fence: Fence | None = None
-        self._region: Region | None = None
-        self.fence_enabled = False  # Rover's FENCE_ENABLE defaults to 0 (AC_Fence.cpp)
-        self._blocked: tuple | None = None  # (position, goal) where the fence holds it
-        self.intervals: dict[int, float | None] = dict(STREAMS)
-        self._due = dict.fromkeys(STREAMS, 0.0)
+        self.fencing = Fencing(self.params, self.to_xy, circle_items(spec.crew_fence), self._event)
+        self.intervals: dict[int, float | None] = dict(streams.STREAMS)
+        self._due = dict.fromkeys(streams.STREAMS, 0.0)
         self.readings = Readings(self)
         self._switches = sorted(spec.mode_switches)
         self._gotos = sorted(spec.crew_gotos)
         self._receive = Receive(self, self._accept)
+        self._send = Send(self, self._items_of, lambda: self._receive.active)
+        self.guard = Guard(self.params, spec.sysid, spec.signing_key, self._event)
+        for mav in (self.mav, self.readings.companion, getattr(link, "mav", None)):
+            self.guard.attach(mav)  # what it sends, what it parses
+        self._homed = False  # HOME_POSITION sent once home is set
 
     # ------------------------------------------------------------------ frame, faults
     def to_xy(self, lat: float, lon: float) -> tuple[float, float]:
@@ -212,7 +226,7 @@ class Boat:
     def handle(self, msg, sim_now: float) -> None:
         """One message from the link (loss and outages apply here)."""
         self.now = sim_now
-        if not self.hears_and_speaks(sim_now):
+        if not self.hears_and_speaks(sim_now) or not self.guard.accepts(msg):
             return
         if self.log is not None:
             src = [msg.get_srcSystem(), msg.get_srcComponent()]
@@ -244,6 +258,10 @@ class Boat:
             self._event("fence-refused", result="MAV_MISSION_NO_SPACE", items=msg.count)
         elif kind in ("MISSION_COUNT", "MISSION_ITEM_INT"):
             self._receive.on_message(msg, sim_now / self.spec.speedup)
+        elif kind in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT"):
+            self._send.on_message(msg)
+        elif kind in PARAM_MESSAGES:
+            self.params.handle(msg, self.mav)
 
     def _too_big(self, msg) -> bool:
         cap, fence = self.spec.fence_capacity, mavlink.MAV_MISSION_TYPE_FENCE
@@ -260,6 +278,7 @@ class Boat:
         if self.mode == AUTO:
             self.auto.exit()
         self.mode = mode
+        self.fencing.recovery_start(self.now)  # Rover::set_mode
         if mode in (GUIDED, LOITER):
             self.target, self._notify = None, False
             self._loiter = (self.x, self.y) if self.gps.position_ok() else None
@@ -275,20 +294,19 @@ class Boat:
             return mavlink.MAV_MISSION_ACCEPTED
         if mission_type != mavlink.MAV_MISSION_TYPE_FENCE:
             return mavlink.MAV_MISSION_UNSUPPORTED
-        fence = Fence.from_items(items)
-        if isinstance(fence, int):
-            self._event("fence-refused", result=result_name(fence), items=len(items))
-            return fence
-        self.fence = fence if items else None
-        self._region = fence.region(self.to_xy, self.spec.fence_union) if items else None
-        self._blocked = None
-        self._event("fence", **fence.as_record())
-        return mavlink.MAV_MISSION_ACCEPTED
+        return self.fencing.load(items)
+
+    def _items_of(self, mission_type: int) -> list | None:
+        """A download's items: the mission (home alone if none: AP_Mission), the fence."""
+        if mission_type == mavlink.MAV_MISSION_TYPE_FENCE:
+            return self.fencing.items
+        home = mission_item(0, 0, 0, mavlink.MAV_CMD_NAV_WAYPOINT, *self.spec.start, 0, 0)
+        return (self.auto.mission.items or [home]) if mission_type == 0 else None
 
     # ------------------------------------------------------------------ the clock
     def step(self, sim_now: float) -> None:
         """Advance to simulated time ``sim_now`` (s): mode switches and the crew, the GPS,
-        motion, AUTO, the upload's timeouts, and whatever streams are due."""
+        motion, the fence, AUTO, the upload's timeouts, and whatever streams are due."""
         self.now = sim_now
         dt, self._last = max(sim_now - self._last, 0.0), sim_now
         while self._switches and self._switches[0][0] <= sim_now:
@@ -297,12 +315,17 @@ class Boat:
             crew_goto(self, *self._gotos.pop(0)[1:])
         for kind in self.gps.update(sim_now, self.armed):
             self._event(kind)
-            failsafe = kind == "ekf-failsafe" and self.params["FS_EKF_ACTION"] != 0
+            failsafe = kind == "ekf-failsafe" and ekf_failsafe_holds(self.params)
             if failsafe and self.mode in NEEDS_POSITION:
                 self.set_mode(HOLD, "ekf-failsafe")
         self._move(dt)
         if self.gps.fix:
             self.gps.last = (self.x, self.y)
+        self.fencing.step(self, sim_now)
+        self.guard.tick()
+        if not self._homed and self.gps.has_origin:  # AP_AHRS::set_home
+            self._homed = True
+            streams.send(self, streams.HOME_POSITION)
         if self.mode == AUTO:
             self.auto.update(self.gps.has_origin)
         self._receive.tick(sim_now / self.spec.speedup)
@@ -358,7 +381,8 @@ class Boat:
         d = math.hypot(dx, dy)
         if d > 0:
             f = min(self.spec.speed * dt / d, 1.0)
-            x, y = self._fenced(self.x + f * dx, self.y + f * dy, goal)
+            here, end = (self.x, self.y), (self.x + f * dx, self.y + f * dy)
+            x, y = self.fencing.clip(here, end, goal, self.mode)
             self.vx, self.vy = (x - self.x) / dt, (y - self.y) / dt
             self.x, self.y = x, y
             if self.vx or self.vy:
@@ -370,17 +394,6 @@ class Boat:
             else:
                 lat, lon = self.position
                 self._event("reached", seq=0, mode=MODES[self.mode], lat=lat, lon=lon)
-
-    def _fenced(self, x: float, y: float, goal) -> tuple[float, float]:
-        """The end of the move from here to (x, y) that the fence allows."""
-        if self._region is None or not self.fence_enabled:
-            return x, y
-        here = (self.x, self.y)
-        if self._blocked == (here, goal):  # held at the edge: the same cut again
-            return here
-        end = self._region.clip(here, (x, y))
-        self._blocked = (end, goal) if end != (x, y) else None
-        return end
 
     def boot_ms(self) -> int:
         """The autopilot's ``time_boot_ms``."""

@@ -42,13 +42,13 @@ from aslap.rehearsal.events import describe
 from aslap.rehearsal.options import (
     CrewGoto,
     Window,
-    check_params,
     fields,
     number,
     parse_crew_goto,
     parse_gps_loss,
     parse_sensor_stop,
 )
+from aslap.rehearsal.params import check as check_param
 
 __all__ = ["describe", "parse_crew_goto", "parse_gps_loss", "parse_sensor_stop"]
 
@@ -94,6 +94,28 @@ def parse_mode_switch(text: str) -> ModeSwitch:
     )
 
 
+def parse_circle(text: str) -> tuple[float, float, float]:
+    """``LAT,LON,RADIUS`` (degrees, degrees, metres: ``--crew-fence-circle``)."""
+    parts = [p.strip() for p in str(text).split(",")]
+    form = "LAT,LON,RADIUS, e.g. 45.5,-73.6,150"
+    if len(parts) != 3:
+        raise InputError(f"--crew-fence-circle {text!r}: expected {form}")
+    try:
+        lat, lon, radius = (float(p) for p in parts)
+    except ValueError:
+        raise InputError(f"--crew-fence-circle {text!r}: expected {form}") from None
+    return check_circle(lat, lon, radius)
+
+
+def check_circle(lat: float, lon: float, radius: float) -> tuple[float, float, float]:
+    if not (abs(lat) <= 90 and abs(lon) <= 180 and 0 < radius < math.inf):
+        raise InputError(
+            f"--crew-fence-circle {lat},{lon},{radius}: expected a latitude within ±90, a "
+            "longitude within ±180 (degrees) and a radius > 0 m"
+        )
+    return float(lat), float(lon), float(radius)
+
+
 def check_mode(name: str, option: str) -> str:
     """A Rover mode name, upper-cased; an InputError lists the valid ones."""
     mode = str(name).strip().upper()
@@ -108,7 +130,10 @@ def check_mode(name: str, option: str) -> str:
 class BoatsConfig:
     """The fleet's settings (``aslap boats``'s options): see :class:`~.boat.BoatSpec`
     for what each boat does with them. ``duration``: stop after this many simulated
-    seconds (None: run until stopped); ``params``: (name, value) pairs for every boat;
+    seconds (None: run until stopped). ``params``: (name, value) pairs set on every boat
+    at boot (``--param``); ``crew_fence``: inclusion circles (lat, lon, radius m) already
+    stored on every boat (``--crew-fence-circle``); ``signing_key``: 32 bytes
+    (``--signing-key``, ``--signing-passphrase-file``), None for no signing;
     ``fix_after``: every boat's first fix (simulated s); ``gps_losses``,
     ``sensor_stops``, ``crew_gotos``: per robot; ``value_component``: the readings'
     component id (None: the autopilot's), its boot ``companion_boot_offset`` s after
@@ -132,6 +157,8 @@ class BoatsConfig:
     seed: int = 0
     duration: float | None = None
     params: tuple[tuple[str, float], ...] = ()
+    crew_fence: tuple[tuple[float, float, float], ...] = ()
+    signing_key: bytes | None = None
     fix_after: float = 0.0
     gps_losses: tuple[Window, ...] = ()
     sensor_stops: tuple[Window, ...] = ()
@@ -160,7 +187,10 @@ class BoatsConfig:
         if not 0 < self.port < 65536:
             raise InputError(f"--port must be 1..65535, got {self.port}")
         object.__setattr__(self, "mode", check_mode(self.mode, "--mode"))
-        object.__setattr__(self, "params", check_params(self.params))
+        object.__setattr__(self, "params", tuple(check_param(n, v) for n, v in self.params))
+        object.__setattr__(self, "crew_fence", tuple(check_circle(*c) for c in self.crew_fence))
+        if self.signing_key is not None and len(self.signing_key) != 32:
+            raise InputError(f"--signing-key: a key has 32 bytes, got {len(self.signing_key)}")
         for option, value in (
             ("--fix-after", self.fix_after),
             ("companion_boot_offset", self.companion_boot_offset),
@@ -195,6 +225,8 @@ class BoatsConfig:
             fence_union=self.fence_union,
             speedup=self.speedup,
             params=self.params,
+            crew_fence=self.crew_fence,
+            signing_key=self.signing_key,
             fix_after=self.fix_after,
             gps_losses=_windows(self.gps_losses, robot),
             sensor_stops=_windows(self.sensor_stops, robot),
@@ -305,7 +337,7 @@ class Fleet:
         """Hand each boat what its link holds and step it; returns the simulated time."""
         now = self.sim_time()
         for boat, link in zip(self.boats, self.links, strict=True):
-            for msg in drain(link):
+            for msg in drain(link, bad_data=True):  # refused signed packets: BAD_DATA
                 boat.handle(msg, now)
             boat.step(now)
         return now

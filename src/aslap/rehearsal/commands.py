@@ -8,12 +8,16 @@ unless named otherwise; COMMAND_INT carries the same commands as COMMAND_LONG).
 - SET_MESSAGE_INTERVAL (``set_message_interval``): 0 → the default interval, −1 → off,
   under 1 ms → 1 ms, over 60 s → 60 s; an id the boat cannot send is FAILED (no
   ``ap_message`` for it).
-- REQUEST_MESSAGE: an id the boat can send is sent at once; another is FAILED.
+- REQUEST_MESSAGE (``handle_command_request_message``): an id the boat can send
+  (:mod:`.streams`, HOME_POSITION included) is sent at once; another is FAILED.
 - DO_SET_MISSION_CURRENT (``handle_command_do_set_mission_current``): param1 the seq, an
   invalid one (``is_valid_index``: ≥ the item count) DENIED; param2 1 ``reset``s the
   mission first and ``resume``s it after; ``set_current_cmd`` failing is FAILED; then
   MISSION_CURRENT is volunteered (``send_message(MSG_CURRENT_WAYPOINT)``).
-- DO_FENCE_ENABLE: param1 0 or 1 (FENCE_ENABLE), else UNSUPPORTED.
+- DO_FENCE_ENABLE (``GCS_Fence.cpp``, ``handle_command_do_fence_enable``): the fence
+  types param2 names enabled (1) or disabled (0, 2: ALT_MIN only), as
+  :meth:`.fencing.Fencing.command` says.
+- The parameter protocol (PARAM_*) is messages, not commands: :mod:`.params`.
 - Anything else: UNSUPPORTED.
 """
 
@@ -47,12 +51,8 @@ def command(boat, msg) -> int:
         return result(int(p1) in STREAMS)
     if c == mavlink.MAV_CMD_DO_SET_MISSION_CURRENT:
         return set_mission_current(boat, int(p1), p2 == 1.0)
-    if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:  # FENCE_ENABLE: 0 off, 1 on
-        if int(p1) not in (0, 1):
-            return mavlink.MAV_RESULT_UNSUPPORTED
-        boat.fence_enabled = bool(p1)
-        boat._event("fence-enabled" if boat.fence_enabled else "fence-disabled")
-        return mavlink.MAV_RESULT_ACCEPTED
+    if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:
+        return boat.fencing.command(p1, p2)
     return mavlink.MAV_RESULT_UNSUPPORTED
 
 

@@ -11,7 +11,8 @@ def describe(entry: dict) -> str | None:
         return None
     if kind == "mode":
         reasons = {"switch": "crew switch", "command": "commanded", "crew": "crew go-to"}
-        reasons |= {"mission-end": "MIS_DONE_BEHAV", "ekf-failsafe": "EKF failsafe"}
+        reasons |= {"mission-end": "MIS_DONE_BEHAVE", "ekf-failsafe": "EKF failsafe"}
+        reasons |= {"fence": "fence breach"}
         text = f"mode {e['mode']} ({reasons.get(e['reason'], e['reason'])})"
     elif kind == "mode-refused":
         text = f"mode {e['mode']} refused"
@@ -23,6 +24,17 @@ def describe(entry: dict) -> str | None:
         text = f"fence accepted: {len(e['polygons'])} polygon(s), {len(e['circles'])} circle(s)"
     elif kind == "fence-refused":
         text = f"fence of {e['items']} item(s) refused ({e['result']})"
+    elif kind in ("fence-enabled", "fence-disabled"):
+        text = f"{kind}: {', '.join(e.get('types', [])) or 'no type'} on"
+    elif kind == "fence-breach":
+        text = (
+            f"fence breached ({', '.join(e['types'])}, {e['distance']:g} m out): "
+            f"FENCE_ACTION {e['action']}, now {e['mode']}"
+        )
+    elif kind == "refused":
+        text = f"refused a packet from {e['src'][0]}/{e['src'][1]} ({e['reason']}); more unlogged"
+    elif kind == "disarmed" and e.get("reason") == "fence":
+        text = "disarmed (fence breach)"
     elif kind == "mission":
         text = f"mission of {e['items']} item(s) accepted"
     elif kind == "mission-clear-refused":

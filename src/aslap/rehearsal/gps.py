@@ -14,8 +14,10 @@
   (``ekf_position_ok``) → ``failsafe_ekf_event``: ``failsafe.ekf`` set (the heartbeat
   says MAV_STATE_CRITICAL, ``GCS_MAVLINK_Rover::vehicle_system_status``) and, if the
   mode needs a position (``Mode::requires_position``), HOLD under ``FS_EKF_ACTION`` 1
-  (the default; 0 does nothing). Good checks count back down and clear the failsafe at
-  0 (``failsafe_ekf_off_event``); the mode stays HOLD. Disarmed, the check resets.
+  (the default, ``Rover/Parameters.cpp``) or any value but 0 (FS_EKF_DISABLE: nothing)
+  and 2 (FS_EKF_REPORT_ONLY: the mode kept). Good checks count back down and clear the
+  failsafe at 0 (``failsafe_ekf_off_event``); the mode stays HOLD. Disarmed, the check
+  resets.
 - **Navigation without a position**: ``Mode::enter`` refuses a mode that needs a
   position while armed without one (``ekf_position_ok() && !failsafe.ekf``), and a boat
   without a position estimate does not drive (it cannot navigate; the simplest
@@ -33,6 +35,7 @@ NO_FIX, FIX_3D = 1, 3  # AP_GPS::GPS_Status, GPS_FIX_TYPE
 SATS_FIX, SATS_NO_FIX = 12, 3
 CHECK_S = 0.1  # ekf_check runs at 10 Hz
 CHECKS_MAX = 10  # EKF_CHECK_ITERATIONS_MAX
+FS_EKF_DISABLE, FS_EKF_REPORT_ONLY = 0, 2  # Rover/defines.h, enum fs_ekf_action
 #: Rover modes whose ``requires_position`` is true (Rover/mode.h).
 NEEDS_POSITION = {
     mavlink.ROVER_MODE_AUTO,
@@ -43,6 +46,12 @@ NEEDS_POSITION = {
     mavlink.ROVER_MODE_FOLLOW,
     mavlink.ROVER_MODE_SIMPLE,
 }
+
+
+def ekf_failsafe_holds(params) -> bool:
+    """Whether ``failsafe_ekf_event`` sets HOLD under FS_EKF_ACTION (``switch`` on
+    ``fs_ekf_action``: DISABLE returns, REPORT_ONLY breaks, HOLD and ``default`` hold)."""
+    return int(params["FS_EKF_ACTION"]) not in (FS_EKF_DISABLE, FS_EKF_REPORT_ONLY)
 
 
 class GPS:

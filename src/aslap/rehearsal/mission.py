@@ -30,7 +30,7 @@ Each behaviour follows the ArduPilot function named (files are ArduPilot's):
   ``do_nav_wp``); ``verify_command`` (NAV_WAYPOINT verified on reaching it, with
   MISSION_ITEM_REACHED of its index from ``verify_command_callback``; NAV_LOITER_UNLIM
   never verified; an unknown command verified at once, "Skipping invalid cmd");
-  ``exit_mission`` (``MIS_DONE_BEHAV``, ``Rover/Parameters.cpp``: 0 HOLD = ``start_stop``
+  ``exit_mission`` (``MIS_DONE_BEHAVE``, ``Rover/Parameters.cpp``: 0 HOLD = ``start_stop``
   in AUTO, 1 LOITER = ``start_loiter``, 2 ACRO and 3 MANUAL = ``set_mode`` with reason
   MISSION_END, ``start_stop`` if that fails); ``get_desired_location`` (WP: the
   destination; Loiter: the loiter point; Stop: none).
@@ -296,7 +296,7 @@ class Auto:
 
     def _exit_mission(self) -> None:
         self.boat._event("mission-complete", seq=self.mission.index)
-        behaviour = int(self.boat.params["MIS_DONE_BEHAV"])
+        behaviour = int(self.boat.params["MIS_DONE_BEHAVE"])
         if behaviour == 1:
             self.start_loiter(self.point_e7)
             return

@@ -81,20 +81,3 @@ def parse_crew_goto(text: str) -> CrewGoto:
     return CrewGoto(
         int(number(r, "--crew-goto", "ROBOT", True)), number(t, "--crew-goto", "TIME"), lat, lon
     )
-
-
-def check_params(params) -> tuple[tuple[str, float], ...]:
-    """``(name, value)`` pairs: names non-empty, values finite numbers."""
-    out = []
-    for item in params:
-        name, value = item
-        if not str(name).strip():
-            raise InputError("params: a parameter needs a name")
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise InputError(f"params: {name} must be a number, got {value!r}") from None
-        if not math.isfinite(value):
-            raise InputError(f"params: {name} must be finite, got {value}")
-        out.append((str(name).strip().upper(), value))
-    return tuple(out)

@@ -19,7 +19,9 @@
   ``send_position_target_global_int``): only when the mode has a desired location
   (``get_desired_location``), MAV_FRAME_GLOBAL, ``type_mask`` 0xFDF8 (velocity,
   acceleration, yaw and yaw rate ignored, | 0xF000), the target's own int32 lat/lon.
-- HOME_POSITION (``send_home_position``): the start, on request.
+- HOME_POSITION (``send_home_position``): the start, once home is set (nothing before:
+  the boat sends it itself when it is, ``AP_AHRS::set_home``), on request; q the
+  identity.
 
 Default intervals (s; None: not streamed until asked) are :data:`STREAMS`'s; HEARTBEAT,
 SYSTEM_TIME and GLOBAL_POSITION_INT as before, GPS_RAW_INT, MISSION_CURRENT and
@@ -87,7 +89,7 @@ def send(boat, msg_id: int) -> None:
             mav.position_target_global_int_send(
                 ms, frame, TARGET_MASK, *target, 0.0, 0, 0, 0, 0, 0, 0, 0, 0
             )
-    elif msg_id == HOME_POSITION:
+    elif msg_id == HOME_POSITION and boat.gps.has_origin:  # home_is_set
         lat, lon = map(degrees_e7, boat.spec.start)
         mav.home_position_send(lat, lon, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, int(boat.now * 1e6))
 
