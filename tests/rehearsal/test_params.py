@@ -35,6 +35,7 @@ def test_the_defaults_are_rovers():
         "FENCE_OPTIONS": (0, INT16),
         "FENCE_RADIUS": (300.0, REAL32),
         "FENCE_TYPE": (6, INT8),
+        "FS_EKF_ACTION": (1, INT8),
         "MIS_DONE_BEHAVE": (0, INT8),
         "MIS_RESTART": (0, INT8),
         "SYSID_ENFORCE": (0, INT8),

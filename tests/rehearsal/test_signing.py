@@ -122,3 +122,18 @@ def test_the_boats_own_packets_verify_with_the_key(model):
     assert all(m.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED for m in ok)
     assert {m.get_type() for m in ok} >= {"HEARTBEAT", "HOME_POSITION", "GLOBAL_POSITION_INT"}
     assert all(m.get_type() == "BAD_DATA" for m in bad.parse_buffer(bytes(raw)))
+
+
+def test_a_companions_readings_are_signed_too(model):
+    """value_component: the companion's NAMED_VALUE_FLOAT and HEARTBEAT carry the
+    boat's signature, so a ground that signs takes them."""
+    (boat,), (g,), _ = fleet_of(model, signing_key=KEY, value_component=191)
+    raw = bytearray()
+    g.wire.write = raw.extend
+    g.run(0.0, 10.0)
+    good = mavlink.MAVLink(None)
+    good.robust_parsing = True
+    Signing(KEY).attach(good)
+    ok = [m for m in good.parse_buffer(bytes(raw)) if m.get_srcComponent() == 191]
+    assert {m.get_type() for m in ok} == {"HEARTBEAT", "NAMED_VALUE_FLOAT"}
+    assert all(m.get_header().incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED for m in ok)

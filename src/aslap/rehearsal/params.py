@@ -15,7 +15,10 @@ Rover's defaults and types, and the vehicle side of the MAVLink parameter protoc
 - SYSID_THISMAV 1 (the boat's system id here), SYSID_MYGCS 255, INT16 —
   ``Rover/Parameters.cpp``, ``Parameters.h``; SYSID_ENFORCE 0 and MIS_DONE_BEHAVE 0
   (Hold), INT8 — ``Rover/Parameters.cpp`` (``ParametersG2``); MIS_RESTART 0 (resume),
-  INT8 — ``libraries/AP_Mission/AP_Mission.cpp`` (``AP_MISSION_RESTART_DEFAULT``).
+  INT8 — ``libraries/AP_Mission/AP_Mission.cpp`` (``AP_MISSION_RESTART_DEFAULT``);
+  FS_EKF_ACTION 1 (Hold; 0 disabled, 2 report only), INT8 — ``Rover/Parameters.cpp``
+  (``GSCALAR(fs_ekf_action, …, FS_EKF_HOLD)``), acted on by ``Rover/ekf_check.cpp``
+  (``failsafe_ekf_event``, :mod:`.gps`).
 
 A boat's store starts from these, then its spec's own settings (system id, arrival
 radius, the union option), then ``BoatSpec.params``. Changing SYSID_THISMAV is kept but
@@ -68,6 +71,7 @@ DEFAULTS: dict[str, Param] = {
     "FENCE_OPTIONS": Param(0, INT16),
     "FENCE_RADIUS": Param(300.0, REAL32),
     "FENCE_TYPE": Param(6, INT8),
+    "FS_EKF_ACTION": Param(1, INT8),
     "MIS_DONE_BEHAVE": Param(0, INT8),
     "MIS_RESTART": Param(0, INT8),
     "SYSID_ENFORCE": Param(0, INT8),
