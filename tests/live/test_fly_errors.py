@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import re
 import threading
 import time
 from datetime import UTC, datetime
@@ -172,7 +173,8 @@ def test_bad_readings_are_dropped_with_a_note(tmp_path, model_dir, model, sessio
     assert res.returncode == 0, res.stderr + res.stdout
     assert "note: robot 1: a reading of nan dropped (not a number)" in res.stdout
     assert "note: robot 1: a reading of 1e+09 dropped (outside" in res.stdout
-    assert "fly: dropped robot 1: 1 not a number, 1 out of range" in res.stdout
+    # (Readings taken before fly had a fixed position are dropped too, "without a GPS fix".)
+    assert re.search(r"fly: dropped .*robot 1: 1 not a number, 1 out of range\b", res.stdout)
     log = log_of(session_dir)
     mine = log.loc[log["robot"] == 1, "value"]
     assert len(mine) > 0 and set(mine) <= {0.5, 0.25}

@@ -230,7 +230,12 @@ def fly(
         f"fly: step {summary['step']}, {summary['log_rows']} readings in the session; "
         f"taken in this run: {kept}"
     )
-    words = {"nan": "not a number", "range": "out of range", "old": "older than the track"}
+    words = {
+        "nan": "not a number",
+        "range": "out of range",
+        "old": "older than the track",
+        "nofix": "without a GPS fix",
+    }
     dropped = [
         f"robot {r}: " + ", ".join(f"{n} {words[k]}" for k, n in d.items() if n)
         for r, d in summary["dropped"].items()

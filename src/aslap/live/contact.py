@@ -91,6 +91,7 @@ class Contact:
         self.handed = False
         self.crew_target: tuple[int, int] | None = None
         self.sent_targets: deque = deque(maxlen=SENT_KEPT)
+        self.confirmed = False  # the boat reported one of aslap's targets since the handover
         self.commanding = False
         self.decisions = 0
         self.readings = 0
@@ -205,12 +206,18 @@ class Contact:
         self.sent_targets.append((_e7(lat), _e7(lon)))
 
     def reported_target(self, msg, wall: float) -> None:
-        """POSITION_TARGET_GLOBAL_INT: where the boat is going. Once aslap commands it,
-        a target aslap did not send is the crew's (module notes)."""
+        """POSITION_TARGET_GLOBAL_INT: where the boat is going. Once the boat has
+        reported a target aslap sent it since the handover (before that it may still
+        report where it was holding: ``ModeGuided::_enter`` loiters where it is), a
+        target farther than the acceptance radius from every target aslap sent is the
+        crew's (module notes)."""
         if not self.commanding or not self.sent_targets:
             return
         at = (int(msg.lat_int), int(msg.lon_int))
-        if at not in self.sent_targets:
+        ours = any(_near(at, s, self.radius) for s in self.sent_targets)
+        if ours:
+            self.confirmed = True
+        elif self.confirmed:
             self.crew_target = at
 
     def mission_current(self, msg) -> None:
@@ -283,7 +290,7 @@ class Contact:
             if where == "wait":
                 keep.append((kind, t, value))
             elif where == "old":
-                self.dropped["old"] += 1
+                self.dropped["nofix" if boot < self.track.first else "old"] += 1
             elif where == "gap":
                 self.dropped["nofix"] += 1
             else:
@@ -332,3 +339,8 @@ class Contact:
 
 def _e7(value: float) -> int:
     return int(round(float(value) * 1e7))
+
+
+def _near(a: tuple[int, int], b: tuple[int, int], metres: float) -> bool:
+    """Whether two int32 × 1e7 (lat, lon) places are within ``metres``."""
+    return distance_m(a[0] / 1e7, a[1] / 1e7, b[0] / 1e7, b[1] / 1e7) <= metres

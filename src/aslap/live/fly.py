@@ -269,15 +269,15 @@ class Flight:
                 self.say(f"{c.spec.label}: link back ({c.mode_name})")
         ok = c.commandable
         if ok and not c.commanding:
-            c.commanding = True
+            c.commanding, c.confirmed = True, False
             c.target, c.arrived_at, c.exchange = None, None, None
-            c.sent_targets.clear()
             boot, lat, lon = c.track.latest
             c.need_boot = boot
             self.say(f"{c.spec.label}: {c.mode_name}: commanding it from ({lat:.6f}, {lon:.6f})")
         elif not ok and c.commanding:
             c.commanding = False
             c.target, c.arrived_at, c.need_boot, c.exchange = None, None, None, None
+            c.sent_targets.clear()
             self.say(f"{c.spec.label}: {c.why_not()}: aslap stopped commanding it")
 
     def _ready(self, c: Contact) -> bool:

@@ -71,9 +71,9 @@ def connect(radio, config, say, positions: bool = True) -> None:
         if not waiting:
             break
         if now > deadline:
-            raise InputError(
-                f"{_why_waiting(waiting[0])} within --connect-timeout {config.connect_timeout:g} s"
-            )
+            silent = [c.spec.label for c in waiting if c.heard is None]
+            why = f"no heartbeat from {', '.join(silent)}" if silent else _why_waiting(waiting[0])
+            raise InputError(f"{why} within --connect-timeout {config.connect_timeout:g} s")
     if radio.conflicts:
         raise InputError(
             f"{radio.conflicts[0]}: refusing to fly a boat two sources speak for (stop the "
@@ -152,6 +152,7 @@ def take_control(radio, config, say) -> None:
 
         def hold(c):
             _, lat, lon = c.track.latest
+            c.remember_sent(lat, lon)  # where the boat will report it is going
             return [
                 *waypoint_items(c.sysid, c.compid, (lat, lon)),
                 loiter_item(c.sysid, c.compid, 1, lat, lon),

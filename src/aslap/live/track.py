@@ -64,6 +64,7 @@ class Track:
         self.lat: list[float] = []
         self.lon: list[float] = []
         self.breaks: list[float] = []  # boot times after which a fix was lost
+        self.first = float("inf")  # the first fix since boot (before it: no place known)
 
     def cut(self, boot_s: float) -> None:
         """The fix was lost after ``boot_s``: drop the fixes after it (stale positions)
@@ -79,6 +80,8 @@ class Track:
         reboot = bool(self.t) and boot_s < self.t[-1] - 1.0
         if reboot:
             self.t, self.lat, self.lon, self.breaks = [], [], [], []
+            self.first = float("inf")
+        self.first = min(self.first, boot_s)
         if self.t and boot_s <= self.t[-1]:
             if boot_s == self.t[-1] or boot_s < self.t[0]:
                 return not reboot
