@@ -52,12 +52,13 @@ def is_subsequence(small: list, big: list) -> bool:
     return all(any(x == y for y in it) for x in small)
 
 
-def check_readings(folder, lines: list[dict], slack_m: float = 2.0) -> None:
+def check_readings(folder, lines: list[dict], slack_m: float = 2.0, runs: int = 1) -> None:
     """Every reading a boat sent that reached fly (not lost on the way) between the first
     and the last one kept is kept once, at the boat's true place at its time (within
     ``slack_m``), and at its own time (one clock offset per boat): none lost, none
     twice, none misplaced, none made up. Readings are matched by value (float32 draws
-    of a continuous field, so distinct)."""
+    of a continuous field, so distinct). With ``runs`` flights one after another, the
+    readings sent while no fly listened (the ``runs - 1`` longest gaps) are not due."""
     log = log_of(folder)
     for r in (0, 1):
         sent = [d for d in lines if d.get("robot") == r and d.get("event") == "reading"]
@@ -74,9 +75,13 @@ def check_readings(folder, lines: list[dict], slack_m: float = 2.0) -> None:
         for m, (_, row) in zip(matched, kept.iterrows(), strict=True):
             d = distance_m(m["lat"], m["lon"], row["lat"], row["lon"])
             assert d <= slack_m, (r, m["sim_time"], d)
-        span = (min(times), max(times))
+        order = np.sort(times)
+        cuts = np.sort(np.argsort(np.diff(order))[::-1][: runs - 1])
+        spans = np.split(order, cuts + 1)
         arrived = {
-            d["sim_time"] for d in sent if not d["lost"] and span[0] <= d["sim_time"] <= span[1]
+            d["sim_time"]
+            for d in sent
+            if not d["lost"] and any(s[0] <= d["sim_time"] <= s[-1] for s in spans)
         }
         assert arrived == set(times), (r, sorted(arrived - set(times))[:5])
 
@@ -238,7 +243,7 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
     log = log_of(session_dir)
     assert not log.duplicated(["robot", "time"]).any()
     assert len(log) == after["log_rows"] > first["log_rows"]
-    check_readings(session_dir, boats.lines())
+    check_readings(session_dir, boats.lines(), runs=2)
 
 
 def test_a_dry_run_reads_and_plans_but_sends_nothing(tmp_path, model_dir, model, session_dir):
