@@ -15,11 +15,11 @@ from aslap.live.tail import ReadingsTail
 from aslap.live.view import Table
 
 
-def contact(fix_type: int = 3, **kw) -> Contact:
-    """A boat with a GPS fix of ``fix_type`` (3: 3-D)."""
+def contact(fix_type: int = 3, last_fix_ms: int = 10**6, **kw) -> Contact:
+    """A boat with a GPS fix of ``fix_type`` (3: 3-D), its last at ``last_fix_ms``."""
     spec = Vehicle(0, parse_connection("udpin:127.0.0.1:14551"), 1, "temp_c")
     c = Contact(spec, None, False, (-10.0, 40.0), 5.0, 40.0, **kw)
-    c.gps(gps_raw(0, fix_type), 0.0)
+    c.gps(gps_raw(last_fix_ms, fix_type), 0.0)
     return c
 
 
@@ -219,3 +219,23 @@ def test_the_terminal_view_draws_a_row_per_boat():
     text = out.getvalue()
     assert "budget left" in text.splitlines()[0] and "212 of 800 m" in text
     assert "180 m (heading home)" in text
+
+
+def test_a_reading_waits_for_gps_raw_int_to_confirm_a_fix_at_its_time():
+    """Positions come at 5 Hz, GPS_RAW_INT says up to when the fix was good: a reading
+    after that waits; when the next GPS_RAW_INT says the fix was lost after 1.0 s, the
+    positions after it were stale, and the reading at 1.5 s is never placed on them."""
+    c = contact(last_fix_ms=1000)  # a fix, the last at 1.0 s of boot time
+    c.clock.system_time(1_700_000_000_000_000, 0)
+    for ms in (0, 500, 1000, 1500, 2000):
+        c.position(fix(ms, 45.0 + ms * 1e-8, -73.0), 0.0)
+    c.value(value(800, 20.0), 0.0)
+    c.value(value(1500, 21.0), 0.0)
+    c.place()
+    assert [r[4] for r in c.ready] == [20.0] and len(c.pending) == 1  # 1.5 s waits
+    c.gps(gps_raw(1000, 1), 0.0)  # lost after 1.0 s: 1.5 and 2.0 were stale
+    assert c.track.latest[0] == 1.0
+    c.gps(gps_raw(4000, 3), 0.0)
+    c.position(fix(4000, 45.001, -73.0), 0.0)
+    c.place()
+    assert [r[4] for r in c.ready] == [20.0] and c.dropped["nofix"] == 1

@@ -228,7 +228,7 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         assert not fences[-1]["polygons"] and not fences[-1]["circles"]
         for g, w in zip(fences[1]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
-    # GLOBAL_POSITION_INT asked for at 5 Hz; SYSTEM_TIME, GPS_RAW_INT,
+    # GLOBAL_POSITION_INT and GPS_RAW_INT asked for at 5 Hz; SYSTEM_TIME,
     # POSITION_TARGET_GLOBAL_INT and MISSION_CURRENT at 1 Hz (intervals in µs)
     asked = {
         (d["fields"]["param1"], d["fields"]["param2"])
@@ -236,7 +236,9 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         if d.get("type") == "COMMAND_LONG"
         and d["fields"]["command"] == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
     }
-    assert asked == {(33.0, 200_000.0)} | {(m, 1_000_000.0) for m in (2.0, 24.0, 87.0, 42.0)}
+    assert asked == {(33.0, 200_000.0), (24.0, 200_000.0)} | {
+        (m, 1_000_000.0) for m in (2.0, 87.0, 42.0)
+    }
     after = json.loads(state.read_text())
     assert after["step"] > first["step"]
     assert (session_dir / "readings.csv").read_bytes().startswith(committed)

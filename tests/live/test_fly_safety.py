@@ -155,9 +155,20 @@ def test_a_fix_lost_mid_mission_stops_commands_and_places_no_reading_then_resume
     tmp_path, model_dir, model, session_dir
 ):
     """Robot 0 loses its fix for 10 s (simulated) at 60 s: aslap stops commanding it,
-    places none of its readings of that time, says so once, and resumes."""
+    places none of its readings of that time, says so once, and resumes. (Its EKF
+    failsafe is off, FS_EKF_ACTION 0: with Rover's default, 1, the boat goes to HOLD
+    and stays there until the crew hands it back, as Rover/ekf_check.cpp does.)"""
     port = free_ports(2)
-    boats = Boats(tmp_path, model_dir, port, "--gps-loss", "0:60:10", start=centre_start(model))
+    boats = Boats(
+        tmp_path,
+        model_dir,
+        port,
+        "--gps-loss",
+        "0:60:10",
+        "--param",
+        "FS_EKF_ACTION=0",
+        start=centre_start(model),
+    )
     flight = Flying(session_dir, vehicles(port), *KEEP)
     try:
         wait_for(lambda: any(d.get("sim_time", 0) > 110 for d in boats.lines()), 90)

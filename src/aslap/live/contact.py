@@ -36,6 +36,8 @@ from aslap.live.track import Clock, Track, distance_m
 REMEMBER = 4096
 #: GPS_RAW_INT fix_type of a 3-D fix (GPS_FIX_TYPE_3D_FIX; AP_GPS GPS_OK_FIX_3D).
 FIX_3D = 3
+#: A GPS_RAW_INT ``time_usec`` below this (s) is a boot time (ArduPilot's), not UTC.
+BOOT_TIME_MAX = 1e8
 #: Targets aslap sent in one handover remembered (a report may lag a new target).
 SENT_KEPT = 64
 
@@ -73,6 +75,7 @@ class Contact:
         self.lost = False
         self.fix_type: int | None = None  # the latest GPS_RAW_INT's
         self.satellites: int | None = None
+        self.fix_until = -math.inf  # boot time (s) up to which a fix is reported
         self.home: tuple[float, float] | None = None  # HOME_POSITION (lat, lon)
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
         self.texts: deque = deque(maxlen=16)  # the latest STATUSTEXTs
@@ -169,14 +172,20 @@ class Contact:
             self.handed = True  # the crew switched it into the mode aslap commands in
 
     def gps(self, msg, wall: float) -> None:
-        """GPS_RAW_INT: the fix; losing it cuts and breaks the track (module notes)."""
+        """GPS_RAW_INT: the fix; losing it cuts and breaks the track (module notes).
+        ``time_usec`` is the boot time of the last fix (AP_GPS::send_mavlink_gps_raw):
+        readings are placed only up to the latest one reported with a fix, so none sits
+        on a position that turns out to have been stale."""
         had = self.has_fix
         self.fix_type, self.satellites = int(msg.fix_type), int(msg.satellites_visible)
-        if had and not self.has_fix:
-            last = msg.time_usec / 1e6  # AP_GPS: the boot time of the last fix
+        last = msg.time_usec / 1e6
+        boot_time = 0 < last < BOOT_TIME_MAX  # else a UTC time: no gate on it
+        if self.has_fix:
+            self.fix_until = max(self.fix_until, last) if boot_time else math.inf
+        elif had:
             latest = self.track.latest
             if latest is not None:
-                self.track.cut(min(last, latest[0]) if 0 < last <= latest[0] + 1 else latest[0])
+                self.track.cut(min(last, latest[0]) if boot_time else latest[0])
 
     def position(self, msg, wall: float) -> None:
         if msg.lat == 0 and msg.lon == 0:
@@ -286,7 +295,7 @@ class Contact:
         keep, placed = [], []
         for kind, t, value in self.pending:
             boot = t if kind == "boot" else t - offset
-            where = self.track.at(boot)
+            where = self.track.at(boot) if boot <= self.fix_until else "wait"
             if where == "wait":
                 keep.append((kind, t, value))
             elif where == "old":

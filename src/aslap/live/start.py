@@ -24,11 +24,11 @@ from aslap.live.link import (
 
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0
-#: The streams asked for at 1 Hz besides: SYSTEM_TIME, GPS_RAW_INT (the fix),
-#: POSITION_TARGET_GLOBAL_INT (where the boat is going) and MISSION_CURRENT.
+#: The streams asked for at 1 Hz besides: SYSTEM_TIME, POSITION_TARGET_GLOBAL_INT (where
+#: the boat is going) and MISSION_CURRENT; GPS_RAW_INT (the fix) at POSITION_HZ, since a
+#: reading is placed only once a fix at its time is confirmed (:mod:`.contact`).
 ONCE_A_SECOND = (
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-    mavlink.MAVLINK_MSG_ID_GPS_RAW_INT,
     mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
 )
@@ -60,7 +60,10 @@ def connect(radio, config, say, positions: bool = True) -> None:
                 c.track.latest is not None and c.clock.system is not None and c.fix_type is not None
             )
             if (not flowing or c.robot not in asked) and now - asked.get(c.robot, -np.inf) > 1:
-                radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 1e6 / POSITION_HZ)
+                for msg_id in (33, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT):
+                    radio.command(
+                        c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / POSITION_HZ
+                    )
                 for msg_id in ONCE_A_SECOND:
                     radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6)
                 radio.command(

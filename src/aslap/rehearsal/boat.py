@@ -320,7 +320,7 @@ class Boat:
                 self.set_mode(HOLD, "ekf-failsafe")
         self._move(dt)
         if self.gps.fix:
-            self.gps.last = (self.x, self.y)
+            self.gps.last, self.gps.last_time = (self.x, self.y), sim_now
         self.fencing.step(self, sim_now)
         self.guard.tick()
         if not self._homed and self.gps.has_origin:  # AP_AHRS::set_home

@@ -62,6 +62,7 @@ class GPS:
         self.fix_after, self.losses = float(fix_after), tuple(losses)
         self.fix = self.has_fix(0.0)
         self.last: tuple[float, float] | None = None  # last fix, local metres
+        self.last_time = 0.0  # when it was taken (s): GPS_RAW_INT's time_usec
         self.failsafe = False
         self._fails, self._checks = 0, 0  # ekf_check's fail_count, checks run
 
