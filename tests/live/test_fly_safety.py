@@ -16,6 +16,7 @@ import pytest
 
 from aslap.cli import main
 from aslap.field.folder import open_session
+from aslap.live.link import degrees_e7
 from aslap.live.signing import wall_stamp
 from tests.field.conftest import centre_start
 
@@ -196,8 +197,7 @@ def test_a_fix_lost_mid_mission_stops_commands_and_places_no_reading_then_resume
 
 
 def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model, session_dir):
-    inside = np.flatnonzero(model.world.grid.mask)
-    glat, glon = model.cell_degrees([inside[0]])
+    glat, glon = model.cell_degrees([0])  # a water cell away from the centre
     goal = f"{glat[0]:.7f},{glon[0]:.7f}"
     port = free_ports(2)
     boats = Boats(
@@ -327,7 +327,8 @@ def test_the_crews_fence_is_put_back(tmp_path, model_dir, model, session_dir, ho
         fences = events(boats, r, "fence")
         assert len(fences) == 2  # the area, then the crew's own again
         assert fences[0]["polygons"] and not fences[0]["circles"]
-        assert fences[-1]["circles"] == [[lat, lon, 900.0, True]] and not fences[-1]["polygons"]
+        crew = [[degrees_e7(lat) / 1e7, degrees_e7(lon) / 1e7, 900.0, True]]
+        assert fences[-1]["circles"] == crew and not fences[-1]["polygons"]
         assert f"robot {r} (udpin:127.0.0.1:{port + r}): the crew's fence put back" in out
     assert not (session_dir / "fence-backup").exists()
 
