@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from aslap.cli import main
-from aslap.field.store import new_session, open_session, step_session
+from aslap.field.store import commit, new_session, open_session, step_session
 
 from .conftest import centre_start, readings_at
 
@@ -155,3 +155,31 @@ def test_a_rehearsal_with_a_budget_brings_the_boats_home(tmp_path, model_dir, mo
     assert (sess.position == sess.home).all()
     assert all(b["home_for_good"] for b in sess.budget_status())
     assert (sess.covered() <= 10 * cell * (1 + 1e-9)).all()
+
+
+def test_the_streams_distance_is_charged_and_kept_across_commits(tmp_path, model_dir, model):
+    """A live link's position stream covered more than the readings' fixes show (the
+    boat moved without reading): the budgets charge it, state.json keeps it through the
+    next commit and open, and a damaged value is refused."""
+    cell = float(model.world.grid.cell[0])
+    sess = _budget_session(tmp_path, model_dir, model, budget=40 * cell)
+    sess = _fly(tmp_path, model, sess, 2)
+    fixes = sess.covered().copy()
+    folder = tmp_path / "s"
+    sess, state = open_session(folder)
+    sess.stream_m[:] = fixes + [5 * cell, 0.0]  # robot 0 went further than it read
+    sess.tell(readings_at(model, sess, 9.0), "test")
+    sess.ask()
+    commit(folder, sess, state)
+    again, saved = open_session(folder)
+    np.testing.assert_array_equal(again.stream_m, sess.stream_m)
+    assert saved["stream_m"] == sess.stream_m.tolist()
+    charged = again.covered()
+    assert charged[0] == again.stream_m[0] > fixes[0]  # the stream's, where it is more
+    assert charged[1] >= fixes[1] and charged[1] > again.stream_m[1]  # else the fixes'
+    left = again.budget_status()
+    assert left[0]["budget_left_m"] == pytest.approx(40 * cell - charged[0])
+    bad = dict(saved, stream_m=[-1.0, 0.0])
+    (folder / "state.json").write_text(json.dumps(bad))
+    with pytest.raises(Exception, match="stream_m"):
+        open_session(folder)

@@ -8,6 +8,8 @@ import io
 import math
 from types import SimpleNamespace
 
+import numpy as np
+
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
 from aslap.live.link import ARMED, GUIDED, mavlink, parse_connection
@@ -239,3 +241,27 @@ def test_a_reading_waits_for_gps_raw_int_to_confirm_a_fix_at_its_time():
     c.position(fix(4000, 45.001, -73.0), 0.0)
     c.place()
     assert [r[4] for r in c.ready] == [20.0] and c.dropped["nofix"] == 1
+
+
+def test_the_stream_is_charged_its_distance_and_gps_jitter_is_not():
+    """A boat standing still for 200 s at 5 Hz, its fixes scattered by 0.5 m (sd, each
+    axis), is charged nothing; one driving 400 m north, with the same jitter, is
+    charged its 400 m, a few per cent over (the jitter across each counted step adds to
+    it: the safe side for a budget), and without jitter to the centimetre."""
+    rng = np.random.default_rng(7)
+    m_per_deg = 111_195.0  # along a meridian (the haversine's mean radius)
+    still = contact()
+    for i in range(1000):
+        e = 0.5 * rng.standard_normal(2) / m_per_deg
+        still.position(fix(200 * i, 45.0 + e[0], -73.0 + e[1] / math.cos(math.radians(45))), 0.0)
+    assert still.moved_m == 0.0
+    moving = contact()
+    for i in range(1001):  # 400 m at 2 m/s
+        e = 0.5 * rng.standard_normal(2) / m_per_deg
+        lat = 45.0 + 0.4 * i / m_per_deg + e[0]
+        moving.position(fix(200 * i, lat, -73.0 + e[1] / math.cos(math.radians(45))), 0.0)
+    assert 400.0 <= moving.moved_m <= 416.0
+    clean = contact()
+    for i in range(1001):
+        clean.position(fix(200 * i, 45.0 + 0.4 * i / m_per_deg, -73.0), 0.0)
+    assert abs(clean.moved_m - 400.0) < 0.05

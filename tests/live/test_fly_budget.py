@@ -47,13 +47,14 @@ def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode)
         assert status[r]["home_for_good"] and sess.position[r] == sess.home[r]
         # Within its budget: the plan kept the reserve (a tenth of it) in hand.
         assert 0.0 <= status[r]["budget_left_m"] <= status[r]["budget_m"]
-        # Charged the path of its readings' fixes from its start: the boat's own path
-        # through the places it read at, to GPS precision (no GPS noise here).
+        # Charged what its position stream covered (issue 24, 9): the boat's own path
+        # (through the places it read at, 5 m apart: once a simulated second at 5 m/s;
+        # no GPS noise here), to within a reading's spacing.
         read = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "reading"]
-        kept = {float(v) for v in sess.log.loc[sess.log["robot"] == r, "value"]}
-        places = [(start[0], start[1])] + [(d["lat"], d["lon"]) for d in read if d["value"] in kept]
+        places = [(start[0], start[1])] + [(d["lat"], d["lon"]) for d in read]
         path = sum(distance_m(*a, *b) for a, b in zip(places, places[1:], strict=False))
-        assert covered[r] == pytest.approx(path, rel=0.01, abs=2.0), (covered[r], path)
+        assert sess.stream_m[r] > 0
+        assert covered[r] == pytest.approx(path, rel=0.01, abs=5.0), (covered[r], path)
     if mode == "mission":
         counts = [
             d["fields"]["count"]

@@ -167,9 +167,13 @@ def _restore(folder: Path, session: Session, state: dict, from_checkpoint: bool)
             session.replay_log(log)
             if step != (session.steps + 1 if log_rows else 0):  # each step ends in a plan
                 raise ValueError(f"the step in {STATE} does not follow {LOG}")
+        stream = np.array(state.get("stream_m", np.zeros(N)), dtype=np.float64)
+        if stream.shape != (N,) or not (np.isfinite(stream) & (stream >= 0)).all():
+            raise ValueError(f"stream_m must list {N} distance(s) ≥ 0")
         session.steps = step
         session.waypoints = waypoints
         session.gains = gains
+        session.stream_m = stream
         session.plan_rng.bit_generator.state = rng
         if from_checkpoint:  # the history is read when something asks for it
             session.snapshots.saved_in(lambda: _read_history(folder, session, rows))

@@ -99,6 +99,10 @@ class Session:
         self.batches = 0  # tells that brought readings
         self.last_time = np.full(N, -np.inf)
         self.position = self.start_cells.copy()
+        # Metres each boat covered by its position stream, as a live link measured it
+        # (``aslap fly``; 0: none measured): the budgets charge it where it is more than
+        # the path of the readings' fixes (:meth:`covered`). Kept in state.json.
+        self.stream_m = np.zeros(N)
         self.waypoints = self.start_cells.copy()
         self.gains = np.zeros(N)
         self._chunks: list[dict[str, np.ndarray]] = []
@@ -339,11 +343,14 @@ class Session:
         return self.waypoint_table()
 
     def covered(self) -> np.ndarray:
-        """Metres each boat has covered: from its start cell's centre through its fixes
-        in time order (N,) (:func:`~aslap.field.budgets.covered_metres`)."""
+        """Metres each boat has covered (N,): from its start cell's centre through its
+        readings' fixes in time order (:func:`~aslap.field.budgets.covered_metres`), or
+        what its position stream covered (:attr:`stream_m`, measured in flight) where
+        that is more: a boat that moves without reading is charged all the same."""
         log = self.log
         xy = self.model.to_metres(log["lat"].to_numpy(), log["lon"].to_numpy())
-        return covered_metres(log, xy, self.model.world.grid.centres[self.start_cells])
+        fixes = covered_metres(log, xy, self.model.world.grid.centres[self.start_cells])
+        return np.maximum(fixes, self.stream_m)
 
     def budget_status(self) -> list[dict] | None:
         """Per boat: its budget, budget left, distance home and reserve (metres), and

@@ -252,6 +252,7 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
         "waypoints": session.waypoints.tolist(),
         "gains": session.gains.tolist(),
         "position": session.position.tolist(),
+        "stream_m": session.stream_m.tolist(),
         "plan_rng": session.plan_rng.bit_generator.state,
     }
     write_json(folder / STATE, state)
@@ -296,6 +297,7 @@ def recover(folder: str | Path, wait: float = 0.0) -> Session:
         if len(whole) < len(data):
             _append(folder / LOG, len(whole), b"")
         session.replay_log(log, plan=True)
+        session.stream_m = _stream_of(folder, session.team.n_robots)
         atomic_write(
             folder / HISTORY, lambda p: p.write_bytes(session.snapshots.to_bytes(session.history))
         )
@@ -305,6 +307,18 @@ def recover(folder: str | Path, wait: float = 0.0) -> Session:
         write_outputs(folder, session, full=True)
         take_journal(folder, session, state)
     return session
+
+
+def _stream_of(folder: Path, n: int) -> np.ndarray:
+    """The position streams' distances the old ``state.json`` kept, if it still reads
+    (the log holds only the readings' fixes); else none."""
+    try:
+        value = np.array(json.loads((folder / STATE).read_text())["stream_m"], dtype=float)
+        if value.shape == (n,) and (np.isfinite(value) & (value >= 0)).all():
+            return value
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return np.zeros(n)
 
 
 def take_journal(folder: Path, session: Session, state: dict) -> int:

@@ -36,6 +36,8 @@ from aslap.live.track import Clock, Track, distance_m
 REMEMBER = 4096
 #: GPS_RAW_INT fix_type of a 3-D fix (GPS_FIX_TYPE_3D_FIX; AP_GPS GPS_OK_FIX_3D).
 FIX_3D = 3
+#: The stream's distance counts moves of at least this (m): GPS jitter is not charged.
+JITTER_M = 3.0
 #: A GPS_RAW_INT ``time_usec`` below this (s) is a boot time (ArduPilot's), not UTC.
 BOOT_TIME_MAX = 1e8
 #: Targets aslap sent in one handover remembered (a report may lag a new target).
@@ -76,6 +78,8 @@ class Contact:
         self.fix_type: int | None = None  # the latest GPS_RAW_INT's
         self.satellites: int | None = None
         self.fix_until = -math.inf  # boot time (s) up to which a fix is reported
+        self.moved_m = 0.0  # the position stream's distance this flight (jitter filtered)
+        self._anchor: tuple[float, float] | None = None  # the last fix counted
         self.home: tuple[float, float] | None = None  # HOME_POSITION (lat, lon)
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
         self.texts: deque = deque(maxlen=16)  # the latest STATUSTEXTs
@@ -195,13 +199,27 @@ class Contact:
             self.positions_dropped["nofix"] += 1  # stale: the last location, resent
             return
         self.clock.heard(msg.time_boot_ms, wall)
-        if not self.track.add(msg.time_boot_ms / 1e3, msg.lat / 1e7, msg.lon / 1e7):
+        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        if not self.track.add(msg.time_boot_ms / 1e3, lat, lon):
             self.clock.reset()  # a reboot: its clock starts again
             self.clock.heard(msg.time_boot_ms, wall)
+        self._move(lat, lon)
         if self.target is not None and self.arrived_at is None:
             d = self.distance()
             if d is not None and d <= self.radius:
                 self.arrived_at = time.perf_counter()
+
+    def _move(self, lat: float, lon: float) -> None:
+        """Charge the stream's distance, GPS jitter filtered: a fix counts once it is
+        :data:`JITTER_M` or more from the last one counted (a boat standing still, its
+        fixes scattered by a metre or so, is charged nothing)."""
+        if self._anchor is None:
+            self._anchor = (lat, lon)
+            return
+        d = distance_m(self._anchor[0], self._anchor[1], lat, lon)
+        if d >= JITTER_M:
+            self.moved_m += d
+            self._anchor = (lat, lon)
 
     def reached(self, seq: int | None = None) -> None:
         """MISSION_ITEM_REACHED: an arrival if the boat is near its target (a late one

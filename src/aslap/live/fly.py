@@ -152,6 +152,9 @@ class Flight:
                 f"committed (step {self.session.steps})"
             )
         self.journal = Journal(self.folder)
+        # What the budgets had charged each boat when this flight began: its stream's
+        # distance is charged on top (Contact.moved_m, jitter filtered).
+        self._stream_base = self.session.covered()
         self._log = open(self.folder / RUN_LOG, "a", encoding="utf-8")  # closed by run()
         self._log.writelines(self._early)
         self._early = []
@@ -293,6 +296,13 @@ class Flight:
             c.target_boot
         )
 
+    def _charge(self) -> None:
+        """The budgets charge each boat its position stream's distance (issue 24, 9)."""
+        s = self.session
+        for c in self.contacts:
+            r = c.robot
+            s.stream_m[r] = max(s.stream_m[r], self._stream_base[r] + c.moved_m)
+
     def _cells_of(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
         cells, inside = self.session.model.cells_of(lat, lon)
         return np.where(inside, cells, -1)
@@ -330,6 +340,7 @@ class Flight:
             return  # nothing new to plan on: the boats wait for their next reading
         arrived = [c.arrived_at for c in deciding]
         t_told = time.perf_counter()
+        self._charge()
         session.ask(robots=[c.robot for c in deciding])
         self.stats.tell.append(t_told - t_in)
         self.stats.ask.append(time.perf_counter() - t_told)
@@ -383,6 +394,7 @@ class Flight:
         if self.journal is not None:
             self.journal.sync(force=True)
         if self._tell(self._take_ready()):
+            self._charge()
             self.session.ask(robots=[])
             self._commit(maps=True)
         elif self._maps_step != self.session.steps:
