@@ -3,6 +3,7 @@ and turning them into configurations and worlds."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import click
@@ -29,6 +30,28 @@ def apply_options(f, opts):
     for opt in reversed(opts):
         f = opt(f)
     return f
+
+
+def signing_options(f):
+    """``--signing-key`` and ``--signing-passphrase-file`` (MAVLink 2 signing), read by
+    :func:`aslap.live.signing.key_of`."""
+    opts = [
+        click.option(
+            "--signing-key",
+            type=click.Path(path_type=Path),
+            default=None,
+            help="MAVLink 2 signing: a file holding the 32-byte key (raw or 64 hex digits). "
+            "Everything sent is signed; nothing unsigned or badly signed is taken.",
+        ),
+        click.option(
+            "--signing-passphrase-file",
+            type=click.Path(path_type=Path),
+            default=None,
+            help="MAVLink 2 signing with the key ground stations derive from a passphrase "
+            "(SHA-256 of it, as MAVProxy's signing setup), read from this file.",
+        ),
+    ]
+    return apply_options(f, opts)
 
 
 def world_options(f):

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from aslap.cli.base import cli, parse_start
+from aslap.cli.base import cli, parse_start, signing_options
 
 
 @cli.command()
@@ -148,18 +148,7 @@ from aslap.cli.base import cli, parse_start
     help="An inclusion circle (radius in m) already stored as the crew's fence on every "
     "boat; an upload replaces it. Repeatable.",
 )
-@click.option(
-    "--signing-key",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="MAVLink 2 signing: a file with the 32-byte key (raw or 64 hex digits).",
-)
-@click.option(
-    "--signing-passphrase-file",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="MAVLink 2 signing: a file with the passphrase (the key is its SHA-256).",
-)
+@signing_options
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(
     "--duration", type=float, default=None, help="Stop after this many simulated seconds."
@@ -191,19 +180,12 @@ def boats(
     """Simulated ArduPilot Rover boats, one per robot of TEAM, each sending to
     udpout:HOST:PORT+i as system SYSID_BASE+i, reading the model's truth; until Ctrl-C,
     SIGTERM or --duration."""
-    from aslap.errors import InputError
     from aslap.field.model import Model
-    from aslap.live.signing import read_key
+    from aslap.live.signing import key_of
     from aslap.rehearsal import boats as fleet_boats
     from aslap.rehearsal.params import parse_param
 
-    if signing_key is not None and signing_passphrase_file is not None:
-        raise InputError("give --signing-key or --signing-passphrase-file, not both")
-    key = None
-    if signing_key is not None:
-        key = read_key(signing_key)
-    elif signing_passphrase_file is not None:
-        key = read_key(signing_passphrase_file, passphrase=True)
+    key = key_of(signing_key, signing_passphrase_file)
     config = fleet_boats.BoatsConfig(
         outages=tuple(fleet_boats.parse_outage(t) for t in outages),
         mode_switches=tuple(fleet_boats.parse_mode_switch(t) for t in mode_switches),

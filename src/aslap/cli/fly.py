@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from aslap.cli.base import cli
+from aslap.cli.base import cli, signing_options
 from aslap.errors import InputError
 
 
@@ -66,20 +66,7 @@ def _robots(text: str | None) -> list[int] | None:
     help="Take a robot's readings from this MAVLink component (a companion computer, on "
     "its own clock) instead of the autopilot's.",
 )
-@click.option(
-    "--signing-key",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="MAVLink 2 signing: a file holding the 32-byte key (raw or 64 hex digits). "
-    "Everything sent is signed; nothing unsigned or badly signed is taken.",
-)
-@click.option(
-    "--signing-passphrase-file",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="MAVLink 2 signing with the key ground stations derive from a passphrase "
-    "(SHA-256), read from this file.",
-)
+@signing_options
 @click.option(
     "--command",
     type=click.Choice(["guided", "mission"]),
@@ -183,18 +170,12 @@ def fly(
     from aslap.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
     from aslap.live.fly import Flight
     from aslap.live.settings import FlyConfig
-    from aslap.live.signing import read_key
+    from aslap.live.signing import key_of
     from aslap.live.view import Table
 
     if kw["timezone"] is not None:
         kw["timezone"] = validate_timezone(kw["timezone"])
-    if signing_key is not None and signing_passphrase_file is not None:
-        raise InputError("give --signing-key or --signing-passphrase-file, not both")
-    key = None
-    if signing_key is not None:
-        key = read_key(signing_key)
-    elif signing_passphrase_file is not None:
-        key = read_key(signing_passphrase_file, passphrase=True)
+    key = key_of(signing_key, signing_passphrase_file)
     # the options are its fields
     if kw.pop("no_fence"):
         kw["fence_policy"] = "keep"

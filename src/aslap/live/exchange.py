@@ -14,6 +14,24 @@ from aslap.live.protocol import Download, Upload
 UPLOAD_TRIES = 3
 
 
+def _run(radio, contacts, begin, finished) -> None:
+    """Start ``begin(c)`` for every boat, tick the exchanges, and call ``finished(c,
+    exchange)`` as each ends (it may ``begin`` again)."""
+    for c in contacts:
+        begin(c)
+    while any(c.exchange is not None for c in contacts):
+        radio.heartbeat(time.time())
+        radio.poll(0.01)
+        now = time.monotonic()
+        for c in contacts:
+            if c.exchange is None:
+                continue
+            c.exchange.tick(now)
+            if c.exchange.done:
+                done, c.exchange = c.exchange, None
+                finished(c, done)
+
+
 def upload_all(radio, contacts, items_of, mission_type: int) -> dict[int, str | None]:
     """Upload ``items_of(c)`` to every boat in ``contacts`` at once (:mod:`.protocol`);
     an upload that is cancelled or not answered is tried again, :data:`UPLOAD_TRIES` in
@@ -25,24 +43,15 @@ def upload_all(radio, contacts, items_of, mission_type: int) -> dict[int, str | 
         c.exchange = Upload(c.mav, c.sysid, c.compid, items_of(c), mission_type)
         c.exchange.start(time.monotonic())
 
-    for c in contacts:
-        begin(c)
-    while any(c.exchange is not None for c in contacts):
-        radio.heartbeat(time.time())
-        radio.poll(0.01)
-        now = time.monotonic()
-        for c in contacts:
-            if c.exchange is None:
-                continue
-            c.exchange.tick(now)
-            if not c.exchange.done:
-                continue
-            error, c.exchange = c.exchange.error, None
-            retry = error is not None and ("CANCELLED" in error or error.startswith("did not"))
-            if retry and tries[c.robot] < UPLOAD_TRIES:
-                begin(c)
-            else:
-                errors[c.robot] = error
+    def finished(c, up) -> None:
+        error = up.error
+        retry = error is not None and ("CANCELLED" in error or error.startswith("did not"))
+        if retry and tries[c.robot] < UPLOAD_TRIES:
+            begin(c)
+        else:
+            errors[c.robot] = error
+
+    _run(radio, contacts, begin, finished)
     return errors
 
 
@@ -87,18 +96,13 @@ def download_all(radio, contacts, mission_type: int) -> dict[int, str | None]:
     """Download every boat's items of ``mission_type`` at once; each robot's error (None:
     done, the items in ``c.downloaded``)."""
     errors: dict[int, str | None] = {}
-    for c in contacts:
+
+    def begin(c) -> None:
         c.exchange = Download(c.mav, c.sysid, c.compid, mission_type)
         c.exchange.start(time.monotonic())
-    while any(c.exchange is not None for c in contacts):
-        radio.heartbeat(time.time())
-        radio.poll(0.01)
-        now = time.monotonic()
-        for c in contacts:
-            if c.exchange is None:
-                continue
-            c.exchange.tick(now)
-            if c.exchange.done:
-                errors[c.robot], c.downloaded = c.exchange.error, list(c.exchange.items)
-                c.exchange = None
+
+    def finished(c, down) -> None:
+        errors[c.robot], c.downloaded = down.error, list(down.items)
+
+    _run(radio, contacts, begin, finished)
     return errors

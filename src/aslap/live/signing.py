@@ -88,6 +88,18 @@ def read_key(path: str | Path, passphrase: bool = False) -> bytes:
     )
 
 
+def key_of(key_file: str | Path | None, passphrase_file: str | Path | None) -> bytes | None:
+    """The key of ``--signing-key`` or ``--signing-passphrase-file`` (None: neither);
+    both at once is an InputError."""
+    if key_file is not None and passphrase_file is not None:
+        raise InputError("give --signing-key or --signing-passphrase-file, not both")
+    if key_file is not None:
+        return read_key(key_file)
+    if passphrase_file is not None:
+        return read_key(passphrase_file, passphrase=True)
+    return None
+
+
 def wall_stamp(wall: float | None = None) -> int:
     """The signing timestamp of wall-clock time ``wall`` (default now)."""
     now = time.time() if wall is None else wall
