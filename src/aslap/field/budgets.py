@@ -4,10 +4,11 @@ A boat's distance is what it covered: the path of its fixes in time order, from 
 start cell's centre, so a boat that stops short or goes the long way round is charged
 what it did; in flight, what its whole position stream covered where that is more
 (``Session.stream_m``, measured by ``aslap fly``, GPS jitter filtered). The planner
-takes each boat's budget less its reserve (:class:`aslap.planning.budget.Budget`), so the waypoints keep the way home in hand. A
-boat is *heading home* once no move off a shortest way home fits any more: its waypoint
-is then the first cell of that way (its whole way, for ``fly --command mission``). A
-boat *home for good* stands on its recovery cell with no move that fits.
+takes each boat's budget less its reserve (:class:`aslap.planning.budget.Budget`), so
+the waypoints keep the way home in hand. A boat is *heading home* once no move off a
+shortest way home fits any more: its waypoint is then the first cell of that way (its
+whole way, for ``fly --command mission``). A boat *home for good* stands on its
+recovery cell with no move that fits.
 """
 
 from __future__ import annotations
