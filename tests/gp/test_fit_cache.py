@@ -115,8 +115,8 @@ def test_entries_follow_the_umask(cache):
 
 
 def test_the_key_covers_the_fitting_code_and_the_blas_library(cache, monkeypatch):
-    """Another fitting code (its source's SHA-256) or another BLAS library gets another
-    entry: no hand-bumped number decides when an old answer is stale."""
+    """Another fitting code (its source's SHA-256), BLAS library or set of numpy
+    kernels gets another entry: no hand-bumped number decides when an old answer is stale."""
     source = (fitmod.__file__, fitmod.kernels.__file__)
     code = b"".join(Path(f).read_bytes() for f in source)
     assert fitmod._code_digest() == fitmod.sha256_hex(code)

@@ -6,12 +6,21 @@ this module as a script, ``python tests/sim/test_golden.py --write``, to write i
 again: only for a change that is meant to change results, said in its commit). Each case
 is two missions in one lock-step batch on the small synthetic world of the field tests,
 and, where the survey is at hand, three sensors on Lac Hertel.
+
+**The same arithmetic.** The curves were written where numpy dispatched its AVX2 kernels
+(``X86_V3``). On a processor with AVX-512 numpy picks other kernels for its sums, which
+round differently in the last bit, and the planners' exact ties follow the rounding
+(issue 25 makes ties ties): measured on an AMD EPYC with AVX-512, the paper planner's
+first move changes. So the cases are computed in a child process whose numpy is held to
+the AVX2 kernels (``NPY_DISABLE_CPU_FEATURES``, read when numpy loads), one BLAS thread:
+the arithmetic the file was written with, on any x86-64 processor with AVX2.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -24,6 +33,9 @@ from aslap.sim.mission import run_missions
 from aslap.world.scenario import build_world
 
 GOLDEN = Path(__file__).with_name("golden.json")
+#: numpy's dispatch targets above AVX2, disabled in the child that computes the cases.
+ABOVE_AVX2 = "X86_V4 AVX512_ICL AVX512_SPR"
+REPO = Path(__file__).resolve().parents[2]
 SMALL = ScenarioConfig(data="synthetic", seed=3, grid=(14, 16))
 T = 25
 CASES: dict[str, dict] = {
@@ -70,17 +82,30 @@ def golden() -> dict:
     return json.loads(GOLDEN.read_text(encoding="utf-8"))
 
 
-@pytest.fixture(scope="module")
-def small_world():
-    with threadpool_limits(1):  # as the file was written: the fits' sums in one order
-        return build_world(SMALL)
+def compute(lac_hertel: str | None) -> dict:
+    """Every case's curves, computed in a child process held to the AVX2 kernels (see
+    the module notes); the Lac Hertel cases where ``lac_hertel`` names the survey."""
+    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": ABOVE_AVX2}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
+    args = [sys.executable, str(Path(__file__)), "--compute"]
+    if lac_hertel is not None:
+        args.append(lac_hertel)
+    out = subprocess.run(args, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    doc = json.loads(out.stdout)
+    if "X86_V3" not in doc.pop("dispatch"):
+        pytest.skip("numpy cannot dispatch the AVX2 kernels the curves were written with")
+    return doc
 
 
 @pytest.fixture(scope="module")
-def three_sensors(lac_hertel_csv):
-    cfg = ScenarioConfig(data=str(lac_hertel_csv), observables=("temp_c", "ph", "spcond_u"))
-    with threadpool_limits(1):
-        return build_world(cfg)
+def computed(request) -> dict:
+    """All cases at once (one child, one world each)."""
+    try:
+        csv = str(request.getfixturevalue("lac_hertel_csv"))
+    except pytest.skip.Exception:
+        csv = None
+    return compute(csv)
 
 
 def check(got: dict, want: dict) -> None:
@@ -90,39 +115,51 @@ def check(got: dict, want: dict) -> None:
 
 
 @pytest.mark.parametrize("name", list(CASES))
-def test_results_are_as_before(name, small_world, golden):
-    check(curves(small_world, CASES[name]), golden[name])
+def test_results_are_as_before(name, computed, golden):
+    check(computed[name], golden[name])
 
 
 @pytest.mark.parametrize("name", list(LAC_HERTEL_CASES))
-def test_three_sensor_results_are_as_before(name, three_sensors, golden):
-    check(curves(three_sensors, LAC_HERTEL_CASES[name]), golden[name])
+def test_three_sensor_results_are_as_before(name, lac_hertel_csv, computed, golden):
+    check(computed[name], golden[name])
 
 
-def test_the_check_sees_a_changed_result(small_world, golden):
+def test_the_check_sees_a_changed_result(computed, golden):
     # A difference of 1e-9 in one step's MSE is caught (the check can fail).
     bad = json.loads(json.dumps(golden["paper"]))
     bad["mse"][0][5] += 1e-9
     with pytest.raises(AssertionError):
-        check(curves(small_world, CASES["paper"]), bad)
+        check(computed["paper"], bad)
 
 
-def _write() -> None:
-    doc = {}
-    with threadpool_limits(1):
+def _cases(lac_hertel: str | None) -> dict:
+    """Every case's curves in this process (the child's work)."""
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    doc = {"dispatch": [k for k in __cpu_dispatch__ if __cpu_features__.get(k)]}
+    with threadpool_limits(1):  # as the file was written: the fits' sums in one order
         world = build_world(SMALL)
         for name, options in CASES.items():
             doc[name] = curves(world, options)
-        csv = os.environ.get(
-            "ASLAP_LAC_HERTEL_CSV",
-            Path(__file__).resolve().parents[3]
-            / "shared/data/lac-hertel/water_quality_measurments.csv",
-        )
-        lh = build_world(ScenarioConfig(data=str(csv), observables=("temp_c", "ph", "spcond_u")))
-        for name, options in LAC_HERTEL_CASES.items():
-            doc[name] = curves(lh, options)
+        if lac_hertel is not None:
+            cfg = ScenarioConfig(data=lac_hertel, observables=("temp_c", "ph", "spcond_u"))
+            lh = build_world(cfg)
+            for name, options in LAC_HERTEL_CASES.items():
+                doc[name] = curves(lh, options)
+    return doc
+
+
+if __name__ == "__main__" and "--compute" in sys.argv:
+    rest = sys.argv[sys.argv.index("--compute") + 1 :]
+    print(json.dumps(_cases(rest[0] if rest else None)))
+elif __name__ == "__main__" and "--write" in sys.argv:
+    # Write the file again (only for a change meant to change results), held to the
+    # AVX2 kernels like the check: NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL
+    # AVX512_SPR" python tests/sim/test_golden.py --write
+    csv = os.environ.get(
+        "ASLAP_LAC_HERTEL_CSV",
+        str(REPO.parent / "shared/data/lac-hertel/water_quality_measurments.csv"),
+    )
+    doc = _cases(csv)
+    doc.pop("dispatch")
     GOLDEN.write_text(json.dumps(doc, separators=(",", ":")) + "\n", encoding="utf-8")
-
-
-if __name__ == "__main__" and "--write" in sys.argv:
-    _write()

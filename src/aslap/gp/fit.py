@@ -8,10 +8,11 @@ A fit is a pure function of its inputs, so its answer is kept in the user cache
 everything it depends on: the samples, the start and bounds, the fitting code itself
 (the SHA-256 of this module's and :mod:`aslap.gp.kernels`' source, so a change to the
 fit can never read an old answer), the versions of scikit-learn, SciPy and NumPy, and
-the BLAS library in effect (its build, version, file and threads: sums split over more
-threads, or another kernel, round differently). Building the same world
-again (every ``aslap experiment`` on the same survey) then skips the fits, most of its
-build time, and gets the same hyperparameters to the bit (JSON floats round-trip).
+the BLAS library in effect (its build, version, file and threads) and numpy's SIMD
+kernels (sums split over more threads, or another kernel, round differently).
+Building the same world again (every ``aslap experiment`` on the same survey) then
+skips the fits, most of its build time, and gets the same hyperparameters to the bit
+(JSON floats round-trip).
 ``ASLAP_FIT_CACHE=0`` turns it off; an entry that cannot be read or holds no valid
 answer is fitted again and replaced.
 """
@@ -32,6 +33,11 @@ import scipy
 from numpy.typing import NDArray
 from scipy.linalg import cho_factor, cho_solve
 from threadpoolctl import threadpool_info
+
+try:
+    from numpy._core import _multiarray_umath as _umath
+except ImportError:  # numpy < 2 kept it elsewhere: the key then goes without it
+    _umath = None
 
 from aslap.data.fetch import cache_dir
 from aslap.gp import kernels
@@ -149,6 +155,17 @@ def _code_digest() -> str:
     return sha256_hex(Path(__file__).read_bytes() + Path(kernels.__file__).read_bytes())
 
 
+@functools.cache
+def _numpy_kernels() -> list[str]:
+    """The SIMD targets numpy dispatches to on this processor (AVX2, AVX-512 …): its
+    kernels round sums differently, so a fit made with others is another fit. (numpy
+    exposes them only in a private module; an empty list where it moved.)"""
+    if _umath is None:
+        return []
+    features = getattr(_umath, "__cpu_features__", {})
+    return [k for k in getattr(_umath, "__cpu_dispatch__", []) if features.get(k)]
+
+
 def _blas() -> list:
     """The BLAS libraries loaded: (build, version, file, architecture, threads)."""
     return sorted(
@@ -175,6 +192,7 @@ def _cache_entry(
             "code": _code_digest(),
             "versions": [version("scikit-learn"), scipy.__version__, np.__version__],
             "blas": _blas(),
+            "numpy_kernels": _numpy_kernels(),
             "shape": list(X.shape),
             "length_scale": np.asarray(length_scale, dtype=np.float64).tolist(),
             "length_bounds": [float(v) for v in length_bounds],
