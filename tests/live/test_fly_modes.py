@@ -8,6 +8,7 @@ import subprocess
 import time
 
 from aslap.live.link import GUIDED, mavlink
+from aslap.live.track import distance_m
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, command, fly, free_ports, interrupt
@@ -89,7 +90,18 @@ def test_missions_from_a_fleet_file_with_take_control(tmp_path, model_dir, model
         assert current and all(d["fields"]["param1"] == 1 for d in current)
         assert not received(boats, "SET_POSITION_TARGET_GLOBAL_INT", r)
         reached = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "reached"]
-        assert reached and all(d["seq"] == 1 and d["mode"] == "AUTO" for d in reached)
+        assert all(d["seq"] == 1 and d["mode"] == "AUTO" for d in reached)
+        # The boat flew to every waypoint but the last (a completed mission would have
+        # left it standing at the first): fly decides within half a cell of each, and
+        # the boat reads along the way.
+        half = 0.5 * float(min(model.world.grid.cell))
+        seen = [
+            (d["lat"], d["lon"])
+            for d in boats.lines()
+            if d.get("robot") == r and d.get("event") == "reading"
+        ]
+        for x, y in wanted[:-1]:
+            assert min(distance_m(x / 1e7, y / 1e7, a, b) for a, b in seen) <= half + 5.0
 
 
 def test_take_control_switches_to_guided_once_and_until_sd_stops(
