@@ -14,6 +14,7 @@ import json
 import socket
 import sys
 import time
+from pathlib import Path
 
 from aslap.live.link import ARMED, CUSTOM, mavlink
 from aslap.live.signing import Signing
@@ -70,6 +71,9 @@ def main(port: int, sysid: int, out: str, seconds: float, key: bytes | None) -> 
             0,
             0,
         )
+        ready = Path(out + ".sending")
+        if not ready.exists():
+            ready.touch()  # the test may now count on it being heard
         stop = time.monotonic() + 0.1
         while time.monotonic() < stop:
             try:

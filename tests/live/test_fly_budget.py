@@ -47,14 +47,16 @@ def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode)
         assert status[r]["home_for_good"] and sess.position[r] == sess.home[r]
         # Within its budget: the plan kept the reserve (a tenth of it) in hand.
         assert 0.0 <= status[r]["budget_left_m"] <= status[r]["budget_m"]
-        # Charged what its position stream covered (issue 24, 9): the boat's own path
-        # (through the places it read at, 5 m apart: once a simulated second at 5 m/s;
-        # no GPS noise here), to within a reading's spacing.
+        # Charged what its position stream covered (issue 24, 9): the boat's own path,
+        # as the places it read at trace it (once a simulated second; no GPS noise).
+        # Fixes and readings sample the path at other moments, and a loaded machine
+        # steps the boats in longer jumps, so corners are cut differently: within 10 %
+        # (the jitter filter is checked exactly in tests/live/test_contact.py).
         read = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "reading"]
         places = [(start[0], start[1])] + [(d["lat"], d["lon"]) for d in read]
         path = sum(distance_m(*a, *b) for a, b in zip(places, places[1:], strict=False))
         assert sess.stream_m[r] > 0
-        assert covered[r] == pytest.approx(path, rel=0.01, abs=5.0), (covered[r], path)
+        assert 0.9 * path - 5.0 <= covered[r] <= 1.02 * path + 5.0, (covered[r], path)
     if mode == "mission":
         counts = [
             d["fields"]["count"]

@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,10 +75,10 @@ def test_a_forger_with_the_boats_system_ids_is_neither_heard_nor_answered(
 def test_a_forger_before_the_start_stops_the_flight(tmp_path, model_dir, model, session_dir):
     """Two sources claiming one autopilot before the flight starts: one error line."""
     port = free_ports(2)
-    proc, _ = forger(tmp_path, port, 1, 8.0)
+    proc, heard = forger(tmp_path, port, 1, 8.0)
     boats = None
     try:
-        wait_for(lambda: proc.poll() is None, 5)
+        wait_for(lambda: Path(f"{heard}.sending").exists(), 30)
         boats = Boats(tmp_path, model_dir, port, start=centre_start(model))
         res = fly(session_dir, vehicles(port), *KEEP, "--steps", "1", timeout=60)
     finally:

@@ -37,8 +37,14 @@ from collections import Counter
 from aslap.live.contact import Contact
 from aslap.live.link import NOT_VEHICLES, SOURCE_COMPONENT, drain, mavlink, mavutil, open_link
 
-MISSION_REPLIES = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK", "MISSION_COUNT")
-MISSION_REPLIES += ("MISSION_ITEM_INT",)
+#: A vehicle's side of an upload or a download (:mod:`.protocol`).
+MISSION_REPLIES = (
+    "MISSION_REQUEST_INT",
+    "MISSION_REQUEST",
+    "MISSION_ACK",
+    "MISSION_COUNT",
+    "MISSION_ITEM_INT",
+)
 #: Sender addresses parsed apart on one UDP link at most (a flood of forged addresses
 #: beyond it is dropped and counted).
 MAX_SOURCES = 64
