@@ -18,6 +18,12 @@
       maps/             rasters of the current belief, tracks and readings as GeoJSON,
                         belief.nc over the steps (:mod:`aslap.field.maps`)
       .lock             the writers' lock (:mod:`aslap.field.lock`)
+      journal.csv       a live flight's readings as they arrive, before any commit
+                        (:mod:`aslap.field.journal`; taken in by the next flight or
+                        ``session recover``)
+      fly.log           every line ``aslap fly`` said, UTC-stamped
+      signing.json      the MAVLink signing timestamp reserved (:mod:`aslap.live.signing`)
+      fence-backup/     the boats' own fences while a flight has replaced them
 
 A step, under the writers' lock: the log's uncommitted tail (a step interrupted before
 its commit) is cut and the new readings appended and synced; the history likewise; the
