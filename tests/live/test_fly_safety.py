@@ -17,7 +17,7 @@ import pytest
 
 from aslap.cli import main
 from aslap.field.folder import open_session
-from aslap.live.link import degrees_e7
+from aslap.live.link import degrees_e7, mavlink
 from aslap.live.signing import wall_stamp
 from tests.field.conftest import centre_start
 
@@ -351,3 +351,47 @@ def test_rovers_default_circle_fence_with_a_small_radius_is_refused(
     assert "FENCE_RADIUS 30 m" in message and "RTL" in message
     assert "--fence-policy keep" in message
     assert not [d for d in boats.lines() if d.get("type") == "MISSION_COUNT"]
+
+
+def test_check_says_whether_a_flight_would_work_and_changes_nothing(
+    tmp_path, model_dir, model, session_dir
+):
+    """--check reads and says, per boat, the link, arming and mode, the fix, home, the
+    GCS and fence parameters, the readings and the clock; exit 0 for boats a flight
+    would work with, 2 with a problem line per reason (here SYSID_ENFORCE 1 shutting
+    aslap out, so that not even its parameters can be read); nothing sent but
+    parameter reads and HOME_POSITION requests, nothing written."""
+    port = free_ports(2)
+    good = Boats(tmp_path, model_dir, port, start=centre_start(model))
+    try:
+        res = fly(session_dir, vehicles(port), "--check", timeout=60)
+    finally:
+        good.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = res.stdout
+    for r in (0, 1):
+        label = f"robot {r} (udpin:127.0.0.1:{port + r})"
+        assert f"{label}: link 127.0.0.1:" in out and f"system {r + 1} component 1" in out
+        assert f"{label}: armed, GUIDED" in out and f"{label}: GPS fix type 3, 12 satellites" in out
+        assert f"{label}: SYSID_MYGCS 255, SYSID_ENFORCE 0" in out
+        assert f"{label}: FENCE_ENABLE 0, FENCE_TYPE 6, FENCE_ACTION 1, FENCE_RADIUS 1000" in out
+        assert f"{label}: readings flowing" in out and "s from this computer's" in out
+    assert "check: a flight would work" in out and "problem:" not in out
+    sent = {d["type"] for d in good.lines() if "type" in d}
+    assert sent <= {"HEARTBEAT", "PARAM_REQUEST_READ", "COMMAND_LONG"}, sent
+    commands = {d["fields"]["command"] for d in good.lines() if d.get("type") == "COMMAND_LONG"}
+    assert commands <= {mavlink.MAV_CMD_REQUEST_MESSAGE}
+    assert not (session_dir / "fly.log").exists() and not (session_dir / "journal.csv").exists()
+    port = free_ports(2)
+    bad = Boats(tmp_path, model_dir, port, "--param", "SYSID_ENFORCE=1", start=centre_start(model))
+    try:
+        res = fly(session_dir, vehicles(port), "--check", timeout=60)
+    finally:
+        bad.stop()
+    assert res.returncode == 2
+    problems = [line for line in res.stdout.splitlines() if line.startswith("problem:")]
+    # The boat ignores system 250 altogether: not even its parameters can be read.
+    for r in (0, 1):
+        assert any(f"robot {r}" in p and "SYSID_ENFORCE 1" in p for p in problems), res.stdout
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: --check: a flight would not work")

@@ -69,6 +69,13 @@ def _boat(c, read, model, fence, config, say) -> list[str]:
     say(f"{label}: home {home}")
     missing = read.get(c.robot, [])
     p = c.params
+    if len(missing) == len(GCS_PARAMS) + len(FENCE_PARAMS):
+        out.append(
+            f"it answered none of aslap's parameter reads: it may take packets only from its "
+            f"GCS (SYSID_ENFORCE 1 with SYSID_MYGCS other than aslap's system "
+            f"{config.source_system}; GCS_Common.cpp, accept_packet), and would ignore "
+            "every command"
+        )
     gcs = {n: p[n] for n in GCS_PARAMS if n not in missing}
     say(
         f"{label}: "
