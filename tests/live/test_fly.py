@@ -176,7 +176,9 @@ def test_a_flight_under_loss_with_a_crew_takeover_an_outage_and_ctrl_c(
     assert re.search(r"step \d+: robot 0 →", out[lost:back]), "boat 0 waited for boat 1"
 
     # Ctrl-C: everything taken in is committed.
-    check_readings(session_dir, lines)
+    # At 20 % loss fixes go missing: a reading placed across a gap of g seconds at a
+    # waypoint's corner lies up to v·g/2 off the boat's path (5 m/s: 5 m for 2 s).
+    check_readings(session_dir, lines, slack_m=5.0)
     session, state = open_session(session_dir)
     kept = re.search(r"stopped: (\d+) readings kept, step (\d+)", out)
     assert (session.n_readings, session.steps) == (int(kept.group(1)), int(kept.group(2)))

@@ -67,8 +67,20 @@ def _boat(c, read, model, fence, config, say) -> list[str]:
             out.append(f"its position ({latest[1]:.7f}, {latest[2]:.7f}) is outside the area")
     home = "not set" if c.home is None else f"({c.home[0]:.7f}, {c.home[1]:.7f})"
     say(f"{label}: home {home}")
-    missing = read.get(c.robot, [])
-    p = c.params
+    out += _parameters(c, read.get(c.robot, []), fence, latest, config, say)
+    return out + _readings(c, say)
+
+
+def _values(params: dict, names, missing) -> str:
+    """``NAME value`` for each of ``names`` (``?`` where it did not answer)."""
+    return ", ".join(
+        f"{n} {params[n]:g}" if n in params and n not in missing else f"{n} ?" for n in names
+    )
+
+
+def _parameters(c, missing, fence, latest, config, say) -> list[str]:
+    """The GCS and fence parameters said, and the problems they make."""
+    label, p, out = c.spec.label, c.params, []
     if len(missing) == len(GCS_PARAMS) + len(FENCE_PARAMS):
         out.append(
             f"it answered none of aslap's parameter reads: it may take packets only from its "
@@ -76,30 +88,27 @@ def _boat(c, read, model, fence, config, say) -> list[str]:
             f"{config.source_system}; GCS_Common.cpp, accept_packet), and would ignore "
             "every command"
         )
-    gcs = {n: p[n] for n in GCS_PARAMS if n not in missing}
-    say(
-        f"{label}: "
-        + ", ".join(f"{n} {p.get(n, '?'):g}" if n in gcs else f"{n} ?" for n in GCS_PARAMS)
-    )
+    say(f"{label}: {_values(p, GCS_PARAMS, missing)}")
+    gcs = {n: p[n] for n in GCS_PARAMS if n in p and n not in missing}
     if gcs.get("SYSID_ENFORCE", 0) == 1 and gcs.get("SYSID_MYGCS") != config.source_system:
         out.append(
             f"SYSID_ENFORCE 1 and SYSID_MYGCS {gcs.get('SYSID_MYGCS', 0):g}: the boat ignores "
             f"aslap's system {config.source_system} (GCS_Common.cpp, accept_packet)"
         )
-    fence_known = all(n in p and n not in missing for n in FENCE_PARAMS)
-    say(
-        f"{label}: "
-        + ", ".join(
-            f"{n} {p[n]:g}" if n in p and n not in missing else f"{n} ?" for n in FENCE_PARAMS
-        )
-    )
+    say(f"{label}: {_values(p, FENCE_PARAMS, missing)}")
     if config.fence_policy != "keep":
-        if not fence_known:
+        if not all(n in p and n not in missing for n in FENCE_PARAMS):
             out.append("its fence parameters did not answer (--fence-policy keep flies without)")
         elif latest is not None:
             lines = hazards(p, c.home, latest[1:], fence)
             if lines and config.fence_policy == "check":
                 out.append(lines[0])
+    return out
+
+
+def _readings(c, say) -> list[str]:
+    """Whether readings flow, and the boat's clock, said; the problem if none flow."""
+    label, out = c.spec.label, []
     flowing = c.last_reading is not None and time.time() - c.last_reading < LISTEN_S + 1
     if c.tail is not None:
         flowing = True

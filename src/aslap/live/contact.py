@@ -82,7 +82,6 @@ class Contact:
         self._anchor: tuple[float, float] | None = None  # the last fix counted
         self.home: tuple[float, float] | None = None  # HOME_POSITION (lat, lon)
         self.params: dict[str, float] = {}  # PARAM_VALUE answers
-        self.texts: deque = deque(maxlen=16)  # the latest STATUSTEXTs
         self.clock, self.track = Clock(), Track()
         self.pending: list[tuple[str, float, float]] = []  # ("boot" | "utc", t, value)
         self.ready: list[tuple] = []  # (robot, utc, lat, lon, value, boot_s, cell)
@@ -114,7 +113,6 @@ class Contact:
         # --command mission: "uploading", "failed", "current" (made current, not yet
         # acknowledged) or "flying"; a dry run's last target announced
         self.mission_state: str | None = None
-        self.mission_seq: int | None = None  # MISSION_CURRENT's seq
         self.announced: tuple | None = None
         # With a budget: the cells of the way home to upload as one mission (--command
         # mission), and whether the boat is home for good (aslap no longer commands it).
@@ -247,16 +245,9 @@ class Contact:
         elif self.confirmed:
             self.crew_target = at
 
-    def mission_current(self, msg) -> None:
-        self.mission_seq = int(msg.seq)
-
     def param_value(self, msg) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
         self.params[name.rstrip("\x00")] = float(msg.param_value)
-
-    def statustext(self, msg) -> None:
-        text = msg.text if isinstance(msg.text, str) else msg.text.decode(errors="replace")
-        self.texts.append(text.rstrip("\x00"))
 
     def hear_companion(self, kind: str, msg, wall: float) -> tuple[str, str] | None:
         """A message of the companion component (``--value-component``): its readings,
@@ -354,9 +345,6 @@ class Contact:
         self.arrived_at = None
         self.need_boot = None
         self.sent = -math.inf
-
-    def needs_decision(self) -> bool:
-        return self.need_boot is not None or self.arrived_at is not None
 
     def read_since(self, boot: float, cell: int | None = None) -> bool:
         """Whether a reading ready to be told was taken at or after ``boot`` (and, with

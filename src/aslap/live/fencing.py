@@ -170,18 +170,24 @@ def backup_items(doc: dict, system: int, component: int) -> list:
 
 # ---------------------------------------------------------------------- the flight
 def prepare_fences(radio, model, config, folder: Path, say) -> None:
-    """Before the flight: read, back up, check, then upload and enable the area as every
+    """Before the flight: read, check, back up, then upload and enable the area as every
     boat's fence, or refuse (see the module notes)."""
-    policy = config.fence_policy
-    if policy == "keep":
+    if config.fence_policy == "keep":
         say("note: --fence-policy keep: no geofence uploaded; the boats' own fences stand")
         return
     fence = fence_polygons(model)
-    n = sum(len(p["polygon"]) for p in fence)
     if config.dry_run:
+        n = sum(len(p["polygon"]) for p in fence)
         say(f"dry run: would check the boats' fences and upload one of {n} vertices")
         return
-    boats = radio.contacts
+    _check(radio, radio.contacts, fence, config.fence_policy, say)
+    _back_up(radio, radio.contacts, folder, say)
+    _replace(radio, radio.contacts, fence, say)
+
+
+def _check(radio, boats, fence: list[dict], policy: str, say) -> None:
+    """Each boat's fence parameters and home read, and the hazards of enabling ``fence``
+    refused (``check``) or said (``replace``)."""
     missing = read_params(radio, boats, PARAMS)
     for c in boats:
         if missing[c.robot]:
@@ -202,6 +208,11 @@ def prepare_fences(radio, model, config, folder: Path, say) -> None:
             )
         for line in lines:
             say(f"warning: {c.spec.label}: {line} (--fence-policy replace)")
+
+
+def _back_up(radio, boats, folder: Path, say) -> None:
+    """Each boat's own fence downloaded into its backup (one a killed flight left is
+    kept); from then on an exit puts it back."""
     fresh = [c for c in boats if load_backup(folder, c.robot) is None]
     for c in boats:
         if c not in fresh:
@@ -219,7 +230,12 @@ def prepare_fences(radio, model, config, folder: Path, say) -> None:
             )
         save_backup(folder, c, c.downloaded)
     for c in boats:
-        c.fence_changed = True  # from here on, an exit puts the crew's fence back
+        c.fence_changed = True
+
+
+def _replace(radio, boats, fence: list[dict], say) -> None:
+    """``fence`` uploaded to every boat and enabled."""
+    n = sum(len(p["polygon"]) for p in fence)
     parts = sum(p["inclusion"] for p in fence)
     if parts > 1:
         say(

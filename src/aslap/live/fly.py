@@ -177,8 +177,6 @@ class Flight:
             if once in self._noted:
                 return
             self._noted.add(once)
-            if "further" not in line:
-                line += " (further such readings are dropped without a note)"
         self.say(line if line.startswith("warning:") else f"note: {line}")
 
     # ------------------------------------------------------------------ the loop

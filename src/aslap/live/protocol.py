@@ -51,7 +51,32 @@ def _for(msg, mav) -> bool:
     return getattr(msg, "target_system", mav.srcSystem) == mav.srcSystem
 
 
-class Upload:
+class _Ground:
+    """The ground side's timing, shared by :class:`Upload` and :class:`Download`: what
+    was sent last is sent again if nothing answers it within :data:`TIMEOUT`, and the
+    exchange gives up after :data:`RETRIES` retries in a row."""
+
+    done: bool
+    error: str | None
+    _last: tuple | None
+    _deadline: float
+    _retries: int
+
+    def _again(self, now: float) -> None:
+        raise NotImplementedError
+
+    def tick(self, now: float) -> None:
+        if self.done or self._last is None or now < self._deadline:
+            return
+        if self._retries >= RETRIES:
+            self.done = True
+            self.error = f"did not answer (no reply after {RETRIES} retries)"
+            return
+        self._retries += 1
+        self._again(now)
+
+
+class Upload(_Ground):
     """Upload ``items`` (MISSION_ITEM_INT messages of one ``mission_type``) to
     (``system``, ``component``) through ``mav`` (a pymavlink ``MAVLink``: anything with
     the ``*_send`` methods, ``send(msg)`` and ``srcSystem``).
@@ -99,21 +124,14 @@ class Upload:
             if msg.type != mavlink.MAV_MISSION_ACCEPTED:
                 self.error = f"refused it ({result_name(msg.type)})"
 
-    def tick(self, now: float) -> None:
-        if self.done or self._last is None or now < self._deadline:
-            return
-        if self._retries >= RETRIES:
-            self.done = True
-            self.error = f"did not answer (no reply after {RETRIES} retries)"
-            return
-        self._retries += 1
+    def _again(self, now: float) -> None:
         if self._last == ("count",):
             self._send_count(now)
         else:
             self._send_item(self._last[1], now)
 
 
-class Download:
+class Download(_Ground):
     """Download the items of one ``mission_type`` from (``system``, ``component``)
     through ``mav`` (as :class:`Upload`'s).
 
@@ -175,14 +193,7 @@ class Download:
             self.done = True
             self.error = f"refused it ({result_name(msg.type)})"
 
-    def tick(self, now: float) -> None:
-        if self.done or self._last is None or now < self._deadline:
-            return
-        if self._retries >= RETRIES:
-            self.done = True
-            self.error = f"did not answer (no reply after {RETRIES} retries)"
-            return
-        self._retries += 1
+    def _again(self, now: float) -> None:
         if self._last == ("list",):
             self._send_list(now)
         else:

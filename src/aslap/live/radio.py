@@ -186,9 +186,7 @@ class Radio:
                 for line in notes:
                     self.note(line)
                 for t, v in rows:
-                    why = c.take("utc", t, v)
-                    if why:
-                        self.note(why[1], once=(why[0], c.robot))
+                    self._dropped(c, c.take("utc", t, v))
 
     def _receive(self, key: str, link, limit: int = 1000):
         """(source address, message) for what waits on ``link``; a UDP datagram is parsed
@@ -253,7 +251,7 @@ class Radio:
                 if c.companion is None:
                     c.companion = address
                 if address == c.companion:
-                    c.hear_companion(kind, msg, wall)
+                    self._dropped(c, c.hear_companion(kind, msg, wall))
                 else:
                     self._foreign(c, source, msg)
             else:
@@ -266,6 +264,13 @@ class Radio:
         c.pin, c.sysid, c.compid = source, src, comp
         c.mav = self.sender(c.link, address if _answers_many(c.link) else None)
         self._beat = -float("inf")  # a udpin link could not answer it before
+
+    def _dropped(self, c: Contact, why: tuple[str, str] | None) -> None:
+        """A reading ``c`` did not keep (:meth:`Contact.take`'s reason and line): said
+        once per boat and reason."""
+        if why:
+            line = f"{why[1]} (further such readings are dropped without a note)"
+            self.note(line, once=(why[0], c.robot))
 
     def _foreign(self, c: Contact, source: tuple, msg) -> None:
         """A message claiming ``c``'s system from another source: dropped, counted, and
@@ -301,15 +306,11 @@ class Radio:
         elif kind == "SYSTEM_TIME":
             c.clock.system_time(msg.time_unix_usec, msg.time_boot_ms)
         elif kind == "NAMED_VALUE_FLOAT" and c.tail is None and c.spec.value_component is None:
-            why = c.value(msg, wall, c.clock)
-            if why:
-                self.note(why[1], once=(why[0], c.robot))
+            self._dropped(c, c.value(msg, wall, c.clock))
         elif kind == "MISSION_ITEM_REACHED":
             c.reached(msg.seq)
         elif kind == "POSITION_TARGET_GLOBAL_INT":
             c.reported_target(msg, wall)
-        elif kind == "MISSION_CURRENT":
-            c.mission_current(msg)
         elif kind == "COMMAND_ACK":
             if getattr(msg, "target_system", 0) in (0, self.source_system):
                 c.acks[int(msg.command)] = int(msg.result)
@@ -317,8 +318,6 @@ class Radio:
             c.param_value(msg)
         elif kind == "HOME_POSITION":
             c.home = (msg.latitude / 1e7, msg.longitude / 1e7)
-        elif kind == "STATUSTEXT":
-            c.statustext(msg)
         if c.exchange is not None and kind in MISSION_REPLIES:
             c.exchange.on_message(msg, time.monotonic())
 

@@ -47,6 +47,7 @@ from aslap.rehearsal.options import (
     parse_crew_goto,
     parse_gps_loss,
     parse_sensor_stop,
+    parse_window,
 )
 from aslap.rehearsal.params import check as check_param
 
@@ -54,15 +55,6 @@ __all__ = ["describe", "parse_crew_goto", "parse_gps_loss", "parse_sensor_stop"]
 
 TICK_S = 0.01  # the longest wait in select (wall seconds)
 AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1
-
-
-@dataclass(frozen=True)
-class Outage:
-    """Robot ``robot`` sends and hears nothing for ``seconds`` from ``start``."""
-
-    robot: int
-    start: float
-    seconds: float
 
 
 @dataclass(frozen=True)
@@ -74,14 +66,10 @@ class ModeSwitch:
     mode: str
 
 
-def parse_outage(text: str) -> Outage:
-    """``ROBOT:START:SECONDS`` (simulated seconds)."""
-    r, a, d = fields(text, "--outage", "ROBOT:START:SECONDS, e.g. 0:30:10", 3)
-    return Outage(
-        int(number(r, "--outage", "ROBOT", True)),
-        number(a, "--outage", "START"),
-        number(d, "--outage", "SECONDS"),
-    )
+def parse_outage(text: str) -> Window:
+    """``--outage ROBOT:START:SECONDS`` (simulated seconds): the boat sends and hears
+    nothing."""
+    return parse_window(text, "--outage")
 
 
 def parse_mode_switch(text: str) -> ModeSwitch:
@@ -144,7 +132,7 @@ class BoatsConfig:
     speed: float = 1.5
     rate: float = 1.0
     loss: float = 0.0
-    outages: tuple[Outage, ...] = ()
+    outages: tuple[Window, ...] = ()
     mode_switches: tuple[ModeSwitch, ...] = ()
     gps_noise: float = 0.0
     speedup: float = 1.0
