@@ -22,9 +22,6 @@ from aslap.live.link import (
     waypoint_items,
 )
 
-#: Seconds the start listens at least, so that every sender claiming a boat has sent a
-#: heartbeat (ArduPilot's are 1 Hz) before the one pinned counts as the only one.
-LISTEN_S = 1.5
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0
 #: The streams asked for at 1 Hz besides: SYSTEM_TIME, POSITION_TARGET_GLOBAL_INT (where
@@ -40,11 +37,9 @@ ONCE_A_SECOND = (
 def connect(radio, config, say, positions: bool = True) -> None:
     """Wait ``--connect-timeout`` for each boat's heartbeat, a 3-D GPS fix and its first
     position, asking for the streams (every second until they flow; not in a dry run).
-    Then, after listening :data:`LISTEN_S` s at least, no second source may claim a
-    boat's autopilot (:mod:`.radio`). Without
+    Then no second source may claim a boat's autopilot (:mod:`.radio`). Without
     ``positions``, only the heartbeats are waited for (``--restore-fence``)."""
-    began = time.monotonic()
-    deadline = began + config.connect_timeout
+    deadline = time.monotonic() + config.connect_timeout
     asked: dict[int, float] = {}
     while True:
         now = time.monotonic()
@@ -76,7 +71,7 @@ def connect(radio, config, say, positions: bool = True) -> None:
                 )
                 asked[c.robot] = now
         waiting = [c for c in radio.contacts if _waiting(c, positions)]
-        if not waiting and now - began >= LISTEN_S:
+        if not waiting:
             break
         if now > deadline:
             silent = [c.spec.label for c in waiting if c.heard is None]
