@@ -74,7 +74,7 @@ def main(port: int, sysid: int, out: str, seconds: float, key: bytes | None) -> 
         ready = Path(out + ".sending")
         if not ready.exists():
             ready.touch()  # the test may now count on it being heard
-        stop = time.monotonic() + 0.1
+        stop = time.monotonic() + 0.02  # 50 a second: heard by any start, however quick
         while time.monotonic() < stop:
             try:
                 data = sock.recv(65535)
