@@ -72,8 +72,14 @@ def test_a_forger_with_the_boats_system_ids_is_neither_heard_nor_answered(
     assert set(zip(log["robot"], log["value"], strict=True)) <= sent
 
 
-def test_a_forger_before_the_start_stops_the_flight(tmp_path, model_dir, model, session_dir):
-    """Two sources claiming one autopilot before the flight starts: one error line."""
+def test_a_forger_already_sending_at_the_start_is_refused_or_dropped(
+    tmp_path, model_dir, model, session_dir
+):
+    """A forger sending before fly starts races the boat for the pin. Heard within the
+    start, two sources claiming one autopilot stop the flight in one line; pinned
+    first, the forger's place (outside the area) stops it; heard only once the flight
+    has begun, it is dropped and warned about, and receives nothing. No outcome takes
+    anything from it (only signing proves who speaks: test_signed_boats_…)."""
     port = free_ports(2)
     proc, heard = forger(tmp_path, port, 1, 8.0)
     boats = None
@@ -85,9 +91,17 @@ def test_a_forger_before_the_start_stops_the_flight(tmp_path, model_dir, model, 
         proc.wait(30)
         if boats is not None:
             boats.stop()
-    assert res.returncode == 2, res.stdout + res.stderr
-    err = res.stderr.strip().splitlines()
-    assert len(err) == 1 and "also claims this boat" in err[0] and "refusing to fly" in err[0]
+    if res.returncode == 2:
+        err = res.stderr.strip().splitlines()
+        assert len(err) == 1, err
+        assert ("also claims this boat" in err[0] and "refusing to fly" in err[0]) or (
+            "is outside the session's area" in err[0]
+        ), err
+    else:
+        assert res.returncode == 0, res.stdout + res.stderr
+        assert "also claims this boat" in res.stdout
+        assert json.loads(heard.read_text()) == []
+        assert not (log_of(session_dir)["value"] == 0.5).any()
 
 
 def test_signed_boats_at_20_percent_loss_take_only_signed_packets(
