@@ -14,9 +14,10 @@ import pytest
 
 from aslap.config import MissionConfig
 from aslap.planning.gain import SiteSet, latent_slopes
-from aslap.planning.infogain import InfoGainPlanner, argmax_ties_at_random, pick_order
+from aslap.planning.infogain import InfoGainPlanner, pick_order
 from aslap.planning.lookahead import LookaheadPlanner
 from aslap.planning.planners import movers
+from aslap.planning.ties import argmax_tied
 from tests.planning.test_contract import belief_after_readings, rngs
 
 
@@ -65,7 +66,7 @@ def one_robot_at_a_time(planner, belief, team, positions, grid, plan_rngs):
     valid = inside[:, :, planner._paths].all(axis=-1)
     point = planner._pointwise(belief, team, D, team.sensors[robots])
     far = planner._fallback(point, cells, inside, planner.fallback_share)
-    toward = planner._towards(grid, here, point, far)
+    toward = planner._towards(grid, here, point, far, plan_rngs)
     bi = np.arange(B)
     out = positions.copy()
     todo = np.ones((B, R), dtype=bool)
@@ -77,13 +78,13 @@ def one_robot_at_a_time(planner, belief, team, positions, grid, plan_rngs):
             block = robot[:, None] * W + np.arange(W)
             g = sites.subset_gains(D, block, planner._paths)
             gains[bi, robot] = np.where(valid[bi, robot], g, -np.inf)
-        best = argmax_ties_at_random(gains, plan_rngs)
+        best = argmax_tied(gains, plan_rngs)
         top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
         path = planner._paths[best]
         first = np.take_along_axis(cells, path[..., :1], axis=-1)[..., 0]
         stuck = ~valid.any(axis=-1)
         moves = np.where(far, toward, np.where(stuck, here, first))
-        pick = pick_order(np.where(far, -np.inf, top), todo)
+        pick = pick_order(np.where(far, -np.inf, top), todo, plan_rngs)
         out[bi, robots[pick]] = moves[bi, pick]
         todo[bi, pick] = False
         chosen = path[bi, pick]
@@ -138,10 +139,10 @@ def test_info_gain_conditions_once_per_robot_but_the_last(team_state, monkeypatc
     expected, todo = pos.copy(), np.ones((B, R), dtype=bool)
     for _ in range(R):
         gains = np.where(valid, sites.gains(D).reshape(B, R, M), -np.inf)
-        best = argmax_ties_at_random(gains, plan_rngs)
+        best = argmax_tied(gains, plan_rngs)
         moves = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
         top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
-        pick = pick_order(top, todo)
+        pick = pick_order(top, todo, plan_rngs)
         expected[bi, robots[pick]] = moves[bi, pick]
         todo[bi, pick] = False
         sites.condition((pick * M + best[bi, pick])[:, None])

@@ -60,13 +60,6 @@ def test_move_is_exact_argmax_over_valid_neighbours(seed):
     assert grid.water[rc_to[:, 0], rc_to[:, 1]].all()
 
 
-def test_ties_go_to_first_neighbour_in_fixed_order():
-    grid = Grid((0.0, 0.0), (1.0, 1.0), (3, 3), np.ones((3, 3), bool))
-    centre = grid.index[1, 1]
-    move = choose(np.zeros(9), np.array([centre]), grid)
-    assert tuple(grid.rowcol[move[0]]) == (2, 1)  # N first
-
-
 def test_isolated_robot_stays():
     water = np.zeros((3, 3), bool)
     water[0, 0] = water[2, 2] = True

@@ -1,19 +1,21 @@
-"""Results unchanged: missions of every planner and option against the curves the engine
-gave before it was made faster (tests/sim/golden.json), to 1e-12.
+"""Results unchanged: missions of every planner and option against the curves in
+tests/sim/golden.json, to 1e-12.
 
-The file was written by the engine as it stood before the speed work of issue 18 (run
-this module as a script, ``python tests/sim/test_golden.py --write``, to write it
-again: only for a change that is meant to change results, said in its commit). Each case
-is two missions in one lock-step batch on the small synthetic world of the field tests,
-and, where the survey is at hand, three sensors on Lac Hertel.
+The file was last written for issue 25's tie rule (ties are ties, a one-time change of
+results; run this module as a script, ``python tests/sim/test_golden.py --write``, to
+write it again: only for a change that is meant to change results, said in its commit).
+Each case is two missions in one lock-step batch on the small synthetic world of the
+field tests, and, where the survey is at hand, three sensors on Lac Hertel.
 
 **The same arithmetic.** The curves were written where numpy dispatched its AVX2 kernels
 (``X86_V3``). On a processor with AVX-512 numpy picks other kernels for its sums, which
-round differently in the last bit, and the planners' exact ties follow the rounding
-(issue 25 makes ties ties): measured on an AMD EPYC with AVX-512, the paper planner's
-first move changes. So the cases are computed in a child process whose numpy is held to
-the AVX2 kernels (``NPY_DISABLE_CPU_FEATURES``, read when numpy loads), one BLAS thread:
-the arithmetic the file was written with, on any x86-64 processor with AVX2.
+round differently in the last bit; through the kernels' fits that moves the curves by up
+to 6e-9 (measured on an AMD EPYC with AVX-512), beyond 1e-12. So the cases are computed
+in a child process whose numpy is held to the AVX2 kernels (``NPY_DISABLE_CPU_FEATURES``,
+read when numpy loads), one BLAS thread: the arithmetic the file was written with, on any
+x86-64 processor with AVX2. Since ties are ties the decisions no longer follow that
+rounding (before, the paper planner's first move did): with the processor's own kernels
+every path is the file's, cell for cell (checked too).
 """
 
 from __future__ import annotations
@@ -82,10 +84,15 @@ def golden() -> dict:
     return json.loads(GOLDEN.read_text(encoding="utf-8"))
 
 
-def compute(lac_hertel: str | None) -> dict:
+def compute(lac_hertel: str | None, avx2: bool = True) -> dict:
     """Every case's curves, computed in a child process held to the AVX2 kernels (see
-    the module notes); the Lac Hertel cases where ``lac_hertel`` names the survey."""
-    env = {**os.environ, "NPY_DISABLE_CPU_FEATURES": ABOVE_AVX2}
+    the module notes; ``avx2=False``: the processor's own); the Lac Hertel cases where
+    ``lac_hertel`` names the survey."""
+    env = {**os.environ}
+    if avx2:
+        env["NPY_DISABLE_CPU_FEATURES"] = ABOVE_AVX2
+    else:
+        env.pop("NPY_DISABLE_CPU_FEATURES", None)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     args = [sys.executable, str(Path(__file__)), "--compute"]
     if lac_hertel is not None:
@@ -108,6 +115,12 @@ def computed(request) -> dict:
     return compute(csv)
 
 
+@pytest.fixture(scope="module")
+def native(request) -> dict:
+    """The synthetic cases with the processor's own kernels."""
+    return compute(None, avx2=False)
+
+
 def check(got: dict, want: dict) -> None:
     assert got["paths"] == want["paths"]  # the same decisions, cell for cell
     for k in ("mse", "coverage95", "z2"):
@@ -122,6 +135,14 @@ def test_results_are_as_before(name, computed, golden):
 @pytest.mark.parametrize("name", list(LAC_HERTEL_CASES))
 def test_three_sensor_results_are_as_before(name, lac_hertel_csv, computed, golden):
     check(computed[name], golden[name])
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_the_decisions_do_not_follow_the_rounding(name, native, golden):
+    """Ties are ties: with other kernels (other last bits) every decision is the same."""
+    assert native[name]["paths"] == golden[name]["paths"]
+    for k in ("mse", "coverage95", "z2"):
+        np.testing.assert_allclose(native[name][k], golden[name][k], rtol=0, atol=1e-7)
 
 
 def test_the_check_sees_a_changed_result(computed, golden):

@@ -28,6 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.planning.ties import argmin_tied, tied
 from aslap.world.grid import Grid
 
 Array = NDArray[np.float64]
@@ -106,24 +107,34 @@ class Budget:
         metres = lengths + self._dist[rows, ends] <= self._room(robots)
         return metres & (self._hops[rows, ends] <= self.moves_left - depth)
 
-    def way_home(self, here: IntArray, robots: IntArray) -> IntArray:
+    def way_home(
+        self, here: IntArray, robots: IntArray, rngs: list[np.random.Generator] | None = None
+    ) -> IntArray:
         """The first cell of a shortest way home for each robot (B, R) (its own cell
-        when it is home)."""
+        when it is home). Ways of the same length (:mod:`aslap.planning.ties`) are
+        chosen between at random with ``rngs`` (one per mission), or, without, the first
+        of them in the order of the neighbours (a way shown to a crew stays put)."""
         nb = self.grid.neighbours[here]
         rows = self._row[:, robots][..., None]
         via = self.grid.step_metres[here] + self._dist[rows, np.maximum(nb, 0)]  # inf: land
-        first = np.take_along_axis(nb, via.argmin(axis=-1)[..., None], axis=-1)[..., 0]
+        if rngs is None:
+            choice = np.argmax(tied(-via), axis=-1)
+        else:
+            choice = argmin_tied(via, rngs)
+        first = np.take_along_axis(nb, choice[..., None], axis=-1)[..., 0]
         at_home = here == self.home[:, robots]
         return np.where(at_home, here, first)
 
     def path_home(self, mission: int, robot: int, cell: int) -> list[int]:
         """The cells of a shortest water way home from ``cell`` for one robot of one
-        mission, the recovery cell last (empty when it is home)."""
+        mission, the recovery cell last (empty when it is home); of ways of the same
+        length, the first in the order of the neighbours, as :meth:`way_home` without
+        generators."""
         dist = self._dist[self._row[mission, robot]]
         home, c, out = int(self.home[mission, robot]), int(cell), []
         while c != home and len(out) < self.grid.n_cells and np.isfinite(dist[c]):
             nb = self.grid.neighbours[c]
-            c = int(nb[np.argmin(self.grid.step_metres[c] + dist[np.maximum(nb, 0)])])
+            c = int(nb[np.argmax(tied(-(self.grid.step_metres[c] + dist[np.maximum(nb, 0)])))])
             out.append(c)
         return out
 

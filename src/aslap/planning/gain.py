@@ -137,9 +137,18 @@ class SiteSet:
         (n, W) product, as if scored alone, so the gains have the same bits whether the
         blocks come one at a time or together (a lookahead's decisions rest on them:
         two paths over the same two cells in opposite orders gain the same in exact
-        arithmetic, and rounding decides between them)."""
+        arithmetic). Each subset is scored from its readings in a canonical (sorted)
+        order, once per distinct subset, so two orders of the same readings score the
+        same bits, and tie (:mod:`aslap.planning.ties`)."""
         if block.ndim == 2:
             return self.subset_gains(D, block[:, None], subsets)[:, 0]
+        canonical, index = np.unique(np.sort(subsets, axis=1), axis=0, return_inverse=True)
+        if len(canonical) < len(subsets) or not np.array_equal(canonical, subsets):
+            return self._subset_gains(D, block, canonical)[..., index.reshape(-1)]
+        return self._subset_gains(D, block, subsets)
+
+    def _subset_gains(self, D: Array, block: IntArray, subsets: IntArray) -> Array:
+        """:meth:`subset_gains` of (B, J, W) blocks for subsets as given."""
         B, J, W = block.shape
         n = D.shape[-1]
         # Blocks per pass: the stacked C rows (and their weighted copy) stay within
@@ -147,7 +156,7 @@ class SiteSet:
         step = max(1, (2**22) // max(1, B * W * n))
         if J > step:
             return np.concatenate(
-                [self.subset_gains(D, block[:, a : a + step], subsets) for a in range(0, J, step)],
+                [self._subset_gains(D, block[:, a : a + step], subsets) for a in range(0, J, step)],
                 axis=1,
             )
         P, K = subsets.shape

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.planners import movers, neighbour_candidates
+from aslap.planning.ties import argmax_tied
 from aslap.world.grid import Grid
 
 if TYPE_CHECKING:
@@ -23,24 +24,12 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-def argmax_ties_at_random(values: Array, rngs: list[np.random.Generator]) -> IntArray:
-    """argmax over the last axis of values (B, R, M), exact ties broken uniformly at
-    random with each mission's own generator (a first-index rule would bias every
-    robot towards the first direction)."""
-    best = np.argmax(values, axis=-1)
-    top = np.take_along_axis(values, best[..., None], axis=-1)
-    ties = (values == top) & np.isfinite(top)
-    for b, r in zip(*np.nonzero(ties.sum(axis=-1) > 1), strict=True):
-        options = np.flatnonzero(ties[b, r])
-        best[b, r] = options[rngs[b].integers(len(options))]
-    return best
-
-
-def pick_order(gains: Array, todo: NDArray[np.bool_]) -> IntArray:
+def pick_order(gains: Array, todo: NDArray[np.bool_], rngs: list[np.random.Generator]) -> IntArray:
     """Per mission, the robot still to choose (``todo`` (B, R)) with the largest best
-    gain (B, R); a robot with no move at all (gain −inf) still comes before those done."""
+    gain (B, R), robots whose gains tie chosen between at random; a robot with no move
+    at all (gain −inf) still comes before those done."""
     lowest = -np.finfo(np.float64).max
-    return np.argmax(np.where(todo, np.maximum(gains, lowest), -np.inf), axis=1)
+    return argmax_tied(np.where(todo, np.maximum(gains, lowest), -np.inf), rngs)
 
 
 class InfoGainPlanner:
@@ -48,7 +37,8 @@ class InfoGainPlanner:
     largest expected gain, G_r(c) = Σ_x Σ_t D_t(x) ΔV_t(x | r reads at c) over every
     water cell (:mod:`aslap.planning.gain`); robots choose one after another, the one
     with the largest gain first, each on a variance-only fantasy of the picks before it.
-    Exact ties go to a random neighbour (the planner's own stream).
+    Ties (:mod:`aslap.planning.ties`), of cells and of the robots' order, are broken at
+    random from the planner's own stream.
 
     The latent sensitivities D_t are the live belief's for every robot of the step (the
     fantasies condition the covariances exactly, not D): recomputing D on each fantasy
@@ -124,14 +114,14 @@ class InfoGainPlanner:
         todo = np.ones((B, R), dtype=bool)
         for _ in range(R):
             gains = np.where(valid, sites.gains(D).reshape(B, R, M), -np.inf)
-            best = argmax_ties_at_random(gains, rngs)  # (B, R)
+            best = argmax_tied(gains, rngs)  # (B, R)
             moves = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
             moves = np.where(valid.any(axis=-1), moves, positions[:, robots])
             if not self.coordinate:
                 out[:, robots] = moves
                 break
             top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
-            pick = pick_order(top, todo)
+            pick = pick_order(top, todo, rngs)
             out[bi, robots[pick]] = moves[bi, pick]
             todo[bi, pick] = False
             if not todo.any():

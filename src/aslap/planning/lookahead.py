@@ -19,8 +19,9 @@ from numpy.typing import NDArray
 
 from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
-from aslap.planning.infogain import argmax_ties_at_random, pick_order
+from aslap.planning.infogain import pick_order
 from aslap.planning.planners import movers
+from aslap.planning.ties import argmax_tied, argmin_tied
 from aslap.world.grid import OFFSETS, Grid
 
 if TYPE_CHECKING:
@@ -125,11 +126,11 @@ class LookaheadPlanner:
         valid = inside[:, :, self._paths].all(axis=-1)  # (B, R, P): every move on water
         point = self._pointwise(belief, team, D, sensors)  # (B, R, n)
         far = self._fallback(point, cells, inside, self.fallback_share)  # (B, R)
-        toward = self._towards(grid, here, point, far)  # (B, R) next cells, where far
+        toward = self._towards(grid, here, point, far, rngs)  # (B, R) next cells, where far
         single = np.zeros((B, R), dtype=bool)  # robots making one chosen move, not a path
         if budget is not None:
             valid, far, toward, single = self._within(
-                budget, grid, robots, here, cells, point, valid, far, toward
+                budget, grid, robots, here, cells, point, valid, far, toward, rngs
             )
 
         bi = np.arange(B)
@@ -142,7 +143,7 @@ class LookaheadPlanner:
             block = order[:, :, None] * W + np.arange(W)  # (B, J, W): their windows
             g = sites.subset_gains(D, block, self._paths)  # (B, J, P), all of them at once
             gains[bi[:, None], order] = np.where(valid[bi[:, None], order], g, -np.inf)
-            best = argmax_ties_at_random(gains, rngs)  # (B, R)
+            best = argmax_tied(gains, rngs)  # (B, R)
             top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
             path = self._paths[best]  # (B, R, K) window indices
             first = np.take_along_axis(cells, path[..., :1], axis=-1)[..., 0]
@@ -151,7 +152,7 @@ class LookaheadPlanner:
             if not self.coordinate:
                 out[:, robots] = moves
                 break
-            pick = pick_order(np.where(far, -np.inf, top), todo)
+            pick = pick_order(np.where(far, -np.inf, top), todo, rngs)
             out[bi, robots[pick]] = moves[bi, pick]
             todo[bi, pick] = False
             if not todo.any():
@@ -175,6 +176,7 @@ class LookaheadPlanner:
         valid: NDArray[np.bool_],
         far: NDArray[np.bool_],
         toward: IntArray,
+        rngs: list[np.random.Generator],
     ) -> tuple[NDArray[np.bool_], NDArray[np.bool_], IntArray, NDArray[np.bool_]]:
         """The budget's part: paths that end where the robot can still get home; the
         far step only where allowed; and, for robots with allowed moves but no path of
@@ -189,9 +191,10 @@ class LookaheadPlanner:
         far = far & far_ok
         single = ~far & ~valid.any(axis=-1) & moves.any(axis=-1)
         if single.any():
-            gain = np.where(moves, np.take_along_axis(point, np.maximum(nb, 0), axis=-1), -np.inf)
-            best = np.take_along_axis(nb, gain.argmax(axis=-1)[..., None], axis=-1)[..., 0]
-            toward = np.where(single, best, toward)
+            b, r = np.nonzero(single)
+            gain = np.where(moves[b, r], point[b, r[:, None], np.maximum(nb[b, r], 0)], -np.inf)
+            toward = toward.copy()
+            toward[b, r] = nb[b, r, argmax_tied(gain, rngs, b)]
         return valid, far, toward, single
 
     def _reach(self, grid: Grid, here: IntArray) -> tuple[IntArray, NDArray[np.bool_]]:
@@ -225,18 +228,25 @@ class LookaheadPlanner:
         return (anywhere > 0) & (local < share * anywhere)
 
     @staticmethod
-    def _towards(grid: Grid, here: IntArray, point: Array, far: NDArray[np.bool_]) -> IntArray:
+    def _towards(
+        grid: Grid,
+        here: IntArray,
+        point: Array,
+        far: NDArray[np.bool_],
+        rngs: list[np.random.Generator],
+    ) -> IntArray:
         """Where exhausted robots go: the water neighbour on a shortest water path to the
-        cell of largest pointwise gain (B, R); the others stay here (unused)."""
+        cell of largest pointwise gain (B, R); the others stay here (unused). Tied cells
+        and tied ways are chosen between at random."""
         out = here.copy()
         if not far.any():
             return out
         b, r = np.nonzero(far)
-        target = point[b, r].argmax(axis=-1)
+        target = argmax_tied(point[b, r], rngs, b)
         dist = grid.distances_from(target)  # (k, n)
         nb = grid.neighbours[here[b, r]]  # (k, 8)
         d = np.where(nb >= 0, np.take_along_axis(dist, np.maximum(nb, 0), axis=1), np.inf)
-        step = nb[np.arange(len(b)), d.argmin(axis=1)]
+        step = nb[np.arange(len(b)), argmin_tied(d, rngs, b)]
         out[b, r] = np.where(np.isfinite(d.min(axis=1)), step, here[b, r])
         return out
 

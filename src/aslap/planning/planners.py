@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from aslap.planning.budget import Budget
 from aslap.planning.objectives import Objective, make_objective
+from aslap.planning.ties import argmax_tied
 from aslap.world.grid import Grid
 
 if TYPE_CHECKING:
@@ -79,9 +80,9 @@ class MyopicPlanner:
     """The paper's planner (Sec. IV-B): each robot moves to the one of its 8 neighbour
     cells inside the water with the largest score.
 
-    All robots that move together choose from the same belief. Ties go to the first
-    neighbour in the fixed order of :data:`aslap.world.grid.OFFSETS` (N, NE, E, …). A
-    robot with no water neighbour stays where it is.
+    All robots that move together choose from the same belief. Neighbours whose scores
+    tie (:mod:`aslap.planning.ties`) are chosen between at random from the mission's
+    planning stream. A robot with no water neighbour stays where it is.
 
     Parameters
     ----------
@@ -116,7 +117,7 @@ class MyopicPlanner:
         cand, valid = neighbour_candidates(grid, here, budget, robots)
         values = np.asarray(self.objective(belief, team, cand, robots), dtype=np.float64)
         values[~valid] = -np.inf
-        best = np.argmax(values, axis=2)  # first maximum: deterministic ties
+        best = argmax_tied(values, rngs)  # (B, k): ties at random
         B, k = best.shape
         nxt = cand[np.arange(B)[:, None], np.arange(k)[None, :], best]
         out = positions.copy()

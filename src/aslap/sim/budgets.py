@@ -109,7 +109,7 @@ def budgeted_move(planner, belief, team, world, plan_rngs, group, budget: Budget
         fits = (allowed & (world.grid.neighbours[here] == free[:, group, None])).any(axis=-1)
         budget.returning[:, group] |= ~fits & ~gone
         pos = free.copy()
-        home = budget.way_home(here, group)
+        home = budget.way_home(here, group, plan_rngs)
         pos[:, group] = np.where(budget.returning[:, group], home, free[:, group])
         pos[:, group] = np.where(gone, here, pos[:, group])
     budget.moved(before, pos)
