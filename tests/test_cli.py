@@ -398,3 +398,31 @@ def _interrupt_and_check(proc, out):
         "again to resume from there"
     )
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [["fly", "session"], ["boats", "--model", "m", "--team", "temp_c:1", "--start", "45.5,-74.0"]],
+)
+def test_the_live_commands_name_their_extra_when_pymavlink_is_missing(
+    argv, tmp_path, capsys, monkeypatch
+):
+    """The quick start installs no pymavlink (the ``live`` extra): fly and boats say so
+    in one line, exit 2, and write nothing."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "pymavlink" else real(name, *a),
+    )
+    monkeypatch.chdir(tmp_path)
+    code = main(argv)
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert err.strip().splitlines() == [
+        f"error: aslap {argv[0]} talks MAVLink through pymavlink, which is not installed: "
+        "pip install 'aslap[live]'"
+    ]
+    assert list(tmp_path.iterdir()) == []

@@ -3,6 +3,7 @@ and turning them into configurations and worlds."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,17 @@ from aslap.config import (
 )
 from aslap.errors import InputError
 from aslap.version import __version__
+
+
+def needs_live(command: str) -> None:
+    """``command`` talks MAVLink through pymavlink, an optional dependency (the ``live``
+    extra: the quick start does not carry it): a one-line error naming the install when
+    it is missing."""
+    if importlib.util.find_spec("pymavlink") is None:
+        raise InputError(
+            f"aslap {command} talks MAVLink through pymavlink, which is not installed: "
+            "pip install 'aslap[live]'"
+        )
 
 
 def apply_options(f, opts):

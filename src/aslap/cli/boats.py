@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from aslap.cli.base import cli, parse_start, signing_options
+from aslap.cli.base import cli, needs_live, parse_start, signing_options
 
 
 @cli.command()
@@ -180,6 +180,7 @@ def boats(
     """Simulated ArduPilot Rover boats, one per robot of TEAM, each sending to
     udpout:HOST:PORT+i as system SYSID_BASE+i, reading the model's truth; until Ctrl-C,
     SIGTERM or --duration."""
+    needs_live("boats")
     from aslap.field.model import Model
     from aslap.live.signing import key_of
     from aslap.rehearsal import boats as fleet_boats

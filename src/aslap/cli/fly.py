@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from aslap.cli.base import cli, signing_options
+from aslap.cli.base import cli, needs_live, signing_options
 from aslap.errors import InputError
 
 
@@ -165,6 +165,7 @@ def fly(
     decide on arrival, send the next waypoint, commit every step. The crew stays in
     charge: only armed boats in GUIDED are commanded. Ctrl-C stops commanding and
     commits."""
+    needs_live("fly")
     from aslap.data.times import validate_timezone
     from aslap.field.folder import session_of
     from aslap.live.fleet import build_fleet, parse_pairs, parse_vehicle, read_fleet
