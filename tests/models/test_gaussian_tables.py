@@ -194,3 +194,38 @@ def test_evaluation_reads_the_tables_once_and_their_slopes_only_when_asked(table
     F0, _ = originals["rows_and_slopes"](0, three.locate(mu, sd))
     np.testing.assert_allclose(F0, F, rtol=1e-12, atol=1e-14)
     assert slopes.shape == (2, n)
+
+
+def test_built_tables_are_kept_and_read_back_bit_for_bit(tmp_path, monkeypatch):
+    """The second build of the same tables reads the user cache (no tabulation), with
+    the bits of a build; other inputs are another entry; a damaged entry is rebuilt;
+    ASLAP_TABLE_CACHE=0 neither reads nor writes."""
+    monkeypatch.setenv("ASLAP_CACHE_DIR", str(tmp_path))
+    axes = [lattice(81), lattice(81)]
+    f = smooth(*np.meshgrid(*axes, indexing="ij"))
+    coarse = smooth(*np.meshgrid(*[a[::2] for a in axes], indexing="ij")) ** 2
+    spec = [(f, 1, 1e-9), (coarse, 2, 1e-9)]
+    first = GaussianTables(axes, spec, np.array([0.3, 0.5]))
+    entries = list((tmp_path / "tables").iterdir())
+    assert len(entries) == 1
+
+    def no_tabulation(*a, **k):
+        raise AssertionError("tabulated again")
+
+    with monkeypatch.context() as m:
+        m.setattr(GaussianTables, "tabulate", no_tabulation)
+        again = GaussianTables(axes, spec, np.array([0.3, 0.5]))
+    for a, b in zip(first.tables_ + first._plain, again.tables_ + again._plain, strict=True):
+        assert np.array_equal(a, b)
+    mu, sd = np.array([[0.2, 0.9], [0.4, 0.1]]), np.array([[0.05, 0.2], [0.1, 0.3]])
+    np.testing.assert_array_equal(first.mean(mu, sd), again.mean(mu, sd))
+    GaussianTables(axes, spec, np.array([0.3, 0.6]))  # another σ range: another entry
+    assert len(list((tmp_path / "tables").iterdir())) == 2
+    entries[0].write_bytes(b"damaged")
+    rebuilt = GaussianTables(axes, spec, np.array([0.3, 0.5]))
+    assert np.array_equal(rebuilt.tables_[1], first.tables_[1])
+    assert entries[0].stat().st_size > 1000  # replaced by a good one
+    monkeypatch.setenv("ASLAP_TABLE_CACHE", "0")
+    monkeypatch.setattr(GaussianTables, "tabulate", no_tabulation)
+    with pytest.raises(AssertionError, match="tabulated again"):
+        GaussianTables(axes, spec, np.array([0.3, 0.5]))

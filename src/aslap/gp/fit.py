@@ -166,6 +166,18 @@ def _numpy_kernels() -> list[str]:
     return [k for k in getattr(_umath, "__cpu_dispatch__", []) if features.get(k)]
 
 
+def arithmetic() -> dict:
+    """What decides the last bits of a computation besides its inputs and code: the
+    versions of NumPy and SciPy, the BLAS in effect and numpy's SIMD kernels (the keys
+    of the caches of computed results: the fits here, g's tables in
+    :mod:`aslap.models.gaussian_tables`)."""
+    return {
+        "versions": [scipy.__version__, np.__version__],
+        "blas": _blas(),
+        "numpy_kernels": _numpy_kernels(),
+    }
+
+
 def _blas() -> list:
     """The BLAS libraries loaded: (build, version, file, architecture, threads)."""
     return sorted(

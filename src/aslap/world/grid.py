@@ -35,6 +35,10 @@ def survey_region(xy: Array, ratio: float = 0.3) -> shapely.Polygon:
     return hull
 
 
+#: Memory for the rows of :meth:`Grid.distances_from` a grid keeps.
+DISTANCE_CACHE_BYTES = 32 * 2**20
+
+
 @dataclass(frozen=True)
 class Grid:
     """A regular grid over a bounding box, with the cells inside the region marked water.
@@ -82,6 +86,9 @@ class Grid:
         # diagonal one (centre to centre); inf where there is no water neighbour.
         lengths = np.array([np.hypot(dr * dy, dc * dx) for dr, dc in OFFSETS])
         object.__setattr__(self, "step_metres", np.where(nb >= 0, lengths, np.inf))
+        # Rows of distances_from already computed (the grid never changes): a lookahead's
+        # exhausted robots ask for the same few target cells step after step.
+        object.__setattr__(self, "_move_rows", {})
 
     def axes(self) -> tuple[Array, Array]:
         """The cell centres' coordinates along the columns (x, shape (cols,)) and the
@@ -121,9 +128,23 @@ class Grid:
 
     def distances_from(self, cells: IntArray) -> NDArray[np.float64]:
         """Moves (8-neighbour steps over water) from each of ``cells`` (k,) to every
-        water cell: (k, n), inf where unreachable."""
-        graph = self._graph(np.ones(self.neighbours.shape))
-        return shortest_path(graph, unweighted=True, indices=np.asarray(cells, dtype=np.int64))
+        water cell: (k, n), inf where unreachable. Rows are kept once computed (up to
+        :data:`DISTANCE_CACHE_BYTES`): the same bits as computing them again."""
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1)
+        rows = self._move_rows
+        todo = sorted({c for c in cells.tolist() if c not in rows})
+        fresh = {}
+        if todo:
+            graph = self._graph(np.ones(self.neighbours.shape))
+            new = shortest_path(graph, unweighted=True, indices=np.array(todo, dtype=np.int64))
+            fresh = dict(zip(todo, new, strict=True))
+        out = np.array([fresh[c] if c in fresh else rows[c] for c in cells.tolist()])
+        out = out.reshape(len(cells), self.n_cells)
+        if (len(rows) + len(fresh)) * self.n_cells * 8 > DISTANCE_CACHE_BYTES:
+            rows.clear()
+        if len(fresh) * self.n_cells * 8 <= DISTANCE_CACHE_BYTES:
+            rows.update(fresh)
+        return out
 
     def path_metres_from(self, cells: IntArray) -> NDArray[np.float64]:
         """The shortest water path from each of ``cells`` (k,) to every water cell, in
