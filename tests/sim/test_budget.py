@@ -247,3 +247,26 @@ def test_simulate_with_a_budget_reports_each_robot(tmp_path, capsys):
     for x in robots:
         assert x["ended_home"] and x["distance_m"] <= x["budget_m"] * (1 + 1e-9)
         assert x["cells"][-1] == x["recovery_cell"] == x["cells"][0]
+
+
+def test_at_the_last_move_every_lookahead_robot_steps_home_alone(synthetic_world):
+    """Horizon 2: the first move is an out-and-back path's, and at the last every robot
+    that left takes the one move home (no path of two moves fits): many such robots in
+    one batch, each choosing among its own allowed neighbours."""
+    w = synthetic_world
+    inner = [c for c in range(w.grid.n_cells) if (w.grid.neighbours[c] >= 0).all()]
+    starts = np.array([[inner[3 * b], inner[3 * b + 40]] for b in range(3)])  # 6 robots
+    cfg = MissionConfig(
+        planner="lookahead", horizon=2, budget_per_robot=((0, 10_000.0), (1, 10_000.0))
+    )
+    res = run_missions(
+        w,
+        cfg,
+        starts,
+        [np.random.default_rng([3, b]) for b in range(3)],
+        [np.random.default_rng([4, b]) for b in range(3)],
+    )
+    left = [(r.paths[1] != r.paths[0]).sum() for r in res]
+    assert sum(left) >= 4  # robots did leave, and came back together
+    for b, r in enumerate(res):
+        assert (r.paths[2] == starts[b]).all()

@@ -192,7 +192,9 @@ class LookaheadPlanner:
         single = ~far & ~valid.any(axis=-1) & moves.any(axis=-1)
         if single.any():
             b, r = np.nonzero(single)
-            gain = np.where(moves[b, r], point[b, r[:, None], np.maximum(nb[b, r], 0)], -np.inf)
+            gain = np.where(
+                moves[b, r], point[b[:, None], r[:, None], np.maximum(nb[b, r], 0)], -np.inf
+            )
             toward = toward.copy()
             toward[b, r] = nb[b, r, argmax_tied(gain, rngs, b)]
         return valid, far, toward, single
