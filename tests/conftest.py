@@ -11,6 +11,7 @@ from functools import partial
 from pathlib import Path
 
 import pytest
+from threadpoolctl import threadpool_limits
 
 from aslap.config import ScenarioConfig
 from aslap.world.scenario import build_world
@@ -47,6 +48,13 @@ def pytest_configure(config):
     unless ``ASLAP_CACHE_DIR`` names one (as ``.ci/run`` does)."""
     if not os.environ.get("ASLAP_CACHE_DIR"):
         os.environ["ASLAP_CACHE_DIR"] = tempfile.mkdtemp(prefix="aslap-test-cache-")
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # The workers are the parallelism (pytest-xdist, one per core): one BLAS thread
+        # each, and for the commands they run, rather than two workers of two threads
+        # each on two cores.
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+        threadpool_limits(1)
 
 
 @pytest.fixture(scope="session")

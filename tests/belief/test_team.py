@@ -59,23 +59,33 @@ def test_refine_uses_each_co_located_pair_once(synthetic_world):
 
 
 def test_refine_runs_inside_a_mission(synthetic_world):
-    """Two robots from one cell, moving in lock-step (the paper's planner, one belief):
-    every step is a co-located pair, so h_s ends refined by exactly T pairs."""
+    """Two robots from one cell (the paper's planner, one belief): every step at which
+    they stand in one cell is a co-located pair, so h_s ends refined by exactly that many
+    pairs. Ties are drawn per robot, so by the planning stream they part at the first
+    move or move in lock-step: both kinds are checked."""
     from aslap.sim.mission import run_missions
 
     w = synthetic_world
     T = 7
     start = np.full((1, 2), w.grid.center_cell())
     cfg = MissionConfig(horizon=T, planner="paper")
-    res = run_missions(w, cfg, start, [np.random.default_rng(0)])[0]
-    assert (res.paths[:, 0] == res.paths[:, 1]).all()
-    # The experiment-facing result does not expose h; rebuild what refine saw.
-    b = belief(w, planner="paper")
-    b.observe(np.arange(2), res.paths[:1], res.readings[:1], first=True)
-    for t in range(1, T + 1):
-        b.observe(np.arange(2), res.paths[t : t + 1], res.readings[t : t + 1])
-    for s in range(2):
-        assert b.h[0][s].count_.sum() - w.correlations[s].count_.sum() == T
+    seen = set()
+    for seed in range(40):
+        res = run_missions(
+            w, cfg, start, [np.random.default_rng(0)], [np.random.default_rng(seed)]
+        )[0]
+        together = int((res.paths[1:, 0] == res.paths[1:, 1]).sum())
+        if together in seen:
+            continue
+        seen.add(together)
+        # The experiment-facing result does not expose h; rebuild what refine saw.
+        b = belief(w, planner="paper")
+        b.observe(np.arange(2), res.paths[:1], res.readings[:1], first=True)
+        for t in range(1, T + 1):
+            b.observe(np.arange(2), res.paths[t : t + 1], res.readings[t : t + 1])
+        for s in range(2):
+            assert b.h[0][s].count_.sum() - w.correlations[s].count_.sum() == together
+    assert {0, T} <= seen  # missions that parted at once and missions in lock-step
 
 
 def test_calibration_metrics_closed_form():

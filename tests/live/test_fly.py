@@ -224,12 +224,16 @@ def test_kill_9_then_the_same_command_resumes(tmp_path, model_dir, model, sessio
         )
         assert any(d.get("robot") == r and d.get("event") == "fence-enabled" for d in boats.lines())
         fences = [d for d in boats.lines() if d.get("robot") == r and d.get("event") == "fence"]
-        # The area once per run, then (the run that ended) the crew's empty fence again;
-        # the killed run's backup was kept, so the crew's fence is what went back.
-        assert len(fences) == 3, r
-        assert not fences[-1]["polygons"] and not fences[-1]["circles"]
-        for g, w in zip(fences[1]["polygons"], want, strict=True):
-            np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
+        # The area in each run, then (the run that ended) the crew's empty fence again;
+        # the killed run's backup was kept, so the crew's fence is what went back. On a
+        # loaded machine an acknowledgement can come after fly's timeout, and the mission
+        # protocol's retry uploads the same fence again: so at least once each, in order.
+        empty = [not f["polygons"] and not f["circles"] for f in fences]
+        k = empty.index(True)
+        assert k >= 2 and all(empty[k:]) and not any(empty[:k]), (r, empty)
+        for area in fences[:k]:
+            for g, w in zip(area["polygons"], want, strict=True):
+                np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
     # GLOBAL_POSITION_INT and GPS_RAW_INT asked for at 5 Hz; SYSTEM_TIME,
     # POSITION_TARGET_GLOBAL_INT and MISSION_CURRENT at 1 Hz (intervals in µs)
     asked = {
@@ -335,7 +339,11 @@ def test_the_same_mission_through_mavproxy(tmp_path, model_dir, model, session_d
     for r in (0, 1):
         lines = [d for d in boats.lines() if d.get("robot") == r]
         fences = [d for d in lines if d.get("event") == "fence"]
-        assert len(fences) == 2 and not fences[1]["polygons"]  # the area, the crew's again
+        # The area, then the crew's (empty) fence again: on a loaded machine its
+        # acknowledgement can come after fly's timeout, and the protocol's retry sends
+        # the same empty upload again.
+        assert len(fences) >= 2 and fences[0]["polygons"]
+        assert all(not f["polygons"] and not f["circles"] for f in fences[1:])
         for g, w in zip(fences[0]["polygons"], want, strict=True):
             np.testing.assert_allclose(np.asarray(g), np.asarray(w), atol=1e-9)
         got = distinct(

@@ -1,10 +1,12 @@
 import numpy as np
 import pytest
+from scipy import stats
 
 from aslap.belief import FormRule, field_posterior
 from aslap.config import MissionConfig
 from aslap.models.propagation import monte_carlo
-from aslap.sim.mission import run_mission, team_sensors
+from aslap.sim.mission import run_mission, run_missions, team_sensors
+from aslap.world.grid import OFFSETS
 
 
 def starts_for(world, N, seed=0):
@@ -131,15 +133,26 @@ def test_team_sensors_and_start_validation(synthetic_world):
 
 
 def test_team_update_lockstep_versus_sequential(synthetic_world):
-    """The paper's planner from one shared start cell: robots that choose from the same
-    belief can never part (identical candidates, identical scores); choosing one after
-    another, the second robot sees the first's reading, and the team spreads out."""
+    """The paper's planner from one shared start cell. Robots that choose from the same
+    belief see the same scores: where the best is unique they move together, and where
+    neighbours tie (the four diagonals, after one reading at the cell) each draws its own
+    (ties are ties), so about three pairs in four part at the first move. Choosing one
+    after another, the second robot sees the first's reading, and the team spreads out."""
     w = synthetic_world
     start = np.full(2, w.grid.center_cell())
-    same = run_mission(
-        w, MissionConfig(horizon=20, planner="paper"), start, np.random.default_rng(0)
+    B = 200
+    first = run_missions(
+        w,
+        MissionConfig(horizon=1, planner="paper"),
+        np.tile(start, (B, 1)),
+        [np.random.default_rng([0, b]) for b in range(B)],
     )
-    np.testing.assert_array_equal(same.paths[:, 0], same.paths[:, 1])
+    moves = np.array([r.paths[1] for r in first])  # (B, 2)
+    diagonals = [w.grid.neighbours[start[0]][k] for k, (a, c) in enumerate(OFFSETS) if a and c]
+    assert np.isin(moves, diagonals).all()
+    parted = int((moves[:, 0] != moves[:, 1]).sum())
+    lo, hi = stats.binom.ppf([1e-4, 1 - 1e-4], B, 0.75)
+    assert lo <= parted <= hi
     seq = MissionConfig(horizon=20, team_update="sequential", planner="paper")
     apart = run_mission(w, seq, start, np.random.default_rng(0))
     assert (apart.paths[:, 0] != apart.paths[:, 1]).sum() > 10
