@@ -94,15 +94,20 @@ def one_robot_at_a_time(planner, belief, team, positions, grid, plan_rngs):
     return out
 
 
-def test_stacked_blocks_have_the_bits_of_blocks_scored_alone(team_state):
-    world, team, belief, pos = team_state
-    planner = LookaheadPlanner()
+def window_sites(planner, world, team, belief, pos):
+    """Every robot's window of ``planner`` as one SiteSet, and φ̂'s slopes: (W, sites, D)."""
     W = len(planner._window)
     cells, _ = planner._reach(world.grid, pos)
     B, R = pos.shape
     kinds = np.broadcast_to(np.repeat(team.sensors, W), (B, R * W))
-    sites = SiteSet(belief, kinds, cells.reshape(B, -1))
-    D = latent_slopes(belief)
+    return W, SiteSet(belief, kinds, cells.reshape(B, -1)), latent_slopes(belief)
+
+
+def test_stacked_blocks_have_the_bits_of_blocks_scored_alone(team_state):
+    world, team, belief, pos = team_state
+    planner = LookaheadPlanner()
+    W, sites, D = window_sites(planner, world, team, belief, pos)
+    B, R = pos.shape
     order = np.stack([np.random.default_rng(b).permutation(R) for b in range(B)])
     block = order[:, :, None] * W + np.arange(W)  # (B, R, W), another order per mission
     stacked = sites.subset_gains(D, block, planner._paths)

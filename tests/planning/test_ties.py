@@ -8,7 +8,6 @@ from scipy import stats
 
 from aslap.belief import Team, TeamBelief
 from aslap.config import MissionConfig
-from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.infogain import pick_order
 from aslap.planning.lookahead import LookaheadPlanner
 from aslap.planning.objectives import CellScores
@@ -17,6 +16,7 @@ from aslap.planning.registry import make_objective
 from aslap.planning.ties import ABSOLUTE, RELATIVE, argmax_tied, argmin_tied, tied
 from aslap.world.grid import OFFSETS, Grid
 from tests.planning.test_contract import belief_after_readings
+from tests.planning.test_cost_checks import window_sites
 
 SEEDS = 1600
 
@@ -125,12 +125,8 @@ def test_two_orders_of_one_path_score_the_same_bits(synthetic_world, depth):
     starts = np.random.default_rng(5).integers(0, synthetic_world.grid.n_cells, size=(3, 4))
     team, belief, pos = belief_after_readings(synthetic_world, cfg, starts)
     planner = LookaheadPlanner(depth)
-    W = len(planner._window)
-    cells, _ = planner._reach(synthetic_world.grid, pos)
+    W, sites, D = window_sites(planner, synthetic_world, team, belief, pos)
     B, R = pos.shape
-    kinds = np.broadcast_to(np.repeat(team.sensors, W), (B, R * W))
-    sites = SiteSet(belief, kinds, cells.reshape(B, -1))
-    D = latent_slopes(belief)
     block = np.arange(R)[None, :, None] * W + np.arange(W)
     block = np.broadcast_to(block, (B, R, W))
     paths = planner._paths
