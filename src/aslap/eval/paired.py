@@ -113,17 +113,17 @@ def paired_rows(
             m = float(x[t].mean())
             rows.append(
                 Row(
-                    setting,
-                    condition,
-                    t,
-                    len(d),
-                    int((d != 0).sum()),
-                    m,
-                    float(d.mean()),
-                    lo,
-                    hi,
-                    margin * m,
-                )  # fmt: skip
+                    setting=setting,
+                    condition=condition,
+                    step=t,
+                    trials=len(d),
+                    changed=int((d != 0).sum()),
+                    exact_mean=m,
+                    mean=float(d.mean()),
+                    low=lo,
+                    high=hi,
+                    bound=margin * m,
+                )
             )
     return rows
 
