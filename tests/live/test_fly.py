@@ -285,12 +285,15 @@ def test_a_dry_run_reads_and_plans_but_sends_nothing(tmp_path, model_dir, model,
 
 
 def mavproxy() -> str:
-    """MAVProxy's script beside this interpreter (the test extra installs it)."""
+    """MAVProxy's script beside this interpreter (.ci/run installs it as a router)."""
     path = Path(sys.executable).with_name("mavproxy.py")
     if not path.exists():
         if os.environ.get("CI"):
-            pytest.fail("mavproxy.py is not installed (the test extra installs MAVProxy)")
-        pytest.skip("MAVProxy is not installed (pip install -e '.[test]')")
+            pytest.fail("mavproxy.py is not installed (.ci/run installs MAVProxy --no-deps)")
+        pytest.skip(
+            "MAVProxy is not installed (as .ci/run does: pip install pyserial && "
+            "pip install --no-deps MAVProxy==1.8.75)"
+        )
     return str(path)
 
 
