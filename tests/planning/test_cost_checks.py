@@ -7,6 +7,8 @@ decide a decision's cost, each with the numbers it must keep (issue 18).
 - Stacking blocks does not change a gain's bits (the decisions between two paths over
   the same cells in opposite orders rest on them).
 - The info-gain planner conditions R − 1 times too.
+- A lookahead scores each distinct set of cells once (52 of 64 paths at depth 2, 344 of
+  512 at depth 3; issue 25).
 """
 
 import numpy as np
@@ -156,3 +158,22 @@ def test_info_gain_conditions_once_per_robot_but_the_last(team_state, monkeypatc
     assert count.condition == R - 1
     assert np.array_equal(got, expected)
     assert (got != pos).any()
+
+
+@pytest.mark.parametrize(("depth", "sets"), [(2, 52), (3, 344)])
+def test_a_lookahead_scores_each_set_of_cells_once(team_state, monkeypatch, depth, sets):
+    """8^K paths, but paths over the same cells share one score: 52 sets at depth 2,
+    344 at depth 3 are scored (the canonical order of issue 25)."""
+    world, team, belief, pos = team_state
+    scored = []
+    inner = SiteSet._subset_gains
+
+    def counting(sites, D, block, subsets):
+        scored.append(len(subsets))
+        return inner(sites, D, block, subsets)
+
+    monkeypatch.setattr(SiteSet, "_subset_gains", counting)
+    planner = LookaheadPlanner(depth)
+    assert len(planner._paths) == 8**depth
+    planner.plan(belief, team, pos, world.grid, rngs(len(pos)))
+    assert scored and set(scored) == {sets}
