@@ -136,3 +136,33 @@ if __name__ == "__main__" and "--write" in sys.argv:
         str(REFERENCE.parents[3] / "shared/data/lac-hertel/water_quality_measurments.csv"),
     )
     small_setting(csv).to_csv(REFERENCE, index=False, float_format="%.17g")
+
+
+def test_the_script_prints_its_verdict_and_refuses_bad_input_in_one_line(tmp_path):
+    """scripts/paired.py: exit 0 and the verdict for two runs of one setting, exit 2 and
+    one error line for a folder that is not a run."""
+    import subprocess
+
+    script = Path(__file__).resolve().parents[2] / "scripts" / "paired.py"
+    rng = np.random.default_rng(3)
+    for name in ("exact", "new"):
+        (tmp_path / name).mkdir()
+    mse = rng.uniform(0.5, 1.0, size=(30, 151))
+    frame(mse).to_parquet(tmp_path / "exact" / "results.parquet")
+    frame(mse * (1 + 1e-13)).to_parquet(tmp_path / "new" / "results.parquet")
+    ok = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "exact"), str(tmp_path / "new")],
+        capture_output=True,
+        text=True,
+    )
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.strip().endswith("verdict: equivalent")
+    bad = subprocess.run(
+        [sys.executable, str(script), str(tmp_path / "exact"), str(tmp_path / "nothing")],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.strip().splitlines() == [
+        f"error: {tmp_path / 'nothing'}: no results.parquet (not an aslap experiment folder)"
+    ]
