@@ -238,9 +238,10 @@ class GaussianTables(AxisTables):
         """Table c's unfolded rows (c = 0, 1) and their slopes in ln σ at the located
         cells, (S, n, r) each, from one gather of the 4 rows around each (field, cell)
         and one batched product with their weights: the sensor-aware planners' inputs,
-        computed exactly as before the sparse reads (their choices break exact ties of
-        path gains at random, so they must see the same bits; the sparse read rounds
-        differently, by an ulp)."""
+        computed as before the sparse reads (which round differently, by an ulp), so the
+        planners' results keep their bits. Since ties are ties (issue 25) rounding no
+        longer decides a choice, and reading them from the sparse read instead is a
+        change of rounding for :mod:`aslap.eval.paired` to judge."""
         S, n, _ = where.base.shape
         G = self._gathered(c, where)
         w = where.weights[:, 0, :]
@@ -430,10 +431,10 @@ class ExactEvaluation:
     """φ̂'s moments at a few (field, cell) inputs, computed exactly as before the sparse
     reads of :class:`TableEvaluation` (tables 0 and 1 read with their slope weights in
     one batched product, table 2 with its weights, each core contracted), for the
-    planners' reads at their candidates and their what-ifs. Their choices between cells
-    or paths that are tied in exact arithmetic follow the rounding of these numbers, so
-    they must see the same bits; the sparse read rounds differently, by an ulp. The few
-    cells a planner asks about make this path cheap.
+    planners' reads at their candidates and their what-ifs, so that their results keep
+    their bits (the sparse read rounds differently, by an ulp; since issue 25 a near-tie
+    is a tie, so that rounding decides no choice, but it still moves the curves' last
+    bits). The few cells a planner asks about make this path cheap.
 
     Attributes: ``mean``, ``epistemic``, ``aleatoric`` as :class:`TableEvaluation`'s.
     """
