@@ -40,6 +40,24 @@ def events(boats: Boats, robot: int, kind: str) -> list[dict]:
     return [d for d in boats.lines() if d.get("robot") == robot and d.get("event") == kind]
 
 
+def fly_until(session_dir, port: int, boats: Boats, until, timeout: float = 90) -> Flying:
+    """``aslap fly`` (KEEP) against ``boats`` until ``until(flight)`` holds, then both
+    stopped; the flight's exit status is checked to be 0."""
+    flight = Flying(session_dir, vehicles(port), *KEEP)
+    try:
+        wait_for(lambda: until(flight), timeout)
+    finally:
+        code = flight.stop()
+        boats.stop()
+    assert code == 0, flight.out
+    return flight
+
+
+def past(boats: Boats, seconds: float):
+    """Whether the boats' simulated time has passed ``seconds`` (for :func:`fly_until`)."""
+    return lambda _flight: any(d.get("sim_time", 0) > seconds for d in boats.lines())
+
+
 def test_a_forger_with_the_boats_system_ids_is_neither_heard_nor_answered(
     tmp_path, model_dir, model, session_dir
 ):
@@ -185,13 +203,7 @@ def test_a_fix_lost_mid_mission_stops_commands_and_places_no_reading_then_resume
         "FS_EKF_ACTION=0",
         start=centre_start(model),
     )
-    flight = Flying(session_dir, vehicles(port), *KEEP)
-    try:
-        wait_for(lambda: any(d.get("sim_time", 0) > 110 for d in boats.lines()), 90)
-    finally:
-        code = flight.stop()
-        boats.stop()
-    assert code == 0, flight.out
+    flight = fly_until(session_dir, port, boats, past(boats, 110))
     out = flight.out
     lost = [line for line in flight.lines if "robot 0" in line and "GPS fix lost" in line]
     assert len(lost) == 1, out
@@ -218,13 +230,7 @@ def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model,
     boats = Boats(
         tmp_path, model_dir, port, "--crew-goto", f"0:40:{goal}", start=centre_start(model)
     )
-    flight = Flying(session_dir, vehicles(port), *KEEP)
-    try:
-        wait_for(lambda: any(d.get("sim_time", 0) > 100 for d in boats.lines()), 90)
-    finally:
-        code = flight.stop()
-        boats.stop()
-    assert code == 0, flight.out
+    flight = fly_until(session_dir, port, boats, past(boats, 100))
     assert "the crew gave it a target of their own" in flight.out
     crew = events(boats, 0, "crew-target")
     assert crew and crew[0]["sim_time"] >= 40
@@ -285,15 +291,12 @@ def test_a_boat_that_ignores_aslap_and_a_sensor_that_stops_are_said(
         "1:30:500",
         start=centre_start(model),
     )
-    flight = Flying(session_dir, vehicles(port), *KEEP)
-    try:
-        wait_for(
-            lambda: flight.said("not closing on its target") and flight.said("no reading for"), 90
-        )
-    finally:
-        code = flight.stop()
-        boats.stop()
-    assert code == 0, flight.out
+    flight = fly_until(
+        session_dir,
+        port,
+        boats,
+        lambda f: f.said("not closing on its target") and f.said("no reading for"),
+    )
     closing = [line for line in flight.lines if "not closing" in line]
     assert closing[0].startswith("warning: robot 0") and "SYSID_ENFORCE" in closing[0]
     silent = [line for line in flight.lines if "no reading for" in line]
