@@ -170,7 +170,7 @@ def arithmetic() -> dict:
     """What decides the last bits of a computation besides its inputs and code: the
     versions of NumPy and SciPy, the BLAS in effect and numpy's SIMD kernels (the keys
     of the caches of computed results: the fits here, g's tables in
-    :mod:`aslap.models.gaussian_tables`)."""
+    :mod:`aslap.models.table_cache`)."""
     return {
         "versions": [scipy.__version__, np.__version__],
         "blas": _blas(),

@@ -26,20 +26,13 @@ expectations (:func:`aslap.models.propagation.hat_expectations`).
 
 from __future__ import annotations
 
-import functools
-import os
-from pathlib import Path
-
 import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
 
-from aslap.data.fetch import cache_dir
-from aslap.gp.fit import arithmetic
-from aslap.io import atomic_write, json_text, sha256_hex
-from aslap.models import axis_tables, propagation
 from aslap.models.axis_tables import AxisTables, Located, bilinear_matrix, slope_weights
 from aslap.models.propagation import hat_expectations
+from aslap.models.table_cache import TableCache
 
 Array = NDArray[np.float64]
 
@@ -152,7 +145,7 @@ class GaussianTables(AxisTables):
             self._factors.append(direct)
             # The slopes and the exact reads read the tables unfolded.
             self._plain_factors.append(plain_direct if self.folded else direct)
-        self.tables_, self._plain = _TableCache(self, steps).read()
+        self.tables_, self._plain = TableCache(self, steps).read()
         self.n_rows = self.tables_[0].shape[0] if self.tables_ else 0
 
     def built(self, steps: list[int]) -> tuple[list[Array], list[Array]]:
@@ -312,82 +305,6 @@ class GaussianTables(AxisTables):
         which = tuple(range(len(self.cores))) if which is None else which
         where = self.locate(np.ascontiguousarray(mean.T), np.ascontiguousarray(sd.T))
         return np.stack([self.expect(c, where) for c in which], axis=1)
-
-
-@functools.cache
-def _code_digest() -> str:
-    """The SHA-256 of the tabulating code's source."""
-    files = [__file__, axis_tables.__file__, propagation.__file__]
-    return sha256_hex(b"".join(Path(f).read_bytes() for f in files))
-
-
-class _TableCache:
-    """:meth:`GaussianTables.built` kept in the user cache (``tables/`` under
-    :func:`aslap.data.fetch.cache_dir`), named by the SHA-256 of everything it depends
-    on: the nodes, the σ range and spacing, the decompositions, the node steps, the
-    tabulating code's source and :func:`aslap.gp.fit.arithmetic`. A field session's
-    every ``aslap session step`` loads its model, and building g's tables was most of
-    that (1 s on Lac Hertel); reading them is a memory map (the pages a step reads).
-    ``ASLAP_TABLE_CACHE=0`` turns it off; an entry that cannot be read, or of the wrong
-    size, is built and replaced; a cache that cannot be written is skipped."""
-
-    def __init__(self, tables: GaussianTables, steps: list[int]):
-        self.tables, self.steps = tables, steps
-        rows = tables.n_nodes * int(np.sum(tables.n_sd))
-        cols = [core.shape[0] for core in tables.cores]
-        self.shapes = [(rows, r) for r in cols] * (2 if tables.folded else 1)
-        self.entry = None
-        if os.environ.get("ASLAP_TABLE_CACHE", "1") != "0":
-            head = json_text(
-                {
-                    "code": _code_digest(),
-                    "arithmetic": arithmetic(),
-                    "steps": steps,
-                    "log_step": float(tables.log_step),
-                    "shapes": self.shapes,
-                },
-                indent=None,
-            ).encode()
-            parts = [tables.low, tables.step, tables.sd_lo, tables.n_sd.astype(np.float64)]
-            for core, factors in tables.decompositions_:
-                parts += [core, *factors]
-            body = b"".join(np.ascontiguousarray(p, dtype=np.float64).tobytes() for p in parts)
-            self.entry = cache_dir() / "tables" / f"{sha256_hex(head + body)}.npy"
-
-    def read(self) -> tuple[list[Array], list[Array]]:
-        """The built tables: from the cache, else built (and kept)."""
-        flat = self._load()
-        if flat is None:
-            tables, plains = self.tables.built(self.steps)
-            self._write(tables + (plains if self.tables.folded else []))
-            return tables, plains
-        arrays, at = [], 0
-        for rows, cols in self.shapes:
-            arrays.append(flat[at : at + rows * cols].reshape(rows, cols))
-            at += rows * cols
-        C = len(self.steps)
-        return arrays[:C], arrays[C:] if self.tables.folded else arrays[:C]
-
-    def _load(self) -> Array | None:
-        if self.entry is None:
-            return None
-        try:
-            flat = np.load(self.entry, mmap_mode="r", allow_pickle=False)
-        except (OSError, ValueError):
-            return None
-        if flat.dtype != np.float64 or flat.shape != (sum(r * c for r, c in self.shapes),):
-            return None
-        return flat
-
-    def _write(self, arrays: list[Array]) -> None:
-        if self.entry is None:
-            return
-        flat = np.concatenate([a.reshape(-1) for a in arrays])
-        try:
-            self.entry.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(self.entry, lambda p: np.save(p, flat, allow_pickle=False))
-        except OSError:
-            pass
 
 
 class TableEvaluation:
