@@ -37,6 +37,15 @@ OBJECTIVES = ("total", "epistemic")
 DEFAULT_LOOKAHEAD = 2
 # The parts of a survey the models can be learned from (aslap.world.splits).
 FIT_SPLITS = ("none", "legs", "halves")
+# The largest --mission-day shift (aslap.data.synthetic.mission_day_fields), in survey sds.
+MAX_MISSION_DAY = 5.0
+# Who decides where the direct latent samples are taken (aslap.sim.latent_samples): the
+# planner, by their value per step spent, or a naive rule to compare with.
+LATENT_RULES = ("plan", "random", "spread")
+# g's error δ: left out (today's belief), or a spatial GP with the survey's prior.
+DISCREPANCIES = ("off", "survey")
+# The observable fields' kernels and means: fixed (the survey's) or re-estimated online.
+ONLINE_KERNELS = ("off", "map")
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -133,6 +142,12 @@ class ScenarioConfig:
         The part of the survey the team's models are learned from: ``"none"`` (all),
         ``"legs"`` (every other leg of the track) or ``"halves"`` (one half of the
         lake); the truth always uses every sample (:mod:`aslap.world.splits`).
+    mission_day : float
+        SHIFT, from 0 to 5 (``--mission-day``; synthetic scenario only): the truth the
+        missions are scored against is the lake on a mission day, its fields a variant
+        of the survey's that drifts further with SHIFT (the models are still learned on
+        the survey; :func:`aslap.data.synthetic.mission_day_fields`). 0: the survey's
+        lake (off).
     """
 
     data: str = "synthetic"
@@ -145,6 +160,7 @@ class ScenarioConfig:
     lon_column: str | None = None
     fit_split: str = "none"
     default_cells_long_side: int = 25
+    mission_day: float = 0.0
 
     def __post_init__(self) -> None:
         if self.grid is not None and self.cell_size is not None:
@@ -173,6 +189,20 @@ class ScenarioConfig:
             raise InputError(f"--seed must be a non-negative integer, got {self.seed!r}")
         _positive_int("default_cells_long_side", self.default_cells_long_side)
         _choice("fit split", self.fit_split, FIT_SPLITS)
+        self._check_mission_day()
+
+    def _check_mission_day(self) -> None:
+        shift = self.mission_day
+        ok = not isinstance(shift, bool) and isinstance(shift, int | float)
+        if not (ok and math.isfinite(shift) and 0 <= shift <= MAX_MISSION_DAY):
+            raise InputError(
+                f"--mission-day must be a number from 0 (off) to {MAX_MISSION_DAY:g}, got {shift!r}"
+            )
+        object.__setattr__(self, "mission_day", float(shift))
+        if shift > 0 and self.data != "synthetic":
+            raise InputError(
+                "--mission-day needs the synthetic scenario (on real data use --fit-split)"
+            )
 
 
 @dataclass(frozen=True)
@@ -239,6 +269,27 @@ class MissionConfig:
         home fits. ``"turn-home"``: the naive rule to compare with; the planner chooses
         freely, and a robot whose free choice would leave it short of the way home takes
         the first step of a shortest way home instead.
+    latent_samples : int
+        K, the direct readings of the latent the team may take (``--latent-samples``,
+        0 to the horizon), each with the noise of the survey's latent column; the robot
+        that takes one stays ``latent_dwell`` steps in its cell without other readings.
+    latent_dwell : int
+        Steps a latent sample holds its robot (``--latent-dwell``, default 2).
+    latent_rule : str
+        Who decides when, where and by whom: ``"plan"`` (the planner, by the fall of
+        φ̂'s variance per step spent against the observable readings given up),
+        ``"random"`` (K random water cells) or ``"spread"`` (K cells placed to fill the
+        water before the mission); with the naive rules the nearest free robot goes
+        to each cell in turn.
+    discrepancy : str or None
+        g's error δ (docs/decisions.md, "g's error"): ``"survey"`` (a spatial GP whose
+        prior comes from the survey's held-out residuals, re-estimated from the latent
+        readings) or ``"off"`` (φ̂ = g(Ẑ), as before). None: ``"survey"`` with latent
+        samples, else ``"off"``.
+    online_kernels : str
+        ``"map"``: re-estimate each observable field's mean, variance, length scale and
+        noise from the team's own readings, the survey's values as the prior
+        (:mod:`aslap.gp.online`); ``"off"``: the survey's (the default).
     """
 
     horizon: int = 150
@@ -259,10 +310,16 @@ class MissionConfig:
     recover: tuple[str, ...] = ()
     reserve: float | None = None
     budget_rule: str = "plan"
+    latent_samples: int = 0
+    latent_dwell: int = 2
+    latent_rule: str = "plan"
+    discrepancy: str | None = None
+    online_kernels: str = "off"
 
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
         self._check_budget()
+        self._check_latent()
         _positive_int("--robots-per-sensor", self.robots_per_sensor)
         self._check_planner()
         _choice("propagation", self.propagation, PROPAGATIONS)
@@ -296,6 +353,26 @@ class MissionConfig:
             if not self.has_budget:
                 raise InputError("--reserve needs --budget or --budget-per-robot")
             object.__setattr__(self, "reserve", _metres("--reserve", self.reserve, zero=True))
+
+    def _check_latent(self) -> None:
+        k = self.latent_samples
+        if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= self.horizon:
+            raise InputError(
+                f"--latent-samples must be a whole number from 0 to the horizon "
+                f"({self.horizon}), got {k!r}"
+            )
+        _positive_int("--latent-dwell", self.latent_dwell)
+        _choice("latent-sample rule", self.latent_rule, LATENT_RULES)
+        if self.discrepancy is None:
+            object.__setattr__(self, "discrepancy", "survey" if k else "off")
+        _choice("discrepancy", self.discrepancy, DISCREPANCIES)
+        if k and self.discrepancy == "off":
+            raise InputError("--latent-samples needs --discrepancy survey (they correct g's error)")
+        _choice("online kernels", self.online_kernels, ONLINE_KERNELS)
+        if k and self.has_budget:
+            raise InputError(
+                "--latent-samples does not run with a budget yet (a dwell spends no distance)"
+            )
 
     @property
     def has_budget(self) -> bool:

@@ -19,11 +19,13 @@ makes the belief overconfident when places are revisited.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from aslap.belief.discrepancy import Discrepancy
 from aslap.belief.fields import (
     DEFAULT_RULE,
     FieldPosterior,
@@ -34,6 +36,7 @@ from aslap.belief.fields import (
     settle,
 )
 from aslap.belief.latent import MonteCarloLatent, TabulatedLatent, tabulated_moments
+from aslap.belief.online import OnlineKernels
 from aslap.config import MissionConfig
 from aslap.gp.sites import Sites
 from aslap.models.correlation import CorrelationModel
@@ -159,6 +162,72 @@ class TeamBelief:
             field_posterior(world, s, batch, capacity[s], rule, self.sources[s]) for s in range(S)
         ]
         self._latent: TabulatedLatent | MonteCarloLatent | None = None
+        # g's error δ (config.discrepancy "survey"): corrected by direct latent readings.
+        self.discrepancy = (
+            Discrepancy(
+                world.grid.centres,
+                world.discrepancy_prior(),
+                world.latent_spatial.noise,
+                batch,
+                max(world.latent_map.noise - world.discrepancy_prior().white, 0.0),
+            )
+            if config.discrepancy == "survey"
+            else None
+        )
+        self._mapped: LatentMoments | None = None
+        # With online kernels (one mission at a time): the refits, and every field
+        # update (:meth:`rebuilt` replays them).
+        self.online: OnlineKernels | None = None
+        self.history: list[list[tuple]] | None = None
+        if config.online_kernels == "map":
+            if batch != 1:
+                raise ValueError("online kernels refit one mission's fields: batch must be 1")
+            self.online = OnlineKernels(world.spatial, world.grid.centres)
+            self.history = [[] for _ in range(S)]
+
+    def refitted(self, step: int) -> TeamBelief:
+        """With online kernels: the belief after the refits due now (this one if none is
+        due), each logged in ``online.refits``."""
+        if self.online is None:
+            return self
+        due = self.online.due()
+        if not due:
+            return self
+        models = list(self.world.spatial)
+        for t in due:
+            models[t] = self.online.refit(t, step)
+        tic = time.perf_counter()
+        out = self.rebuilt(self.world.with_spatial(tuple(models)))
+        self.online.done(time.perf_counter() - tic)
+        return out
+
+    def rebuilt(self, world: World) -> TeamBelief:
+        """This belief under another world's field models (online kernels): a belief
+        built on ``world`` that takes every field update this one took, in order, the
+        fields' own readings with the new models' noise (the pseudo-readings as they
+        were: h_s made them); h_s, the co-located readings and δ carried over."""
+        if self.history is None:
+            raise ValueError("rebuilt needs a belief that keeps its history (online kernels)")
+        out = TeamBelief(
+            world,
+            Team.of(world, self.config.robots_per_sensor),
+            self.config,
+            self.batch,
+            self.rngs,
+            self.rule,
+            self.settle_forms,
+        )
+        noise = out.team.noise
+        for t, updates in enumerate(self.history):
+            for sites, values, var, own, per in updates:
+                var = np.where(own & np.isfinite(var), noise[t] / per, var)
+                out.fields[t].add(sites, values, var)
+                if out.settle_forms:
+                    out.fields[t] = settle(out.fields[t], out.rule)
+            out.history[t] = list(updates)
+        out.h, out._unpaired, out.discrepancy = self.h, self._unpaired, self.discrepancy
+        out.online = self.online
+        return out
 
     # ------------------------------------------------------------------ reading it
     def zmean(self) -> Array:
@@ -185,6 +254,33 @@ class TeamBelief:
         if self._latent is None:
             self._latent = self._propagate()
         return self._latent
+
+    def mapped(self) -> LatentMoments:
+        """φ̂ at every cell of every mission (B, n) as it is scored, mapped and reported:
+        :meth:`latent` everywhere, with g's error δ when the belief models it
+        (:mod:`aslap.belief.discrepancy`). The planners of observable readings read
+        :meth:`latent`, the part their readings can change."""
+        now = self.latent().everywhere()
+        if self.discrepancy is None:
+            return now
+        if self._mapped is None:
+            self._mapped = self.discrepancy.correct(now)
+        return self._mapped
+
+    def observe_latent(self, missions: IntArray, cells: IntArray, values: Array) -> None:
+        """Condition δ on direct latent readings ``values`` (normalised) at ``cells``,
+        one per entry of ``missions`` (all (k,))."""
+        if self.discrepancy is None:
+            raise ValueError("this belief does not model g's error (discrepancy off)")
+        now = self.latent().everywhere()
+        for b, c, y in zip(
+            np.asarray(missions).tolist(),
+            np.asarray(cells).tolist(),
+            np.asarray(values).tolist(),
+            strict=True,
+        ):
+            self.discrepancy.add(b, c, y, now)
+        self._mapped = None
 
     def latent_given(self, cells: IntArray, zmean: Array, zsd: Array) -> LatentMoments:
         """φ̂ at cells (B, M) if Ẑ there had means ``zmean`` and standard deviations
@@ -305,13 +401,28 @@ class TeamBelief:
         if not first and self.use_h and self.config.refine:
             self._refine(kinds, cells, readings, present)  # line 9
         grid_kinds = np.broadcast_to(kinds, cells.shape)
+        if self.online is not None:  # the readings against the belief before them
+            per = np.ones(len(kinds)) if counts is None else np.asarray(counts, np.float64)
+            self.online.record(
+                np.stack([f.mean[0] for f in self.fields]),
+                np.stack([f.var[0] for f in self.fields]),
+                self.team.noise[kinds] / per,
+                kinds,
+                cells[0],
+                readings[0],
+                None if present is None else present[0],
+            )
         observed = self.observations(grid_kinds, cells, readings, not first, counts, present)
         for t, obs in enumerate(observed):
             cols = np.flatnonzero(obs.active[0])
             if not len(cols):
                 continue
             cols = cols[np.argsort(kinds[cols] == t, kind="stable")]  # pseudo-readings first
-            self.fields[t].add(obs.sites.take(cols), obs.values[:, cols], obs.noise[:, cols])
+            update = (obs.sites.take(cols), obs.values[:, cols], obs.noise[:, cols])
+            self.fields[t].add(*update)
+            if self.history is not None:
+                per = np.ones(len(kinds)) if counts is None else np.asarray(counts, np.float64)
+                self.history[t].append((*update, kinds[cols] == t, per[cols]))
             if self.settle_forms:
                 self.fields[t] = settle(self.fields[t], self.rule)
         if first:
@@ -323,6 +434,7 @@ class TeamBelief:
                         if key[0] == s:
                             waiting[c] = z
         self._latent = None
+        self._mapped = None
 
     # ------------------------------------------------------------------ saving it
     def state(self) -> tuple[dict, dict[str, Array]]:
@@ -344,6 +456,9 @@ class TeamBelief:
             for (s, s2), waiting in self._unpaired[b].items():
                 arrays[f"u{b}.{s}.{s2}.cell"] = np.fromiter(waiting, np.int64, len(waiting))
                 arrays[f"u{b}.{s}.{s2}.z"] = np.fromiter(waiting.values(), np.float64)
+        if self.discrepancy is not None:
+            meta["discrepancy"], more = self.discrepancy.state()
+            arrays |= more
         return meta, arrays
 
     def restore(self, meta: dict, arrays: dict[str, Array]) -> None:
@@ -392,8 +507,11 @@ class TeamBelief:
                     for key in self._unpaired[b]
                 }
             )
+        if self.discrepancy is not None and "discrepancy" in meta:
+            self.discrepancy.restore(meta["discrepancy"], arrays)
         self.fields, self.h, self._unpaired = fields, h, unpaired
         self._latent = None
+        self._mapped = None
 
     def _refine(
         self,

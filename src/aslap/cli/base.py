@@ -11,7 +11,10 @@ import click
 
 from aslap.config import (
     BUDGET_RULES,
+    DISCREPANCIES,
+    LATENT_RULES,
     OBJECTIVES,
+    ONLINE_KERNELS,
     PLANNERS,
     PROPAGATIONS,
     PSEUDO_ERRORS,
@@ -112,6 +115,18 @@ def world_options(f):
 def scenario_options(f):
     """Options shared by every command that builds a world and a team."""
     opts = [
+        # A scenario option, but only for simulations: a model file (fit) keeps the
+        # survey's own truth for rehearsals.
+        click.option(
+            "--mission-day",
+            type=float,
+            default=0.0,
+            show_default=True,
+            metavar="SHIFT",
+            help="Synthetic only: score against the lake on a mission day, its fields "
+            "drifted from the survey's by SHIFT (0 to 5; 0: off); the models are still "
+            "learned on the survey.",
+        ),
         click.option("--robots-per-sensor", type=int, default=1, show_default=True),
         click.option(
             "--horizon", type=int, default=150, show_default=True, help="T, moves per robot."
@@ -166,8 +181,53 @@ def scenario_options(f):
             help="Plan every move within the budget, or plan freely and turn home when it "
             "runs out (the naive rule, to compare with).",
         ),
+        *latent_options(),
     ]
     return world_options(apply_options(f, opts))
+
+
+def latent_options() -> list:
+    """g's error, direct latent samples and online kernels (simulations)."""
+    return [
+        click.option(
+            "--latent-samples",
+            type=int,
+            default=0,
+            show_default=True,
+            metavar="K",
+            help="Direct readings of the latent the team may take (0 to the horizon).",
+        ),
+        click.option(
+            "--latent-dwell",
+            type=int,
+            default=2,
+            show_default=True,
+            metavar="STEPS",
+            help="Steps a latent sample holds its robot in its cell.",
+        ),
+        click.option(
+            "--latent-rule",
+            type=click.Choice(LATENT_RULES),
+            default="plan",
+            show_default=True,
+            help="Who places the latent samples: the planner, or a naive rule (random "
+            "water cells, or cells filling the water) to compare with.",
+        ),
+        click.option(
+            "--discrepancy",
+            type=click.Choice(DISCREPANCIES),
+            default=None,
+            help="Model g's error δ as a spatial GP with the survey's prior (default: "
+            "with latent samples).",
+        ),
+        click.option(
+            "--online-kernels",
+            type=click.Choice(ONLINE_KERNELS),
+            default="off",
+            show_default=True,
+            help="Re-estimate each field's mean and kernel from the team's readings (MAP).",
+        ),
+    ]
 
 
 def budget_options(what: str) -> list:
@@ -216,6 +276,7 @@ def scenario_config(kw: dict[str, Any]) -> ScenarioConfig:
         lat_column=kw["lat_column"],
         lon_column=kw["lon_column"],
         fit_split=kw["fit_split"],
+        mission_day=kw.get("mission_day", 0.0),  # simulations only (scenario_options)
     )
 
 
@@ -236,6 +297,11 @@ def mission_configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig,
         ),
         recover=tuple(kw["recover"]),
         budget_rule=kw["budget_rule"],
+        latent_samples=kw["latent_samples"],
+        latent_dwell=kw["latent_dwell"],
+        latent_rule=kw["latent_rule"],
+        discrepancy=kw["discrepancy"],
+        online_kernels=kw["online_kernels"],
         **mission,
     )
     return scenario, m

@@ -30,10 +30,11 @@ from aslap.belief.fields import DEFAULT_RULE, FormRule
 from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
-from aslap.models.propagation import LatentBelief
+from aslap.models.propagation import LatentBelief, LatentMoments
 from aslap.planning.budget import Budget
 from aslap.planning.registry import make_planner
 from aslap.sim.budgets import budgeted_move, make_budget, recovery_cells, robot_budgets
+from aslap.sim.latent_samples import LatentSampling
 from aslap.sim.streams import default_plan_rng
 from aslap.world.metrics import calibration, mse_per_row
 from aslap.world.scenario import World
@@ -130,6 +131,9 @@ class MissionResult:
         With a budget: whether each robot's mission had ended by each step (it stood on
         its recovery cell with too little left to go anywhere and back, and took no more
         readings).
+    latent_samples : tuple of (step, robot, cell)
+        The direct latent samples the mission took (``--latent-samples``): the step each
+        began (its reading reached δ ``latent_dwell`` − 1 steps later), by whom, where.
     """
 
     sensors: IntArray
@@ -148,6 +152,7 @@ class MissionResult:
     budget: Array | None = None
     home: IntArray | None = None
     ended: NDArray[np.bool_] | None = None
+    latent_samples: tuple[tuple[int, int, int], ...] = ()
 
     @property
     def ended_home(self) -> NDArray[np.bool_] | None:
@@ -219,6 +224,13 @@ def run_missions(
     team = Team.of(world, config.robots_per_sensor)
     starts = _checked_starts(world, config, team, starts, rngs, plan_rngs)
     plan_rngs = plan_rngs if plan_rngs is not None else [default_plan_rng(r) for r in rngs]
+    if config.online_kernels == "map" and len(starts) > 1:  # each mission its own fields
+        return [
+            run_missions(world, config, starts[b : b + 1], [rngs[b]], [plan_rngs[b]], rule, record)[
+                0
+            ]
+            for b in range(len(starts))
+        ]
     planner = make_planner(config)
     belief = TeamBelief(world, team, config, len(starts), rngs, rule)
     sense = _Sensing(world, team, config, rngs)
@@ -227,6 +239,7 @@ def run_missions(
     groups = _groups(everyone, config.team_update)
 
     budget = make_budget(world, config, starts)
+    latent = LatentSampling(world, config, team, rngs)
     pos = starts.copy()
     z = sense(everyone, pos)  # line 2
     with _at_step(0):
@@ -239,24 +252,31 @@ def run_missions(
             continue
         with _at_step(t):
             tic = time.perf_counter()
+            latent.start(t, pos, belief, plan_rngs)  # direct latent samples begun now
+            held = latent.held()
             for group in groups:
                 if budget is None:
-                    pos = planner.plan(belief, team, pos, world.grid, plan_rngs, group)  # 7
+                    moved = planner.plan(belief, team, pos, world.grid, plan_rngs, group)  # 7
+                    pos = latent.steer(pos, moved, group) if latent.active else moved
                     z[:, group] = sense(group, pos[:, group])  # line 8
-                    belief.observe(group, pos[:, group], z[:, group])  # lines 9–13
+                    present = ~held[:, group] if held.any() else None  # a dwell reads nothing
+                    belief.observe(group, pos[:, group], z[:, group], present=present)  # 9–13
                 else:
                     pos, z = budgeted_move(
                         planner, belief, team, world, plan_rngs, group, budget, pos, z, sense
                     )
             if budget is not None:
                 budget.step_done()
+            latent.finish_step(t, belief)
+            belief = belief.refitted(t)  # online kernels: the refits due after this step
+            team = belief.team
             if planner.reads_every_cell:  # φ̂ everywhere, for the next decision: its cost
                 belief.latent().everywhere()
             track.step_seconds[t - 1] = (time.perf_counter() - tic) / len(starts)
             track.moved(t, pos, z, budget)
             track.score(t, belief)
     track.check_finite()
-    return track.results(team, belief, config.condition, budget)
+    return track.results(team, belief, config.condition, budget, latent.taken)
 
 
 def _taken(obs: tuple[Array, Array, Array]) -> tuple[Array, Array, Array]:
@@ -361,7 +381,7 @@ class _Track:
     def score(self, t: int, belief: TeamBelief) -> None:
         """φ̂ at every cell (the MSE and calibration curves), one lookup for the whole
         batch; the decisions themselves only read φ̂ where the planner asks."""
-        now = belief.latent().everywhere()
+        now = belief.mapped()
         truth = self.world.latent_truth
         self.scores[0, :, t] = mse_per_row(truth, now.mean)
         self.scores[1:, :, t] = calibration(truth, now.mean, now.var)
@@ -376,10 +396,16 @@ class _Track:
                 raise NumericalError(f"the latent belief has non-finite values at step {step}")
 
     def results(
-        self, team: Team, belief: TeamBelief, condition: str, budget: Budget | None = None
+        self,
+        team: Team,
+        belief: TeamBelief,
+        condition: str,
+        budget: Budget | None = None,
+        taken: list[list[tuple[int, int, int]]] | None = None,
     ) -> list[MissionResult]:
         """One :class:`MissionResult` per mission (copies: independent of the batch)."""
         latent = belief.latent()
+        mapped = belief.mapped() if belief.discrepancy is not None else None
         zvar = belief.zvar()
         hist = self.hist
         with_budget = budget is not None
@@ -391,7 +417,11 @@ class _Track:
                 self.scores[0, b].copy(),
                 self.scores[1, b].copy(),
                 self.scores[2, b].copy(),
-                latent.mission(b),
+                latent.mission(b)
+                if mapped is None
+                else LatentMoments(
+                    mapped.mean[b].copy(), mapped.var[b].copy(), mapped.epistemic[b].copy()
+                ),
                 zvar[b].copy(),
                 condition,
                 self.step_seconds.copy(),
@@ -401,6 +431,7 @@ class _Track:
                 budget.total[b].copy() if with_budget else None,
                 budget.home[b].copy() if with_budget else None,
                 self.ended[:, b].copy() if with_budget else None,
+                tuple(taken[b]) if taken else (),
             )
             for b in range(self.scores.shape[1])
         ]

@@ -18,6 +18,7 @@ STARTS_KEY = 0x57A7  # the trials' start cells
 NOISE_KEY = 0x7E57  # a trial's sensor noise
 PLAN_KEY = 0x91A4  # a planner's stream, apart from the noise stream
 MAP_TRIAL_KEY = 0x3A95  # the representative trial whose maps an experiment writes
+LATENT_KEY = 0x1A7E  # a mission's direct latent samples: their noise and naive cells
 
 
 def trial_starts(n_cells: int, n_robots: int, trials: int, seed: int) -> IntArray:
@@ -37,12 +38,24 @@ def plan_rng(seed: int, trial: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([seed, PLAN_KEY, trial]))
 
 
-def default_plan_rng(rng: np.random.Generator) -> np.random.Generator:
-    """A planner stream derived from (not drawn from) a mission's noise generator."""
+def derived_rng(rng: np.random.Generator, key: int) -> np.random.Generator:
+    """A stream derived from (not drawn from) a generator's seed and ``key``."""
     seq = rng.bit_generator.seed_seq
     return np.random.default_rng(
-        np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, PLAN_KEY))
+        np.random.SeedSequence(seq.entropy, spawn_key=(*seq.spawn_key, key))
     )
+
+
+def default_plan_rng(rng: np.random.Generator) -> np.random.Generator:
+    """A planner stream derived from (not drawn from) a mission's noise generator."""
+    return derived_rng(rng, PLAN_KEY)
+
+
+def latent_rng(rng: np.random.Generator) -> np.random.Generator:
+    """A mission's latent-sample stream (their noise, a naive rule's cells), derived from
+    its noise generator, so that the observable readings' noise is the same with and
+    without latent samples (a paired comparison)."""
+    return derived_rng(rng, LATENT_KEY)
 
 
 def representative_trial(seed: int, trials: int) -> int:

@@ -55,9 +55,19 @@ def setting_key(config: ExperimentConfig) -> str:
     # Options added later enter the key only when set, so the settings of before keep
     # their keys (and their finished units).
     unset_budget = (("budget", None), ("budget_per_robot", []), ("recover", []))
-    for name, unset in (*unset_budget, ("reserve", None), ("budget_rule", "plan")):
+    unset_latent = (
+        ("latent_samples", 0),
+        ("latent_dwell", 2),
+        ("latent_rule", "plan"),
+        ("discrepancy", "off"),
+        ("online_kernels", "off"),
+    )
+    later = (*unset_budget, ("reserve", None), ("budget_rule", "plan"), *unset_latent)
+    for name, unset in later:
         if resolved["mission"].get(name) == unset:
             resolved["mission"].pop(name)
+    if resolved["scenario"].get("mission_day") == 0.0:
+        resolved["scenario"].pop("mission_day")
     return digest_of(resolved)
 
 

@@ -9,6 +9,7 @@ spatial kernels of the observables, g, and h_s.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import gc
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +21,7 @@ from numpy.typing import NDArray
 from aslap.config import ScenarioConfig
 from aslap.data.fetch import DATASETS, cached_path
 from aslap.data.survey import Survey, load_survey
-from aslap.data.synthetic import synthetic_survey
+from aslap.data.synthetic import mission_day_fields, synthetic_survey
 from aslap.errors import InputError
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.gp.incremental import KernelRows
@@ -28,6 +29,7 @@ from aslap.gp.kernels import RBF
 from aslap.gp.sparse import InducingBasis, inducing_cells
 from aslap.io import sha256_file, sha256_hex
 from aslap.models.correlation import CorrelationModel, ResidualModel
+from aslap.models.discrepancy import DiscrepancyPrior, survey_discrepancy
 from aslap.models.latent_map import LatentMap
 from aslap.world.area import Area
 from aslap.world.grid import Grid, make_grid, survey_region
@@ -36,6 +38,12 @@ from aslap.world.scaler import MinMaxScaler
 from aslap.world.splits import fit_mask
 
 Array = NDArray[np.float64]
+
+DISCREPANCY_KEY = 0xD17A  # the stream of δ's prior fit (g's held-out fits, the subset)
+# δ's length scale is seen from the survey's track, along which errors correlate at
+# metres; a mission's readings, cells apart, must be able to take it to the lake's
+# scale: a factor e^3 ≈ 20 is 3 sds.
+DISCREPANCY_LENGTH_LOG_SD = 1.0
 
 
 @dataclass(frozen=True)
@@ -79,6 +87,7 @@ class World:
     latent_map: LatentMap
     correlations: tuple[CorrelationModel, ...]
     residuals: dict[tuple[int, int], ResidualModel] = field(default_factory=dict)
+    fit_keep: NDArray[np.bool_] | None = field(default=None, repr=False, compare=False)
     kernel_rows: tuple[KernelRows, ...] = field(default=(), init=False, repr=False, compare=False)
 
     _cache: dict = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -112,6 +121,43 @@ class World:
         # missions' GPs on first use and shared by every mission on this world.
         rows = tuple(KernelRows(m.kernel, self.grid.centres) for m in self.spatial)
         object.__setattr__(self, "kernel_rows", rows)
+
+    def with_spatial(self, spatial: tuple[SpatialModel, ...]) -> World:
+        """This world with other field models (online kernels): the same survey, grid,
+        truth, g and h_s; δ's prior and h_s's residual kernels carried over."""
+        out = dataclasses.replace(self, spatial=tuple(spatial))
+        out._cache.update(
+            {k: v for k, v in self._cache.items() if k == "discrepancy" or k[0] == "residual"}
+        )
+        return out
+
+    def discrepancy_prior(self) -> DiscrepancyPrior:
+        """δ's prior, g's error as a spatial GP (:func:`~aslap.models.discrepancy.
+        survey_discrepancy`), from the samples the models were learned from
+        (``fit_keep``), computed on first use and seeded by the survey alone."""
+        if "discrepancy" not in self._cache:
+            keep = self.fit_keep if self.fit_keep is not None else slice(None)
+            xy = self.survey.xy[keep]
+            Z = np.stack(
+                [self.scalers[k].transform(self.survey.column(k))[keep] for k in self.observables],
+                axis=1,
+            )
+            phi = self.scalers[self.latent].transform(self.survey.column(self.latent))[keep]
+            rng = np.random.default_rng(np.random.SeedSequence([len(phi), DISCREPANCY_KEY]))
+            prior = survey_discrepancy(xy, Z, phi, rng, length_log_sd=DISCREPANCY_LENGTH_LOG_SD)
+            # A δ shorter than two cells cannot be mapped on this grid: what the survey
+            # shows below that (errors correlated along its track) is left to the
+            # prior's width and the mission's latent readings.
+            floor = 2.0 * float(max(self.grid.cell))
+            if prior.length_scale < floor:
+                prior = dataclasses.replace(
+                    prior,
+                    length_scale=floor,
+                    source=f"{prior.source}; length scale {prior.length_scale:.3g} m raised "
+                    f"to two cells, {floor:.3g} m",
+                )
+            self._cache["discrepancy"] = prior
+        return self._cache["discrepancy"]
 
     @property
     def observables(self) -> tuple[str, ...]:
@@ -248,6 +294,19 @@ def _team_models(
     return g, h, residuals
 
 
+def _mission_day_truth(
+    cfg: ScenarioConfig, survey: Survey, scalers: dict[str, MinMaxScaler], grid: Grid
+) -> dict[str, Array]:
+    """Each quantity's noise-free value on the mission day at the cell centres, in the
+    survey's normalised units (a shifted field may leave [0, 1])."""
+    if survey.source != "synthetic":
+        raise InputError(
+            "--mission-day needs the synthetic scenario (on real data use --fit-split)"
+        )
+    day = mission_day_fields(cfg.seed, cfg.mission_day, grid.centres)
+    return {k: scalers[k].transform(day[k]) for k in scalers}
+
+
 def build_world(
     cfg: ScenarioConfig, survey: Survey | None = None, area: Area | None = None
 ) -> World:
@@ -259,6 +318,9 @@ def build_world(
     The scalers, the water, and the ground truth (each quantity's GP regression on every
     sample, with its own fitted kernel) come from the whole survey; the models the team
     is given come from the part ``cfg.fit_split`` keeps (:mod:`aslap.world.splits`).
+    With ``cfg.mission_day`` > 0 (synthetic only) the truth is instead the mission
+    day's noise-free fields at the cell centres (:func:`_mission_day_truth`); the
+    models are the same.
     """
     survey = survey if survey is not None else load_scenario_survey(cfg)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 0xA51A]))
@@ -273,7 +335,10 @@ def build_world(
     xy = survey.xy
     extent = float(max(np.ptp(xy[:, 0]), np.ptp(xy[:, 1])))
     spatial = _fit_spatial(xy, norm, names, rng, extent)
-    truth_all = _ground_truth(spatial, xy, norm, grid)
+    if cfg.mission_day > 0:
+        truth_all = _mission_day_truth(cfg, survey, scalers, grid)
+    else:
+        truth_all = _ground_truth(spatial, xy, norm, grid)
     truth = np.stack([truth_all[k] for k in survey.observables], axis=1)
 
     # The models the team is given (spatial kernels, g, h_s, their errors) are learned
@@ -300,4 +365,5 @@ def build_world(
         latent_map=g,
         correlations=h,
         residuals=residuals,
+        fit_keep=keep,
     )
