@@ -272,6 +272,11 @@ class TeamBelief:
         one per entry of ``missions`` (all (k,))."""
         if self.discrepancy is None:
             raise ValueError("this belief does not model g's error (discrepancy off)")
+        cells = np.asarray(cells, dtype=np.int64)
+        if len(cells) and (cells.min() < 0 or cells.max() >= self.world.grid.n_cells):
+            raise ValueError(f"latent readings' cells must be in 0..{self.world.grid.n_cells - 1}")
+        if not np.isfinite(np.asarray(values, dtype=np.float64)).all():
+            raise ValueError("latent readings must be finite")
         now = self.latent().everywhere()
         for b, c, y in zip(
             np.asarray(missions).tolist(),

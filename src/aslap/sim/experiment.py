@@ -46,6 +46,8 @@ def run_trials(
                 doc = {**curves, "distinct_cells": len(np.unique(res.paths))}
                 if res.budget is not None:
                     doc |= budget_record(res)
+                if cfg.online_kernels != "off":
+                    doc["refits"] = len(res.refits)
                 out.append((cond, k, doc))
     return out
 

@@ -134,6 +134,9 @@ class MissionResult:
     latent_samples : tuple of (step, robot, cell)
         The direct latent samples the mission took (``--latent-samples``): the step each
         began (its reading reached δ ``latent_dwell`` − 1 steps later), by whom, where.
+    refits : tuple of dict
+        With online kernels: every refit of a field (:meth:`~aslap.belief.online.Refit.
+        to_dict`: step, field, readings, p-value, the models before and after, seconds).
     """
 
     sensors: IntArray
@@ -153,6 +156,7 @@ class MissionResult:
     home: IntArray | None = None
     ended: NDArray[np.bool_] | None = None
     latent_samples: tuple[tuple[int, int, int], ...] = ()
+    refits: tuple[dict, ...] = ()
 
     @property
     def ended_home(self) -> NDArray[np.bool_] | None:
@@ -432,6 +436,7 @@ class _Track:
                 budget.home[b].copy() if with_budget else None,
                 self.ended[:, b].copy() if with_budget else None,
                 tuple(taken[b]) if taken else (),
+                tuple(r.to_dict() for r in belief.online.refits) if belief.online else (),
             )
             for b in range(self.scores.shape[1])
         ]
