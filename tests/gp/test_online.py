@@ -209,13 +209,14 @@ def test_noise_never_drops_below_the_sensor_floor(prior):
     assert free.at_bounds == ("noise",)
 
 
-def test_refit_of_300_readings_is_fast(prior):
-    """m = 300 on one core: well under a second (measured ≈ 0.15 s)."""
+def test_refit_of_300_readings_converges(prior):
+    """m = 300 (a mission's worth of one field's readings) converges inside the box (its
+    time is benchmarks/bench_mission_day.py's, not a test's)."""
     X, y = draw_field(MISSION, 300, SIDE, np.random.default_rng(8))
     with threadpool_limits(1):
         fit = map_refit(prior, X, y)
     assert fit.converged
-    assert fit.seconds < 1.0
+    assert fit.at_bounds == ()
 
 
 def test_calibration_pvalue_closed_form():
