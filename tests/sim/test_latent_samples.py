@@ -10,7 +10,6 @@ import pytest
 from aslap.belief import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
-from aslap.models.discrepancy import posterior
 from aslap.sim.latent_samples import due_steps, spread_cells
 from aslap.sim.mission import run_mission, run_missions
 from aslap.sim.streams import latent_rng
@@ -57,8 +56,9 @@ def test_a_mission_takes_k_samples_and_each_holds_its_robot(synthetic_world, rul
 
 
 def test_the_latent_reading_corrects_phi_by_the_closed_form(synthetic_world):
-    """δ's posterior from the readings, the g-part's mean and variance as the residuals'
-    base and noise, against the models' dense solve."""
+    """δ = s·u with u stationary: its posterior from the readings against a dense solve
+    with δ's own kernel s(x) s(x') σ_u² ρ(x − x'), the g-part's mean as the residuals'
+    base and its variance outside δ in their noise."""
     w = synthetic_world
     cfg = MissionConfig(horizon=4, latent_samples=2, planner="paper")
     team = Team.of(w, 1)
@@ -71,23 +71,39 @@ def test_the_latent_reading_corrects_phi_by_the_closed_form(synthetic_world):
     b.observe_latent(np.array([0, 0]), at, y)
     d = b.discrepancy
     v, ls = d.hyper[0]
-    own = np.maximum(g.var[0, at] - d.overlap, 0.0)
-    X = w.grid.centres[at]
-    r = y - g.mean[0, at]
-    nu = w.latent_spatial.noise + own
-    # Dense: δ at the cells and at the readings jointly Gaussian; condition directly.
-    k = lambda a, c: v * np.exp(-((a[:, None] - c[None]) ** 2).sum(-1) / (2 * ls**2))  # noqa: E731
+    # The split of the g-part's variance, by hand.
+    E, A = g.epistemic[0], g.var[0] - g.epistemic[0]
+    white = np.minimum(A, w.latent_map.noise)
+    base = E + np.maximum(white - max(w.latent_map.noise - d.prior.white, 0.0), 0.0)
+    s = np.sqrt(1.0 + (A - white) / d.prior.variance)
     C = w.grid.centres
-    A = k(X, X) + np.diag(nu)
-    mean = k(C, X) @ np.linalg.solve(A, r)
-    var = v - np.einsum("ij,ji->i", k(C, X), np.linalg.solve(A, k(X, C)))
+
+    def k(a, c):
+        rho = np.exp(-((C[a][:, None] - C[c][None]) ** 2).sum(-1) / (2 * ls**2))
+        return v * s[a][:, None] * s[c][None] * rho
+
+    every = np.arange(len(C))
+    A_ = k(at, at) + np.diag(w.latent_spatial.noise + base[at])
+    r = y - g.mean[0, at]
+    mean = k(every, at) @ np.linalg.solve(A_, r)
+    var = v * s**2 - np.einsum("ij,ji->i", k(every, at), np.linalg.solve(A_, k(at, every)))
     m = b.mapped()
     np.testing.assert_allclose(m.mean[0], g.mean[0] + mean, atol=1e-10)
-    np.testing.assert_allclose(
-        m.var[0], np.maximum(g.var[0] - d.overlap, 0.0) + var, rtol=1e-9, atol=1e-12
+    np.testing.assert_allclose(m.var[0], base + var, rtol=1e-9, atol=1e-12)
+    # Without a reading φ̂ is as wide as the survey's held-out residual: V − o + σ_δ².
+    fresh = TeamBelief(w, team, cfg, 1)
+    fresh.observe(np.arange(2), cells, w.truth[cells[0], [0, 1]][None], first=True)
+    o = max(w.latent_map.noise - d.prior.white, 0.0)
+    gv = fresh.latent().everywhere().var[0]
+    np.testing.assert_allclose(fresh.mapped().var[0], gv - o + d.prior.variance, rtol=1e-9)
+    # One more reading's value: the fall of Σ Var δ, against conditioning on it.
+    c = 77
+    A2 = k(np.r_[at, c], np.r_[at, c]) + np.diag(
+        w.latent_spatial.noise + base[np.r_[at, c]]
     )
-    dm, dv = posterior(v, ls, X, r, nu, C)
-    np.testing.assert_allclose(dm, mean, atol=1e-10)
+    K2 = k(every, np.r_[at, c])
+    var2 = v * s**2 - np.einsum("ij,ji->i", K2, np.linalg.solve(A2, K2.T))
+    np.testing.assert_allclose(d.value(0, np.array([c]), g), (var - var2).sum(), rtol=1e-8)
     # The reading pulls φ̂ towards itself where it was taken.
     assert abs(m.mean[0, at[0]] - y[0]) < abs(g.mean[0, at[0]] - y[0])
 

@@ -1,24 +1,28 @@
 """g's error δ for B missions: the direct latent readings, δ's hyperparameters, and φ̂
 corrected by δ.
 
-The latent is φ(x) = g(Z(x)) + δ(x), δ a zero-mean spatial GP of g's error (RBF kernel,
-variance σ_δ², length scale ℓ_δ), whose prior comes from the survey's spatially held-out
-residuals (:mod:`aslap.models.discrepancy`). A direct reading y of the latent at cell c
-conditions δ through the residual r = y − m(c), m(c) = E[g(Ẑ(c))] the belief's g-part,
-with noise ν(c) = σ_y² + Var[g(Ẑ(c))]: the latent sensor's own noise plus everything
-the g-part does not know at c (g's aleatoric variance and Ẑ's uncertainty pushed through
-g). The residuals are taken again from the current g-part every time φ̂ is read, so a
-reading keeps correcting g as Ẑ sharpens; δ's hyperparameters are re-estimated (MAP,
-the survey's values as the prior) each time a latent reading arrives.
+The latent is φ(x) = g(Z(x)) + δ(x), δ a zero-mean spatial GP of g's error whose prior
+comes from the survey's spatially held-out residuals (:mod:`aslap.models.discrepancy`).
+δ = s(x)·u(x): u stationary (RBF, variance σ_u², length scale ℓ; the survey's values
+as their prior, re-estimated by MAP each time a latent reading arrives), and
+s(x)² = 1 + M(x)/σ_δ², M(x) the variance g's own regression has at Ẑ(x) beyond its
+white noise: g's uncertainty where it extrapolates, the clearest sign the survey gives
+that g may be wrong there. That part of φ̂'s variance belongs to δ, not to an
+independent noise: a latent reading where g extrapolates is what corrects it.
 
-φ̂ then has mean m(x) + E[δ(x)] and variance Var[g(Ẑ(x))] − o + Var[δ(x)], which
-assumes δ independent of Ẑ's error (docs/decisions.md, "g's error"). o is the share of
-g's own noise variance that δ now carries: g was fitted to the survey with a white
-residual, which held δ's in-sample part; the held-out fit of δ splits the residual into
-δ and a white part w, so o = max(g's noise − w, 0) is taken out once, and a belief
-with δ but no latent reading is as wide as the residual the survey showed (not twice
-it). δ's variance is not part of φ̂'s ``epistemic`` variance: observable readings cannot
-lower it, only latent ones.
+With the g-part's variance split as V = E + A (E: Ẑ's uncertainty through g, the
+``epistemic`` part; A: g's own, A = min(A, g's noise) + M), its part outside δ is
+b(x) = E + max(min(A, g's noise) − o, 0). o = max(g's noise − w, 0) is the share of g's
+white noise that δ carries: g was fitted with a white residual that held δ's in-sample
+part, and the held-out fit splits it into δ and a white part w. A latent reading y at
+cell c conditions δ through r = y − m(c), m the g-part's mean, with noise σ_y² + b(c).
+φ̂ has mean m(x) + E[δ(x)] and variance b(x) + Var[δ(x)]; without a latent reading
+that is V − o + σ_δ²: as wide as the survey's held-out residual.
+
+The residuals, s and b are taken again from the current g-part every time φ̂ is read, so
+a reading keeps correcting g as Ẑ sharpens. This assumes δ independent of Ẑ's error
+(docs/decisions.md, "Mission day"). δ's variance is not part of φ̂'s ``epistemic``
+variance: observable readings cannot lower it, only latent ones.
 """
 
 from __future__ import annotations
@@ -51,8 +55,8 @@ class Discrepancy:
         A latent reading's noise variance (normalised units²).
     batch : int
         B.
-    overlap : float
-        o, the part of the g-part's variance that δ carries (see above).
+    g_noise : float
+        g's white-noise variance (its fitted noise).
     """
 
     def __init__(
@@ -61,10 +65,11 @@ class Discrepancy:
         prior: DiscrepancyPrior,
         noise: float,
         batch: int,
-        overlap: float = 0.0,
+        g_noise: float = 0.0,
     ):
         self.centres = np.asarray(centres, dtype=np.float64)
-        self.prior, self.noise, self.overlap = prior, float(noise), float(overlap)
+        self.prior, self.noise, self.g_noise = prior, float(noise), float(g_noise)
+        self.overlap = max(self.g_noise - prior.white, 0.0)
         self.cells: list[list[int]] = [[] for _ in range(batch)]
         self.values: list[list[float]] = [[] for _ in range(batch)]
         self.hyper: list[tuple[float, float]] = [(prior.variance, prior.length_scale)] * batch
@@ -78,54 +83,65 @@ class Discrepancy:
         """Latent readings of mission b so far."""
         return len(self.cells[b])
 
-    def residuals(self, b: int, g: LatentMoments) -> tuple[Array, Array, Array]:
-        """Mission b's readings against the g-part ``g`` (B, n): positions (k, 2),
-        residuals y − m (k,) and their noise σ_y² + Var[g] (k,)."""
+    def parts(self, b: int, g: LatentMoments) -> tuple[Array, Array]:
+        """Mission b's δ scale s² (n,) and the g-part's variance outside δ, b (n,)."""
+        E = np.asarray(g.epistemic[b], dtype=np.float64)
+        A = np.maximum(np.asarray(g.var[b], dtype=np.float64) - E, 0.0)
+        white = np.minimum(A, self.g_noise)
+        scale2 = 1.0 + (A - white) / self.prior.variance
+        return scale2, E + np.maximum(white - self.overlap, 0.0)
+
+    def readings(self, b: int, g: LatentMoments) -> tuple[Array, Array, Array, Array, Array]:
+        """Mission b's readings in u's units against the g-part ``g`` (B, n): positions
+        (k, 2), residuals r/s (k,), their noise (σ_y² + b)/s² (k,); and s² and b at
+        every cell."""
         cells = np.asarray(self.cells[b], dtype=np.int64)
         y = np.asarray(self.values[b], dtype=np.float64)
-        return self.centres[cells], y - g.mean[b, cells], self.noise + self._own(g.var[b, cells])
-
-    def _own(self, var: Array) -> Array:
-        """The g-part's variance without the share δ carries (never below 0)."""
-        return np.maximum(var - self.overlap, 0.0)
+        scale2, base = self.parts(b, g)
+        s2 = scale2[cells]
+        r = (y - g.mean[b, cells]) / np.sqrt(s2)
+        return self.centres[cells], r, (self.noise + base[cells]) / s2, scale2, base
 
     def add(self, b: int, cell: int, value: float, g: LatentMoments) -> None:
         """Mission b reads the latent ``value`` (normalised) at ``cell``; δ's
         hyperparameters are re-estimated from all its readings against ``g`` now."""
         self.cells[b].append(int(cell))
         self.values[b].append(float(value))
-        X, r, nu = self.residuals(b, g)
+        X, r, nu, _, _ = self.readings(b, g)
         self.hyper[b] = map_discrepancy(self.prior, X, r, nu)
         self._best.pop(b, None)
 
     def correct(self, g: LatentMoments) -> LatentMoments:
-        """φ̂ with δ: the g-part ``g`` (B, n) plus δ's posterior mean and variance."""
+        """φ̂ with δ: the g-part ``g`` (B, n) with δ's posterior mean added and its
+        variance in place of the share of g's own variance it carries."""
         mean = np.array(g.mean, dtype=np.float64)
-        var = self._own(np.asarray(g.var, dtype=np.float64))
+        var = np.empty_like(mean)
         for b in range(self.batch):
-            dm, dv = self.posterior(b, g)
+            dm, dv, base = self.posterior(b, g)
             mean[b] += dm
-            var[b] += dv
+            var[b] = base + dv
         return LatentMoments(mean, var, np.asarray(g.epistemic))
 
-    def posterior(self, b: int, g: LatentMoments) -> tuple[Array, Array]:
-        """δ's posterior mean and variance at every cell for mission b: (n,) each."""
+    def posterior(self, b: int, g: LatentMoments) -> tuple[Array, Array, Array]:
+        """δ's posterior mean and variance at every cell for mission b, and the g-part's
+        variance outside δ: (n,) each."""
         v, ls = self.hyper[b]
-        X, r, nu = self.residuals(b, g)
-        return posterior(v, ls, X, r, nu, self.centres)
+        X, r, nu, scale2, base = self.readings(b, g)
+        mu, var = posterior(v, ls, X, r, nu, self.centres)
+        return np.sqrt(scale2) * mu, scale2 * var, base
 
     def value(self, b: int, cells: IntArray, g: LatentMoments) -> Array:
         """The fall of δ's variance summed over every water cell if mission b took one
         more latent reading at each of ``cells`` (c,): (c,)."""
         cells = np.asarray(cells, dtype=np.int64)
         v, ls = self.hyper[b]
-        X, _, nu = self.residuals(b, g)
-        own = self.noise + self._own(g.var[b, cells])
-        return variance_fall(v, ls, X, nu, self.centres, cells, own)
+        X, _, nu, scale2, base = self.readings(b, g)
+        own = (self.noise + base[cells]) / scale2[cells]
+        return variance_fall(v, ls, X, nu, self.centres, cells, own, weights=scale2)
 
     def best_value(self, b: int, g: LatentMoments) -> float:
         """The largest :meth:`value` over every water cell, computed again only when
-        mission b's latent readings change (Ẑ's part of the noise taken from ``g`` then)."""
+        mission b's latent readings change (the g-part taken from ``g`` then)."""
         if b not in self._best:
             every = np.arange(len(self.centres), dtype=np.int64)
             self._best[b] = float(self.value(b, every, g).max())

@@ -329,6 +329,7 @@ def variance_fall(
     cells: Array,
     candidates: IntArray,
     candidate_noise: Array,
+    weights: Array | None = None,
 ) -> Array:
     """For each candidate cell, the fall of δ's posterior variance summed over all cells
     if one more reading, of noise ``candidate_noise``, were taken there.
@@ -350,6 +351,10 @@ def variance_fall(
         Indices into ``cells``.
     candidate_noise : ndarray of shape (c,)
         Noise variance of a reading at each candidate (> 0).
+
+    weights : ndarray of shape (n,), optional
+        Each cell's weight in the sum (default 1): the squared scale of a δ = s·u whose
+        unit part u this is, so that the fall is δ's.
 
     Returns
     -------
@@ -380,7 +385,8 @@ def variance_fall(
         if W is not None:
             C -= W.T @ W[:, idx]
         v = np.maximum(C[idx, np.arange(len(idx))], 0.0)
-        out[start : start + _CHUNK] = (C * C).sum(axis=0) / (
+        CC = C * C if weights is None else C * C * weights[:, None]
+        out[start : start + _CHUNK] = CC.sum(axis=0) / (
             v + candidate_noise[start : start + _CHUNK]
         )
     return out
