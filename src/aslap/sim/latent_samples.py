@@ -8,22 +8,23 @@ of the survey's latent column, reaches δ when the dwell ends
 
 Rules (docs/decisions.md, "Direct latent samples"):
 
-* ``plan``: at each step a mission with samples left considers its free robots where
-  they stand. A sample's value per step spent is L = (fall of δ's variance summed over
-  the lake) / D; what the robot gives up is G, its best one-step gain of observable
-  readings (:class:`~aslap.planning.infogain.InfoGainPlanner`'s score, the same units:
-  φ̂'s variance summed over the lake). The robot with the largest L samples when
-  L ≥ G and the spot is good: L at least half the largest value anywhere on the lake
-  (so the samples spread instead of bunching where δ was first found large). δ's
-  hyperparameters are only known from latent readings, so the samples are never left
-  to lag behind an even pace: sample j (of K) is due by step d_j = ⌈j (T − D + 1) / K⌉;
-  from d_{j−1} on it is taken at the first good spot, and at d_j wherever the team
-  stands.
+* ``plan``: the samples are handed out at a pace: δ's hyperparameters are only learned
+  from latent readings, so the samples must not all wait for the end. Sample j (of K)
+  is handed out from step d_{j−1} (d_0 = 1) and is due by d_j = ⌈j (T − D + 1) / K⌉.
+  At its hand-out the planner picks the water cell where one more reading lowers δ's
+  variance summed over the lake most (every sample costs the same dwell), and the free
+  robot nearest it goes there by a shortest water path, reading its sensor on the way.
+  Between hand-outs a free robot samples where it stands when its cell is a good spot,
+  L at least 90 % of the lake's best, and worth more than what it gives up: with L the
+  fall of δ's variance per step of dwell and G the robot's best one-step gain of
+  observable readings (:class:`~aslap.planning.infogain.InfoGainPlanner`'s score, the
+  same units: φ̂'s variance summed over the lake), L ≥ G.
 * ``random``: K water cells drawn uniformly before the mission; ``spread``: K cells
   filling the water (greedy farthest-point design from the cell nearest the middle).
-  At the same pace, cell j goes at d_{j−1} to the free robot nearest it, which goes
-  there by a shortest water path (reading its sensor on the way) and samples on
-  arrival, or where it is at the last step that leaves it its dwell.
+  At the same pace, cell j goes at d_{j−1} to the free robot nearest it.
+
+A robot sent to a cell samples on arrival, or where it is at the last step that leaves
+it its dwell.
 """
 
 from __future__ import annotations
