@@ -169,7 +169,7 @@ class TeamBelief:
                 world.discrepancy_prior(),
                 world.latent_spatial.noise,
                 batch,
-                max(world.latent_map.noise - world.discrepancy_prior().white, 0.0),
+                world.latent_map.noise,
             )
             if config.discrepancy == "survey"
             else None
