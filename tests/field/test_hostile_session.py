@@ -49,6 +49,7 @@ def targets(name: str, escapes: list) -> list[tuple[list[tuple[str, ...]], list]
     (``escapes``: names and paths that point out of the session)."""
     if name == "state.json":
         counts = [("step",), ("log_rows",), ("log_bytes",), ("history_rows",)]
+        counts += [("latent_rows",), ("latent_bytes",)]
         rng = [("plan_rng", "state", "state"), ("plan_rng", "state", "inc")]
         rng += [("plan_rng", "has_uint32"), ("plan_rng", "uinteger"), ("plan_rng", "bit_generator")]
         return [
@@ -62,12 +63,14 @@ def targets(name: str, escapes: list) -> list[tuple[list[tuple[str, ...]], list]
     numbers = [("seed",), ("mission", "horizon"), ("mission", "lookahead_depth")]
     numbers += [("form_rule", k) for k in ("covariance_ratio", "covariance_bytes")]
     numbers += [("form_rule", "sparse_from_cells"), ("mission", "quadrature_points")]
+    numbers += [("discrepancy_prior", k) for k in ("variance", "length_scale", "white")]
     return [
         ([("team",)], TEAMS),
         ([("start_cells",)], LISTS),
         (numbers, [*NUMBERS, None, "x"]),
         ([("mission",), ("form_rule",)], OBJECTS),
         ([("mission", "planner"), ("timezone",), ("model_source",)], [*ZONES, *escapes]),
+        ([("mission", "discrepancy"), ("discrepancy_prior",)], ["off", "survey", None, *OBJECTS]),
     ]
 
 

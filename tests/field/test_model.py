@@ -70,6 +70,19 @@ def test_more_than_three_sensors_round_trip(tmp_path):
     np.testing.assert_array_equal(a.var, b.var)
 
 
+def test_a_fit_split_model_loads_with_the_samples_it_was_fitted_on(tmp_path):
+    """δ's prior is fitted on the samples the models were learned from: a loaded model
+    of a fit split knows them, so its prior is the fitted world's."""
+    from aslap.config import ScenarioConfig
+
+    m = Model.fit(ScenarioConfig(data="synthetic", seed=1, grid=(8, 9), fit_split="halves"))
+    m.save(tmp_path)
+    back = Model.load(tmp_path)
+    assert 0 < back.world.fit_keep.sum() < len(back.world.fit_keep)
+    np.testing.assert_array_equal(back.world.fit_keep, m.world.fit_keep)
+    assert back.world.discrepancy_prior() == m.world.discrepancy_prior()
+
+
 def test_saving_again_replaces_the_arrays_file(tmp_path, model):
     model.save(tmp_path)
     model.save(tmp_path)

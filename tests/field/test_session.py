@@ -123,7 +123,9 @@ def test_plan_files_follow_the_qgc_format_and_round_trip(tmp_path, model_dir, mo
     schema = json.loads((HERE / "qgc-plan.schema.json").read_text())
     wp = sess.waypoint_table()
     geo = json.loads((tmp_path / "s" / "next.geojson").read_text())
-    assert geo["type"] == "FeatureCollection" and len(geo["features"]) == 2
+    assert geo["type"] == "FeatureCollection" and len(geo["features"]) == 3
+    kinds = [f["properties"]["kind"] for f in geo["features"]]
+    assert kinds == ["waypoint", "waypoint", "latent"]  # δ's best sample last
     for r in range(2):
         plan = json.loads((tmp_path / "s" / "plans" / f"robot-{r}.plan").read_text())
         jsonschema.validate(plan, schema)

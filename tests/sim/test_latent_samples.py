@@ -98,9 +98,7 @@ def test_the_latent_reading_corrects_phi_by_the_closed_form(synthetic_world):
     np.testing.assert_allclose(fresh.mapped().var[0], gv - o + d.prior.variance, rtol=1e-9)
     # One more reading's value: the fall of Σ Var δ, against conditioning on it.
     c = 77
-    A2 = k(np.r_[at, c], np.r_[at, c]) + np.diag(
-        w.latent_spatial.noise + base[np.r_[at, c]]
-    )
+    A2 = k(np.r_[at, c], np.r_[at, c]) + np.diag(w.latent_spatial.noise + base[np.r_[at, c]])
     K2 = k(every, np.r_[at, c])
     var2 = v * s**2 - np.einsum("ij,ji->i", K2, np.linalg.solve(A2, K2.T))
     np.testing.assert_allclose(d.value(0, np.array([c]), g), (var - var2).sum(), rtol=1e-8)

@@ -16,7 +16,13 @@ from aslap.cli.base import (
     scenario_config,
     world_options,
 )
-from aslap.config import PLANNERS, MissionConfig, parse_budget_per_robot, parse_metres
+from aslap.config import (
+    DISCREPANCIES,
+    PLANNERS,
+    MissionConfig,
+    parse_budget_per_robot,
+    parse_metres,
+)
 
 
 @cli.command()
@@ -107,6 +113,14 @@ def _session_options(f):
             metavar="METRES",
             help="Metres kept in hand beyond the way home (default 10 % of the budget).",
         ),
+        click.option(
+            "--discrepancy",
+            type=click.Choice(DISCREPANCIES),
+            default="survey",
+            show_default=True,
+            help="Model g's error δ as a spatial GP with the survey's prior, so that latent "
+            "readings (session step --latent-readings) correct the map; off: φ̂ = g(Ẑ).",
+        ),
     ]
     for opt in reversed(opts):
         f = opt(f)
@@ -138,7 +152,7 @@ def _plan_options(
     team, starts, planner, seed, objective, lookahead_depth, timezone, budgets
 ) -> dict:
     """The session options as :meth:`Session.create` takes them (``budgets``: the
-    budget options' values, by name)."""
+    budget options' values, by name, and ``discrepancy``)."""
     budget, per_robot = budgets["budget"], budgets["budget_per_robot"]
     reserve = budgets["reserve"]
     return {
@@ -153,6 +167,7 @@ def _plan_options(
         "budget_per_robot": parse_budget_per_robot(per_robot) if per_robot else (),
         "recover": tuple(budgets["recover"]),
         "reserve": None if reserve is None else parse_metres("--reserve", reserve, zero=True),
+        "discrepancy": budgets["discrepancy"],
     }
 
 
@@ -168,6 +183,19 @@ def _print_waypoints(sess) -> None:
             f"robot {r.robot} ({r.sensor}): go to {r.lat:.7f}, {r.lon:.7f} (cell {r.cell}); "
             f"expected gain {r.expected_gain:.4g} ({latent} units², mean over the area)"
         )
+    sample = sess.latent_sample()
+    if sample is not None:
+        click.echo(_latent_line(sample.to_dict()))
+
+
+def _latent_line(sample: dict) -> str:
+    """Where the next latent sample would pay most (:meth:`Session.latent_sample`)."""
+    where = "cell" if sample["at"] == "position" else "next waypoint"
+    return (
+        f"latent: a sample at {sample['lat']:.7f},{sample['lon']:.7f} (boat "
+        f"{sample['robot']}'s {where}, cell {sample['cell']}) would cut φ̂'s variance by "
+        f"{100 * sample['share']:.3g} % of δ's"
+    )
 
 
 @session.command("new")
@@ -203,28 +231,41 @@ def session_new(
 @click.option(
     "--readings",
     type=click.Path(path_type=Path),
-    required=True,
+    default=None,
     help="CSV with robot,time,lat,lon,value (time: seconds, epoch ms/µs/ns, or ISO 8601).",
+)
+@click.option(
+    "--latent-readings",
+    "latent",
+    type=click.Path(path_type=Path),
+    multiple=True,
+    help="CSV of direct latent readings (a settled probe, a lab sample), the same columns, "
+    "value in the latent's units; any time, after the mission too. Repeatable.",
 )
 @_timezone_option("The zone of this file's times written without one")
 @_wait_option
-def session_step(folder: Path, readings: Path, timezone: str | None, wait: float) -> None:
-    """Take in readings, plan, and write next.geojson and plans/robot-<i>.plan|.waypoints."""
+def session_step(
+    folder: Path, readings: Path | None, latent: tuple[Path, ...], timezone: str | None, wait: float
+) -> None:
+    """Take in readings and latent readings, plan, and write next.geojson and
+    plans/robot-<i>.plan|.waypoints."""
     from aslap.field.store import step_session
 
-    sess, report, notes = step_session(folder, readings, wait=wait, timezone=timezone)
+    sess, report, notes = step_session(
+        folder, readings, latent=latent, wait=wait, timezone=timezone
+    )
     for n in notes:
-        click.echo(f"note: {readings}: {n}", err=True)
+        click.echo(f"note: {n}", err=True)
     for n in report.notes():
         click.echo(f"note: {n}", err=True)
-    if not report.accepted:
+    if not report.taken:
         click.echo("note: no new readings; the waypoints stand", err=True)
     for n in sess.notes:
         click.echo(n, err=True)
-    click.echo(
-        f"step {sess.steps}: {report.accepted} reading(s) taken, "
-        f"{len(sess.log)} in all; wrote {folder}/next.geojson and {folder}/plans/"
-    )
+    took = f"step {sess.steps}: {report.accepted} reading(s) taken, {len(sess.log)} in all"
+    if report.latent is not None:
+        took += f"; {report.latent.accepted} latent reading(s) taken, {sess.n_latent} in all"
+    click.echo(f"{took}; wrote {folder}/next.geojson and {folder}/plans/")
     _print_waypoints(sess)
 
 
@@ -243,8 +284,9 @@ def session_status(folder: Path, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps(st, indent=2))
         return
+    latent = f", {st['latent_readings']} latent" if st["discrepancy"] == "survey" else ""
     click.echo(
-        f"step {st['step']}, {st['readings']} reading(s); {st['latent']} sd: mean "
+        f"step {st['step']}, {st['readings']} reading(s){latent}; {st['latent']} sd: mean "
         f"{st['latent_sd_mean']:.4g}, max {st['latent_sd_max']:.4g}"
     )
     for r in st["robots"]:
@@ -253,6 +295,8 @@ def session_status(folder: Path, as_json: bool) -> None:
             f"robot {r['robot']} ({r['sensor']}): {r['readings']} reading(s); next "
             f"{w['lat']:.7f}, {w['lon']:.7f} (cell {w['cell']})" + _budget_text(r.get("budget"))
         )
+    if st["latent_sample"] is not None:
+        click.echo(_latent_line(st["latent_sample"]))
 
 
 def _budget_text(b: dict | None) -> str:
@@ -277,7 +321,10 @@ def session_recover(folder: Path, wait: float) -> None:
     from aslap.field.store import recover
 
     sess = recover(folder, wait)
-    click.echo(f"recovered {folder}: step {sess.steps}, {sess.n_readings} reading(s) from the log")
+    latent = f" and {sess.n_latent} latent reading(s)" if sess.models_discrepancy else ""
+    click.echo(
+        f"recovered {folder}: step {sess.steps}, {sess.n_readings} reading(s){latent} from the logs"
+    )
     _print_waypoints(sess)
 
 

@@ -22,9 +22,11 @@ from aslap.belief.fields import FormRule
 from aslap.config import MissionConfig
 from aslap.data.times import validate_timezone
 from aslap.errors import InputError
+from aslap.field.log import LOG_COLUMNS, log_dtype
 from aslap.field.model import Model
-from aslap.field.session import LOG_COLUMNS, Session, log_dtype
+from aslap.field.session import Session
 from aslap.io import inside, sha256_hex
+from aslap.models.discrepancy import DiscrepancyPrior
 from aslap.version import refuse_newer
 
 SCHEMA = 1
@@ -32,6 +34,7 @@ STATE_SCHEMA = 1
 KIND = "aslap-session"
 STATE_KIND = "aslap-session-state"
 LOG = "readings.csv"
+LATENT_LOG = "latent.csv"
 HISTORY = "history.f64"
 STATE = "state.json"
 META = "session.json"
@@ -75,12 +78,29 @@ def session_of(folder: Path) -> Session:
         rule = FormRule(**meta["form_rule"])
         zone = meta.get("timezone")
         zone = None if zone is None else validate_timezone(str(zone))
+        prior = meta.get("discrepancy_prior")
+        prior = None if prior is None else _prior(prior)
         return Session(
             model, team, np.array(meta["start_cells"], dtype=np.int64), config,
-            _whole(meta["seed"], "seed"), rule, zone,
+            _whole(meta["seed"], "seed"), rule, zone, prior,
         )  # fmt: skip
     except (*DAMAGED, MemoryError, InputError) as exc:  # MemoryError: a huge horizon
         raise InputError(f"{folder}: damaged {META} ({type(exc).__name__}: {exc})") from None
+
+
+def _prior(doc) -> DiscrepancyPrior:
+    """δ's prior as ``session.json`` keeps it, its numbers within what a survey fits
+    (normalised units: a variance or a white noise beyond 10⁶, a length beyond 10⁹ m,
+    a log-sd beyond 100 are damage)."""
+    if not isinstance(doc, dict):
+        raise ValueError("discrepancy_prior must be an object")
+    prior = DiscrepancyPrior.from_dict(doc)
+    limits = {"variance": 1e6, "length_scale": 1e9, "variance_log_sd": 100.0}
+    limits |= {"length_log_sd": 100.0, "white": 1e6}
+    for name, high in limits.items():
+        if not 0 <= getattr(prior, name) <= high:
+            raise ValueError(f"discrepancy_prior.{name} must be from 0 to {high:g}")
+    return prior
 
 
 def _whole(value, what: str, low: int = 0) -> int:
@@ -144,28 +164,35 @@ def _restore(folder: Path, session: Session, state: dict, from_checkpoint: bool)
             raise ValueError("a waypoint is not a water cell")
         rng = state["plan_rng"]
         rows = _whole(state.get("history_rows", 0), "history_rows")
-        # The next step cuts the log and the history to what this state committed, so
-        # that must be there: whole lines of the log, whole records of the history.
+        latent_rows = latent_bytes = 0
+        if session.models_discrepancy:
+            latent_bytes = _whole(state["latent_bytes"], "latent_bytes", 1)
+            latent_rows = _whole(state["latent_rows"], "latent_rows")
+        elif state.get("latent_rows", 0) != 0:
+            raise ValueError(f"latent readings in a session whose {META} has no δ")
+        # The next step cuts the logs and the history to what this state committed, so
+        # that must be there: whole lines of the logs, whole records of the history.
         try:
-            if os.path.getsize(folder / LOG) < log_bytes:
-                raise ValueError(f"{LOG} is shorter than {STATE} says")
             recorded = os.path.getsize(folder / HISTORY) // (session.snapshots.width * 8)
             if rows > step or recorded < rows:
                 raise ValueError(f"{HISTORY} does not match {STATE}")
-            with open(folder / LOG, "rb") as fh:
-                committed = fh.read(log_bytes)
+            committed = _committed(folder, LOG, log_bytes, log_rows)
+            if session.models_discrepancy:
+                latent = _committed(folder, LATENT_LOG, latent_bytes, latent_rows)
         except FileNotFoundError as exc:  # not a writer's race: only checkpoints go
             raise ValueError(f"no {Path(exc.filename).name}") from None
-        if not committed.endswith(b"\n") or committed.count(b"\n") != log_rows + 1:
-            raise ValueError(f"{LOG} does not match {STATE}")
         if from_checkpoint:
-            _load_checkpoint(folder, session, state, log_rows, step)
+            _load_checkpoint(folder, session, state, (log_rows, latent_rows), step)
         else:
             log = parse_log(committed)
             if len(log) != log_rows:
                 raise ValueError(f"{LOG} does not match {STATE}")
-            session.replay_log(log)
-            if step != (session.steps + 1 if log_rows else 0):  # each step ends in a plan
+            more = parse_log(latent, LATENT_LOG) if session.models_discrepancy else None
+            if more is not None and len(more) != latent_rows:
+                raise ValueError(f"{LATENT_LOG} does not match {STATE}")
+            session.replay_log(log, latent=more)
+            # each step ends in a plan
+            if step != (session.steps + 1 if log_rows or latent_rows else 0):
                 raise ValueError(f"the step in {STATE} does not follow {LOG}")
         stream = np.array(state.get("stream_m", np.zeros(N)), dtype=np.float64)
         if stream.shape != (N,) or not (np.isfinite(stream) & (stream >= 0)).all():
@@ -187,14 +214,28 @@ def _restore(folder: Path, session: Session, state: dict, from_checkpoint: bool)
         ) from None
 
 
-def parse_log(data: bytes) -> pd.DataFrame:
+def _committed(folder: Path, name: str, size: int, rows: int) -> bytes:
+    """The first ``size`` bytes of the log ``name``: its header and ``rows`` whole
+    lines, or a ValueError."""
+    if os.path.getsize(folder / name) < size:
+        raise ValueError(f"{name} is shorter than {STATE} says")
+    with open(folder / name, "rb") as fh:
+        committed = fh.read(size)
+    if not committed.endswith(b"\n") or committed.count(b"\n") != rows + 1:
+        raise ValueError(f"{name} does not match {STATE}")
+    return committed
+
+
+def parse_log(data: bytes, name: str = LOG) -> pd.DataFrame:
     log = pd.read_csv(io.BytesIO(data), dtype={c: log_dtype(c) for c in LOG_COLUMNS})
     if list(log.columns) != list(LOG_COLUMNS):
-        raise ValueError(f"{LOG} has columns {list(log.columns)}; expected {list(LOG_COLUMNS)}")
+        raise ValueError(f"{name} has columns {list(log.columns)}; expected {list(LOG_COLUMNS)}")
     return log
 
 
-def _load_checkpoint(folder: Path, session: Session, state: dict, rows: int, step: int) -> None:
+def _load_checkpoint(
+    folder: Path, session: Session, state: dict, rows: tuple[int, int], step: int
+) -> None:
     ref = state.get("checkpoint")
     if not isinstance(ref, dict):
         raise _CheckpointUnusable
@@ -212,7 +253,7 @@ def _load_checkpoint(folder: Path, session: Session, state: dict, rows: int, ste
         session.restore(meta, arrays)
     except (*DAMAGED, OSError, UnicodeDecodeError) as exc:
         raise _CheckpointUnusable from exc
-    if session.n_readings != rows or session.steps != step:
+    if (session.n_readings, session.n_latent) != rows or session.steps != step:
         raise _CheckpointUnusable
 
 

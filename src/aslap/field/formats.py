@@ -21,26 +21,41 @@ VEHICLE_SURFACE_BOAT = 11
 CRUISE_SPEED_M_S = 1.5
 
 
-def waypoints_geojson(rows: list[dict], step: int) -> dict:
-    """A FeatureCollection, one Point per robot: ``rows`` of robot, sensor, lat, lon,
-    cell, expected_gain."""
-    return {
-        "type": "FeatureCollection",
-        "features": [
+def waypoints_geojson(rows: list[dict], step: int, latent: dict | None = None) -> dict:
+    """A FeatureCollection, one Point per robot (``kind`` "waypoint"): ``rows`` of robot,
+    sensor, lat, lon, cell, expected_gain; then, with ``latent`` (a
+    :meth:`~aslap.field.latent.LatentSample.to_dict`), one Point of ``kind`` "latent"
+    where the next latent sample would pay most."""
+    features = [
+        {
+            "type": "Feature",
+            "geometry": {"type": "Point", "coordinates": [float(r["lon"]), float(r["lat"])]},
+            "properties": {
+                "kind": "waypoint",
+                "robot": int(r["robot"]),
+                "sensor": str(r["sensor"]),
+                "cell": int(r["cell"]),
+                "expected_gain": float(r["expected_gain"]),
+                "step": int(step),
+            },
+        }
+        for r in rows
+    ]
+    if latent is not None:
+        where = {"lat", "lon"}
+        features.append(
             {
                 "type": "Feature",
-                "geometry": {"type": "Point", "coordinates": [float(r["lon"]), float(r["lat"])]},
-                "properties": {
-                    "robot": int(r["robot"]),
-                    "sensor": str(r["sensor"]),
-                    "cell": int(r["cell"]),
-                    "expected_gain": float(r["expected_gain"]),
-                    "step": int(step),
+                "geometry": {
+                    "type": "Point",
+                    "coordinates": [float(latent["lon"]), float(latent["lat"])],
                 },
+                "properties": {"kind": "latent"}
+                | {k: v for k, v in latent.items() if k not in where}
+                | {"step": int(step)},
             }
-            for r in rows
-        ],
-    }
+        )
+    return {"type": "FeatureCollection", "features": features}
 
 
 def fence_polygons(model) -> list[dict]:

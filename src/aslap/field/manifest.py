@@ -35,6 +35,7 @@ from aslap.version import refuse_newer
 from aslap.world.grid import Grid
 from aslap.world.scaler import MinMaxScaler
 from aslap.world.scenario import World
+from aslap.world.splits import fit_mask
 
 SCHEMA = 1
 """The newest ``model.json`` schema this aslap writes and reads."""
@@ -172,6 +173,7 @@ def _contents(meta: dict, arrays: dict[str, np.ndarray]) -> Contents:
     scalers = meta["scalers"]
     if not isinstance(scalers, dict) or set(scalers) != {*obs, latent}:
         raise _Damaged(f"scalers must be one per quantity ({', '.join([*obs, latent])})")
+    scenario = _scenario_from_dict(meta["scenario"])
     world = World(
         survey=survey,
         grid=grid,
@@ -183,6 +185,7 @@ def _contents(meta: dict, arrays: dict[str, np.ndarray]) -> Contents:
         latent_map=g,
         correlations=h,
         residuals=dict(_residual(r, S) for r in _seq(meta["residuals"], "residuals")),
+        fit_keep=_fit_keep(survey, scenario),
     )
     area = meta["area"]
     source = area["source"]
@@ -194,7 +197,7 @@ def _contents(meta: dict, arrays: dict[str, np.ndarray]) -> Contents:
     exclusions = area["exclusions_wkb"]
     return (
         world,
-        _scenario_from_dict(meta["scenario"]),
+        scenario,
         _polygonal(area["region_wkb"], "area.region_wkb"),
         None if exclusions is None else _polygonal(exclusions, "area.exclusions_wkb"),
         source,
@@ -379,6 +382,15 @@ def _polygonal(wkb: Any, what: str) -> shapely.Geometry:
     if geom.is_empty or not shapely.is_valid(geom):
         raise _Damaged(f"{what} is not a valid polygon ({shapely.is_valid_reason(geom)})")
     return geom
+
+
+def _fit_keep(survey: Survey, scenario: ScenarioConfig) -> np.ndarray:
+    """The samples the models were learned from, as :func:`~aslap.world.scenario.
+    build_world` chose them (δ's prior is fitted on them)."""
+    try:
+        return fit_mask(survey.xy, scenario.fit_split)
+    except InputError as exc:
+        raise _Damaged(f"scenario: {exc}") from None
 
 
 def _scenario_from_dict(d: dict) -> ScenarioConfig:

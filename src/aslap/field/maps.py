@@ -9,11 +9,16 @@ Under ``SESSION_DIR/maps/`` (formats in :mod:`aslap.gis`):
   readings (the file is copied with the new lines and renamed into place, so a reader
   never sees half a file); each feature carries its ``reading`` index, so a file that
   fell behind (a step killed before its maps) is rewritten whole;
+- ``latent-samples.geojson`` (a session that models g's error δ): one Point per latent
+  reading, rewritten whole every step (they are few);
 - ``belief.nc``: the belief each plan was made on, every step up to the latest multiple
   of :data:`NETCDF_EVERY` (every step while the session is younger than that); it is
   rewritten only when that changes, so its cost is spread over that many steps. What it
   holds depends on the committed state alone, so a recovered session writes the same
   file.
+
+The latent's rasters and belief.nc are φ̂ as it is mapped: with δ, corrected by the
+latent readings (:meth:`~aslap.belief.team.TeamBelief.mapped`).
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from aslap.io import atomic_write
 
 NETCDF_EVERY = 10
 SAMPLES = "samples.geojson"
+LATENT_SAMPLES = "latent-samples.geojson"
 _HEAD = '{"type": "FeatureCollection", "features": [\n'
 _TAIL = "\n]}\n"
 
@@ -72,6 +78,8 @@ def write_session_maps(folder: Path, session, full: bool = False, since: int | N
         )
     write_geojson(folder / "tracks.geojson", {"type": "FeatureCollection", "features": feats})
     _write_samples(folder / SAMPLES, log, names, full)
+    if session.models_discrepancy:
+        write_geojson(folder / LATENT_SAMPLES, _latent_samples(session))
     steps = session.steps
     since = steps - 1 if since is None else since
     if full or netcdf_steps(steps) != netcdf_steps(since):
@@ -109,6 +117,35 @@ def _sample_lines(log, names: list[str], start: int) -> list[str]:
             )
         )
     ]
+
+
+def _latent_samples(session) -> dict:
+    """One Point per latent reading: its index, robot, value (physical units), cell,
+    step and time."""
+    log = session.latent_log
+    latent = session.model.world.latent
+    cols = ("lon", "lat", "robot", "value", "cell", "step", "time")
+    return {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "geometry": {"type": "Point", "coordinates": [lon, lat]},
+                "properties": {
+                    "reading": i,
+                    "robot": r,
+                    "sensor": latent,
+                    "value": v,
+                    "cell": c,
+                    "step": s,
+                    "time": t,
+                },
+            }
+            for i, (lon, lat, r, v, c, s, t) in enumerate(
+                zip(*(log[k].tolist() for k in cols), strict=True)
+            )
+        ],
+    }
 
 
 def _last_reading(path: Path) -> int | None:
@@ -163,7 +200,7 @@ def _write_belief(path: Path, session, steps: int) -> None:
         h = session.latent_history(history)
         when = h["steps"]
     else:  # nothing planned yet: the prior
-        b, now = session.belief, session.belief.latent().everywhere()
+        b, now = session.belief, session.belief.mapped()
         h = session.latent_history([(0, b.zmean()[0], b.zvar()[0], now.mean[0], now.var[0])])
         when = h["steps"]
     write_netcdf(path, world.grid, world.survey.crs, when, physical_history(world, h))

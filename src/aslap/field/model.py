@@ -37,6 +37,7 @@ from aslap.field.manifest import (
     read_model,
 )
 from aslap.io import atomic_write, prepare_out_dir, sha256_hex, write_json
+from aslap.models.discrepancy import DiscrepancyPrior
 from aslap.version import __version__
 from aslap.world.grid import survey_region
 from aslap.world.scenario import World, build_world
@@ -88,6 +89,17 @@ class Model:
         return cls(
             world, scenario, region, exclusions, None if area is None else area.source, digest
         )
+
+    def use_discrepancy_prior(self, prior: DiscrepancyPrior) -> None:
+        """Make ``prior`` the world's δ prior (:meth:`World.discrepancy_prior`) instead
+        of fitting it again from the survey.
+
+        The fit takes seconds to tens of seconds on a real lake (g refitted on five
+        strips of the survey), and a session's commands are each a fresh process, so a
+        session fits δ's prior once, at ``session new``, keeps it in ``session.json``,
+        and gives it back here on every open: each command skips the fit, and a session
+        keeps the prior it started with whatever a later aslap would fit."""
+        self.world.use_discrepancy_prior(prior)
 
     # ------------------------------------------------------------------ coordinates
     @property

@@ -97,8 +97,9 @@ def _reader(
 
 
 def _score(t: int, phi: np.ndarray, s: Session) -> tuple[int, float, float, float]:
-    """Step t's row of the replay table: the MSE, 95 % coverage and z² of φ̂ against phi."""
-    now = s.belief.latent().everywhere()
+    """Step t's row of the replay table: the MSE, 95 % coverage and z² of φ̂ (as it is
+    mapped: with δ where the session models it) against phi."""
+    now = s.belief.mapped()
     cov, z2 = calibration(phi, now.mean, now.var)
     return (t, float(mse_per_row(phi, now.mean)[0]), float(cov[0]), float(z2[0]))
 
@@ -130,10 +131,13 @@ def replay(
     budget_per_robot: tuple[tuple[int, float], ...] = (),
     recover: tuple[str, ...] = (),
     reserve: float | None = None,
+    discrepancy: str = "survey",
 ) -> pd.DataFrame:
     """Run a rehearsal into a new session folder; returns (and writes ``replay.csv``)
     the MSE and calibration of φ̂ against the truth at steps 0..``steps``. The budget
-    options are :meth:`Session.create`'s: the rehearsed boats come home."""
+    options are :meth:`Session.create`'s: the rehearsed boats come home; so is
+    ``discrepancy`` (the rehearsal takes no latent readings: with δ, φ̂'s variance holds
+    δ's prior, and its mean is g's part's)."""
     if steps < 1:
         raise InputError(f"--steps must be at least 1, got {steps}")
     folder = Path(folder)
@@ -152,6 +156,7 @@ def replay(
         budget_per_robot=budget_per_robot,
         recover=recover,
         reserve=reserve,
+        discrepancy=discrepancy,
     )
     model = session.model
     Z, phi, survey = _rehearsal_truth(model, truth)

@@ -1,4 +1,6 @@
-"""The report of a field session: its live belief, tracks, readings and next waypoints."""
+"""The report of a field session: its live belief (φ̂ as it is mapped: with g's error δ
+corrected by the latent readings, where the session models it), tracks, readings, latent
+readings and next waypoints."""
 
 from __future__ import annotations
 
@@ -89,19 +91,48 @@ def _reading_rows(session) -> list[list]:
     ]
 
 
+def _latent_section(session, status: dict) -> Section:
+    """The latent readings taken, and where the next would pay most."""
+    world = session.model.world
+    unit = units_of(world.latent)
+    log = session.latent_log
+    rows = [
+        [int(r.robot), int(r.step), f"{r.time:.1f}", f"{r.lat:.6f}", f"{r.lon:.6f}"]
+        + [f"{r.value:.4g} {unit}"]
+        for r in log.itertuples()
+    ]
+    sample = status["latent_sample"]
+    where = "cell" if sample["at"] == "position" else "next waypoint"
+    best = (
+        f"<p class='note'>The next latent sample would pay most at {sample['lat']:.6f}, "
+        f"{sample['lon']:.6f} (robot {sample['robot']}'s {where}): it would cut φ̂'s "
+        f"variance by {100 * sample['share']:.3g} % of δ's.</p>"
+    )
+    table = (
+        grid_table(["robot", "step", "time (s)", "lat", "lon", html.escape(world.latent)], rows)
+        if rows
+        else "<p class='note'>No latent readings yet.</p>"
+    )
+    return Section("Latent readings", "latent", [best, table])
+
+
 def _sections(session, status: dict, fig) -> list[Section]:
-    """The page's sections: the live map, the robots, the latest readings, the session."""
+    """The page's sections: the live map, the robots, the latest readings, the latent
+    readings (with δ), the session."""
     world = session.model.world
     g = world.grid
     rows, cols = g.shape
     unit = units_of(world.latent)
     robots, readings = _robot_rows(status), _reading_rows(session)
+    latent = [_latent_section(session, status)] if status["latent_sample"] is not None else []
+    latent_count = f", {status['latent_readings']} latent readings" if latent else ""
     return [
         Section(
             "Live map",
             "map",
             [
-                f"<p class='note'>φ̂ after step {status['step']} ({status['readings']} readings): "
+                f"<p class='note'>φ̂ after step {status['step']} ({status['readings']} "
+                f"readings{latent_count}): "
                 f"mean sd {status['latent_sd_mean']:.4g} {html.escape(unit)}, largest "
                 f"{status['latent_sd_max']:.4g}. Lines are the robots' tracks through their "
                 "readings; stars their next waypoints.</p>",
@@ -137,6 +168,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
                 else "<p class='note'>No readings yet.</p>"
             ],
         ),
+        *latent,
         Section(
             "Session",
             "session",
@@ -148,6 +180,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
                         ("grid (rows × cols)", f"{rows} × {cols}"),
                         ("water cells", g.n_cells),
                         ("planner", session.config.planner),
+                        ("g's error δ", session.config.discrepancy),
                         ("seed", session.seed),
                         ("aslap", __version__),
                     ]
@@ -208,6 +241,27 @@ def session_figure(session, x, y, mean_img, sd_img, latent: str):
                     hovertemplate=f"robot {r} next waypoint<br>{wlat[r]:.6f}, {wlon[r]:.6f}"
                     "<extra></extra>",
                     meta={"kind": "waypoint", "robot": r, "panel": panel},
+                ),
+                1,
+                panel,
+            )
+    if session.models_discrepancy and session.n_latent:
+        log = session.latent_log
+        lx, ly = model.to_metres(log["lat"].to_numpy(), log["lon"].to_numpy())
+        for panel in (1, 2):
+            fig.add_trace(
+                go.Scatter(
+                    x=lx,
+                    y=ly,
+                    mode="markers",
+                    marker={"symbol": "diamond", "size": 11, "color": "black"},
+                    name="latent readings",
+                    legendgroup="latent",
+                    showlegend=panel == 1,
+                    customdata=log["value"].to_numpy(),
+                    hovertemplate=f"latent reading: {as_text(latent)} %{{customdata:.4g}} "
+                    f"{as_text(units_of(latent))}<extra></extra>",
+                    meta={"kind": "latent", "panel": panel},
                 ),
                 1,
                 panel,

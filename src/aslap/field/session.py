@@ -17,6 +17,11 @@ it is.
 With a distance budget the planner chooses only waypoints after which the way home fits
 in what the boat has left less its reserve, and a boat heading home is sent its way
 home (:mod:`aslap.field.budgets`).
+
+Direct readings of the latent (:meth:`Session.tell_latent`, :mod:`aslap.field.latent`)
+correct g's error δ where the session models it (``discrepancy`` "survey"): what is
+mapped, scored and reported is then φ̂ = g(Ẑ) + δ (:meth:`TeamBelief.mapped`), while the
+planner still reads g's part. They never move a boat.
 """
 
 from __future__ import annotations
@@ -34,28 +39,31 @@ from aslap.config import MissionConfig
 from aslap.errors import InputError
 from aslap.field.budgets import BoatBudgets, covered_metres
 from aslap.field.history import History
+from aslap.field.latent import LatentSample, latent_arrays, next_sample
+from aslap.field.log import LOG_COLUMNS, ReadingLog, place
 from aslap.field.model import Model
 from aslap.field.readings import to_arrays
 from aslap.field.team import TellReport, parse_team
+from aslap.models.discrepancy import DiscrepancyPrior
 from aslap.planning.gain import SiteSet, latent_slopes
 from aslap.planning.registry import make_planner
 from aslap.sim.streams import default_plan_rng, trial_rng
 
 IntArray = NDArray[np.int64]
 
-LOG_COLUMNS = ("robot", "time", "lat", "lon", "value", "cell", "batch", "step")
-#: What makes a reading the same reading (a re-fed file changes nothing; distinct
-#: readings in the same second of a fast sonde all count).
-READING_KEY = ("robot", "time", "lat", "lon", "value")
-
 
 class Session:
     """One team's live mission on a :class:`~aslap.field.model.Model`.
 
     Use :meth:`create`; then alternate :meth:`tell` (readings) and :meth:`ask`
-    (waypoints). :attr:`log` holds every accepted reading (with its cell, the
-    :meth:`tell` call it came in and the step), from which :meth:`replay_log` rebuilds
-    the same belief (:func:`aslap.field.store.open_session`).
+    (waypoints), and :meth:`tell_latent` whenever latent readings come (lab results
+    after the mission too). :attr:`log` holds every accepted reading (with its cell, the
+    :meth:`tell` call it came in and the step) and :attr:`latent_log` every accepted
+    latent reading, from which :meth:`replay_log` rebuilds the same belief
+    (:func:`aslap.field.store.open_session`).
+
+    ``discrepancy_prior``: δ's prior as the session recorded it (``session.json``),
+    instead of fitting it from the survey again.
     """
 
     def __init__(
@@ -67,6 +75,7 @@ class Session:
         seed: int,
         rule: FormRule = DEFAULT_RULE,
         timezone: str | None = None,
+        discrepancy_prior: DiscrepancyPrior | None = None,
     ):
         world = model.world
         self.model, self.config, self.seed, self.rule = model, config, seed, rule
@@ -91,6 +100,8 @@ class Session:
         if config.propagation != "quadrature" or config.team_update != "simultaneous":
             raise InputError("a session plans with quadrature propagation and simultaneous moves")
         self.timezone = timezone
+        if discrepancy_prior is not None and config.discrepancy == "survey":
+            model.use_discrepancy_prior(discrepancy_prior)
         self.belief = TeamBelief(world, self.team, config, 1, None, rule, settle_forms=True)
         self.planner = make_planner(config)
         # The planner's stream is the one `aslap simulate` gives a mission of this seed.
@@ -105,10 +116,8 @@ class Session:
         self.stream_m = np.zeros(N)
         self.waypoints = self.start_cells.copy()
         self.gains = np.zeros(N)
-        self._chunks: list[dict[str, np.ndarray]] = []
-        self._log: pd.DataFrame | None = None
-        self.n_readings = 0
-        self._seen: set[tuple] | None = set()
+        self._readings = ReadingLog()
+        self._latent = ReadingLog()
         # The belief each plan was made on, per step (for maps).
         self.snapshots = History(self.team.n_sensors, world.grid.n_cells)
         self.budgets = BoatBudgets(world, config, self.start_cells) if config.has_budget else None
@@ -152,6 +161,7 @@ class Session:
         budget_per_robot: tuple[tuple[int, float], ...] = (),
         recover: tuple[str, ...] = (),
         reserve: float | None = None,
+        discrepancy: str = "survey",
     ) -> Session:
         """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
         in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
@@ -159,7 +169,9 @@ class Session:
         which grows if needed, and the GP form to start in; each field changes form as
         its readings grow). ``timezone``: the zone of readings whose times carry none.
         ``budget``, ``budget_per_robot``, ``recover``, ``reserve``: distance budgets
-        (:class:`~aslap.config.MissionConfig`)."""
+        (:class:`~aslap.config.MissionConfig`). ``discrepancy``: ``"survey"`` to model
+        g's error δ, which latent readings correct (δ's prior is fitted from the survey
+        now, unless the world has it already), or ``"off"``."""
         pairs = parse_team(team, model.world.observables)
         N = sum(k for _, k in pairs)
         if len(starts) != N:
@@ -180,6 +192,7 @@ class Session:
             budget_per_robot=budget_per_robot,
             recover=recover,
             reserve=reserve,
+            discrepancy=discrepancy,
         )
         return cls(model, pairs, cells, config, seed, rule, timezone)
 
@@ -199,59 +212,93 @@ class Session:
         fix is outside the area nothing is taken and an InputError says so. Nothing
         changes on any error."""
         cols = to_arrays(readings, self.team.n_robots, label, timezone or self.timezone)
-        cells, inside = self.model.cells_of(cols["lat"], cols["lon"])
-        if not inside.any():
-            raise InputError(f"{label}: all {len(cells)} fixes are outside the area")
-        seen, fresh = self.seen, set()
-        dup = np.zeros(len(cells), dtype=bool)
-        for i, key in enumerate(zip(*(cols[c].tolist() for c in READING_KEY), strict=True)):
-            dup[i] = key in seen or key in fresh
-            fresh.add(key)
-        keep = inside & ~dup
+        outside, dup, new = place(cols, self.model, self._readings, label, self.batches, self.steps)
+        keep = ~outside & ~dup
         stale = keep & (cols["time"] < self.last_time[cols["robot"]])
         report = TellReport(
-            int(keep.sum()), int((~inside).sum()), int((inside & dup).sum()), int(stale.sum())
+            int(keep.sum()), int(outside.sum()), int((~outside & dup).sum()), int(stale.sum())
         )
-        if keep.any():
-            order = np.flatnonzero(keep)[np.argsort(cols["time"][keep], kind="stable")]
-            new = {c: v[order] for c, v in cols.items()}
-            new["cell"] = cells[order]
-            new["batch"] = np.full(len(order), self.batches, dtype=np.int64)
-            new["step"] = np.full(len(order), self.steps, dtype=np.int64)
+        if new is not None:
             self._absorb(new)
-            self._append(new)
+            self._readings.append(new)
         return report
 
-    def _append(self, new: dict[str, np.ndarray]) -> None:
-        chunk = {c: np.asarray(new[c], dtype=log_dtype(c)) for c in LOG_COLUMNS}
-        self._chunks.append(chunk)
-        self.n_readings += len(new["robot"])
-        self._log = None
-        if self._seen is not None:
-            self._seen.update(zip(*(chunk[c].tolist() for c in READING_KEY), strict=True))
+    @property
+    def n_readings(self) -> int:
+        """Observable readings taken."""
+        return self._readings.n
 
     @property
     def seen(self) -> set[tuple]:
         """The readings taken, as (robot, time, lat, lon, value) (for deduplication)."""
-        if self._seen is None:
-            log = self.log
-            self._seen = set(zip(*(log[c].tolist() for c in READING_KEY), strict=True))
-        return self._seen
+        return self._readings.seen
 
     @property
     def log(self) -> pd.DataFrame:
         """Every accepted reading, in the order taken: robot, time (s), lat, lon, value
         (physical units), cell, batch (the tell it came in), step (asks before it)."""
-        if self._log is None:
-            cols = {
-                c: np.concatenate([ch[c] for ch in self._chunks])
-                if self._chunks
-                else np.empty(0, dtype=log_dtype(c))
-                for c in LOG_COLUMNS
-            }
-            self._chunks = [cols] if self._chunks else []
-            self._log = pd.DataFrame(cols)
-        return self._log
+        return self._readings.frame
+
+    # ------------------------------------------------------------------ latent readings
+    @property
+    def models_discrepancy(self) -> bool:
+        """Whether the session models g's error δ (latent readings correct it)."""
+        return self.belief.discrepancy is not None
+
+    @property
+    def latent_log(self) -> pd.DataFrame:
+        """Every accepted latent reading, in the order taken: the columns of
+        :attr:`log`, ``value`` in the latent's physical units, ``batch`` the observable
+        tells before it."""
+        return self._latent.frame
+
+    @property
+    def n_latent(self) -> int:
+        """Latent readings taken."""
+        return self._latent.n
+
+    def require_discrepancy(self, label: str) -> None:
+        """An InputError, naming ``label``, unless the session models δ."""
+        if not self.models_discrepancy:
+            raise InputError(
+                f"{label}: this session does not model g's error (it was made with "
+                "--discrepancy off, or by an aslap before latent readings), so latent "
+                "readings cannot correct it; start one with aslap session new "
+                "--discrepancy survey"
+            )
+
+    def tell_latent(
+        self, readings: pd.DataFrame, label: str = "latent readings", timezone: str | None = None
+    ) -> TellReport:
+        """Take in direct readings of the latent (columns ``robot, time, lat, lon,
+        value``, the latent's physical units; :mod:`aslap.field.latent`): each
+        conditions δ at the water cell of its fix. Fixes outside the area and repeats of
+        a whole latent reading already taken are dropped and counted; every fix outside
+        the area, a session that does not model δ, or readings that are not the
+        latent's (:func:`~aslap.field.latent.latent_arrays`) are an InputError. Nothing
+        changes on any error. They never move a boat."""
+        self.require_discrepancy(label)
+        world = self.model.world
+        cols = latent_arrays(readings, self.team.n_robots, label, world, timezone or self.timezone)
+        outside, dup, new = place(cols, self.model, self._latent, label, self.batches, self.steps)
+        keep = ~outside & ~dup
+        report = TellReport(int(keep.sum()), int(outside.sum()), int((~outside & dup).sum()))
+        if new is not None:
+            self._absorb_latent(new)
+            self._latent.append(new)
+        return report
+
+    def _absorb_latent(self, new: dict[str, np.ndarray]) -> None:
+        """Condition δ on accepted latent readings, one by one in their order."""
+        world = self.model.world
+        z = world.scalers[world.latent].transform(np.asarray(new["value"], dtype=np.float64))
+        cells = np.asarray(new["cell"], dtype=np.int64)
+        self.belief.observe_latent(np.zeros(len(cells), dtype=np.int64), cells, z)
+
+    def latent_sample(self) -> LatentSample | None:
+        """Where the next latent sample would cut φ̂'s variance most, among the boats'
+        cells (where each is, then where each goes next); None without δ."""
+        return next_sample(self.belief, self.model, self.position, self.waypoints)
 
     def tracks(self) -> list[dict[str, np.ndarray]]:
         """Each robot's track in time order (equal times in log order): its start cell,
@@ -359,7 +406,7 @@ class Session:
         return None if self.budgets is None else self.budgets.status(self.position, self.covered())
 
     def _snapshot(self) -> None:
-        now = self.belief.latent().everywhere()  # the planner's, computed once per state
+        now = self.belief.mapped()  # φ̂ as it is mapped (with δ where it is modelled)
         b = self.belief
         self.snapshots.append((self.steps, b.zmean()[0], b.zvar()[0], now.mean[0], now.var[0]))
 
@@ -398,15 +445,18 @@ class Session:
 
     # ------------------------------------------------------------------ reading it
     def latent(self):
-        """φ̂ at every water cell, physical units: (mean, sd), each (n,)."""
+        """φ̂ at every water cell as it is mapped (:meth:`TeamBelief.mapped`: with δ
+        where the session models it), physical units: (mean, sd), each (n,)."""
         world = self.model.world
-        now = self.belief.latent().everywhere()
+        now = self.belief.mapped()
         sc = world.scalers[world.latent]
         return sc.inverse(now.mean[0]), np.sqrt(sc.inverse_variance(now.var[0]))
 
     def status(self) -> dict:
-        """Readings per robot, current waypoints and positions, φ̂'s mean and max sd."""
+        """Readings per robot, current waypoints and positions, φ̂'s mean and max sd;
+        with δ, the latent readings and where the next would pay most."""
         mean, sd = self.latent()
+        sample = self.latent_sample()
         counts = self.log["robot"].value_counts()
         wp = self.waypoint_table()
         plat, plon = self.model.cell_degrees(self.position)
@@ -417,6 +467,9 @@ class Session:
             "latent": self.model.world.latent,
             "latent_sd_mean": float(sd.mean()),
             "latent_sd_max": float(sd.max()),
+            "discrepancy": self.config.discrepancy,
+            "latent_readings": self.n_latent,
+            "latent_sample": None if sample is None else sample.to_dict(),
             "robots": [
                 {
                     "robot": r,
@@ -436,18 +489,31 @@ class Session:
         }
 
     # ------------------------------------------------------------------ restoring it
-    def replay_log(self, log: pd.DataFrame, plan: bool = False) -> None:
-        """Take the readings of a saved log again, in its batches and steps: the belief
-        comes out as it was. With ``plan``, also ask after every step, as the session
-        did, which restores the waypoints and the planner's stream (recovery); without,
-        the caller restores them."""
-        groups = list(log.groupby(["step", "batch"], sort=True))
-        for i, ((step, _), rows) in enumerate(groups):
-            self.steps = int(step)
+    def replay_log(
+        self, log: pd.DataFrame, plan: bool = False, latent: pd.DataFrame | None = None
+    ) -> None:
+        """Take the readings of a saved log (and ``latent``, the saved latent log) again,
+        in their batches and steps: the belief comes out as it was. A latent reading
+        comes after the observable tells its ``batch`` counts, in its step, as it came
+        (δ's hyperparameters are re-estimated against g's part as it was then). With
+        ``plan``, also ask after every step, as the session did, which restores the
+        waypoints and the planner's stream (recovery); without, the caller restores
+        them."""
+        events = [((int(s), int(b), 0), rows) for (s, b), rows in log.groupby(["step", "batch"])]
+        if latent is not None:
+            groups = latent.groupby(["step", "batch"])
+            events += [((int(s), int(b), 1), rows) for (s, b), rows in groups]
+        events.sort(key=lambda event: event[0])
+        for i, ((step, _, kind), rows) in enumerate(events):
+            self.steps = step
             new = {c: rows[c].to_numpy() for c in LOG_COLUMNS}
-            self._absorb(new)
-            self._append(new)
-            if i + 1 == len(groups) or groups[i + 1][0][0] != step:
+            if kind == 0:
+                self._absorb(new)
+                self._readings.append(new)
+            else:
+                self._absorb_latent(new)
+                self._latent.append(new)
+            if i + 1 == len(events) or events[i + 1][0][0] != step:
                 if plan:
                     self.ask()
                 else:
@@ -460,8 +526,9 @@ class Session:
         the waypoints and the planner's stream (``state.json``), :meth:`restore` gives
         back a session whose next steps have the same bits."""
         meta, arrays = self.belief.state()
-        log = self.log
-        arrays |= {f"log.{c}": log[c].to_numpy() for c in LOG_COLUMNS}
+        arrays |= self._readings.arrays("log")
+        if self.models_discrepancy:
+            arrays |= self._latent.arrays("latent")
         arrays |= {"last_time": self.last_time.copy(), "position": self.position.copy()}
         meta |= {"steps": self.steps, "batches": self.batches}
         return meta, arrays
@@ -470,21 +537,20 @@ class Session:
         """Take the state :meth:`state` gave, on a session made the same way (a
         ValueError, KeyError or TypeError names what does not fit)."""
         N = self.team.n_robots
-        cols = {c: np.asarray(arrays[f"log.{c}"]) for c in LOG_COLUMNS}
-        if len({len(v) for v in cols.values()}) != 1 or any(
-            v.dtype != log_dtype(c) or v.ndim != 1 for c, v in cols.items()
-        ):
-            raise ValueError("the saved log's columns do not fit together")
+        readings, latent = ReadingLog(), ReadingLog()
+        readings.restore(arrays, "log")
+        if "latent.robot" in arrays:
+            latent.restore(arrays, "latent")
         last_time, position = np.asarray(arrays["last_time"]), np.asarray(arrays["position"])
         if last_time.shape != (N,) or position.shape != (N,) or position.dtype != np.int64:
             raise ValueError("the saved positions do not fit the team")
+        d = self.belief.discrepancy
+        if d is None and latent.n:
+            raise ValueError("latent readings saved in a session that does not model δ")
         self.belief.restore(meta, arrays)
-        self._chunks, self._log, self._seen = [cols], None, None
-        self.n_readings = len(cols["robot"])
+        if d is not None and d.count(0) != latent.n:
+            raise ValueError("the saved latent readings do not match δ's")
+        self._readings, self._latent = readings, latent
         self.last_time = last_time.astype(np.float64)
         self.position = position.copy()
         self.steps, self.batches = int(meta["steps"]), int(meta["batches"])
-
-
-def log_dtype(col: str):
-    return np.int64 if col in ("robot", "cell", "batch", "step") else np.float64

@@ -6,6 +6,8 @@
       session.json      what the session is (schema, team, starts, planner, seed, zone)
       model/            a copy of the model it plans on
       readings.csv      append-only log of the accepted readings
+      latent.csv        append-only log of the accepted latent readings (a session
+                        that models g's error δ; the same columns)
       history.f64       append-only: the belief each plan was made on (Ẑ's means and
                         variances per step, float64 records), for belief.nc
       belief-<hash>.npz checkpoint of the session after the last step (arrays, no
@@ -67,6 +69,7 @@ from aslap.field.folder import (
     DAMAGED,
     HISTORY,
     KIND,
+    LATENT_LOG,
     LOG,
     META,
     SCHEMA,
@@ -79,11 +82,13 @@ from aslap.field.folder import (
 )
 from aslap.field.formats import fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
 from aslap.field.journal import JOURNAL, restart_journal, unlogged
+from aslap.field.latent import read_latent_readings
 from aslap.field.lock import writer_lock
+from aslap.field.log import LOG_COLUMNS
 from aslap.field.maps import write_session_maps
 from aslap.field.model import MANIFEST, Model, arrays_file, read_manifest
 from aslap.field.readings import read_readings
-from aslap.field.session import LOG_COLUMNS, Session
+from aslap.field.session import Session
 from aslap.field.team import TellReport
 from aslap.io import (
     atomic_write,
@@ -152,40 +157,61 @@ def _build(folder: Path, session: Session, model_dir: Path) -> None:
         "form_rule": dataclasses.asdict(session.rule),
         "timezone": session.timezone,
     }
+    if session.models_discrepancy:  # fitted once, here: every later command reads it
+        meta["discrepancy_prior"] = session.model.world.discrepancy_prior().to_dict()
     write_json(folder / META, meta)
     header = (",".join(LOG_COLUMNS) + "\n").encode()
     atomic_write(folder / LOG, lambda p: p.write_bytes(header))
+    if session.models_discrepancy:
+        atomic_write(folder / LATENT_LOG, lambda p: p.write_bytes(header))
     atomic_write(folder / HISTORY, lambda p: p.write_bytes(b""))
-    _commit(folder, session, len(header), 0)
+    _commit(folder, session, len(header), 0, len(header))
     write_outputs(folder, session, full=True)
 
 
 # ---------------------------------------------------------------------- writing one
 def step_session(
     folder: str | Path,
-    readings: str | Path | pd.DataFrame,
+    readings: str | Path | pd.DataFrame | None = None,
     *,
+    latent=(),
     wait: float = 0.0,
     timezone: str | None = None,
 ) -> tuple[Session, TellReport, tuple[str, ...]]:
-    """Take in readings (a CSV file, or a table) and plan the next waypoints (see the
-    module notes), holding the writers' lock (waiting up to ``wait`` seconds for it);
-    ``timezone``: the zone of times that carry none (else the session's). Returns the
-    session, what was done with the readings, and notes on how the file was read. Bad
-    input raises before anything is written."""
+    """Take in readings (a CSV file, or a table) and latent readings (one or several
+    files or tables, :mod:`aslap.field.latent`), at least one of the two, and plan the
+    next waypoints (see the module notes), holding the writers' lock (waiting up to
+    ``wait`` seconds for it); ``timezone``: the zone of times that carry none (else the
+    session's). Returns the session, what was done with the readings (``latent``: with
+    the latent ones), and notes on how the files were read (each ``FILE: note``). Bad
+    input, in any file, raises before anything is written."""
     folder = Path(folder)
+    latent = [latent] if isinstance(latent, str | Path | pd.DataFrame) else list(latent)
+    if readings is None and not latent:
+        raise InputError("nothing to take in: give --readings FILE, --latent-readings FILE or both")
     if timezone is not None:
         timezone = validate_timezone(timezone)
     with writer_lock(folder, "aslap session step", wait):
         session, state = open_session(folder)
-        if isinstance(readings, pd.DataFrame):
-            frame, notes, label = readings, (), "readings"
+        zone = timezone or session.timezone
+        notes: tuple[str, ...] = ()
+        if readings is None or isinstance(readings, pd.DataFrame):
+            frame, label = readings, "readings"
         else:
-            frame, notes = read_readings(
-                readings, session.team.n_robots, timezone or session.timezone
+            frame, more = read_readings(readings, session.team.n_robots, zone)
+            label, notes = str(readings), tuple(f"{readings}: {n}" for n in more)
+        tables = []
+        for i, item in enumerate(latent):
+            if isinstance(item, pd.DataFrame):
+                tables.append((item, f"latent readings {i + 1}"))
+                continue
+            session.require_discrepancy(str(item))  # before the file's own faults
+            table, more = read_latent_readings(
+                item, session.team.n_robots, session.model.world, zone
             )
-            label = str(readings)
-        report = advance(folder, session, state, frame, label, timezone)
+            tables.append((table, str(item)))
+            notes += tuple(f"{item}: {n}" for n in more)
+        report = advance(folder, session, state, frame, label, timezone, tables)
     return session, report, notes
 
 
@@ -193,14 +219,19 @@ def advance(
     folder: Path,
     session: Session,
     state: dict,
-    frame: pd.DataFrame,
+    frame: pd.DataFrame | None,
     label: str,
     timezone: str | None = None,
+    latent: list[tuple[pd.DataFrame, str]] = (),
 ) -> TellReport:
-    """One step of an open session, by a caller that holds the writers' lock: tell, ask
-    and commit (``state`` is updated), then the derived files."""
-    report = session.tell(frame, label, timezone)
-    if report.accepted:
+    """One step of an open session, by a caller that holds the writers' lock: tell the
+    readings ``frame`` (None: none), then each latent table (with its label), ask if
+    any was new, and commit (``state`` is updated); then the derived files."""
+    report = TellReport(0, 0, 0) if frame is None else session.tell(frame, label, timezone)
+    if latent:
+        taken = [session.tell_latent(table, name, timezone) for table, name in latent]
+        report = dataclasses.replace(report, latent=TellReport.total(taken))
+    if report.taken:
         session.ask()
         commit(folder, session, state)
     else:
@@ -217,12 +248,20 @@ def commit(folder: Path, session: Session, state: dict) -> None:
     log_bytes = _append(
         folder / LOG, int(state["log_bytes"]), new.to_csv(header=False, index=False).encode()
     )
+    latent_bytes = None
+    if session.models_discrepancy:
+        new = session.latent_log.iloc[int(state["latent_rows"]) :]
+        latent_bytes = _append(
+            folder / LATENT_LOG,
+            int(state["latent_bytes"]),
+            new.to_csv(header=False, index=False).encode(),
+        )
     width = session.snapshots.width * 8
     rows = int(state.get("history_rows", 0))
     pending = session.snapshots.unsaved()
     _append(folder / HISTORY, rows * width, session.snapshots.to_bytes(pending))
     state.clear()
-    state.update(_commit(folder, session, log_bytes, rows + len(pending)))
+    state.update(_commit(folder, session, log_bytes, rows + len(pending), latent_bytes))
 
 
 def _append(path: Path, committed: int, data: bytes) -> int:
@@ -237,9 +276,16 @@ def _append(path: Path, committed: int, data: bytes) -> int:
         return fh.tell()
 
 
-def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -> dict:
+def _commit(
+    folder: Path,
+    session: Session,
+    log_bytes: int,
+    history_rows: int,
+    latent_bytes: int | None = None,
+) -> dict:
     """Write the checkpoint, then ``state.json`` naming it (the commit), then remove the
-    checkpoints it replaced."""
+    checkpoints it replaced. ``latent_bytes``: the latent log's committed length (a
+    session that models δ)."""
     meta, arrays = session.state()
     arrays["meta"] = np.frombuffer(json.dumps(meta, allow_nan=False).encode(), dtype=np.uint8)
     blob = npz_bytes(arrays)
@@ -261,6 +307,8 @@ def _commit(folder: Path, session: Session, log_bytes: int, history_rows: int) -
         "stream_m": session.stream_m.tolist(),
         "plan_rng": session.plan_rng.bit_generator.state,
     }
+    if session.models_discrepancy:
+        state |= {"latent_rows": session.n_latent, "latent_bytes": int(latent_bytes)}
     write_json(folder / STATE, state)
     session.snapshots.mark_saved()
     _clear_checkpoints(folder, state)
@@ -284,35 +332,48 @@ def _clear_checkpoints(folder: Path, state: dict) -> None:
 
 def recover(folder: str | Path, wait: float = 0.0) -> Session:
     """Rebuild ``state.json``, the checkpoint, the history and the derived files of the
-    session in ``folder`` from its log and ``session.json`` (see the module notes):
-    every complete line of the log counts, each step planned again."""
+    session in ``folder`` from its logs and ``session.json`` (see the module notes):
+    every complete line of the logs counts, each step planned again."""
     folder = Path(folder)
     with writer_lock(folder, "aslap session recover", wait):
         session = session_of(folder)
-        try:
-            data = (folder / LOG).read_bytes()
-        except OSError as exc:
-            raise InputError(f"{folder}: cannot read its log {LOG} ({exc.strerror})") from None
-        whole = data[: data.rfind(b"\n") + 1]  # a line cut by the crash is not a reading
-        try:
-            log = parse_log(whole)
-        except (*DAMAGED, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
-            raise InputError(
-                f"{folder / LOG}: damaged log ({exc}); nothing to recover from"
-            ) from None
-        if len(whole) < len(data):
-            _append(folder / LOG, len(whole), b"")
-        session.replay_log(log, plan=True)
+        log, log_bytes = _whole_log(folder, LOG)
+        latent, latent_bytes = None, None
+        if session.models_discrepancy:
+            latent, latent_bytes = _whole_log(folder, LATENT_LOG, missing_ok=True)
+        session.replay_log(log, plan=True, latent=latent)
         session.stream_m = _stream_of(folder, session.team.n_robots)
         atomic_write(
             folder / HISTORY, lambda p: p.write_bytes(session.snapshots.to_bytes(session.history))
         )
-        state = _commit(folder, session, len(whole), len(session.history))
+        state = _commit(folder, session, log_bytes, len(session.history), latent_bytes)
         for place in (folder, folder / "plans", folder / "maps"):
             clear_temporaries(place)
         write_outputs(folder, session, full=True)
         take_journal(folder, session, state)
     return session
+
+
+def _whole_log(folder: Path, name: str, missing_ok: bool = False) -> tuple[pd.DataFrame, int]:
+    """The complete lines of the log ``name`` (a line cut by a crash is no reading, and
+    is cut off the file) and their length in bytes; ``missing_ok``: a missing log is
+    written afresh, empty."""
+    path = folder / name
+    header = (",".join(LOG_COLUMNS) + "\n").encode()
+    if missing_ok and not path.exists():
+        atomic_write(path, lambda p: p.write_bytes(header))
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{folder}: cannot read its log {name} ({exc.strerror})") from None
+    whole = data[: data.rfind(b"\n") + 1]
+    try:
+        log = parse_log(whole, name)
+    except (*DAMAGED, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        raise InputError(f"{path}: damaged log ({exc}); nothing to recover from") from None
+    if len(whole) < len(data):
+        _append(path, len(whole), b"")
+    return log, len(whole)
 
 
 def _stream_of(folder: Path, n: int) -> np.ndarray:
@@ -354,7 +415,9 @@ def write_outputs(
         clear_temporaries(place)
     model = session.model
     rows = session.waypoint_table().to_dict("records")
-    write_json(folder / "next.geojson", waypoints_geojson(rows, session.steps))
+    sample = session.latent_sample()
+    doc = waypoints_geojson(rows, session.steps, None if sample is None else sample.to_dict())
+    write_json(folder / "next.geojson", doc)
     plans = folder / "plans"
     plans.mkdir(exist_ok=True)
     fence = fence_polygons(model)

@@ -44,25 +44,42 @@ def parse_team(spec: str | dict[str, int] | list[tuple[str, int]], names: tuple[
 
 @dataclass(frozen=True)
 class TellReport:
-    """What :meth:`Session.tell` did with a table of readings."""
+    """What :meth:`Session.tell` (or :meth:`Session.tell_latent`) did with a table of
+    readings; for a step, ``latent`` is what became of its latent readings (None: it
+    had none)."""
 
     accepted: int
     outside: int
     duplicates: int
     stale: int = 0
+    latent: TellReport | None = None
 
-    def notes(self) -> list[str]:
+    @staticmethod
+    def total(reports: list[TellReport]) -> TellReport:
+        """The counts of several tables' reports added up."""
+        return TellReport(
+            *(sum(getattr(r, k) for r in reports) for k in ("accepted", "outside", "duplicates"))
+        )
+
+    @property
+    def taken(self) -> int:
+        """Readings taken, the latent ones included."""
+        return self.accepted + (0 if self.latent is None else self.latent.accepted)
+
+    def notes(self, what: str = "reading(s)") -> list[str]:
         out = []
         if self.outside:
-            out.append(f"dropped {self.outside} reading(s) with a fix outside the area")
+            out.append(f"dropped {self.outside} {what} with a fix outside the area")
         if self.duplicates:
             out.append(
-                f"dropped {self.duplicates} duplicate reading(s) (the same robot, time, fix "
+                f"dropped {self.duplicates} duplicate {what} (the same robot, time, fix "
                 "and value as one already taken)"
             )
         if self.stale:
             out.append(
-                f"took {self.stale} reading(s) older than their robot's latest one: they "
+                f"took {self.stale} {what} older than their robot's latest one: they "
                 "count in the belief but cannot move the robot (a clock reset?)"
             )
+        if self.latent is not None:
+            out += self.latent.notes("latent reading(s)")
         return out

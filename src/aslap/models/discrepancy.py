@@ -386,9 +386,7 @@ def variance_fall(
             C -= W.T @ W[:, idx]
         v = np.maximum(C[idx, np.arange(len(idx))], 0.0)
         CC = C * C if weights is None else C * C * weights[:, None]
-        out[start : start + _CHUNK] = CC.sum(axis=0) / (
-            v + candidate_noise[start : start + _CHUNK]
-        )
+        out[start : start + _CHUNK] = CC.sum(axis=0) / (v + candidate_noise[start : start + _CHUNK])
     return out
 
 

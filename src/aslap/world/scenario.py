@@ -131,6 +131,11 @@ class World:
         )
         return out
 
+    def use_discrepancy_prior(self, prior: DiscrepancyPrior) -> None:
+        """Take δ's prior as given (a field session keeps the one it started with)
+        instead of fitting it from the survey on first use."""
+        self._cache["discrepancy"] = prior
+
     def discrepancy_prior(self) -> DiscrepancyPrior:
         """δ's prior, g's error as a spatial GP (:func:`~aslap.models.discrepancy.
         survey_discrepancy`), from the samples the models were learned from
