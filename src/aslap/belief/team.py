@@ -208,9 +208,10 @@ class TeamBelief:
         were: h_s made them); h_s, the co-located readings and δ carried over."""
         if self.history is None:
             raise ValueError("rebuilt needs a belief that keeps its history (online kernels)")
+        team = Team(self.team.sensors, np.array([m.noise for m in world.spatial]), self.team.names)
         out = TeamBelief(
             world,
-            Team.of(world, self.config.robots_per_sensor),
+            team,
             self.config,
             self.batch,
             self.rngs,

@@ -18,6 +18,7 @@ from aslap.cli.base import (
 )
 from aslap.config import (
     DISCREPANCIES,
+    ONLINE_KERNELS,
     PLANNERS,
     MissionConfig,
     parse_budget_per_robot,
@@ -121,6 +122,14 @@ def _session_options(f):
             help="Model g's error δ as a spatial GP with the survey's prior, so that latent "
             "readings (session step --latent-readings) correct the map; off: φ̂ = g(Ẑ).",
         ),
+        click.option(
+            "--online-kernels",
+            type=click.Choice(ONLINE_KERNELS),
+            default="off",
+            show_default=True,
+            help="Re-estimate each field's mean and kernel from the boats' readings (MAP, "
+            "the survey as the prior); every refit is said and kept in status.",
+        ),
     ]
     for opt in reversed(opts):
         f = opt(f)
@@ -168,6 +177,7 @@ def _plan_options(
         "recover": tuple(budgets["recover"]),
         "reserve": None if reserve is None else parse_metres("--reserve", reserve, zero=True),
         "discrepancy": budgets["discrepancy"],
+        "online_kernels": budgets["online_kernels"],
     }
 
 

@@ -129,7 +129,9 @@ def open_session(folder: str | Path) -> tuple[Session, dict]:
     its state document; reads only (see the module notes)."""
     folder = Path(folder)
     session = session_of(folder)
-    for attempt in range(5):
+    # With online kernels the belief's fields have the refitted models, which a
+    # checkpoint does not hold: the log, replayed, refits them as the session did.
+    for attempt in range(5 if session.config.online_kernels == "off" else 0):
         state = _load_state(folder)
         try:
             _restore(folder, session, state, from_checkpoint=True)
@@ -141,6 +143,8 @@ def open_session(folder: str | Path) -> tuple[Session, dict]:
         except _CheckpointUnusable:
             pass
         break
+    else:
+        state = _load_state(folder)
     session = session_of(folder)
     _restore(folder, session, state, from_checkpoint=False)
     return session, state

@@ -116,6 +116,38 @@ def _latent_section(session, status: dict) -> Section:
     return Section("Latent readings", "latent", [best, table])
 
 
+def _refit_section(session, status: dict) -> Section:
+    """Online kernels: every refit of a field, from what to what."""
+    world = session.model.world
+    rows = []
+    for r in status["refits"]:
+        name = world.observables[r["field"]]
+        sc = world.scalers[name]
+        b, a = r["before"], r["after"]
+        rows.append(
+            [
+                r["step"],
+                html.escape(name),
+                r["readings"],
+                f"{r['pvalue']:.3g}",
+                f"{sc.inverse(b['mean']):.4g} → {sc.inverse(a['mean']):.4g}",
+                f"{b['length_scale']:.0f} → {a['length_scale']:.0f}",
+                f"{np.sqrt(sc.inverse_variance(b['amplitude'])):.3g} → "
+                f"{np.sqrt(sc.inverse_variance(a['amplitude'])):.3g}",
+                f"{r['seconds']:.2f}",
+            ]
+        )
+    body = (
+        grid_table(
+            ["batch", "field", "readings", "p", "mean", "length scale (m)", "sd", "seconds"],
+            rows,
+        )
+        if rows
+        else "<p class='note'>No refit yet: the readings agree with the survey's kernels.</p>"
+    )
+    return Section("Online kernels", "refits", [body])
+
+
 def _sections(session, status: dict, fig) -> list[Section]:
     """The page's sections: the live map, the robots, the latest readings, the latent
     readings (with δ), the session."""
@@ -169,6 +201,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
             ],
         ),
         *latent,
+        *([_refit_section(session, status)] if status["online_kernels"] == "map" else []),
         Section(
             "Session",
             "session",
@@ -181,6 +214,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
                         ("water cells", g.n_cells),
                         ("planner", session.config.planner),
                         ("g's error δ", session.config.discrepancy),
+                        ("online kernels", session.config.online_kernels),
                         ("seed", session.seed),
                         ("aslap", __version__),
                     ]

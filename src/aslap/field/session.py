@@ -122,6 +122,7 @@ class Session:
         self.snapshots = History(self.team.n_sensors, world.grid.n_cells)
         self.budgets = BoatBudgets(world, config, self.start_cells) if config.has_budget else None
         self.notes: list[str] = []  # what the last ask decided about budgets, lines to print
+        self._refit_lines: list[str] = []  # refits since the last ask (online kernels)
 
     @property
     def budget_m(self) -> np.ndarray | None:
@@ -162,6 +163,7 @@ class Session:
         recover: tuple[str, ...] = (),
         reserve: float | None = None,
         discrepancy: str = "survey",
+        online_kernels: str = "off",
     ) -> Session:
         """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
         in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
@@ -171,7 +173,9 @@ class Session:
         ``budget``, ``budget_per_robot``, ``recover``, ``reserve``: distance budgets
         (:class:`~aslap.config.MissionConfig`). ``discrepancy``: ``"survey"`` to model
         g's error δ, which latent readings correct (δ's prior is fitted from the survey
-        now, unless the world has it already), or ``"off"``."""
+        now, unless the world has it already), or ``"off"``. ``online_kernels``:
+        ``"map"`` to re-estimate each field's mean and kernel from the boats' readings
+        (each refit in :attr:`refits`, and a line in :attr:`notes`)."""
         pairs = parse_team(team, model.world.observables)
         N = sum(k for _, k in pairs)
         if len(starts) != N:
@@ -193,6 +197,7 @@ class Session:
             recover=recover,
             reserve=reserve,
             discrepancy=discrepancy,
+            online_kernels=online_kernels,
         )
         return cls(model, pairs, cells, config, seed, rule, timezone)
 
@@ -355,6 +360,10 @@ class Session:
             first=self.steps == 0,
             counts=counts[order],
         )
+        if self.belief.online is not None:  # online kernels: the refits these readings call for
+            before = len(self.belief.online.refits)
+            self.belief = self.belief.refitted(self.batches)
+            self._refit_lines += [self._refit_line(r) for r in self.refits[before:]]
         times = np.asarray(new["time"], dtype=np.float64)
         for r, t, c in zip(robots.tolist(), times.tolist(), cells.tolist(), strict=True):
             if t >= self.last_time[r]:
@@ -362,6 +371,25 @@ class Session:
         self.batches += 1
 
     # ------------------------------------------------------------------ planning
+    @property
+    def refits(self) -> list:
+        """With online kernels: every refit of a field so far
+        (:class:`~aslap.belief.online.Refit`), in order."""
+        return [] if self.belief.online is None else list(self.belief.online.refits)
+
+    def _refit_line(self, r) -> str:
+        name = self.model.world.observables[r.field]
+        sc = self.model.world.scalers[name]
+        b, a = r.before, r.after
+        return (
+            f"refit: {name}'s kernel from {r.readings} readings (p = {r.pvalue:.3g} over the "
+            f"last {r.buffered}): mean {sc.inverse(b.mean):.4g} → {sc.inverse(a.mean):.4g}, "
+            f"length scale {float(b.kernel.length_scale):.0f} → "
+            f"{float(a.kernel.length_scale):.0f} m, "
+            f"sd {np.sqrt(sc.inverse_variance(b.kernel.amplitude)):.3g} → "
+            f"{np.sqrt(sc.inverse_variance(a.kernel.amplitude)):.3g}, {r.seconds:.2f} s"
+        )
+
     def ask(self, robots=None) -> pd.DataFrame:
         """Every robot's next waypoint: robot, sensor, lat, lon, cell, and the expected
         gain of its reading there (the expected fall of φ̂'s variance, averaged over the
@@ -376,9 +404,11 @@ class Session:
         nxt = self.planner.plan(
             self.belief, self.team, self.position[None, :], grid, [self.plan_rng], None, budget
         )
+        self.notes = []
         if budget is not None:
             steered, self.notes = self.budgets.steer(budget, self.position, nxt[0])
             nxt = steered[None, :]
+        self.notes, self._refit_lines = self._refit_lines + list(self.notes), []
         if robots is None:
             self.waypoints = nxt[0].copy()
         else:
@@ -470,6 +500,8 @@ class Session:
             "discrepancy": self.config.discrepancy,
             "latent_readings": self.n_latent,
             "latent_sample": None if sample is None else sample.to_dict(),
+            "online_kernels": self.config.online_kernels,
+            "refits": [r.to_dict() for r in self.refits],
             "robots": [
                 {
                     "robot": r,
