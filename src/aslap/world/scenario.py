@@ -40,10 +40,6 @@ from aslap.world.splits import fit_mask
 Array = NDArray[np.float64]
 
 DISCREPANCY_KEY = 0xD17A  # the stream of δ's prior fit (g's held-out fits, the subset)
-# δ's length scale is seen from the survey's track, along which errors correlate at
-# metres; a mission's readings, cells apart, must be able to take it to the lake's
-# scale: a factor e^3 ≈ 20 is 3 sds.
-DISCREPANCY_LENGTH_LOG_SD = 1.0
 
 
 @dataclass(frozen=True)
@@ -149,7 +145,7 @@ class World:
             )
             phi = self.scalers[self.latent].transform(self.survey.column(self.latent))[keep]
             rng = np.random.default_rng(np.random.SeedSequence([len(phi), DISCREPANCY_KEY]))
-            prior = survey_discrepancy(xy, Z, phi, rng, length_log_sd=DISCREPANCY_LENGTH_LOG_SD)
+            prior = survey_discrepancy(xy, Z, phi, rng)
             # A δ shorter than two cells cannot be mapped on this grid: what the survey
             # shows below that (errors correlated along its track) is left to the
             # prior's width and the mission's latent readings.
