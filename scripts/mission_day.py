@@ -3,16 +3,18 @@ against a baseline setting, paired trial by trial.
 
     python scripts/mission_day.py RUN [RUN …] --baseline FOLDER/SETTING … [--figure PNG]
 
-For every setting: the mean and median MSE at steps 25, 75 and 150, the 95 % coverage
-at 75 and 150 (median over trials), and against its baseline the mean paired
-difference in MSE at step 150 (setting − baseline) with a 90 % percentile-bootstrap
-interval (4 000 resamples, seeded) and the ratio of means. ``--baseline`` pairs
+For every setting: the mean MSE at steps 25, 75 and 150, the oracle floor (g of the
+true observables: what no observable reading can lower), the 95 % coverage at 75 and
+150 (median over trials), and against its baseline the mean paired difference in MSE
+(setting − baseline) at each step with a 90 % percentile-bootstrap interval (4 000
+resamples, seeded) and the ratio of means. ``--baseline`` pairs
 settings by name: ``A=B`` compares setting A with setting B (names as ``RUN/SETTING``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -29,16 +31,20 @@ RESAMPLES = 4000
 STEPS = (25, 75, 150)
 
 
-def load(folders: list[Path]) -> pd.DataFrame:
-    frames = []
+def load(folders: list[Path]) -> tuple[pd.DataFrame, dict[str, float]]:
+    frames, floors = [], {}
     for f in folders:
         path = f / "results.parquet"
         if not path.is_file():
             raise InputError(f"{f}: no results.parquet (not an aslap experiment folder)")
         df = pd.read_parquet(path)
+        for name in df["name"].unique():
+            summary = f / str(name) / "summary.json"
+            if summary.is_file():
+                floors[f"{f.name}/{name}"] = json.loads(summary.read_text())["oracle_floor"]
         df["name"] = f.name + "/" + df["name"].astype(str)
         frames.append(df)
-    return pd.concat(frames, ignore_index=True)
+    return pd.concat(frames, ignore_index=True), floors
 
 
 def table(df: pd.DataFrame, column: str, name: str, cond: str) -> pd.DataFrame:
@@ -60,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
-        df = load(args.runs)
+        df, floors = load(args.runs)
         pairs = [tuple(p.split("=", 1)) for p in args.baseline]
         names = list(dict.fromkeys(df["name"]))
         for a, b in pairs:
@@ -72,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     rng = np.random.default_rng(args.seed)
     conds = list(dict.fromkeys(df["condition"]))
-    print("| setting | condition | mean MSE 25 / 75 / 150 | median MSE 150 | coverage 75 / 150 |")
+    print("| setting | condition | mean MSE 25 / 75 / 150 | floor | coverage 75 / 150 |")
     print("|---|---|---|---|---|")
     for name in names:
         for cond in conds:
@@ -82,21 +88,26 @@ def main(argv: list[str] | None = None) -> int:
             c = table(df, "coverage95", name, cond)
             means = " / ".join(f"{m[s].mean():.4f}" for s in STEPS)
             cov = " / ".join(f"{c[s].median():.3f}" for s in (75, 150))
-            print(f"| {name} | {cond} | {means} | {m[150].median():.4f} | {cov} |")
+            floor = f"{floors[name]:.4f}" if name in floors else "—"
+            print(f"| {name} | {cond} | {means} | {floor} | {cov} |")
     if pairs:
         print()
-        print("| setting − baseline | condition | mean diff. at 150 [90 % CI] | ratio of means |")
-        print("|---|---|---|---|")
+        head = " | ".join(f"step {t}: diff. [90 % CI], ratio" for t in STEPS)
+        print(f"| setting − baseline | condition | {head} |")
+        print("|---|---|" + "---|" * len(STEPS))
     for a, b in pairs:
         for cond in conds:
             ma, mb = table(df, "mse", a, cond), table(df, "mse", b, cond)
             if ma.empty or mb.empty:
                 continue
             common = ma.index.intersection(mb.index)
-            d = (ma.loc[common, 150] - mb.loc[common, 150]).to_numpy()
-            mean, lo, hi = interval(d, rng)
-            ratio = ma.loc[common, 150].mean() / mb.loc[common, 150].mean()
-            print(f"| {a} − {b} | {cond} | {mean:+.4f} [{lo:+.4f}, {hi:+.4f}] | {ratio:.2f} |")
+            cells = []
+            for t in STEPS:
+                d = (ma.loc[common, t] - mb.loc[common, t]).to_numpy()
+                mean, lo, hi = interval(d, rng)
+                ratio = ma.loc[common, t].mean() / mb.loc[common, t].mean()
+                cells.append(f"{mean:+.4f} [{lo:+.4f}, {hi:+.4f}], {ratio:.2f}")
+            print(f"| {a} − {b} | {cond} | {' | '.join(cells)} |")
     if args.figure is not None:
         fig, axes = plt.subplots(1, 2, figsize=(11, 4))
         for name in names:
@@ -104,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
             c = table(df, "coverage95", name, conds[0])
             if m.empty:
                 continue
-            axes[0].plot(m.columns, m.median(axis=0), label=name)
+            axes[0].plot(m.columns, m.mean(axis=0), label=name)
             axes[1].plot(c.columns, c.median(axis=0), label=name)
-        axes[0].set(xlabel="step", ylabel="MSE of φ̂ (median)", yscale="log")
+        axes[0].set(xlabel="step", ylabel="MSE of φ̂ (mean over trials)", yscale="log")
         axes[1].set(xlabel="step", ylabel="95 % coverage (median)", ylim=(0, 1.02))
         axes[1].axhspan(0.85, 0.97, color="0.9")
         axes[0].legend(fontsize=7)
