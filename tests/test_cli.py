@@ -163,6 +163,13 @@ BAD = [
     ),
     (["simulate", "--planner", "paper", "--lookahead-depth", "2"], "planner 'paper'"),
     (["simulate", "--fit-split", "thirds"], "unknown fit split 'thirds'; valid: none, legs"),
+    (["simulate", "--latent-samples", "-1"], "--latent-samples must be a whole number from 0"),
+    (["simulate", "--horizon", "10", "--latent-samples", "11"], "to the horizon (10), got 11"),
+    (["simulate", "--latent-samples", "2", "--latent-dwell", "0"], "--latent-dwell"),
+    (["simulate", "--latent-samples", "2", "--latent-rule", "near"], "'plan', 'random'"),
+    (["simulate", "--latent-samples", "2", "--discrepancy", "off"], "needs --discrepancy"),
+    (["simulate", "--latent-samples", "2", "--budget", "500"], "with a budget yet"),
+    (["simulate", "--online-kernels", "mle"], "'off', 'map'"),
 ]
 
 
