@@ -84,7 +84,7 @@ class LatentSampling:
         self, world: World, config: MissionConfig, team: Team, rngs: list[np.random.Generator]
     ):
         B, N = len(rngs), team.n_robots
-        self.world, self.team, self.config = world, team, config
+        self.world, self.config = world, config
         self.K, self.dwell, self.rule = (
             config.latent_samples,
             config.latent_dwell,
@@ -155,7 +155,7 @@ class LatentSampling:
             if L.max() < GOOD_SPOT * d.best_value(b, g) / self.dwell:
                 continue
             if gain is None:  # every mission's observable gains, on the live belief
-                gain = self._gain.scores(belief, self.team, pos, self.world.grid).max(axis=2)
+                gain = self._gain.scores(belief, belief.team, pos, self.world.grid).max(axis=2)
             worth = L >= gain[b, robots]
             if worth.any():
                 pick = int(argmax_tied(np.where(worth, L, -np.inf)[None, :], [plan_rngs[b]])[0])
