@@ -28,6 +28,12 @@ from aslap.gp.online import KernelPrior, RefitRule, calibration_pvalue, map_refi
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
+# A refit is fitted on at most this many of the field's readings, evenly spread over
+# the mission: the MAP fit is O(m³) (0.09 s at 300 readings, 0.43 s at 600 on one core,
+# gp/online.py), and a refit must not hold a live decision up for a second however long
+# the session has run.
+MAX_FIT_READINGS = 400
+
 
 @dataclass(frozen=True)
 class Refit:
@@ -144,9 +150,12 @@ class OnlineKernels:
         """Field t's MAP model from all its own readings; its buffer starts again. The
         caller builds the belief again and then calls :meth:`done` with the time."""
         tic = time.perf_counter()
-        X = self.centres[np.asarray(self.cells[t], dtype=np.int64)]
+        cells, values = np.asarray(self.cells[t], dtype=np.int64), np.asarray(self.values[t])
+        if len(cells) > MAX_FIT_READINGS:  # evenly spread over the mission, oldest to newest
+            keep = np.linspace(0, len(cells) - 1, MAX_FIT_READINGS).round().astype(np.int64)
+            cells, values = cells[keep], values[keep]
         floor = None if self.floor is None else float(self.floor[t])
-        result = map_refit(self.priors[t], X, np.asarray(self.values[t]), noise_floor=floor)
+        result = map_refit(self.priors[t], self.centres[cells], values, noise_floor=floor)
         before = self.models[t]
         self.models[t] = result.model
         self._pending.append(
