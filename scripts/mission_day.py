@@ -63,12 +63,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("runs", type=Path, nargs="+")
     ap.add_argument("--baseline", action="append", default=[], metavar="A=B")
     ap.add_argument("--figure", type=Path, default=None)
+    ap.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="TEXT",
+        help="keep only the settings whose name holds TEXT (repeatable: any of them)",
+    )
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     try:
         df, floors = load(args.runs)
         pairs = [tuple(p.split("=", 1)) for p in args.baseline]
         names = list(dict.fromkeys(df["name"]))
+        if args.only:
+            keep = {a for pair in pairs for a in pair}
+            names = [n for n in names if n in keep or any(t in n for t in args.only)]
         for a, b in pairs:
             for n in (a, b):
                 if n not in names:
