@@ -16,7 +16,8 @@ import pytest
 
 from aslap.belief.team import TeamBelief
 from aslap.cli import main
-from aslap.field.latent import UNIT_SDS
+from aslap.field.journal import Journal, read_journal
+from aslap.field.latent import LATENT_JOURNAL, UNIT_SDS
 from aslap.field.session import Session
 from aslap.field.store import new_session, open_session, recover, step_session
 from aslap.models.discrepancy import DiscrepancyPrior
@@ -447,3 +448,20 @@ def test_a_damaged_latent_log_is_refused_then_recovered(tmp_path, stepped, model
     sess = recover(folder)
     assert sess.n_latent == 1 and sess.latent_log.cell.tolist() == [c]
     assert open_session(folder)[0].n_latent == 1
+
+
+def test_session_recover_takes_in_a_flights_latent_journal(tmp_path, model_dir, model):
+    """A latent reading a flight journaled but never told is in the session after
+    `session recover`, and the journal starts afresh."""
+    folder = _new(tmp_path, model_dir, model)
+    cell = int(model.world.grid.center_cell())
+    row = _latent_rows(model, [cell], [float(np.median(model.world.survey.column("phi")))])
+    (folder / LATENT_JOURNAL).mkdir()
+    j = Journal(folder / LATENT_JOURNAL)
+    j.append([tuple(r) for r in row.itertuples(index=False)])
+    j.close()
+    assert open_session(folder)[0].n_latent == 0
+    sess = recover(folder)
+    assert sess.n_latent == 1
+    assert float(sess.latent_log["value"].iloc[0]) == row["value"].iloc[0]
+    assert read_journal(folder / LATENT_JOURNAL).empty

@@ -12,6 +12,7 @@ import numpy as np
 
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
+from aslap.live.hold import Holds
 from aslap.live.link import ARMED, GUIDED, mavlink, parse_connection
 from aslap.live.tail import ReadingsTail
 from aslap.live.view import Table
@@ -205,7 +206,7 @@ def test_the_terminal_view_draws_a_row_per_boat():
     out = io.StringIO()
     table = Table(out)
     table.say("step 4: robot 0 → …")
-    table(SimpleNamespace(contacts=[c], session=session))
+    table(SimpleNamespace(contacts=[c], session=session, holds=Holds(0, 1.0)))
     text = out.getvalue()
     assert text.startswith("\x1b[H\x1b[J")
     row = text.splitlines()[2].split()
@@ -217,7 +218,7 @@ def test_the_terminal_view_draws_a_row_per_boat():
     session.budget_status = lambda: [b | {"heading_home": True, "home_for_good": False}]
     out.seek(0)
     out.truncate()
-    table(SimpleNamespace(contacts=[c], session=session))
+    table(SimpleNamespace(contacts=[c], session=session, holds=Holds(0, 1.0)))
     text = out.getvalue()
     assert "budget left" in text.splitlines()[0] and "212 of 800 m" in text
     assert "180 m (heading home)" in text

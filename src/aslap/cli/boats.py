@@ -148,6 +148,15 @@ from aslap.cli.base import cli, needs_live, parse_start, signing_options
     help="An inclusion circle (radius in m) already stored as the crew's fence on every "
     "boat; an upload replaces it. Repeatable.",
 )
+@click.option(
+    "--latent-after",
+    type=float,
+    default=None,
+    metavar="SECONDS",
+    help="A boat that has stood still this many simulated seconds sends one latent reading "
+    "(NAMED_VALUE_FLOAT named after the latent): the truth there plus the survey's latent "
+    "noise, as a settled probe would.",
+)
 @signing_options
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option(
@@ -201,13 +210,13 @@ def boats(
     )
     places = [parse_start(t) for t in starts]
     model = Model.load(model_dir)
-    Z = None
+    Z = phi = None
     if truth is not None:
         from aslap.data.survey import load_survey
         from aslap.field.replay import truth_from_survey
 
         w = model.world
-        Z, _ = truth_from_survey(model, load_survey(truth, w.observables, w.latent))
+        Z, phi = truth_from_survey(model, load_survey(truth, w.observables, w.latent))
     recorder = fleet_boats.Recorder(record) if record is not None else None
 
     def log(entry: dict) -> None:
@@ -220,7 +229,9 @@ def boats(
     stopped = []
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        fleet = fleet_boats.open_fleet(model, team, places, config, truth=Z, log=log)
+        fleet = fleet_boats.open_fleet(
+            model, team, places, config, truth=Z, latent_truth=phi, log=log
+        )
         for boat in fleet.boats:
             s = boat.spec
             click.echo(

@@ -147,7 +147,33 @@ def _robots(text: str | None) -> list[int] | None:
 )
 @click.option("--until-sd", type=float, default=None, help="Stop once φ̂'s mean sd is below this.")
 @click.option(
-    "--timezone", default=None, help="The zone of --readings-log times written without one."
+    "--timezone",
+    default=None,
+    help="The zone of --readings-log and --latent-log times written without one.",
+)
+@click.option(
+    "--latent-log",
+    "latent_logs",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    metavar="FILE",
+    help="Follow a CSV of latent readings the crew appends to (the columns of session step "
+    "--latent-readings files: robot,time,lat,lon,value). Repeatable.",
+)
+@click.option(
+    "--latent-samples",
+    type=int,
+    default=0,
+    show_default=True,
+    help="Latent samples the crew will take: at a decision, a boat in the cell where the "
+    "next one pays most is held there for one (the session must model g's error).",
+)
+@click.option(
+    "--latent-dwell",
+    type=float,
+    default=120.0,
+    show_default=True,
+    help="Seconds a boat is held for a latent sample at most.",
 )
 def fly(
     folder: Path,
@@ -176,6 +202,7 @@ def fly(
 
     if kw["timezone"] is not None:
         kw["timezone"] = validate_timezone(kw["timezone"])
+    kw["latent_logs"] = tuple(dict.fromkeys(kw["latent_logs"]))
     key = key_of(signing_key, signing_passphrase_file)
     # the options are its fields
     if kw.pop("no_fence"):
@@ -198,6 +225,7 @@ def fly(
         parse_pairs(value_names, "--value-name"),
         parse_pairs(readings_logs, "--readings-log"),
         parse_pairs(value_components, "--value-component"),
+        session.model.world.latent,
     )
     table = Table() if sys.stdout.isatty() else None
     say = table.say if table is not None else (lambda line: click.echo(line))
@@ -212,6 +240,11 @@ def fly(
         f"fly: step {summary['step']}, {summary['log_rows']} readings in the session; "
         f"taken in this run: {kept}"
     )
+    if summary["latent"]:
+        click.echo(
+            f"fly: {summary['latent']} latent reading(s) told in this run, "
+            f"{summary['latent_rows']} in the session"
+        )
     words = {
         "nan": "not a number",
         "range": "out of range",

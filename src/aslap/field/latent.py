@@ -27,11 +27,16 @@ import pandas as pd
 
 from aslap.data.tables import read_table
 from aslap.errors import InputError
+from aslap.field.journal import read_journal
 from aslap.field.readings import COLUMNS, to_arrays
 
 #: A latent reading further than this many survey sds from the survey's mean is taken
 #: for a unit mismatch.
 UNIT_SDS = 10.0
+#: The folder of a live flight's second journal, of the latent readings it received and
+#: has not yet told (``aslap fly``; its ``journal.csv`` is :mod:`aslap.field.journal`'s
+#: format, robot,time,lat,lon,value).
+LATENT_JOURNAL = "latent-journal"
 
 
 def read_latent_readings(
@@ -85,12 +90,20 @@ def latent_arrays(
     return cols
 
 
+def unit_bounds(world) -> tuple[float, float, float, float]:
+    """The survey's latent mean and sd, and the range of values taken as its units:
+    mean ± :data:`UNIT_SDS` sd (physical units)."""
+    survey = world.survey.column(world.latent)
+    mean, sd = float(np.mean(survey)), float(np.std(survey))
+    sd = max(sd, 1e-12 * max(abs(mean), 1.0))  # a constant survey: any other value is off
+    return mean, sd, mean - UNIT_SDS * sd, mean + UNIT_SDS * sd
+
+
 def check_units(values: np.ndarray, world, label: str) -> None:
     """Refuse latent readings (physical units) further than :data:`UNIT_SDS` sds from
     the survey's mean, naming the first line and the survey's range."""
     survey = world.survey.column(world.latent)
-    mean, sd = float(np.mean(survey)), float(np.std(survey))
-    sd = max(sd, 1e-12 * max(abs(mean), 1.0))  # a constant survey: any other value is off
+    mean, sd, _, _ = unit_bounds(world)
     far = np.abs(values - mean) > UNIT_SDS * sd
     if far.any():
         i = int(np.flatnonzero(far)[0])
@@ -179,3 +192,17 @@ def next_sample(belief, model, position: np.ndarray, waypoints: np.ndarray) -> L
         share=best / total if total > 0 else 0.0,
         expected_gain=float(gain),
     )
+
+
+def unlogged_latent(folder: str | Path, session) -> pd.DataFrame:
+    """The rows of a flight's latent journal (``folder``/:data:`LATENT_JOURNAL`) that
+    ``session`` has not taken (whole readings; robots the session has), as
+    robot,time,lat,lon,value; empty when there is none."""
+    rows = read_journal(Path(folder) / LATENT_JOURNAL)
+    rows = rows[rows["robot"] < session.team.n_robots]
+    key = ["robot", "time", "lat", "lon", "value"]
+    log = session.latent_log
+    seen = set(zip(*(log[c].tolist() for c in key), strict=True))
+    keys = zip(*(rows[c].tolist() for c in key), strict=True)
+    fresh = [k not in seen for k in keys]
+    return rows[fresh].reset_index(drop=True)

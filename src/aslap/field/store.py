@@ -82,7 +82,7 @@ from aslap.field.folder import (
 )
 from aslap.field.formats import fence_polygons, qgc_plan, qgc_wpl, waypoints_geojson
 from aslap.field.journal import JOURNAL, restart_journal, unlogged
-from aslap.field.latent import read_latent_readings
+from aslap.field.latent import LATENT_JOURNAL, read_latent_readings, unlogged_latent
 from aslap.field.lock import writer_lock
 from aslap.field.log import LOG_COLUMNS
 from aslap.field.maps import write_session_maps
@@ -388,10 +388,12 @@ def _stream_of(folder: Path, n: int) -> np.ndarray:
     return np.zeros(n)
 
 
-def take_journal(folder: Path, session: Session, state: dict) -> int:
+def take_journal(folder: Path, session: Session, state: dict) -> tuple[int, int]:
     """Take in the readings a flight journaled that the log lacks (:mod:`.journal`), as
     one step, commit, and start the journal afresh; by a caller that holds the
-    writers' lock. Returns how many were taken."""
+    writers' lock. The latent readings it journaled
+    (:data:`~aslap.field.latent.LATENT_JOURNAL`) follow, as another step, where the
+    session models δ. Returns how many readings and latent readings were taken."""
     rows = unlogged(folder, session)
     taken = 0
     if len(rows):
@@ -401,7 +403,18 @@ def take_journal(folder: Path, session: Session, state: dict) -> int:
             taken = 0
     if (folder / JOURNAL).exists():
         restart_journal(folder)
-    return taken
+    latent_folder, latent_taken = folder / LATENT_JOURNAL, 0
+    if session.models_discrepancy and (latent_folder / JOURNAL).exists():
+        more = unlogged_latent(folder, session)
+        if len(more):
+            label = f"{latent_folder / JOURNAL}"
+            try:
+                report = advance(folder, session, state, None, label, latent=[(more, label)])
+                latent_taken = report.latent.accepted
+            except InputError:  # every fix outside the area: nothing to take
+                pass
+        restart_journal(latent_folder)
+    return taken, latent_taken
 
 
 def write_outputs(

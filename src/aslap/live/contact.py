@@ -30,7 +30,7 @@ import numpy as np
 
 from aslap.live.fleet import Vehicle
 from aslap.live.link import ARMED, AUTO, GUIDED, MODES, NOT_VEHICLES, mavlink
-from aslap.live.track import Clock, Track, distance_m
+from aslap.live.track import Clock, Track, distance_m, place_pending
 
 #: Readings remembered for dropping repeats of a packet (a few minutes at 10 Hz).
 REMEMBER = 4096
@@ -109,6 +109,7 @@ class Contact:
         self.downloaded: list = []  # the items of the last download
         self.fence_changed = False  # aslap changed its fence: put the crew's back at exit
         self.tail = None
+        self.latent = None  # its latent readings' intake (:class:`~.latent.LatentIntake`)
         self.acks: dict[int, int] = {}  # command → the latest COMMAND_ACK's result
         # --command mission: "uploading", "failed", "current" (made current, not yet
         # acknowledged) or "flying"; a dry run's last target announced
@@ -254,9 +255,24 @@ class Contact:
         on its own clock."""
         if kind == "SYSTEM_TIME":
             self.companion_clock.system_time(msg.time_unix_usec, msg.time_boot_ms)
-        elif kind == "NAMED_VALUE_FLOAT" and self.tail is None:
-            return self.value(msg, wall, self.companion_clock)
+        elif kind == "NAMED_VALUE_FLOAT":
+            return self.named_value(msg, wall, self.companion_clock)
         return None
+
+    def named_value(self, msg, wall: float, clock: Clock | None = None):
+        """A NAMED_VALUE_FLOAT from the component the boat's readings come from, on
+        ``clock`` (the autopilot's by default): the latent's (:attr:`latent`) or the
+        sensor's (:meth:`value`, unless a ``--readings-log`` gives them); kept, or why
+        not."""
+        name = msg.name if isinstance(msg.name, str) else msg.name.decode(errors="replace")
+        if self.latent is None or name.rstrip("\x00") != self.latent.name:
+            return self.value(msg, wall, clock) if self.tail is None else None
+        clock = self.clock if clock is None else clock
+        clock.heard(msg.time_boot_ms, wall)
+        ms, v = int(msg.time_boot_ms), float(msg.value)
+        if clock is self.clock:
+            return self.latent.take(self.robot, "boot", ms / 1e3, ms, v)
+        return self.latent.take(self.robot, "utc", clock.utc(ms), ms, v)
 
     def value(self, msg, wall: float, clock: Clock | None = None) -> tuple[str, str] | None:
         """A NAMED_VALUE_FLOAT of this boat's sensor on ``clock`` (the autopilot's by
@@ -301,27 +317,15 @@ class Contact:
         offset = self.clock.offset
         if offset is None or not self.pending:
             return
-        keep, placed = [], []
-        for kind, t, value in self.pending:
-            boot = t if kind == "boot" else t - offset
-            where = self.track.at(boot) if boot <= self.fix_until else "wait"
-            if where == "wait":
-                keep.append((kind, t, value))
-            elif where == "old":
-                self.dropped["nofix" if boot < self.track.first else "old"] += 1
-            elif where == "gap":
-                self.dropped["nofix"] += 1
-            else:
-                placed.append((self.robot, boot + offset, where[0], where[1], value, boot))
-        self.pending = keep
+        self.pending, placed, dropped = place_pending(
+            self.pending, offset, self.track, self.fix_until
+        )
+        for reason, n in dropped.items():
+            self.dropped[reason] += n
         if placed:
-            if cells_of is None:
-                cells = [-1] * len(placed)
-            else:
-                cells = cells_of(np.array([p[2] for p in placed]), np.array([p[3] for p in placed]))
-            self.ready += [(*p, int(c)) for p, c in zip(placed, cells, strict=True)]
+            self.ready += with_cells(self.robot, placed, cells_of)
             self.readings += len(placed)
-            self.last_value = placed[-1][4]
+            self.last_value = placed[-1][3]
 
     def waiting_s(self) -> float:
         """How far the oldest reading waiting for a later fix is ahead of the latest fix
@@ -350,6 +354,17 @@ class Contact:
         """Whether a reading ready to be told was taken at or after ``boot`` (and, with
         ``cell``, in that cell)."""
         return any(r[5] >= boot and (cell is None or r[6] == cell) for r in reversed(self.ready))
+
+
+def with_cells(robot: int, placed: list, cells_of=None) -> list[tuple]:
+    """Readings placed by :func:`~.track.place_pending` as ``robot``'s rows (robot, UTC
+    s, lat, lon, value, boot s, cell); ``cells_of(lat, lon)``: their cells (-1 outside;
+    None: all -1)."""
+    if cells_of is None:
+        cells = [-1] * len(placed)
+    else:
+        cells = cells_of(np.array([p[1] for p in placed]), np.array([p[2] for p in placed]))
+    return [(robot, *p, int(c)) for p, c in zip(placed, cells, strict=True)]
 
 
 def _e7(value: float) -> int:

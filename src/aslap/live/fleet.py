@@ -159,11 +159,13 @@ def build_fleet(
     value_names: dict[int, str],
     readings_logs: dict[int, str],
     value_components: dict[int, str] | None = None,
+    latent: str | None = None,
 ) -> list[Vehicle]:
     """The session's boats from the ``entries`` given (``robot``, ``connection``,
     ``sysid``, optional ``value_name`` and ``readings_log``), checked against the
     session's robots (``sensors``: each robot's sensor name) and ``robots`` (those to
-    fly; None: all)."""
+    fly; None: all); ``latent``: the session's latent, whose NAMED_VALUE_FLOAT name no
+    boat's readings may take."""
     n = len(sensors)
     flown = list(range(n)) if robots is None else robots
     for r in flown:
@@ -219,6 +221,12 @@ def build_fleet(
             raise InputError(
                 f"--value-name for robot {r}: {name!r} is longer than NAMED_VALUE_FLOAT's "
                 f"{NAME_BYTES} bytes"
+            )
+        if latent is not None and name == value_name(latent):
+            raise InputError(
+                f"robot {r}: its readings' NAMED_VALUE_FLOAT name {name!r} is the latent "
+                f"{latent}'s (latent readings come under that name); give it another with "
+                "--value-name"
             )
         log = readings_logs.get(r)
         comp = value_components.get(r)

@@ -13,14 +13,16 @@ answering never holds up another (qgroundcontrol #3471).
    handed over. Then an earlier flight's journal is taken in.
 2. **Readings** (NAMED_VALUE_FLOAT from the autopilot or ``--value-component``, or
    ``--readings-log``) are checked, placed on the track (:mod:`.track`) and journaled
-   (:mod:`aslap.field.journal`).
+   (:mod:`aslap.field.journal`); latent readings likewise, in their own journal
+   (:mod:`.latent`).
 3. **Arrival**: the latest fix within the acceptance radius of the target, or
    MISSION_ITEM_REACHED near it.
 4. **Decision** (Algorithm 1, lines 7–13, for the boats that arrived, once a reading
    from the target cell is in, or ``--resend`` s later any reading since): the
-   journal synced, the readings told, the plan asked, the step committed, and only
-   then the commands sent (:mod:`.commands`); then the light outputs, the maps at most
-   every ``--maps-every`` s.
+   journal synced, the readings told (then the latent readings), the plan asked, the
+   step committed, and only then the commands sent (:mod:`.commands`); then the light
+   outputs, the maps at most every ``--maps-every`` s. A boat where the next latent
+   sample pays most is held there instead, for ``--latent-dwell`` s (:mod:`.hold`).
 5. **Stalls** are said (:mod:`.health`); every line goes to the run's log ``fly.log``.
 6. **Stop**: ``--steps N``, ``--until-sd X``, Ctrl-C, SIGTERM or SIGHUP: commands stop,
    what is left is told and committed, the crew's fences put back.
@@ -45,6 +47,8 @@ from aslap.live.check import check_fleet
 from aslap.live.contact import Contact
 from aslap.live.fleet import Vehicle
 from aslap.live.health import Health
+from aslap.live.hold import Holds
+from aslap.live.latent import LatentFeed
 from aslap.live.radio import Radio
 from aslap.live.settings import FlyConfig, Stats
 from aslap.live.signing import Signing
@@ -71,6 +75,8 @@ class Flight:
         self.stats = Stats()
         self.contacts: list[Contact] = []
         self.journal: Journal | None = None
+        self.latent: LatentFeed | None = None
+        self.holds = Holds(config.latent_samples, config.latent_dwell)
         self._noted: set = set()
 
     # ------------------------------------------------------------------ the run
@@ -80,6 +86,9 @@ class Flight:
         with writer_lock(self.folder, "aslap fly"):
             self.session, self.state = open_session(self.folder)
             model = self.session.model
+            if cfg.latent_samples:
+                self.session.require_discrepancy(f"--latent-samples {cfg.latent_samples}")
+            self.latent = LatentFeed(self, cfg.latent_logs)
             signing = None
             if cfg.signing_key is not None:
                 signing = Signing(cfg.signing_key, self.folder / SIGNING_STAMP)
@@ -109,6 +118,8 @@ class Flight:
             finally:
                 if self.journal is not None:
                     self.journal.close()
+                if self.latent is not None:
+                    self.latent.close()
                 changed = [c for c in self.contacts if c.fence_changed]
                 if changed:
                     fencing.restore_fences(self.radio, self.folder, self.say, changed)
@@ -125,6 +136,8 @@ class Flight:
             "foreign": {c.robot: sum(c.foreign.values()) for c in self.contacts},
             "step": self.session.steps,
             "log_rows": self.session.n_readings,
+            "latent": None if self.latent is None else self.latent.told,
+            "latent_rows": self.session.n_latent,
         }
 
     def _open(self) -> None:
@@ -140,16 +153,23 @@ class Flight:
             c = Contact(spec, link, cfg.command == "mission", bounds, radius, reach)
             if spec.readings_log is not None:
                 c.tail = ReadingsTail(spec.readings_log, cfg.timezone or self.session.timezone)
+            c.latent = self.latent.intake()
             self.contacts.append(c)
 
     def _resume(self) -> None:
         """Take in what an earlier flight journaled but did not commit, then journal
         this one's readings (:mod:`aslap.field.journal`)."""
-        taken = take_journal(self.folder, self.session, self.state)
+        taken, latent = take_journal(self.folder, self.session, self.state)
         if taken:
             self.say(
                 f"took in {taken} reading(s) an earlier flight had received but not "
                 f"committed (step {self.session.steps})"
+            )
+        taken = latent + self.latent.resume()
+        if taken:
+            self.say(
+                f"took in {taken} latent reading(s) an earlier flight had received but not "
+                f"told (step {self.session.steps})"
             )
         self.journal = Journal(self.folder)
         # What the budgets had charged each boat when this flight began: its stream's
@@ -219,7 +239,8 @@ class Flight:
     def _place(self, c: Contact) -> None:
         """Place ``c``'s pending readings and journal them."""
         before = len(c.ready)
-        c.place(self._cells_of)
+        c.place(self.cells_of)
+        c.latent.place(c, self.cells_of)
         if self.journal is not None and len(c.ready) > before:
             self.journal.append(c.ready[before:])
 
@@ -235,11 +256,14 @@ class Flight:
                 if c.exchange.done:
                     commands.uploaded(self, c)
         self.journal.sync()
+        new = self.latent.gather(self.contacts)
+        self.latent.sync()
+        self.holds.tick(self, new, now)
         if wall - self._checked >= 1.0:
             self._checked = wall
             for line in self.health.check(self.contacts, wall):
                 self.say(line)
-        deciding = [c for c in self.contacts if self._ready(c)]
+        deciding = [c for c in self.contacts if self._ready(c) and not self.holds.holding(c)]
         if deciding:
             w0, c0 = time.perf_counter(), time.process_time()
             self._decide(deciding)
@@ -280,6 +304,7 @@ class Flight:
             c.target, c.arrived_at, c.need_boot, c.exchange = None, None, None, None
             c.sent_targets.clear()
             self.say(f"{c.spec.label}: {c.why_not()}: aslap stopped commanding it")
+            self.holds.drop(self, c)
 
     def _ready(self, c: Contact) -> bool:
         if not c.commanding or c.finished:
@@ -301,7 +326,7 @@ class Flight:
             r = c.robot
             s.stream_m[r] = max(s.stream_m[r], self._stream_base[r] + c.moved_m)
 
-    def _cells_of(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    def cells_of(self, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
         cells, inside = self.session.model.cells_of(lat, lon)
         return np.where(inside, cells, -1)
 
@@ -334,11 +359,14 @@ class Flight:
         t_in = time.perf_counter()
         session = self.session
         self.journal.sync(force=True)
-        if not self._tell(self._take_ready()):
+        self.latent.sync(force=True)
+        if not self._tell(self._take_ready()) + self.latent.tell():
             return  # nothing new to plan on: the boats wait for their next reading
-        arrived = [c.arrived_at for c in deciding]
         t_told = time.perf_counter()
         self._charge()
+        held = self.holds.choose(self, deciding)
+        deciding = [c for c in deciding if c not in held]
+        arrived = [c.arrived_at for c in deciding]
         session.ask(robots=[c.robot for c in deciding])
         self.stats.tell.append(t_told - t_in)
         self.stats.ask.append(time.perf_counter() - t_told)
@@ -391,7 +419,9 @@ class Flight:
             self._place(c)
         if self.journal is not None:
             self.journal.sync(force=True)
-        if self._tell(self._take_ready()):
+        self.latent.gather(self.contacts)
+        self.latent.sync(force=True)
+        if self._tell(self._take_ready()) + self.latent.tell():
             self._charge()
             self.session.ask(robots=[])
             self._commit(maps=True)

@@ -270,7 +270,7 @@ class Radio:
         once per boat and reason."""
         if why:
             line = f"{why[1]} (further such readings are dropped without a note)"
-            self.note(line, once=(why[0], c.robot))
+            self.note(line, once=why[2] if len(why) > 2 else (why[0], c.robot))
 
     def _foreign(self, c: Contact, source: tuple, msg) -> None:
         """A message claiming ``c``'s system from another source: dropped, counted, and
@@ -305,8 +305,8 @@ class Radio:
             c.gps(msg, wall)
         elif kind == "SYSTEM_TIME":
             c.clock.system_time(msg.time_unix_usec, msg.time_boot_ms)
-        elif kind == "NAMED_VALUE_FLOAT" and c.tail is None and c.spec.value_component is None:
-            self._dropped(c, c.value(msg, wall, c.clock))
+        elif kind == "NAMED_VALUE_FLOAT" and c.spec.value_component is None:
+            self._dropped(c, c.named_value(msg, wall, c.clock))
         elif kind == "MISSION_ITEM_REACHED":
             c.reached(msg.seq)
         elif kind == "POSITION_TARGET_GLOBAL_INT":

@@ -33,6 +33,9 @@ class FlyConfig:
     steps: int | None = None
     until_sd: float | None = None
     timezone: str | None = None
+    latent_samples: int = 0
+    latent_dwell: float = 120.0
+    latent_logs: tuple = ()
     signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self):
@@ -57,6 +60,10 @@ class FlyConfig:
             raise InputError(f"--steps must be at least 1, got {self.steps}")
         if self.until_sd is not None and not (self.until_sd > 0):
             raise InputError(f"--until-sd must be > 0, got {self.until_sd}")
+        if self.latent_samples < 0:
+            raise InputError(f"--latent-samples must be at least 0, got {self.latent_samples}")
+        if not (self.latent_dwell > 0 and np.isfinite(self.latent_dwell)):
+            raise InputError(f"--latent-dwell must be > 0 seconds, got {self.latent_dwell}")
 
 
 @dataclass

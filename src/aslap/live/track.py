@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections import Counter
 
 #: Seconds of track kept for placing readings.
 KEEP = 600.0
@@ -121,6 +122,30 @@ class Track:
             self.lat[i - 1] + w * (self.lat[i] - self.lat[i - 1]),
             self.lon[i - 1] + w * (self.lon[i] - self.lon[i - 1]),
         )
+
+
+def place_pending(
+    pending: list[tuple[str, float, float]], offset: float, track: Track, fix_until: float
+) -> tuple[list, list, Counter]:
+    """Place readings ``pending`` as (``"boot"`` | ``"utc"``, time s, value) on ``track``
+    (see the module notes); ``offset``: the clock's UTC − boot time; ``fix_until``: the
+    boot time up to which a fix is confirmed (a reading after it waits). Returns those
+    still waiting (as given), those placed as (UTC s, lat, lon, value, boot s), and the
+    count of those dropped by reason: ``"nofix"`` (before the first fix, or where the
+    fix was lost) or ``"old"`` (before the track kept)."""
+    keep, placed, dropped = [], [], Counter()
+    for kind, t, value in pending:
+        boot = t if kind == "boot" else t - offset
+        where = track.at(boot) if boot <= fix_until else "wait"
+        if where == "wait":
+            keep.append((kind, t, value))
+        elif where == "old":
+            dropped["nofix" if boot < track.first else "old"] += 1
+        elif where == "gap":
+            dropped["nofix"] += 1
+        else:
+            placed.append((boot + offset, where[0], where[1], value, boot))
+    return keep, placed, dropped
 
 
 def distance_m(lat1: float, lon1: float, lat2: float, lon2: float) -> float:

@@ -31,7 +31,9 @@ class Table:
             pos = f"{fix[1]:.6f}, {fix[2]:.6f}" if fix else "—"
             unit = units_of(flight.session.robot_sensor(c.robot))
             last = f"{c.last_value:.4g} {unit}" if c.last_value is not None else "—"
-            if c.target is not None:
+            if flight.holds.holding(c):
+                target, dist = "held for a latent sample", ""
+            elif c.target is not None:
                 target = f"{c.target[0]:.6f}, {c.target[1]:.6f}"
                 d = c.distance()
                 dist = f"{d:.1f} m" if d is not None else "—"

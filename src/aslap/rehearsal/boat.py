@@ -95,7 +95,8 @@ class BoatSpec:
     inclusion circles (lat, lon, radius m), the MAVLink 2 signing key (32 bytes, None:
     no signing), the first fix (s), GPS losses and sensor stops as (start, end) (s), the
     readings' component id (None: the autopilot's), the companion's boot (s after the
-    autopilot's) and the crew's go-tos as (time, lat, lon) (s, degrees)."""
+    autopilot's), the crew's go-tos as (time, lat, lon) (s, degrees) and the stop (s)
+    after which it sends a latent reading (None: never; :mod:`.readings`)."""
 
     robot: int
     sysid: int
@@ -121,6 +122,7 @@ class BoatSpec:
     value_component: int | None = None
     companion_boot_offset: float = 7.3
     crew_gotos: tuple[tuple[float, float, float], ...] = ()
+    latent_after: float | None = None
 
 
 class _Gate:
@@ -141,9 +143,10 @@ class Boat:
 
     ``link``: anything with ``write(bytes)`` (a pymavlink connection, or a buffer in
     tests). Feed :meth:`handle` every message received and call :meth:`step` with the
-    simulated time; ``probe`` gives the sensor readings, ``rng`` all randomness,
-    ``unix_start`` the UTC seconds at simulated time 0, and ``log`` (if given) gets a
-    dict for every message kept and every event."""
+    simulated time; ``probe`` gives the sensor readings, ``rng`` all randomness but the
+    latent samples', ``unix_start`` the UTC seconds at simulated time 0, ``log`` (if
+    given) gets a dict for every message kept and every event, and ``latent`` (probe,
+    generator) gives the latent samples (``spec.latent_after``)."""
 
     def __init__(
         self,
@@ -153,8 +156,10 @@ class Boat:
         rng: np.random.Generator,
         unix_start: float = 0.0,
         log: Callable[[dict], None] | None = None,
+        latent: tuple[Probe, np.random.Generator] | None = None,
     ):
         self.spec, self.probe, self.rng = spec, probe, rng
+        self.latent_probe, self.latent_rng = latent if latent is not None else (None, None)
         north = EARTH_RADIUS_M * math.pi / 180  # metres per degree of latitude
         self._m_per_deg = (north, north * math.cos(math.radians(spec.start[0])))
         self.unix_start, self.log = unix_start, log

@@ -15,7 +15,14 @@ time at the start plus the simulated time elapsed. Rates, outages and mode switc
 in simulated seconds.
 
 **Randomness** comes only from ``seed``: one ``numpy.random.Generator`` per boat, spawned
-from one SeedSequence, so the same seed and the same messages give the same run.
+from one SeedSequence, so the same seed and the same messages give the same run; the
+latent samples (``latent_after``) draw from a second generator per boat, spawned from
+the same SeedSequence after the boats' own, so turning them on changes no other draw.
+
+**Latent samples** (``latent_after``, :mod:`.readings`): the latent's truth at the
+boat's cell (the model's own gridded survey, or the other survey's) plus the survey's
+latent noise (sd ``sqrt(latent_spatial.noise)`` in normalised units, as
+:mod:`aslap.sim.latent_samples` draws them), in the latent's physical units.
 
 **The loop** (:meth:`Fleet.run`) sleeps in ``select`` on the boats' sockets (10 ms at
 most), then hands each boat what it heard and steps it to the current time.
@@ -28,14 +35,12 @@ import math
 import select
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from aslap.belief.team import Team
 from aslap.errors import InputError
 from aslap.field.model import Model
-from aslap.field.team import parse_team
 from aslap.live.link import MODE_NUMBERS, MODES, drain, mavlink, open_link, parse_connection
 from aslap.rehearsal.boat import Boat, BoatSpec
 from aslap.rehearsal.events import describe
@@ -50,6 +55,7 @@ from aslap.rehearsal.options import (
     parse_window,
 )
 from aslap.rehearsal.params import check as check_param
+from aslap.rehearsal.probes import LatentProbe, TruthProbe, team_of
 
 __all__ = ["describe", "parse_crew_goto", "parse_gps_loss", "parse_sensor_stop"]
 
@@ -153,6 +159,7 @@ class BoatsConfig:
     value_component: int | None = None
     companion_boot_offset: float = 7.3
     crew_gotos: tuple[CrewGoto, ...] = ()
+    latent_after: float | None = None
 
     def __post_init__(self):
         positive = {"--speed": self.speed, "--rate": self.rate, "--speedup": self.speedup}
@@ -185,6 +192,9 @@ class BoatsConfig:
         ):
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"{option} must be simulated seconds ≥ 0, got {value}")
+        after = self.latent_after
+        if after is not None and not (math.isfinite(after) and after > 0):
+            raise InputError(f"--latent-after must be simulated seconds > 0, got {after}")
         vc = self.value_component
         if vc is not None and not (2 <= vc <= 255 and vc != AUTOPILOT):
             raise InputError(
@@ -221,44 +231,12 @@ class BoatsConfig:
             value_component=self.value_component,
             companion_boot_offset=self.companion_boot_offset,
             crew_gotos=tuple((g.time, g.lat, g.lon) for g in self.crew_gotos if g.robot == robot),
+            latent_after=self.latent_after,
         )
 
 
 def _windows(windows, robot: int) -> tuple[tuple[float, float], ...]:
     return tuple((w.start, w.start + w.seconds) for w in windows if w.robot == robot)
-
-
-@dataclass(frozen=True)
-class TruthProbe:
-    """A sensor reading ``truth[:, sensor]`` (normalised, shape (n,)) at the boat's cell
-    plus Gaussian noise of sd ``noise_sd`` (normalised), in physical units; None outside
-    the area. ``name``: the observable's name."""
-
-    model: Model
-    truth: np.ndarray = field(repr=False)
-    sensor: int
-    noise_sd: float
-
-    @property
-    def name(self) -> str:
-        return self.model.world.observables[self.sensor]
-
-    def read(self, lat: float, lon: float, rng: np.random.Generator) -> float | None:
-        cells, inside = self.model.cells_of([lat], [lon])
-        if not inside[0]:
-            return None
-        z = self.truth[cells[0], self.sensor] + self.noise_sd * rng.standard_normal()
-        return float(self.model.world.scalers[self.name].inverse(z))
-
-
-def team_of(model: Model, team) -> Team:
-    """The team ``team`` (``"temp_c:1,ph:1"``, a dict or pairs) on ``model``, robots
-    numbered as a session numbers them."""
-    w = model.world
-    index = {n: i for i, n in enumerate(w.observables)}
-    pairs = parse_team(team, w.observables)
-    sensors = np.concatenate([np.full(k, index[n], dtype=np.int64) for n, k in pairs])
-    return Team(sensors, np.array([m.noise for m in w.spatial]), w.observables)
 
 
 def build_boats(
@@ -269,12 +247,14 @@ def build_boats(
     links: list,
     *,
     truth: np.ndarray | None = None,
+    latent_truth: np.ndarray | None = None,
     unix_start: float = 0.0,
     log: Callable[[dict], None] | None = None,
 ) -> list[Boat]:
     """One :class:`~.boat.Boat` per robot of ``team``, on ``links`` (one each: anything
     with ``write(bytes)``); ``starts``: one (lat, lon) per robot or one for all;
-    ``truth``: (n, S) normalised (default the model's own)."""
+    ``truth``: (n, S) normalised (default the model's own); ``latent_truth``: (n,)
+    normalised, what latent samples read (default the model's own)."""
     t = team_of(model, team)
     N = t.n_robots
     if len(starts) == 1:
@@ -300,13 +280,24 @@ def build_boats(
     truth = model.world.truth if truth is None else truth
     if truth.shape != model.world.truth.shape:
         raise ValueError(f"truth must have shape {model.world.truth.shape}, got {truth.shape}")
-    rngs = [np.random.default_rng(s) for s in np.random.SeedSequence(config.seed).spawn(N)]
+    phi = model.world.latent_truth if latent_truth is None else latent_truth
+    if phi.shape != model.world.latent_truth.shape:
+        raise ValueError(
+            f"latent_truth must have shape {model.world.latent_truth.shape}, got {phi.shape}"
+        )
+    # The boats' own streams are the first N children, as before latent samples were.
+    seeds = np.random.SeedSequence(config.seed).spawn(2 * N)
+    rngs = [np.random.default_rng(s) for s in seeds]
+    sampler = LatentProbe(model, phi, float(np.sqrt(model.world.latent_spatial.noise)))
     boats = []
     for r in range(N):
         k = int(t.sensors[r])
         probe = TruthProbe(model, truth, k, float(np.sqrt(t.noise[k])))
         spec = config.spec(r, starts[r])
-        boats.append(Boat(spec, links[r], probe, rngs[r], unix_start=unix_start, log=log))
+        latent = (sampler, rngs[N + r]) if config.latent_after is not None else None
+        boats.append(
+            Boat(spec, links[r], probe, rngs[r], unix_start=unix_start, log=log, latent=latent)
+        )
     return boats
 
 
@@ -353,6 +344,7 @@ def open_fleet(
     config: BoatsConfig,
     *,
     truth: np.ndarray | None = None,
+    latent_truth: np.ndarray | None = None,
     log: Callable[[dict], None] | None = None,
 ) -> Fleet:
     """The boats on their own ``udpout:HOST:PORT+i`` links, started now."""
@@ -368,7 +360,15 @@ def open_fleet(
         for r, conn in enumerate(conns):
             links.append(open_link(conn, config.sysid_base + r, AUTOPILOT))
         boats = build_boats(
-            model, team, starts, config, links, truth=truth, unix_start=time.time(), log=log
+            model,
+            team,
+            starts,
+            config,
+            links,
+            truth=truth,
+            latent_truth=latent_truth,
+            unix_start=time.time(),
+            log=log,
         )
     except BaseException:
         for link in links:

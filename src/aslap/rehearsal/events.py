@@ -50,6 +50,8 @@ def describe(entry: dict) -> str | None:
     elif kind in ("gps-lost", "gps-fix", "ekf-failsafe", "ekf-failsafe-cleared"):
         text = {"gps-lost": "GPS fix lost", "gps-fix": "GPS fix", "ekf-failsafe": "EKF failsafe",
                 "ekf-failsafe-cleared": "EKF failsafe cleared"}[kind]  # fmt: skip
+    elif kind == "latent-reading":
+        text = f"latent reading {e['value']:.6g} at {e['lat']:.7f},{e['lon']:.7f}"
     elif kind in ("sensor-stop", "sensor-resume"):
         text = "sensor stopped" if kind == "sensor-stop" else "sensor back"
     else:
