@@ -433,3 +433,17 @@ def test_the_live_commands_name_their_extra_when_pymavlink_is_missing(
         "pip install 'aslap[live]'"
     ]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_records_its_latent_samples(tmp_path, capsys):
+    """mission.json says when, where and by whom each latent sample was taken: the
+    robot stands on that cell for the dwell."""
+    argv = ["simulate", *FAST, "--latent-samples", "2", "--latent-dwell", "2"]
+    code, _, err = run([*argv, "--out", tmp_path / "m"], capsys)
+    assert code == 0, err
+    doc = json.loads((tmp_path / "m" / "mission.json").read_text())
+    assert doc["config"]["mission"]["discrepancy"] == "survey"
+    assert len(doc["latent_samples"]) == 2
+    for s in doc["latent_samples"]:
+        cells = doc["robots"][s["robot"]]["cells"]
+        assert cells[s["step"]] == cells[s["step"] + 1] == s["cell"]

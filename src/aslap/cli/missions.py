@@ -94,6 +94,13 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
         "robots": robots,
         "mse": result.mse.tolist(),
     }
+    if mission.latent_samples:  # where and when the latent samples were taken
+        doc["latent_samples"] = [
+            {"step": t, "robot": r, "cell": c, "xy_m": g.centres[c].tolist()}
+            for t, r, c in result.latent_samples
+        ]
+    if result.refits:
+        doc["refits"] = list(result.refits)
     title = (
         f"{result.condition}, T={mission.horizon}, {', '.join(world.observables)} → {world.latent}"
     )
