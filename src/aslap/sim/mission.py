@@ -229,12 +229,11 @@ def run_missions(
     starts = _checked_starts(world, config, team, starts, rngs, plan_rngs)
     plan_rngs = plan_rngs if plan_rngs is not None else [default_plan_rng(r) for r in rngs]
     if config.online_kernels == "map" and len(starts) > 1:  # each mission its own fields
-        return [
-            run_missions(world, config, starts[b : b + 1], [rngs[b]], [plan_rngs[b]], rule, record)[
-                0
-            ]
-            for b in range(len(starts))
-        ]
+        out = []
+        for b in range(len(starts)):
+            one = starts[b : b + 1]
+            out += run_missions(world, config, one, [rngs[b]], [plan_rngs[b]], rule, record)
+        return out
     planner = make_planner(config)
     belief = TeamBelief(world, team, config, len(starts), rngs, rule)
     sense = _Sensing(world, team, config, rngs)
