@@ -1,9 +1,11 @@
 """What g's error δ, latent samples and online kernels cost per team decision (issue 26).
 
 Lac Hertel, models from the west half (455 cells), the default planner, 2 robots, 8
-missions of 150 steps from the experiment's starts, one BLAS thread. Prints the mean
-wall time of a decision (``MissionResult.step_seconds``: moves, readings, belief update)
-for each setting, and the longest refit (the MAP fit and the belief built again).
+missions of 150 steps from the experiment's starts, each run alone (a live decision is
+one mission's; missions with online kernels cannot batch), one BLAS thread. Prints the
+mean and largest wall time of a decision (``MissionResult.step_seconds``: the latent
+samples' choice, moves, readings, belief update, refits) for each setting, and the
+longest refit (the MAP fit and the belief built again).
 
     python benchmarks/bench_mission_day.py
 """
@@ -38,18 +40,18 @@ def main() -> None:
         for name, kw in SETTINGS.items():
             cfg = MissionConfig(**kw)
             tic = time.perf_counter()
-            res = run_missions(
-                world,
-                cfg,
-                starts,
-                [trial_rng(0, k) for k in range(B)],
-                [plan_rng(0, k) for k in range(B)],
-            )
+            res = [
+                run_missions(world, cfg, starts[k : k + 1], [trial_rng(0, k)], [plan_rng(0, k)])[0]
+                for k in range(B)
+            ]
             wall = time.perf_counter() - tic
-            step = np.mean([r.step_seconds.mean() for r in res]) * 1e3
+            steps = np.concatenate([r.step_seconds for r in res]) * 1e3
             refits = [f["seconds"] for r in res for f in r.refits]
             longest = f"{max(refits):.3f} s ({len(refits)} refits)" if refits else "—"
-            print(f"{name:32s} decision {step:6.1f} ms   longest refit {longest}   ({wall:.1f} s)")
+            print(
+                f"{name:36s} decision mean {steps.mean():5.1f} ms, largest {steps.max():6.1f} ms"
+                f"   longest refit {longest}   ({wall:.1f} s)"
+            )
 
 
 if __name__ == "__main__":
