@@ -19,24 +19,13 @@ from aslap.cli import main
 from aslap.field.journal import Journal, read_journal
 from aslap.field.latent import LATENT_JOURNAL, UNIT_SDS
 from aslap.field.session import Session
-from aslap.field.store import new_session, open_session, recover, step_session
+from aslap.field.store import open_session, recover, step_session
 from aslap.models.discrepancy import DiscrepancyPrior
 
 from .conftest import centre_start, readings_at
+from .test_session_store import _new, snapshot
 
 TEAM = "z1:1,z2:1"
-
-
-def snapshot(folder: Path) -> dict[str, bytes]:
-    return {
-        str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()
-    }
-
-
-def _new(tmp_path: Path, model_dir: Path, model, name: str = "s", **kw) -> Path:
-    start = centre_start(model)
-    new_session(tmp_path / name, model_dir, team=TEAM, starts=[start, start], **kw)
-    return tmp_path / name
 
 
 def _latent_rows(model, cells, values, t: float = 50.0, robot: int = 0) -> pd.DataFrame:

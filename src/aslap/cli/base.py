@@ -186,6 +186,29 @@ def scenario_options(f):
     return world_options(apply_options(f, opts))
 
 
+def discrepancy_option(default: str | None, when: str):
+    """``--discrepancy off|survey`` (``when``: what the default is, for the help)."""
+    return click.option(
+        "--discrepancy",
+        type=click.Choice(DISCREPANCIES),
+        default=default,
+        help=f"Model g's error δ as a spatial GP with the survey's prior, which latent "
+        f"readings correct; off: φ̂ = g(Ẑ) ({when}).",
+    )
+
+
+def online_kernels_option(whose: str):
+    """``--online-kernels off|map`` (``whose``: whose readings refit them)."""
+    return click.option(
+        "--online-kernels",
+        type=click.Choice(ONLINE_KERNELS),
+        default="off",
+        show_default=True,
+        help=f"Re-estimate each field's mean and kernel from the {whose} readings (MAP, "
+        "the survey as the prior) when a calibration test or the buffer calls for it.",
+    )
+
+
 def latent_options() -> list:
     """g's error, direct latent samples and online kernels (simulations)."""
     return [
@@ -213,20 +236,8 @@ def latent_options() -> list:
             help="Who places the latent samples: the planner, or a naive rule (random "
             "water cells, or cells filling the water) to compare with.",
         ),
-        click.option(
-            "--discrepancy",
-            type=click.Choice(DISCREPANCIES),
-            default=None,
-            help="Model g's error δ as a spatial GP with the survey's prior (default: "
-            "with latent samples).",
-        ),
-        click.option(
-            "--online-kernels",
-            type=click.Choice(ONLINE_KERNELS),
-            default="off",
-            show_default=True,
-            help="Re-estimate each field's mean and kernel from the team's readings (MAP).",
-        ),
+        discrepancy_option(None, "default: with latent samples"),
+        online_kernels_option("team's"),
     ]
 
 

@@ -11,14 +11,14 @@ import click
 from aslap.cli.base import (
     budget_options,
     cli,
+    discrepancy_option,
     echo_survey_notes,
+    online_kernels_option,
     parse_start,
     scenario_config,
     world_options,
 )
 from aslap.config import (
-    DISCREPANCIES,
-    ONLINE_KERNELS,
     PLANNERS,
     MissionConfig,
     parse_budget_per_robot,
@@ -114,22 +114,8 @@ def _session_options(f):
             metavar="METRES",
             help="Metres kept in hand beyond the way home (default 10 % of the budget).",
         ),
-        click.option(
-            "--discrepancy",
-            type=click.Choice(DISCREPANCIES),
-            default="survey",
-            show_default=True,
-            help="Model g's error δ as a spatial GP with the survey's prior, so that latent "
-            "readings (session step --latent-readings) correct the map; off: φ̂ = g(Ẑ).",
-        ),
-        click.option(
-            "--online-kernels",
-            type=click.Choice(ONLINE_KERNELS),
-            default="off",
-            show_default=True,
-            help="Re-estimate each field's mean and kernel from the boats' readings (MAP, "
-            "the survey as the prior); every refit is said and kept in status.",
-        ),
+        discrepancy_option("survey", "default: survey; session step --latent-readings"),
+        online_kernels_option("boats'"),
     ]
     for opt in reversed(opts):
         f = opt(f)

@@ -132,12 +132,13 @@ def replay(
     recover: tuple[str, ...] = (),
     reserve: float | None = None,
     discrepancy: str = "survey",
+    online_kernels: str = "off",
 ) -> pd.DataFrame:
     """Run a rehearsal into a new session folder; returns (and writes ``replay.csv``)
     the MSE and calibration of φ̂ against the truth at steps 0..``steps``. The budget
     options are :meth:`Session.create`'s: the rehearsed boats come home; so is
     ``discrepancy`` (the rehearsal takes no latent readings: with δ, φ̂'s variance holds
-    δ's prior, and its mean is g's part's)."""
+    δ's prior, and its mean is g's part's), and ``online_kernels``."""
     if steps < 1:
         raise InputError(f"--steps must be at least 1, got {steps}")
     folder = Path(folder)
@@ -157,6 +158,7 @@ def replay(
         recover=recover,
         reserve=reserve,
         discrepancy=discrepancy,
+        online_kernels=online_kernels,
     )
     model = session.model
     Z, phi, survey = _rehearsal_truth(model, truth)
