@@ -46,6 +46,19 @@ def flight(folder, port, *extra):
     return Flying(folder, vehicles(port), "--no-fence", "--resend", "1", *extra)
 
 
+def fly_two_steps(session_dir, port, fly_args, tmp_path, model_dir, boat_args, start):
+    """fly with one latent sample for two decisions, then the boats; both stopped once
+    fly ends: (what fly said, the boats)."""
+    fl = flight(session_dir, port, "--latent-samples", "1", *fly_args, "--steps", "2")
+    boats = Boats(tmp_path, model_dir, port, *SLOW, *boat_args, start=start)
+    try:
+        assert fl.proc.wait(60) == 0, fl.out
+    finally:
+        fl.stop()
+        boats.stop()
+    return fl.out, boats
+
+
 def test_the_named_boat_is_held_for_its_latent_sample_and_flies_on(
     tmp_path, model_dir, model, session_dir
 ):
@@ -56,14 +69,15 @@ def test_the_named_boat_is_held_for_its_latent_sample_and_flies_on(
     start = centre_start(model)
     cell = int(model.world.grid.center_cell())
     port = free_ports(2)
-    fl = flight(session_dir, port, "--latent-samples", "1", "--latent-dwell", "30", "--steps", "2")
-    boats = Boats(tmp_path, model_dir, port, *SLOW, "--latent-after", "60", start=start)
-    try:
-        assert fl.proc.wait(60) == 0, fl.out
-    finally:
-        fl.stop()
-        boats.stop()
-    out = fl.out
+    out, boats = fly_two_steps(
+        session_dir,
+        port,
+        ["--latent-dwell", "30"],
+        tmp_path,
+        model_dir,
+        ["--latent-after", "60"],
+        start,
+    )
     (hold,) = HOLD.findall(out)
     assert hold[0] == "0" and hold[3] == "1"
     lat, lon = model.cell_degrees([cell])
@@ -97,14 +111,9 @@ def test_without_a_latent_reading_the_dwell_releases_the_boat(
     """No latent reading comes: after --latent-dwell 2 s boat 0 is released, the sample
     counted as not taken, and it flies on about 2 s (20 simulated s) after boat 1."""
     port = free_ports(2)
-    fl = flight(session_dir, port, "--latent-samples", "1", "--latent-dwell", "2", "--steps", "2")
-    boats = Boats(tmp_path, model_dir, port, *SLOW, start=centre_start(model))
-    try:
-        assert fl.proc.wait(60) == 0, fl.out
-    finally:
-        fl.stop()
-        boats.stop()
-    out = fl.out
+    out, boats = fly_two_steps(
+        session_dir, port, ["--latent-dwell", "2"], tmp_path, model_dir, [], centre_start(model)
+    )
     assert len(HOLD.findall(out)) == 1
     assert "latent: no latent reading from boat 0" in out and "in --latent-dwell 2 s" in out
     lines = boats.lines()
