@@ -12,7 +12,6 @@ from aslap.config import MissionConfig
 from aslap.errors import InputError
 from aslap.sim.latent_samples import due_steps, spread_cells
 from aslap.sim.mission import run_mission, run_missions
-from aslap.sim.streams import latent_rng
 
 
 def test_due_steps_closed_form():
@@ -48,9 +47,8 @@ def test_a_mission_takes_k_samples_and_each_holds_its_robot(synthetic_world, rul
         held += D
     # No observable reading while held: each field's own readings are one per robot-step.
     own = sum(int(np.isfinite(res.observations[t][2]).sum()) for t in range(2))
-    with_h = MissionConfig(horizon=T, latent_samples=K, latent_dwell=D).correlation
-    assert with_h
-    # Every own reading comes with one pseudo-reading of the other field (h_s), after step 0.
+    # With h_s (the default) every reading after step 0 also makes a pseudo-reading of
+    # the other field: the fields hold both.
     steps_read = 2 * (T + 1) - held
     assert own == steps_read + (steps_read - 2)
 
@@ -119,15 +117,21 @@ def test_batched_missions_with_samples_match_missions_alone(synthetic_world):
 
 
 def test_latent_samples_leave_the_observable_noise_alone(synthetic_world):
-    """The samples draw from their own stream: a robot's readings before its first
-    sample are those of the mission without samples."""
+    """The samples draw from their own stream: every reading's noise (reading − truth at
+    its cell), at every step, is the mission's without samples, though the paths
+    differ."""
     w = synthetic_world
-    rng = np.random.default_rng(9)
-    assert latent_rng(rng).random() != rng.random()
-    plain = run_mission(w, MissionConfig(horizon=6), np.array([5, 60]), np.random.default_rng(9))
-    cfg = MissionConfig(horizon=6, latent_samples=1, latent_rule="spread")
+    T = 12
+    plain = run_mission(w, MissionConfig(horizon=T), np.array([5, 60]), np.random.default_rng(9))
+    cfg = MissionConfig(horizon=T, latent_samples=3, latent_rule="spread")
     res = run_mission(w, cfg, np.array([5, 60]), np.random.default_rng(9))
-    np.testing.assert_array_equal(res.readings[0], plain.readings[0])
+    assert len(res.latent_samples) == 3
+    assert (res.paths != plain.paths).any()
+
+    def noise(r):
+        return r.readings - w.truth[r.paths, r.sensors[None, :]]
+
+    np.testing.assert_allclose(noise(res), noise(plain), rtol=0, atol=1e-15)
 
 
 def test_bad_latent_settings_are_refused():
