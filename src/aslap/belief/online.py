@@ -85,8 +85,6 @@ class OnlineKernels:
         The survey's fields (the priors' centres).
     centres : ndarray of shape (n, 2)
         The water cells' centres.
-    sensor_noise : ndarray of shape (S,), optional
-        The sensors' known noise variances: the refitted noise never goes below them.
     rule : RefitRule
     """
 
@@ -94,13 +92,11 @@ class OnlineKernels:
         self,
         spatial: tuple[SpatialModel, ...],
         centres: Array,
-        sensor_noise: Array | None = None,
         rule: RefitRule | None = None,
     ):
         self.priors = [KernelPrior.around(m) for m in spatial]
         self.models = list(spatial)
         self.centres = centres
-        self.floor = None if sensor_noise is None else np.asarray(sensor_noise, dtype=np.float64)
         self.rule = rule if rule is not None else RefitRule()
         S = len(spatial)
         self.cells: list[list[int]] = [[] for _ in range(S)]
@@ -154,8 +150,7 @@ class OnlineKernels:
         if len(cells) > MAX_FIT_READINGS:  # evenly spread over the mission, oldest to newest
             keep = np.linspace(0, len(cells) - 1, MAX_FIT_READINGS).round().astype(np.int64)
             cells, values = cells[keep], values[keep]
-        floor = None if self.floor is None else float(self.floor[t])
-        result = map_refit(self.priors[t], self.centres[cells], values, noise_floor=floor)
+        result = map_refit(self.priors[t], self.centres[cells], values)
         before = self.models[t]
         self.models[t] = result.model
         self._pending.append(
