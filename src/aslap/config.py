@@ -46,6 +46,13 @@ LATENT_RULES = ("plan", "random", "spread")
 DISCREPANCIES = ("off", "survey")
 # The observable fields' kernels and means: fixed (the survey's) or re-estimated online.
 ONLINE_KERNELS = ("off", "map")
+# What the team samples for (aslap.planning.goals): the whole map (the paper's), a level
+# set of the latent (``below:VALUE``, ``above:VALUE``, VALUE in the latent's own units),
+# or where the latent is highest or lowest.
+GOALS = ("map", "below", "above", "max", "min")
+LEVEL_GOALS = ("below", "above")
+# Whom the planner plans for: the goal, or the map (the goal's metrics still scored).
+PLAN_FOR = ("goal", "map")
 
 
 def _positive_int(name: str, value: Any) -> None:
@@ -108,6 +115,37 @@ def parse_recover(text: str) -> str:
         return "start"
     lat, lon = parse_lat_lon("--recover", text, "'start' or ")
     return f"{lat!r},{lon!r}"
+
+
+def parse_goal(text: Any) -> tuple[str, float | None]:
+    """A ``--goal``: ``map``, ``max``, ``min``, ``below:VALUE`` or ``above:VALUE`` (VALUE
+    a finite number in the latent's own units) as (kind, VALUE or None), checked."""
+    if not isinstance(text, str):
+        raise InputError(f"--goal must be text such as below:140 or max, got {text!r}")
+    kind, colon, value = (p.strip() for p in text.strip().partition(":"))
+    kind = kind.lower()
+    if kind not in GOALS:
+        raise InputError(f"unknown goal {text!r}; valid: map, below:VALUE, above:VALUE, max, min")
+    if kind not in LEVEL_GOALS:
+        if colon:
+            raise InputError(f"--goal {kind} takes no value, got {text!r}")
+        return kind, None
+    if not value:
+        raise InputError(
+            f"--goal {kind}: needs a value in the latent's units, e.g. {kind}:140, got {text!r}"
+        )
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    if not math.isfinite(number):
+        raise InputError(f"--goal {kind}: the value must be a finite number, got {value!r}")
+    return kind, number
+
+
+def goal_text(kind: str, value: float | None) -> str:
+    """The canonical text of a goal (what configurations and results keep)."""
+    return kind if value is None else f"{kind}:{value!r}"
 
 
 def _choice(name: str, value: str, valid: tuple[str, ...]) -> None:
@@ -290,6 +328,15 @@ class MissionConfig:
         ``"map"``: re-estimate each observable field's mean, variance, length scale and
         noise from the team's own readings, the survey's values as the prior
         (:mod:`aslap.gp.online`); ``"off"``: the survey's (the default).
+    goal : str
+        What the team samples for (``--goal``, :mod:`aslap.planning.goals`): ``"map"``
+        (φ̂ everywhere, the default), ``"below:VALUE"`` / ``"above:VALUE"`` (where the
+        latent is below or above VALUE, in its own units) or ``"max"`` / ``"min"``
+        (where it is highest or lowest). Kept in canonical form (:func:`goal_text`).
+    plan_for : str
+        ``"goal"`` (the default): the planners score moves for the goal; ``"map"``: they
+        plan as for the map while the goal's metrics are scored (``--plan-for map``, to
+        compare the two planners on the goal's metrics).
     """
 
     horizon: int = 150
@@ -315,9 +362,13 @@ class MissionConfig:
     latent_rule: str = "plan"
     discrepancy: str | None = None
     online_kernels: str = "off"
+    goal: str = "map"
+    plan_for: str = "goal"
 
     def __post_init__(self) -> None:
         _positive_int("--horizon", self.horizon)
+        object.__setattr__(self, "goal", goal_text(*parse_goal(self.goal)))
+        _choice("--plan-for", self.plan_for, PLAN_FOR)
         self._check_budget()
         self._check_latent()
         _positive_int("--robots-per-sensor", self.robots_per_sensor)
@@ -402,6 +453,22 @@ class MissionConfig:
                     f"--lookahead-depth must be at most {MAX_LOOKAHEAD} (8^K paths per robot), "
                     f"got {self.lookahead_depth}"
                 )
+
+    @property
+    def goal_kind(self) -> str:
+        """The goal's kind: map, below, above, max or min."""
+        return self.goal.partition(":")[0]
+
+    @property
+    def goal_value(self) -> float | None:
+        """A level set's VALUE in the latent's own units (None for the other goals)."""
+        return parse_goal(self.goal)[1]
+
+    @property
+    def planning_goal(self) -> str:
+        """The goal the planners score moves for: ``goal``, or ``"map"`` with
+        ``plan_for="map"``."""
+        return "map" if self.plan_for == "map" else self.goal
 
     @property
     def condition(self) -> str:

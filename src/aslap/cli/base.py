@@ -15,6 +15,7 @@ from aslap.config import (
     LATENT_RULES,
     OBJECTIVES,
     ONLINE_KERNELS,
+    PLAN_FOR,
     PLANNERS,
     PROPAGATIONS,
     PSEUDO_ERRORS,
@@ -182,8 +183,31 @@ def scenario_options(f):
             "runs out (the naive rule, to compare with).",
         ),
         *latent_options(),
+        *goal_options("team"),
     ]
     return world_options(apply_options(f, opts))
+
+
+def goal_options(who: str) -> list:
+    """``--goal`` and ``--plan-for`` (``who``: who samples, for the help)."""
+    return [
+        click.option(
+            "--goal",
+            default="map",
+            show_default=True,
+            metavar="map|below:VALUE|above:VALUE|max|min",
+            help=f"What the {who} samples for: the whole map, where the latent is below or "
+            "above VALUE (in its own units), or where it is highest or lowest.",
+        ),
+        click.option(
+            "--plan-for",
+            type=click.Choice(PLAN_FOR),
+            default="goal",
+            show_default=True,
+            help="Plan moves for the goal, or as for the map while the goal's metrics are "
+            "scored (to compare the two on them).",
+        ),
+    ]
 
 
 def discrepancy_option(default: str | None, when: str):
@@ -313,6 +337,8 @@ def mission_configs(kw: dict[str, Any], **mission: Any) -> tuple[ScenarioConfig,
         latent_rule=kw["latent_rule"],
         discrepancy=kw["discrepancy"],
         online_kernels=kw["online_kernels"],
+        goal=kw["goal"],
+        plan_for=kw["plan_for"],
         **mission,
     )
     return scenario, m

@@ -218,6 +218,7 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
     from aslap.io import atomic_write, write_json
     from aslap.sim.experiment import representative_missions
     from aslap.sweep import scenario_id
+    from aslap.world.metrics import EXTREME_METRICS, LEVEL_METRICS
     from aslap.world.scenario import build_world
 
     atomic_write(out / "results.parquet", lambda p: result.mse.to_parquet(p, index=False))
@@ -238,7 +239,11 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
             trial, missions = representative_missions(worlds[sid], s.config)
             summary["maps"] = write_experiment_maps(maps, worlds[sid], trial, missions, out)
         mse_cols = ["mse", "distance_m"] if "distance_m" in rows else ["mse"]
-        for name, cols in (("mse.csv", mse_cols), ("calibration.csv", ["coverage95", "z2"])):
+        tables = [("mse.csv", mse_cols), ("calibration.csv", ["coverage95", "z2"])]
+        goal_cols = [c for c in (*LEVEL_METRICS, *EXTREME_METRICS) if c in rows]
+        if goal_cols and rows[goal_cols].notna().any().any():
+            tables.append(("goal.csv", goal_cols))
+        for name, cols in tables:
             df = rows[["condition", "trial", "step", *cols]]
             atomic_write(
                 folder / name, lambda p, d=df: d.to_csv(p, index=False, float_format="%.10g")
@@ -262,6 +267,15 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
                     + "   95 % coverage "
                     + " ".join(f"{cov[t]:.2f}" for t in steps)
                 )
+                if "goal" in summary[cond]:
+                    gs = summary[cond]["goal"]
+                    click.echo(
+                        f"  {'':12s} {s.config.mission.goal}: median "
+                        + ", ".join(
+                            f"{k} " + " ".join(f"{gs[k]['median'][t]:.4g}" for t in steps)
+                            for k in goal_cols
+                        )
+                    )
                 if "budget" in summary[cond]:
                     bud = summary[cond]["budget"]
                     click.echo(

@@ -25,6 +25,7 @@ tabulated g), and no library scores or conditions candidate readings this way.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -180,11 +181,115 @@ class SiteSet:
             total += _trace_solve(Spp, G[:, :, r, c])
         return total
 
-    def condition(self, picks: IntArray) -> None:
-        """Make the readings ``picks`` (B, p) (indices into the k) happen, in place."""
+    def variance_falls(self, D: Array, cols: IntArray | None = None) -> Array:
+        """Each reading's fall of φ̂'s reducible variance at every cell on its own,
+        Σ_t D_t(x) ΔV_t(x | reading): (B, k, n), or at each mission's cells ``cols``
+        (B, m) only: (B, k, m) (what a goal's score reads, cell by cell; :meth:`gains`
+        is its sum over the cells)."""
+        B = self.shape[0]
+        bi = np.arange(B)[:, None]
+        width = D.shape[-1] if cols is None else cols.shape[1]
+        out = np.zeros((*self.shape, width))
+        for t, f in self.terms:
+            rows = np.flatnonzero(f.rows >= 0)
+            if cols is None:
+                C, Dt = f.C, D[:, t]
+            else:
+                C, Dt = np.take_along_axis(f.C, cols[:, None, :], axis=2), D[bi, t, cols]
+            denom = np.einsum("bkk->bk", f.S) + f.R
+            fall = (C * C) * (Dt[:, None, :] / denom[..., None])
+            out[:, rows] += np.where(f.active[..., None], fall, 0.0)
+        return out
+
+    def subset_scores(
+        self,
+        D: Array,
+        block: IntArray,
+        subsets: IntArray,
+        score: Callable[[Array], Array],
+        cols: IntArray | None = None,
+    ) -> Array:
+        """``score`` of the joint variance falls at every cell, Σ_t D_t(x) ΔV_t(x | subset),
+        of reading each subset of each block (as :meth:`subset_gains`: ``block`` (B, J, W)
+        or (B, W), ``subsets`` (P, K)): ``score`` maps falls (B, J, P', n) to (B, J, P'),
+        or falls at each mission's cells ``cols`` (B, m) only, (B, J, P', m). Shape
+        (B, J, P) or (B, P). Each subset is scored once, in canonical order."""
+        B = len(block)
+        if cols is None:
+            cols = np.broadcast_to(np.arange(D.shape[-1]), (B, D.shape[-1]))
+        if block.ndim == 2:
+            return self.subset_scores(D, block[:, None], subsets, score, cols)[:, 0]
+        canonical, index = np.unique(np.sort(subsets, axis=1), axis=0, return_inverse=True)
+        B, J, W = block.shape
+        P, K = canonical.shape
+        m = cols.shape[1]
+        # Subsets per pass: the readings' covariance rows of a pass within ~32 MB.
+        step = max(1, (2**22) // max(1, B * J * K * m))
+        out = np.concatenate(
+            [
+                score(self._subset_falls(D, block, canonical[a : a + step], cols))
+                for a in range(0, P, step)
+            ],
+            axis=-1,
+        )
+        return out[..., index.reshape(-1)]
+
+    def _subset_falls(self, D: Array, block: IntArray, subsets: IntArray, cols: IntArray) -> Array:
+        """Σ_t D_t(x) c_Pᵀ (S_PP + R_P)⁻¹ c_P at each mission's cells x of ``cols`` (B, m):
+        (B, J, P, m); closed forms for one or two readings per subset, LAPACK beyond."""
+        B, J, W = block.shape
+        P, K = subsets.shape
+        total = np.zeros((B, J, P, cols.shape[1]))
+        bi = np.arange(B)[:, None, None]
+        r, c = subsets[:, :, None], subsets[:, None, :]
+        Dc = D[np.arange(B)[:, None, None], np.arange(D.shape[1])[None, :, None], cols[:, None, :]]
+        for t, f in self.terms:
+            pos, on = f.locate(block)  # (B, J, W)
+            Cb = f.C[bi[..., None], pos[..., None], cols[:, None, None, :]]  # (B, J, W, m)
+            Cb = np.where(on[..., None], Cb, 0.0)
+            S = f.S[bi[..., None], pos[..., :, None], pos[..., None, :]]
+            S = np.where(on[..., :, None] & on[..., None, :], S, 0.0)
+            R = np.take_along_axis(f.R, pos.reshape(B, -1), axis=1).reshape(pos.shape)
+            R = np.where(on, R, 1.0)  # a reading that does not concern t: a unit pivot
+            Spp = S[:, :, r, c] + R[:, :, subsets][..., None] * np.eye(K)  # (B, J, P, K, K)
+            Cp = Cb[:, :, subsets]  # (B, J, P, K, n)
+            if K == 1:
+                fall = Cp[..., 0, :] ** 2 / Spp[..., 0, 0, None]
+            elif K == 2:
+                a, b, d = (Spp[..., i, j, None] for i, j in ((0, 0), (0, 1), (1, 1)))
+                c0, c1 = Cp[..., 0, :], Cp[..., 1, :]
+                fall = (d * c0 * c0 - 2.0 * b * c0 * c1 + a * c1 * c1) / (a * d - b * b)
+            else:
+                fall = (Cp * np.linalg.solve(Spp, Cp)).sum(axis=-2)
+            total += Dc[:, t, None, None, :] * fall
+        return total
+
+    def joint_fall(self, D: Array) -> Array:
+        """A bound on the fall of φ̂'s reducible variance at every cell from any subset of
+        the readings: Σ_t max(D_t(x), 0) ΔV_t(x | all of them), (B, n). No subset, in
+        any order, lowers a field's variance more than all the readings together (a
+        GP's variance only falls with more readings), and a field whose slope is
+        negative only lessens the fall."""
+        B = self.shape[0]
+        out = np.zeros((B, D.shape[-1]))
+        for t, f in self.terms:
+            on = f.active
+            k = on.shape[1]
+            S = np.where(on[:, :, None] & on[:, None, :], f.S, 0.0)
+            S = S + np.where(on, f.R, 1.0)[:, :, None] * np.eye(k)
+            L = np.linalg.cholesky(S)
+            W = _solve_lower(L, np.where(on[..., None], f.C, 0.0))
+            out += np.maximum(D[:, t], 0.0) * np.einsum("bkn,bkn->bn", W, W)
+        return out
+
+    def condition(self, picks: IntArray, D: Array | None = None) -> Array | None:
+        """Make the readings ``picks`` (B, p) (indices into the k) happen, in place.
+        With slopes ``D``: returns their joint fall of φ̂'s reducible variance at every
+        cell, Σ_t D_t(x) ΔV_t(x | picks), (B, n)."""
         B, p = picks.shape
         bi = np.arange(B)[:, None]
-        for _, f in self.terms:
+        fallen = None if D is None else np.zeros((B, D.shape[-1]))
+        for t, f in self.terms:
             pos, on = f.locate(picks)
             if not on.any():
                 continue
@@ -197,9 +302,12 @@ class SiteSet:
                 Cp, Sp = np.where(on[..., None], Cp, 0.0), np.where(on[..., None], Sp, 0.0)
             Wc = _solve_lower(L, Cp)  # (B, p, n)
             Ws = _solve_lower(L, Sp)  # (B, p, k_t)
+            if fallen is not None:
+                fallen += D[:, t] * np.einsum("bpn,bpn->bn", Wc, Wc)
             # In place (the same differences as new arrays; no fresh pages per pick).
             f.C -= Ws.transpose(0, 2, 1) @ Wc
             f.S -= Ws.transpose(0, 2, 1) @ Ws
+        return fallen
 
 
 def _trace_solve(S: Array, G: Array) -> Array:

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
+from aslap.planning.goals import Goal, GoalScore, goal_score
 from aslap.planning.planners import movers, neighbour_candidates
 from aslap.planning.ties import argmax_tied
 from aslap.world.grid import Grid
@@ -45,21 +46,35 @@ class InfoGainPlanner:
     changed no measured median (40 trials on Lac Hertel, both conditions) at twice the
     cost.
 
+    With a goal other than the map, a reading's gain is the expected fall of the goal's
+    misclassified mass (:class:`~aslap.planning.goals.GoalScore`) from the same falls
+    of variance, cell by cell, each robot's on top of those chosen before it.
+
     Parameters
     ----------
     coordinate : bool
         Choose one after another (default); False: every robot on the live belief.
+    goal : Goal, optional
+        What the gains are for (None or the map: φ̂'s reducible variance).
     """
 
     options: ClassVar[tuple[str, ...]] = ()
     reads_every_cell: ClassVar[bool] = True  # the gain is summed over every water cell
 
-    def __init__(self, coordinate: bool = True):
+    def __init__(self, coordinate: bool = True, goal: Goal | None = None):
         self.coordinate = coordinate
+        self.goal = goal
 
     @classmethod
     def from_config(cls, config: MissionConfig) -> InfoGainPlanner:
-        return cls()
+        return cls(goal=Goal.planned(config))
+
+    @staticmethod
+    def _gains(sites: SiteSet, D: Array, score: GoalScore | None) -> Array:
+        """Each reading's gain on its own (B, k): φ̂'s reducible variance, or a goal's."""
+        if score is None:
+            return sites.gains(D)
+        return score.total(sites.variance_falls(D, score.cols))
 
     def candidates(
         self,
@@ -91,7 +106,11 @@ class InfoGainPlanner:
         positions = np.asarray(positions, dtype=np.int64)
         robots = movers(positions, robots)
         cand, valid, sites = self.candidates(belief, team, positions, robots, grid, budget)
-        gains = sites.gains(latent_slopes(belief)).reshape(cand.shape)
+        D = latent_slopes(belief)
+        score = goal_score(self.goal, belief)
+        if score is not None:
+            score.restrict(sites.joint_fall(D))
+        gains = self._gains(sites, D, score).reshape(cand.shape)
         return np.where(valid, gains, -np.inf)
 
     def plan(
@@ -108,12 +127,15 @@ class InfoGainPlanner:
         robots = movers(positions, robots)
         cand, valid, sites = self.candidates(belief, team, positions, robots, grid, budget)
         D = latent_slopes(belief)
+        score = goal_score(self.goal, belief)
+        if score is not None:
+            score.restrict(sites.joint_fall(D))
         B, R, M = cand.shape
         bi = np.arange(B)
         out = positions.copy()
         todo = np.ones((B, R), dtype=bool)
         for _ in range(R):
-            gains = np.where(valid, sites.gains(D).reshape(B, R, M), -np.inf)
+            gains = np.where(valid, self._gains(sites, D, score).reshape(B, R, M), -np.inf)
             best = argmax_tied(gains, rngs)  # (B, R)
             moves = np.take_along_axis(cand, best[..., None], axis=-1)[..., 0]
             moves = np.where(valid.any(axis=-1), moves, positions[:, robots])
@@ -126,5 +148,8 @@ class InfoGainPlanner:
             todo[bi, pick] = False
             if not todo.any():
                 break  # the last robot has chosen: nobody reads a fantasy of its pick
-            sites.condition((pick * M + best[bi, pick])[:, None])
+            if score is None:
+                sites.condition((pick * M + best[bi, pick])[:, None])
+            else:  # the picks' falls: what the next robots' scores build on
+                score.commit(sites.condition((pick * M + best[bi, pick])[:, None], D))
         return out

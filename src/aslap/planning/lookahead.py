@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from aslap.planning.budget import Budget
 from aslap.planning.gain import SiteSet, latent_slopes
+from aslap.planning.goals import Goal, goal_score
 from aslap.planning.infogain import pick_order
 from aslap.planning.planners import movers
 from aslap.planning.ties import argmax_tied, argmin_tied
@@ -74,6 +75,12 @@ class LookaheadPlanner:
     the budget allows it. Near the end, when no path of K moves fits any more but a
     move does, the robot takes the allowed neighbour of largest pointwise gain.
 
+    With a goal other than the map, a path's gain is the expected fall of the goal's
+    misclassified mass from the joint falls of variance along it, cell by cell
+    (:meth:`SiteSet.subset_scores`, :class:`~aslap.planning.goals.GoalScore`), each
+    robot's on top of the paths chosen before it; the pointwise gains are the fall at
+    the cell read alone.
+
     Parameters
     ----------
     depth : int
@@ -82,6 +89,8 @@ class LookaheadPlanner:
         Choose one after another (default); False: every robot on the live belief.
     fallback_share : float
         The share below which a robot heads for the best cell anywhere (0: never).
+    goal : Goal, optional
+        What the gains are for (None or the map: φ̂'s reducible variance).
     """
 
     options: ClassVar[tuple[str, ...]] = ("lookahead_depth",)
@@ -93,15 +102,17 @@ class LookaheadPlanner:
         depth: int = default_depth,
         coordinate: bool = True,
         fallback_share: float = FALLBACK_SHARE,
+        goal: Goal | None = None,
     ):
         self.depth = depth
         self.coordinate = coordinate
         self.fallback_share = fallback_share
+        self.goal = goal
         self._window, self._paths = path_offsets(depth)
 
     @classmethod
     def from_config(cls, config: MissionConfig) -> LookaheadPlanner:
-        return cls(config.lookahead_depth)
+        return cls(config.lookahead_depth, goal=Goal.planned(config))
 
     def plan(
         self,
@@ -123,8 +134,13 @@ class LookaheadPlanner:
         kinds = np.broadcast_to(np.repeat(sensors, W), (B, R * W))
         sites = SiteSet(belief, kinds, cells.reshape(B, -1))
         D = latent_slopes(belief)
+        score = goal_score(self.goal, belief)
+        if score is not None:
+            score.restrict(sites.joint_fall(D))
         valid = inside[:, :, self._paths].all(axis=-1)  # (B, R, P): every move on water
         point = self._pointwise(belief, team, D, sensors)  # (B, R, n)
+        if score is not None:
+            point = score.cells(point)
         far = self._fallback(point, cells, inside, self.fallback_share)  # (B, R)
         toward = self._towards(grid, here, point, far, rngs)  # (B, R) next cells, where far
         single = np.zeros((B, R), dtype=bool)  # robots making one chosen move, not a path
@@ -141,7 +157,10 @@ class LookaheadPlanner:
             gains = np.full((B, R, len(self._paths)), -np.inf)
             order = np.argsort(~todo, axis=1, kind="stable")[:, : int(todo[0].sum())]
             block = order[:, :, None] * W + np.arange(W)  # (B, J, W): their windows
-            g = sites.subset_gains(D, block, self._paths)  # (B, J, P), all of them at once
+            if score is None:  # (B, J, P), all of them at once
+                g = sites.subset_gains(D, block, self._paths)
+            else:
+                g = sites.subset_scores(D, block, self._paths, score.total, score.cols)
             gains[bi[:, None], order] = np.where(valid[bi[:, None], order], g, -np.inf)
             best = argmax_tied(gains, rngs)  # (B, R)
             top = np.take_along_axis(gains, best[..., None], axis=-1)[..., 0]
@@ -162,7 +181,10 @@ class LookaheadPlanner:
             toward_slot = self._slot_of(cells[bi, pick], toward[bi, pick])
             one = (far | single)[bi, pick]
             chosen = np.where(one[:, None], toward_slot[:, None], chosen)
-            sites.condition(pick[:, None] * W + chosen)
+            if score is None:
+                sites.condition(pick[:, None] * W + chosen)
+            else:  # the picks' falls: what the next robots' scores build on
+                score.commit(sites.condition(pick[:, None] * W + chosen, D))
         return out
 
     def _within(

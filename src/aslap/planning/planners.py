@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aslap.planning.budget import Budget
+from aslap.planning.goals import Goal, goal_score
 from aslap.planning.objectives import Objective, make_objective
 from aslap.planning.ties import argmax_tied
 from aslap.world.grid import Grid
@@ -89,17 +90,21 @@ class MyopicPlanner:
     objective : Objective
         The score of a candidate cell (:class:`~aslap.planning.objectives.TotalVariance`
         in the paper).
+    goal : Goal, optional
+        A goal other than the map: candidates are scored by the straddle rule for it
+        (:meth:`~aslap.planning.goals.GoalScore.straddle`) instead of ``objective``.
     """
 
     options: ClassVar[tuple[str, ...]] = ("objective",)
     reads_every_cell: ClassVar[bool] = False
 
-    def __init__(self, objective: Objective):
+    def __init__(self, objective: Objective, goal: Goal | None = None):
         self.objective = objective
+        self.goal = goal
 
     @classmethod
     def from_config(cls, config: MissionConfig) -> MyopicPlanner:
-        return cls(make_objective(config.objective))
+        return cls(make_objective(config.objective), Goal.planned(config))
 
     def plan(
         self,
@@ -115,7 +120,11 @@ class MyopicPlanner:
         robots = movers(positions, robots)
         here = positions[:, robots]  # (B, k)
         cand, valid = neighbour_candidates(grid, here, budget, robots)
-        values = np.asarray(self.objective(belief, team, cand, robots), dtype=np.float64)
+        score = goal_score(self.goal, belief)
+        if score is None:
+            values = np.asarray(self.objective(belief, team, cand, robots), dtype=np.float64)
+        else:
+            values = score.straddle(cand)
         values[~valid] = -np.inf
         best = argmax_tied(values, rngs)  # (B, k): ties at random
         B, k = best.shape

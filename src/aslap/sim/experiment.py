@@ -30,7 +30,9 @@ def run_trials(
     """Missions of the given trials under every condition, in one lock-step batch per
     condition: (condition, trial, result) per mission, the result's ``mse``,
     ``coverage95`` and ``z2`` curves (lists over steps 0..T) and ``distinct_cells``
-    (cells the whole team visited); with a budget also :func:`budget_record`'s."""
+    (cells the whole team visited); with a budget also :func:`budget_record`'s; with a
+    goal its metrics' curves (``goal``) and, for a level set, p's reliability sums by
+    step (``reliability``)."""
     out = []
     # One BLAS thread per worker: the processes are the parallelism. The chunk's trials
     # run as one batch per condition (lock-step missions, each with its own noise
@@ -48,6 +50,10 @@ def run_trials(
                     doc |= budget_record(res)
                 if cfg.online_kernels != "off":
                     doc["refits"] = len(res.refits)
+                if res.goal:  # a goal's metrics at every step, and p's reliability sums
+                    doc["goal"] = {k: v.tolist() for k, v in res.goal.items()}
+                if res.reliability:
+                    doc["reliability"] = {str(t): r.tolist() for t, r in res.reliability.items()}
                 out.append((cond, k, doc))
     return out
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,15 +32,27 @@ from aslap.config import MissionConfig
 from aslap.errors import InputError, NumericalError
 from aslap.models.propagation import LatentBelief, LatentMoments
 from aslap.planning.budget import Budget
+from aslap.planning.goals import Goal
 from aslap.planning.registry import make_planner
 from aslap.sim.budgets import budgeted_move, make_budget, recovery_cells, robot_budgets
 from aslap.sim.latent_samples import LatentSampling
 from aslap.sim.streams import default_plan_rng
-from aslap.world.metrics import calibration, mse_per_row
+from aslap.world.metrics import (
+    EXTREME_METRICS,
+    LEVEL_METRICS,
+    calibration,
+    extreme_metrics,
+    level_set_metrics,
+    mse_per_row,
+    reliability_counts,
+)
 from aslap.world.scenario import World
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+#: The steps at which a level-set goal's reliability table of p is kept.
+RELIABILITY_STEPS = (25, 50, 75, 100, 150)
 
 
 def check_supported(world: World, config: MissionConfig) -> None:
@@ -61,11 +73,13 @@ def check_supported(world: World, config: MissionConfig) -> None:
 
 
 def check_team(world: World, config: MissionConfig, starts: IntArray | None = None) -> None:
-    """Refuse settings the engine cannot run: see :func:`check_supported`, a team
-    larger than the water cells, and budgets it cannot keep: a per-robot budget of a
+    """Refuse settings the engine cannot run: see :func:`check_supported`, a level
+    set's VALUE outside the survey's range of the latent, a team larger than the water
+    cells, and budgets it cannot keep: a per-robot budget of a
     robot the team does not have, a recovery point off the water, or (for ``starts``
     (B, N), each mission's) a recovery cell farther than a robot's budget or horizon."""
     check_supported(world, config)
+    Goal.of(config).check(world)
     S, n = world.n_sensors, world.grid.n_cells
     N = S * config.robots_per_sensor
     if N > n:
@@ -137,6 +151,13 @@ class MissionResult:
     refits : tuple of dict
         With online kernels: every refit of a field (:meth:`~aslap.belief.online.Refit.
         to_dict`: step, field, readings, p-value, the models before and after, seconds).
+    goal : dict of str to ndarray of shape (T+1,)
+        A goal's metrics at every step (``--goal``; empty for the map):
+        :data:`~aslap.world.metrics.LEVEL_METRICS` or
+        :data:`~aslap.world.metrics.EXTREME_METRICS`.
+    reliability : dict of int to ndarray of shape (bins, 3)
+        A level set's reliability sums (:func:`~aslap.world.metrics.reliability_counts`)
+        at each of :data:`RELIABILITY_STEPS` within the horizon.
     """
 
     sensors: IntArray
@@ -157,6 +178,8 @@ class MissionResult:
     ended: NDArray[np.bool_] | None = None
     latent_samples: tuple[tuple[int, int, int], ...] = ()
     refits: tuple[dict, ...] = ()
+    goal: dict[str, Array] = field(default_factory=dict)
+    reliability: dict[int, Array] = field(default_factory=dict)
 
     @property
     def ended_home(self) -> NDArray[np.bool_] | None:
@@ -237,7 +260,7 @@ def run_missions(
     planner = make_planner(config)
     belief = TeamBelief(world, team, config, len(starts), rngs, rule)
     sense = _Sensing(world, team, config, rngs)
-    track = _Track(world, team, config.horizon, len(starts), record)
+    track = _Track(world, team, config.horizon, len(starts), record, Goal.of(config))
     everyone = np.arange(team.n_robots, dtype=np.int64)
     groups = _groups(everyone, config.team_update)
 
@@ -343,9 +366,17 @@ class _Track:
     """What the missions did (paths, readings, step times) and how well φ̂ matched the
     truth at every step (MSE, calibration; the belief itself with ``record``)."""
 
-    def __init__(self, world: World, team: Team, T: int, B: int, record: bool):
+    def __init__(
+        self, world: World, team: Team, T: int, B: int, record: bool, goal: Goal | None = None
+    ):
         S, N, n = team.n_sensors, team.n_robots, world.grid.n_cells
         self.world = world
+        self.goal = goal if goal is not None and not goal.is_map else None
+        names = () if self.goal is None else self.goal.is_level and LEVEL_METRICS
+        self.goal_names = names or (EXTREME_METRICS if self.goal is not None else ())
+        self.goal_scores = np.empty((len(self.goal_names), B, T + 1))
+        keep = self.goal is not None and self.goal.is_level
+        self.reliability = {t: np.empty((B, 0, 3)) for t in RELIABILITY_STEPS if keep and t <= T}
         self.paths = np.empty((T + 1, B, N), dtype=np.int64)
         self.readings = np.empty((T + 1, B, N))
         self.scores = np.empty((3, B, T + 1))  # MSE, coverage95, z2
@@ -376,6 +407,9 @@ class _Track:
         for a in (self.paths, self.readings, self.distance, self.ended):
             a[t] = a[t - 1]
         self.scores[:, :, t] = self.scores[:, :, t - 1]
+        self.goal_scores[:, :, t] = self.goal_scores[:, :, t - 1]
+        if t in self.reliability:
+            self.reliability[t] = self._last_reliability
         self.step_seconds[t - 1] = 0.0
         if self.hist is not None:
             for v in self.hist.values():
@@ -388,9 +422,27 @@ class _Track:
         truth = self.world.latent_truth
         self.scores[0, :, t] = mse_per_row(truth, now.mean)
         self.scores[1:, :, t] = calibration(truth, now.mean, now.var)
+        if self.goal is not None:
+            self._score_goal(t, now.mean, now.var)
         if self.hist is not None:
             self.hist["zmean"][t], self.hist["zvar"][t] = belief.zmean(), belief.zvar()
             self.hist["mean"][t], self.hist["var"][t] = now.mean, now.var
+
+    def _score_goal(self, t: int, mean: Array, var: Array) -> None:
+        """The goal's metrics at step t (and, for a level set, its reliability sums)."""
+        goal, world, truth = self.goal, self.world, self.world.latent_truth
+        if goal.is_extreme:
+            scores = extreme_metrics(world.grid.centres, truth, mean, goal.upper)
+            scores[1] *= world.scalers[world.latent].span  # the regret in the latent's units
+            self.goal_scores[:, :, t] = scores
+            return
+        p = goal.probability(world, mean, var)
+        tau = goal.thresholds(world, mean[:1])[0]
+        event = truth > tau if goal.upper else truth < tau
+        self.goal_scores[:, :, t] = level_set_metrics(event, p)
+        self._last_reliability = reliability_counts(event, p)
+        if t in self.reliability:
+            self.reliability[t] = self._last_reliability
 
     def check_finite(self) -> None:
         for b in range(self.scores.shape[1]):
@@ -436,6 +488,8 @@ class _Track:
                 self.ended[:, b].copy() if with_budget else None,
                 tuple(taken[b]) if taken else (),
                 tuple(r.to_dict() for r in belief.online.refits) if belief.online else (),
+                {k: self.goal_scores[i, b].copy() for i, k in enumerate(self.goal_names)},
+                {t: r[b].copy() for t, r in self.reliability.items()},
             )
             for b in range(self.scores.shape[1])
         ]

@@ -19,7 +19,8 @@ CURVES = ("mse", "coverage95", "z2")
 
 def setting_frame(setting: Setting, done: Done) -> pd.DataFrame:
     """Columns ``condition, trial, step, mse, coverage95, z2`` of one setting's finished
-    trials, sorted by condition (in the setting's order), trial and step."""
+    trials (with a budget ``distance_m``, with a goal its metrics), sorted by condition
+    (in the setting's order), trial and step."""
     frames = []
     for k in range(setting.config.trials):
         res = done.get((setting.key, k))
@@ -29,6 +30,8 @@ def setting_frame(setting: Setting, done: Done) -> pd.DataFrame:
             curves = {c: np.asarray(res[cond][c], dtype=np.float64) for c in CURVES}
             if "distance" in res[cond]:  # a budget: the team's mean distance by each step
                 curves["distance_m"] = np.asarray(res[cond]["distance"], dtype=np.float64)
+            for name, curve in res[cond].get("goal", {}).items():  # a goal's metrics
+                curves[name] = np.asarray(curve, dtype=np.float64)
             steps = np.arange(len(curves["mse"]))
             frames.append(pd.DataFrame({"condition": cond, "trial": k, "step": steps, **curves}))
     if not frames:
@@ -61,6 +64,11 @@ def setting_summary(
                 summary[cond]["budget"] = budget_summary(
                     df[df.condition == cond], [done[(setting.key, k)][cond] for k in trials]
                 )
+    if setting.config.mission.goal != "map" and trials:
+        for cond in setting.config.conditions:
+            if cond in summary:
+                units = [done[(setting.key, k)][cond] for k in trials]
+                summary[cond]["goal"] = goal_summary(df[df.condition == cond], units)
     summary["oracle_floor"] = info["oracle_floor"]
     summary["world"] = info["world"]
     summary["config"] = to_dict(setting.config)
@@ -82,6 +90,30 @@ def assemble(
         )
     mse = pd.concat(tidy, ignore_index=True) if tidy else pd.DataFrame()
     return mse, summaries
+
+
+def goal_summary(df: pd.DataFrame, units: list[dict[str, Any]]) -> dict[str, Any]:
+    """A goal's summary for one condition: each metric's quantiles over trials at every
+    step (``median``, ``q25``, ``q75``), and for a level set p's reliability table at
+    each step it was kept: per bin of p the cells, their mean p and the share of them
+    the event holds at (NaN for an empty bin), over all cells and trials."""
+    names = list(units[0].get("goal", {})) if units else []
+    out: dict[str, Any] = {
+        name: next(iter(summarise(df.assign(condition="x"), name).values())) for name in names
+    }
+    if units and "reliability" in units[0]:
+        table = {}
+        for step in units[0]["reliability"]:
+            sums = np.sum([np.asarray(u["reliability"][step]) for u in units], axis=0)
+            cells = sums[:, 0]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                table[step] = {
+                    "cells": cells.astype(int).tolist(),
+                    "mean_p": (sums[:, 1] / cells).tolist(),
+                    "observed": (sums[:, 2] / cells).tolist(),
+                }
+        out["reliability"] = table
+    return out
 
 
 #: Spacing of the distance axis of the MSE-over-distance curves, metres.

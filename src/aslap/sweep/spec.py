@@ -61,6 +61,8 @@ def setting_key(config: ExperimentConfig) -> str:
         ("latent_rule", "plan"),
         ("discrepancy", "off"),
         ("online_kernels", "off"),
+        ("goal", "map"),
+        ("plan_for", "goal"),
     )
     later = (*unset_budget, ("reserve", None), ("budget_rule", "plan"), *unset_latent)
     for name, unset in later:
