@@ -19,6 +19,7 @@ NOISE_KEY = 0x7E57  # a trial's sensor noise
 PLAN_KEY = 0x91A4  # a planner's stream, apart from the noise stream
 MAP_TRIAL_KEY = 0x3A95  # the representative trial whose maps an experiment writes
 LATENT_KEY = 0x1A7E  # a mission's direct latent samples: their noise and naive cells
+EXTREME_KEY = 0xE47E  # the joint draws behind an extreme goal's summary
 
 
 def trial_starts(n_cells: int, n_robots: int, trials: int, seed: int) -> IntArray:
@@ -61,3 +62,10 @@ def latent_rng(rng: np.random.Generator) -> np.random.Generator:
 def representative_trial(seed: int, trials: int) -> int:
     """The trial of an experiment whose maps it writes, drawn from its seed alone."""
     return int(np.random.default_rng([seed, MAP_TRIAL_KEY]).integers(trials))
+
+
+def extreme_rng(seed: int, *more: int) -> np.random.Generator:
+    """The stream of the joint draws behind an extreme goal's summary (its credible
+    region), from a seed and, for a session, its step (``more``): apart from every
+    mission's streams, so drawing it changes no plan."""
+    return np.random.default_rng(np.random.SeedSequence([seed, EXTREME_KEY, *more]))
