@@ -447,3 +447,82 @@ def test_simulate_records_its_latent_samples(tmp_path, capsys):
     for s in doc["latent_samples"]:
         cells = doc["robots"][s["robot"]]["cells"]
         assert cells[s["step"]] == cells[s["step"] + 1] == s["cell"]
+
+
+def test_simulate_with_a_level_set_goal_maps_its_regions(tmp_path, capsys):
+    """--goal below:0.3437: p raster and regions beside the other maps, the metrics at
+    every step and the final areas in mission.json, and one line with the areas."""
+    out = tmp_path / "m"
+    code, text, err = run(
+        ["simulate", "--goal", "below:0.3437", "--horizon", "5", "--out", out], capsys
+    )
+    assert code == 0, err
+    maps = sorted(p.name for p in (out / "maps").iterdir())
+    assert "p-below-0.3437.tif" in maps and "regions.geojson" in maps
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]  # no stage left
+    doc = json.loads((out / "mission.json").read_text())
+    goal = doc["goal"]
+    assert goal["goal"] == "below:0.3437" and goal["raster"] == "p-below-0.3437.tif"
+    assert sorted(goal["metrics"]) == ["brier", "misclassified_share", "uncertain_share"]
+    assert all(len(v) == 6 for v in goal["metrics"].values())
+    grid = doc["world"]["grid"]
+    water = grid["water_cells"] * grid["cell_m"][0] * grid["cell_m"][1]
+    areas = {k: r["area_m2"] for k, r in goal["regions"].items()}
+    assert sum(areas.values()) == pytest.approx(water, rel=1e-12)
+    regions = json.loads((out / "maps" / "regions.geojson").read_text())["features"]
+    assert {f["properties"]["kind"]: f["properties"]["area_m2"] for f in regions} == areas
+    line = next(x for x in text.splitlines() if x.startswith("goal below:0.3437"))
+    for r in goal["regions"].values():
+        assert f"{r['region']} {r['area_m2']:.0f} m²" in line
+
+
+def test_simulate_with_a_max_goal_reports_where_and_how_high(tmp_path, capsys):
+    """--goal max: extreme.geojson and p-extreme.tif, the estimate in mission.json and
+    its place and interval on one line."""
+    out = tmp_path / "m"
+    code, text, err = run(["simulate", *FAST, "--goal", "max", "--out", out], capsys)
+    assert code == 0, err
+    assert {"extreme.geojson", "p-extreme.tif"} <= {p.name for p in (out / "maps").iterdir()}
+    goal = json.loads((out / "mission.json").read_text())["goal"]
+    assert sorted(goal["metrics"]) == ["location_error_m", "regret"]
+    assert goal["joint"] and goal["credible_region"]["region_mass"] >= 0.9 - 1e-12
+    assert goal["value"]["low"] <= goal["value"]["median"] <= goal["value"]["high"]
+    line = next(x for x in text.splitlines() if x.startswith("goal max"))
+    assert f"at cell {goal['location']['cell']}" in line and "90% interval" in line
+
+
+def test_a_goal_on_a_latent_named_with_unit_symbols_names_its_files_by_value(tmp_path, capsys):
+    """Only the VALUE goes into the p raster's name; the latent's name stays inside."""
+    from tests.conftest import renamed_synthetic_log
+
+    log = tmp_path / "log.csv"
+    renamed_synthetic_log(log, ["Temp °C", "Cond µS/cm"], "ORP µV vs °ref")
+    out = tmp_path / "m"
+    argv = ["simulate", "--data", log, "--observables", "Temp °C,Cond µS/cm"]
+    argv += ["--latent", "ORP µV vs °ref", "--grid", "8x9", "--horizon", "3"]
+    code, _, err = run([*argv, "--goal", "above:-0.25", "--out", out], capsys)
+    assert code == 0, err
+    import rasterio
+
+    with rasterio.open(out / "maps" / "p-above-m0.25.tif") as src:
+        assert src.tags(1)["quantity"] == "ORP µV vs °ref"
+        assert src.descriptions == ("P(ORP µV vs °ref > -0.25)",)
+    regions = json.loads((out / "maps" / "regions.geojson").read_text(encoding="utf-8"))
+    assert {f["properties"]["quantity"] for f in regions["features"]} == {"ORP µV vs °ref"}
+
+
+def test_an_experiment_with_a_goal_maps_it_for_its_trial(tmp_path, capsys):
+    """The representative trial's maps carry the goal's, and summary.json what they say."""
+    out = tmp_path / "x"
+    argv = ["experiment", "--grid", "8x9", "--horizon", "4", "--trials", "2", "--workers", "1"]
+    code, text, err = run([*argv, "--goal", "below:0.3437", "--out", out], capsys)
+    assert code == 0, err
+    summary = json.loads((out / "summary.json").read_text())
+    for cond in ("correlation", "independent"):
+        names = {p.name for p in (out / "maps" / cond).iterdir()}
+        assert {"p-below-0.3437.tif", "regions.geojson"} <= names
+        est = summary["maps"]["goal"][cond]
+        regions = json.loads((out / "maps" / cond / "regions.geojson").read_text())
+        got = {f["properties"]["kind"]: f["properties"]["area_m2"] for f in regions["features"]}
+        assert got == {k: r["area_m2"] for k, r in est["regions"].items()}
+    assert text.count(f"maps of trial {summary['maps']['trial']}: below 0.3437") == 2

@@ -250,7 +250,7 @@ def test_a_sonde_log_with_unit_symbols_in_its_names_is_mapped_under_slugs(
 def test_a_simulate_that_fails_writing_maps_leaves_the_run_before_as_it_was(
     tmp_path, monkeypatch, capsys
 ):
-    import aslap.gis
+    import aslap.gis.missions
     from aslap.cli import main
 
     out = tmp_path / "run"
@@ -269,7 +269,7 @@ def test_a_simulate_that_fails_writing_maps_leaves_the_run_before_as_it_was(
     def broken(*a, **k):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(aslap.gis, "write_netcdf", broken)
+    monkeypatch.setattr(aslap.gis.missions, "write_netcdf", broken)  # where the maps read it
     capsys.readouterr()
     # after the rasters and GeoJSON: one error line, exit 1 (the system's fault)
     assert main(["simulate", "--grid", "8x9", "--horizon", "3", "--out", str(out)]) == 1

@@ -207,3 +207,98 @@ def test_a_run_from_before_calibration_and_maps_is_still_reported(experiment_run
     assert "not recorded (older aslap)" in text and "has no map for this setting" in text
     medians = [t for t in figures["fig-mse"]["data"] if t["meta"]["kind"] == "median"]
     assert len(medians) == 2
+
+
+@pytest.fixture(scope="module")
+def goal_run(tmp_path_factory):
+    """An experiment with a level-set goal, long enough to keep p's reliability at 25."""
+    out = tmp_path_factory.mktemp("report") / "goal"
+    args = ["experiment", "--grid", "8x9", "--workers", "1", "--trials", "3"]
+    assert main([*args, "--horizon", "25", "--goal", "below:0.3437", "--out", str(out)]) == 0
+    return out
+
+
+def test_the_goal_section_carries_the_summarys_goal_curves_and_reliability(goal_run, tmp_path):
+    """GOAL_SECTION: each metric's median and 25–75 % band per condition, as in
+    summary.json; the reliability points and table of the last step kept; the maps'
+    trial's areas."""
+    from aslap.eval.report.goals import goal_figure, reliability_figure
+
+    settings, _ = read_settings(goal_run)
+    fig = goal_figure(settings)
+    s = settings[0]
+    for cond in s.conditions:
+        goal = s.summary[cond]["goal"]
+        for metric in ("misclassified_share", "uncertain_share", "brier"):
+            (med,) = [
+                t
+                for t in fig.data
+                if t.meta == {"kind": "goal-median", "metric": metric} | _who(s, cond)
+            ]
+            np.testing.assert_allclose(med.y, goal[metric]["median"])
+            (band,) = [
+                t
+                for t in fig.data
+                if t.meta == {"kind": "goal-band", "metric": metric} | _who(s, cond)
+            ]
+            n = len(goal[metric]["median"])
+            np.testing.assert_allclose(band.y[:n], goal[metric]["q75"])
+            np.testing.assert_allclose(band.y[n:], goal[metric]["q25"][::-1])
+        (rel,) = [t for t in reliability_figure(settings).data if t.meta.get("condition") == cond]
+        table = goal["reliability"]["25"]
+        assert rel.meta["step"] == 25
+        np.testing.assert_allclose(
+            np.asarray(rel.x, dtype=float), [np.nan if v is None else v for v in table["mean_p"]]
+        )
+    page = write_report(goal_run, tmp_path / "r.html").read_text(encoding="utf-8")
+    assert "<section id='goal'>" in page
+    assert {"fig-goal", "fig-reliability"} <= set(packed_figures(page))
+    est = s.summary["maps"]["goal"]["correlation"]["regions"]["in"]
+    assert f"{est['region']}: {est['area_m2']:.0f} m²" in page
+    cells = s.summary["correlation"]["goal"]["reliability"]["25"]["cells"]
+    assert f"<td>0.9–1.0</td><td>{cells[-1]}</td>" in page
+
+
+def _who(s, cond):
+    return {"setting": s.name, "condition": cond}
+
+
+def test_a_run_without_a_goal_has_no_goal_section(experiment_run, tmp_path):
+    page = write_report(experiment_run, tmp_path / "r.html").read_text(encoding="utf-8")
+    assert "id='goal'" not in page and "fig-goal" not in packed_figures(page)
+
+
+def test_the_goal_figures_draw_in_a_browser(goal_run, tmp_path):
+    """Chromium draws the goal's figures with every trace, logging no error and asking
+    for nothing outside the file (skipped where no browser is; a failure in CI)."""
+    import os
+
+    from aslap.eval.report.browser import launch, unavailable
+
+    why = unavailable()
+    if why:
+        if os.environ.get("CI"):
+            pytest.fail(f"{why}; .ci/run must install it")
+        pytest.skip(why)
+    from playwright.sync_api import sync_playwright
+
+    path = write_report(goal_run, tmp_path / "r.html")
+    figures = packed_figures(path.read_text(encoding="utf-8"))
+    with sync_playwright() as p:
+        browser = launch(p)
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        errors, asked = [], []
+        page.on("console", lambda m: m.type == "error" and errors.append(m.text))
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.on("request", lambda r: asked.append(r.url))
+        page.goto(path.resolve().as_uri(), wait_until="load")
+        page.wait_for_function("document.body.dataset.ready")
+        assert page.evaluate("document.body.dataset.ready") == "yes", errors
+        drawn = page.evaluate(
+            """() => Object.fromEntries(['fig-goal', 'fig-reliability'].map(id =>
+                [id, document.getElementById(id)._fullData.map(t => t.meta)]))"""
+        )
+        browser.close()
+    assert not errors and all(u.startswith("file://") for u in asked)
+    for fig in ("fig-goal", "fig-reliability"):
+        assert drawn[fig] == [t["meta"] for t in figures[fig]["data"]]

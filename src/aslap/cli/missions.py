@@ -42,7 +42,11 @@ from aslap.version import __version__
 def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: Any) -> None:
     """One mission: writes OUT/mission.json, OUT/mission.png and OUT/maps/ (GeoTIFF
     rasters of the final belief, tracks and samples as GeoJSON, belief.nc per step), and
-    with --animate OUT/mission.gif.
+    with --animate OUT/mission.gif. With --goal, also the goal's maps of the final
+    belief in OUT/maps/ (a level set's p raster and regions.geojson, an extreme's
+    extreme.geojson and p-extreme.tif), its metrics at every step and its final areas or
+    estimate in mission.json, and its p (or argmax probability) beside the belief in
+    mission.png.
 
     The maps come first (staged beside OUT/maps and swapped in whole) and mission.json
     last, so a failure part way leaves the run before in place, or at worst new
@@ -104,10 +108,33 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
     title = (
         f"{result.condition}, T={mission.horizon}, {', '.join(world.observables)} → {world.latent}"
     )
-    from aslap.gis import write_mission_maps
+    from aslap.gis import goal_estimate, write_mission_maps
+    from aslap.planning.goals import Goal
+    from aslap.sim.extreme import mission_extreme
 
-    write_mission_maps(out / "maps", world, result)
-    atomic_write(out / "mission.png", lambda p: plot_mission(world, result, p, title))
+    goal = Goal.of(mission)
+    extreme = None
+    if not goal.is_map:
+        mean, var = result.history["mean"][-1], result.history["var"][-1]
+        if goal.is_extreme:
+            extreme = mission_extreme(world, mission, result, goal, scenario.seed)
+        doc["goal"] = goal_estimate(world, goal, mean, var, extreme) | {
+            "plan_for": mission.plan_for,
+            "metrics": {k: v.tolist() for k, v in result.goal.items()},
+        }
+        if result.reliability:  # per step kept, per bin of p: cells, Σ p, cells in the set
+            doc["goal"]["reliability"] = {
+                str(t): {
+                    "cells": r[:, 0].tolist(),
+                    "sum_p": r[:, 1].tolist(),
+                    "events": r[:, 2].tolist(),
+                }
+                for t, r in result.reliability.items()
+            }
+    write_mission_maps(out / "maps", world, result, goal, extreme)
+    atomic_write(
+        out / "mission.png", lambda p: plot_mission(world, result, p, title, goal, extreme)
+    )
     wrote = [f"{out}/mission.json", f"{out}/mission.png", f"{out}/maps/"]
     if animate:
         atomic_write(out / "mission.gif", lambda p: animate_mission(world, result, p, title))
@@ -119,10 +146,42 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
             f"budgets: {home} of {len(result.budget)} robot(s) ended on their recovery cells, "
             "after " + " / ".join(f"{d:.0f}" for d in result.distance[-1]) + " m"
         )
+    if "goal" in doc:
+        click.echo(_goal_line(doc["goal"], result, mission.horizon))
     click.echo(
         f"{result.condition}: MSE {result.mse[0]:.5f} at step 0 → {result.mse[-1]:.5f} at step "
         f"{mission.horizon} (oracle floor {doc['oracle_floor']:.5f}); wrote {', '.join(wrote)}"
     )
+
+
+def _goal_line(est: dict, result, horizon: int) -> str:
+    """simulate's goal line: the final areas or estimate, and how far off it is."""
+    if "regions" in est:
+        wrong = f"{result.goal['misclassified_share'][-1]:.1%} of cells misclassified"
+    else:
+        wrong = f"{result.goal['location_error_m'][-1]:.0f} m from the true place"
+    return f"goal {est['goal']} at step {horizon}: {_estimate_text(est)}; {wrong}"
+
+
+def _estimate_text(est: dict) -> str:
+    """A :func:`~aslap.gis.goal_estimate` in words: a level set's areas, or where an
+    extreme is (latitude, longitude) and its value's interval and credible region."""
+    if "regions" in est:
+        return ", ".join(
+            f"{r['region']} {r['area_m2']:.0f} m² ({r['cells']} cells)"
+            for r in est["regions"].values()
+        )
+    loc = est["location"]
+    lon, lat = loc["lon_lat"]
+    text = f"at cell {loc['cell']} ({lat:.6f}, {lon:.6f}), mean {loc['mean']:.4g}"
+    if "value" in est:
+        v, region = est["value"], est["credible_region"]
+        text += (
+            f"; {v['mass']:.0%} interval of the {est['goal']} {v['low']:.4g} to {v['high']:.4g}, "
+            f"{region['mass']:.0%} credible region {len(region['cells'])} cells "
+            f"({region['area_m2']:.0f} m²)"
+        )
+    return text
 
 
 @cli.command()
@@ -160,7 +219,6 @@ def experiment(
     OUT/mse.png (one setting) or the same three in OUT/<setting>/ for each setting of a
     sweep. Run again on the same folder, it computes only the units not yet finished.
     """
-    from aslap.io import prepare_out_dir
     from aslap.sweep import load_sweep, make_setting, run_sweep, scenario_id
 
     if config_file is not None:
@@ -179,8 +237,7 @@ def experiment(
         config = ExperimentConfig(scenario=scenario, mission=mission, trials=trials)
         settings = [make_setting(config)]
     ExperimentConfig(workers=workers)  # validates --workers
-    prepare_out_dir(out)
-    worlds = {}
+    worlds = {}  # run_sweep makes OUT once every world is built and every setting checked
     if config_file is None:
         worlds[scenario_id(settings[0])] = world_of(settings[0].config.scenario)
     try:
@@ -213,10 +270,14 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
     """results.parquet, summary.json, and per setting the mse.csv / summary.json / mse.png
     contract (in OUT itself for a single setting), and the maps of a representative
     trial (OUT/maps/ or OUT/maps/<setting>/)."""
+    from dataclasses import replace
+
     from aslap.eval.plots import plot_mse
     from aslap.gis import write_experiment_maps
     from aslap.io import atomic_write, write_json
+    from aslap.planning.goals import Goal
     from aslap.sim.experiment import representative_missions
+    from aslap.sim.extreme import mission_extreme
     from aslap.sweep import scenario_id
     from aslap.world.metrics import EXTREME_METRICS, LEVEL_METRICS
     from aslap.world.scenario import build_world
@@ -237,11 +298,20 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
                 worlds[sid] = build_world(s.config.scenario)
             maps = out / "maps" if single else out / "maps" / s.name
             trial, missions = representative_missions(worlds[sid], s.config)
-            summary["maps"] = write_experiment_maps(maps, worlds[sid], trial, missions, out)
+            goal = Goal.of(s.config.mission)
+            extremes, seed = {}, s.config.scenario.seed
+            for cond, res in missions.items() if goal.is_extreme else ():
+                cfg = replace(s.config.mission, correlation=cond == "correlation")
+                extremes[cond] = mission_extreme(worlds[sid], cfg, res, goal, seed)
+            summary["maps"] = write_experiment_maps(
+                maps, worlds[sid], trial, missions, out, goal, extremes
+            )
         mse_cols = ["mse", "distance_m"] if "distance_m" in rows else ["mse"]
         tables = [("mse.csv", mse_cols), ("calibration.csv", ["coverage95", "z2"])]
-        goal_cols = [c for c in (*LEVEL_METRICS, *EXTREME_METRICS) if c in rows]
-        if goal_cols and rows[goal_cols].notna().any().any():
+        # A sweep's frame has every goal's columns; a setting keeps its own goal's.
+        metrics = (*LEVEL_METRICS, *EXTREME_METRICS)
+        goal_cols = [c for c in metrics if c in rows and rows[c].notna().any()]
+        if goal_cols:
             tables.append(("goal.csv", goal_cols))
         for name, cols in tables:
             df = rows[["condition", "trial", "step", *cols]]
@@ -276,6 +346,10 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
                             for k in goal_cols
                         )
                     )
+                    est = summary.get("maps", {}).get("goal", {}).get(cond)
+                    if est is not None:
+                        trial = summary["maps"]["trial"]
+                        click.echo(f"  {'':12s} maps of trial {trial}: {_estimate_text(est)}")
                 if "budget" in summary[cond]:
                     bud = summary[cond]["budget"]
                     click.echo(

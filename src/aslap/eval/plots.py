@@ -11,6 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from aslap.planning.goals import Goal  # noqa: E402
 from aslap.sim.mission import MissionResult  # noqa: E402
 from aslap.world.scenario import World  # noqa: E402
 
@@ -18,8 +19,16 @@ _COLOURS = ("tab:red", "tab:blue", "tab:green", "tab:purple", "tab:orange", "tab
 _MARKERS = ("s", "o", "^", "D", "v", "P")
 
 
-def plot_mission(world: World, result: MissionResult, path: Path, title: str = "") -> None:
-    """Latent truth, belief mean, belief variance, and the robots' paths (later = darker).
+def plot_mission(
+    world: World,
+    result: MissionResult,
+    path: Path,
+    title: str = "",
+    goal: Goal | None = None,
+    extreme: dict | None = None,
+) -> None:
+    """Latent truth, belief mean, belief variance, and the robots' paths (later = darker);
+    with a ``goal`` (not the map) a fourth panel, :func:`goal_panel`.
 
     Values are shown in the latent's physical units (variance in units squared).
     """
@@ -28,12 +37,18 @@ def plot_mission(world: World, result: MissionResult, path: Path, title: str = "
     truth = sc.inverse(world.latent_truth)
     mean = sc.inverse(result.latent.mean)
     var = sc.inverse_variance(result.latent.var)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     lo, hi = float(np.nanmin(truth)), float(np.nanmax(truth))
-    panels = (
+    panels = [
         (f"latent truth φ ({world.latent})", truth, "viridis", (lo, hi)),
         ("belief mean φ̂", mean, "viridis", (lo, hi)),
         ("belief variance Var φ̂", var, "magma", (None, None)),
+    ]
+    if goal is not None and not goal.is_map:
+        name, p = goal_panel(world, goal, result.latent.mean, result.latent.var, extreme)
+        spread = goal.is_extreme and extreme is not None  # a distribution over the cells
+        panels.append((name, p, "cividis", (0.0, None if spread else 1.0)))
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(5 * len(panels), 4.6), constrained_layout=True
     )
     ext = grid.extent
     T = len(result.paths) - 1
@@ -70,6 +85,23 @@ def plot_mission(world: World, result: MissionResult, path: Path, title: str = "
         fig.suptitle(title)
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def goal_panel(
+    world: World, goal: Goal, mean: np.ndarray, var: np.ndarray, extreme: dict | None = None
+) -> tuple[str, np.ndarray]:
+    """A goal's map of the final belief φ̂ (normalised ``mean``, ``var`` (n,)) as its
+    title and values in [0, 1] (n,): a level set's p; an extreme's argmax probability
+    from ``extreme`` (:func:`~aslap.belief.extreme.extreme_summary`), or without it the
+    probability of beating the mean's extreme (the level set the planners score)."""
+    what = "maximum" if goal.upper else "minimum"
+    if goal.is_extreme and extreme is not None:
+        return f"P(the {what} of {world.latent} is here)", np.asarray(extreme["probability"])
+    p = goal.probability(world, np.asarray(mean)[None], np.asarray(var)[None])[0]
+    if goal.is_extreme:
+        return f"P({goal.event} the mean's {what})", p
+    sign = "<" if goal.event == "below" else ">"
+    return f"P({world.latent} {sign} {goal.value:g})", p
 
 
 def plot_mse(summary: dict[str, Any], path: Path, title: str = "") -> None:

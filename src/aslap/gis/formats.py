@@ -19,11 +19,6 @@ flipped on the way out.
 
 from __future__ import annotations
 
-import os
-import re
-import shutil
-import tempfile
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pyproj import CRS, Transformer
 
-from aslap.io import atomic_write, current_umask, write_json
+from aslap.io import atomic_write, write_json
 from aslap.names import slugs, variable_stems
 from aslap.world.grid import Grid
 
@@ -150,7 +145,7 @@ def write_rasters(folder: Path, grid: Grid, crs: str, layers: list[Layer]) -> li
     return out
 
 
-def _to_lonlat(crs: str, xy: Array) -> Array:
+def to_lonlat(crs: str, xy: Array) -> Array:
     tf = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
     lon, lat = tf.transform(xy[:, 0], xy[:, 1])
     return np.c_[lon, lat]
@@ -160,7 +155,7 @@ def tracks_geojson(grid: Grid, crs: str, paths: NDArray[np.int64], sensors: list
     """One LineString per robot through its cells' centres (paths (T+1, N))."""
     feats = []
     for r in range(paths.shape[1]):
-        coords = _to_lonlat(crs, grid.centres[paths[:, r]])
+        coords = to_lonlat(crs, grid.centres[paths[:, r]])
         if len(coords) == 1:  # a LineString needs two positions
             coords = np.vstack([coords, coords])
         feats.append(
@@ -175,7 +170,7 @@ def tracks_geojson(grid: Grid, crs: str, paths: NDArray[np.int64], sensors: list
 
 def samples_geojson(crs: str, xy: Array, props: list[dict]) -> dict:
     """One Point per reading at positions xy (k, 2) with the given properties."""
-    coords = _to_lonlat(crs, xy)
+    coords = to_lonlat(crs, xy)
     return {
         "type": "FeatureCollection",
         "features": [
@@ -292,110 +287,3 @@ def physical_history(world, h: dict[str, Array]) -> dict[str, tuple[Array, Array
     for s, name in enumerate(world.observables):
         out[name] = (sc[name].inverse(h["zmean"][:, s]), sc[name].inverse_variance(h["zvar"][:, s]))
     return out
-
-
-def _staged(folder: Path) -> re.Pattern:
-    return re.compile(rf"\.{re.escape(folder.name)}\.(new|old)-[A-Za-z0-9_]{{8}}")
-
-
-def replace_folder(folder: Path, write: Callable[[Path], None]) -> None:
-    """Call ``write(stage)`` on a new folder beside ``folder``, then put it in
-    ``folder``'s place: if ``write`` fails, ``folder`` keeps what it held (the maps of
-    the run before) and the stage is removed. The swap is two renames; a crash between
-    them leaves ``folder`` missing and both copies beside it as ``.<name>.old-…`` and
-    ``.<name>.new-…``, which the next call removes."""
-    folder = Path(folder)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    for p in folder.parent.iterdir():  # left by a call killed part way
-        if p.is_dir() and not p.is_symlink() and _staged(folder).fullmatch(p.name):
-            shutil.rmtree(p)
-    stage = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.new-"))
-    try:
-        os.chmod(stage, 0o777 & ~current_umask())  # as mkdir would, not mkdtemp's 0700
-        write(stage)
-        if folder.exists():
-            old = folder.parent / f".{folder.name}.old-{stage.name[-8:]}"
-            os.replace(folder, old)
-            try:
-                os.replace(stage, folder)
-            except BaseException:
-                os.replace(old, folder)
-                raise
-            shutil.rmtree(old)
-        else:
-            os.replace(stage, folder)
-    finally:
-        if stage.exists():
-            shutil.rmtree(stage)
-
-
-def write_mission_maps(folder: Path, world, result) -> list[Path]:
-    """Every map of one simulated mission (``result`` run with ``record=True``) under
-    ``folder``: the final belief's rasters, the tracks, the readings, and belief.nc.
-    They are written beside it and replace the folder whole (:func:`replace_folder`),
-    so a failure leaves the maps of the run before as they were."""
-    if result.history is None:
-        raise ValueError("the mission was run without record=True")
-    folder = Path(folder)
-    written: list[Path] = []
-    replace_folder(folder, lambda stage: written.extend(_write_mission_maps(stage, world, result)))
-    return [folder / p.name for p in written]
-
-
-def _write_mission_maps(folder: Path, world, result) -> list[Path]:
-    g, crs, h = world.grid, world.survey.crs, result.history
-    sc = world.scalers
-    layers = [
-        Layer(
-            world.latent,
-            sc[world.latent].inverse(h["mean"][-1]),
-            np.sqrt(sc[world.latent].inverse_variance(h["var"][-1])),
-        )
-    ] + [
-        Layer(
-            name,
-            sc[name].inverse(h["zmean"][-1, s]),
-            np.sqrt(sc[name].inverse_variance(h["zvar"][-1, s])),
-        )
-        for s, name in enumerate(world.observables)
-    ]
-    paths = write_rasters(folder, g, crs, layers)
-    names = [world.observables[k] for k in result.sensors]
-    write_geojson(folder / "tracks.geojson", tracks_geojson(g, crs, result.paths, names))
-    T1, N = result.paths.shape
-    cells = result.paths.reshape(-1)
-    robots = np.tile(np.arange(N), T1)
-    steps = np.repeat(np.arange(T1), N)
-    values = [
-        float(sc[names[r]].inverse(v))
-        for r, v in zip(robots, result.readings.reshape(-1), strict=True)
-    ]
-    props = [
-        {"robot": int(r), "sensor": names[r], "value": v, "step": int(t), "time": float(t)}
-        for r, v, t in zip(robots, values, steps, strict=True)
-    ]
-    write_geojson(folder / "samples.geojson", samples_geojson(crs, g.centres[cells], props))
-    history = physical_history(world, h)
-    truth = {world.latent: sc[world.latent].inverse(world.latent_truth)} | {
-        name: sc[name].inverse(world.truth[:, s]) for s, name in enumerate(world.observables)
-    }
-    robots = (g.centres[result.paths], names)
-    write_netcdf(folder / "belief.nc", g, crs, np.arange(T1), history, truth, robots)
-    return [*paths, folder / "tracks.geojson", folder / "samples.geojson", folder / "belief.nc"]
-
-
-def write_experiment_maps(
-    folder: Path, world, trial: int, results: dict, root: Path | None = None
-) -> dict:
-    """Maps of an experiment setting's representative trial (its missions, recorded, by
-    condition: :func:`aslap.sim.experiment.representative_missions`), each condition
-    under ``folder/<condition>/``.
-
-    Returns what summary.json records of them: the trial, the conditions, and
-    ``folder`` relative to ``root`` (the experiment's folder; by default ``folder``'s
-    parent), in ``/`` form (``maps``, ``maps/<setting>``)."""
-    for cond, result in results.items():
-        write_mission_maps(folder / cond, world, result)
-    folder = Path(folder)
-    rel = folder.name if root is None else folder.resolve().relative_to(Path(root).resolve())
-    return {"trial": trial, "conditions": list(results), "folder": Path(rel).as_posix()}

@@ -7,7 +7,9 @@ figures zoom, hover and animate (the maps' step slider) without a server, and a 
 is plain JSON that a browser test can read back.
 
 - :mod:`.runs` reads a finished run (summary.json, each map's belief.nc);
-- :mod:`.figures` draws the experiment's figures, :mod:`.experiment` assembles its page;
+- :mod:`.figures` draws the experiment's figures, :mod:`.goals` its goal section
+  (``--goal``: the goal's metrics over steps, p's reliability, what the maps' trial
+  says at the end), :mod:`.experiment` assembles its page;
 - a field session's page is drawn by :mod:`aslap.field.report` (sessions sit above the
   outputs), and :mod:`aslap.report` picks the page a folder makes.
 

@@ -10,6 +10,7 @@ from typing import Any
 
 from aslap.errors import InputError
 from aslap.eval.report.figures import cells_figure, coverage_figure, map_figure, mse_figure
+from aslap.eval.report.goals import goal_section
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table, pre_json, render
 from aslap.eval.report.runs import (
     DAMAGE,
@@ -121,6 +122,9 @@ def _experiment_report(folder: Path, maps: str) -> str:
             ],
         ),
     ]
+    goal = goal_section(settings)
+    if goal is not None:
+        sections.append(goal)
     if maps != "none":
         sections.append(_maps_section(folder, settings, latent, maps))
     config = Section("Configuration and world", "config")

@@ -49,7 +49,8 @@ def as_text(name) -> str:
     return html.escape(str(name), quote=False).replace("%", "&#37;")
 
 
-def _rgba(hex_colour: str, alpha: float) -> str:
+def rgba(hex_colour: str, alpha: float) -> str:
+    """A ``#rrggbb`` colour with opacity ``alpha``, as CSS ``rgba(…)`` (the bands)."""
     r, g, b = (int(hex_colour[i : i + 2], 16) for i in (1, 3, 5))
     return f"rgba({r},{g},{b},{alpha})"
 
@@ -75,7 +76,7 @@ def mse_figure(settings: list[Setting]):
                     x=np.r_[steps, steps[::-1]],
                     y=np.r_[c["q75"], c["q25"][::-1]],
                     fill="toself",
-                    fillcolor=_rgba(tint, 0.15),
+                    fillcolor=rgba(tint, 0.15),
                     line={"width": 0},
                     hoverinfo="skip",
                     showlegend=False,
