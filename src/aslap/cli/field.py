@@ -13,6 +13,7 @@ from aslap.cli.base import (
     cli,
     discrepancy_option,
     echo_survey_notes,
+    goal_options,
     online_kernels_option,
     parse_start,
     scenario_config,
@@ -116,6 +117,7 @@ def _session_options(f):
         ),
         discrepancy_option("survey", "default: survey; session step --latent-readings"),
         online_kernels_option("boats'"),
+        *goal_options("team"),
     ]
     for opt in reversed(opts):
         f = opt(f)
@@ -147,7 +149,8 @@ def _plan_options(
     team, starts, planner, seed, objective, lookahead_depth, timezone, budgets
 ) -> dict:
     """The session options as :meth:`Session.create` takes them (``budgets``: the
-    budget options' values, by name, and ``discrepancy``)."""
+    budget options' values, by name, ``discrepancy``, ``online_kernels``, ``goal`` and
+    ``plan_for``)."""
     budget, per_robot = budgets["budget"], budgets["budget_per_robot"]
     reserve = budgets["reserve"]
     return {
@@ -164,6 +167,8 @@ def _plan_options(
         "reserve": None if reserve is None else parse_metres("--reserve", reserve, zero=True),
         "discrepancy": budgets["discrepancy"],
         "online_kernels": budgets["online_kernels"],
+        "goal": budgets["goal"],
+        "plan_for": budgets["plan_for"],
     }
 
 
@@ -215,8 +220,9 @@ def session_new(
         team, starts, planner, seed, objective, lookahead_depth, timezone, budgets
     )
     sess = new_session(out, model_dir, **options)
+    goal = "" if sess.goal.is_map else f", sampling for goal {sess.goal.text}"
     click.echo(
-        f"session with {sess.team.n_robots} robot(s) in {out}; take readings at the "
+        f"session with {sess.team.n_robots} robot(s) in {out}{goal}; take readings at the "
         "starts, then run aslap session step"
     )
     _print_waypoints(sess)
@@ -263,14 +269,20 @@ def session_step(
         took += f"; {report.latent.accepted} latent reading(s) taken, {sess.n_latent} in all"
     click.echo(f"{took}; wrote {folder}/next.geojson and {folder}/plans/")
     _print_waypoints(sess)
+    if not sess.goal.is_map:
+        from aslap.field.goal import SessionGoal
+
+        click.echo(goal_line(SessionGoal(sess).status()))
 
 
 @session.command("status")
 @click.argument("folder", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print JSON.")
 def session_status(folder: Path, as_json: bool) -> None:
-    """Readings so far, current waypoints, and the latent's mean and max sd (reads the
-    last committed step; writes nothing, waits for nobody)."""
+    """Readings so far, current waypoints, the latent's mean and max sd, and the goal's
+    state: a level set's areas confidently in, out and uncertain, or an extreme's
+    estimated place, 90 % credible region and value interval (reads the last committed
+    step; writes nothing, waits for nobody)."""
     import json
 
     from aslap.field.store import open_session
@@ -293,6 +305,36 @@ def session_status(folder: Path, as_json: bool) -> None:
         )
     if st["latent_sample"] is not None:
         click.echo(_latent_line(st["latent_sample"]))
+    line = goal_line(st["goal"])
+    if line:
+        click.echo(line)
+
+
+def _m2(area: float) -> str:
+    """An area in m², thousands apart (``12 300 m²``)."""
+    return f"{area:,.0f}".replace(",", " ") + " m²"
+
+
+def goal_line(g: dict) -> str | None:
+    """The goal's line of ``session status`` (None for the map): a level set's areas
+    confidently in, out and uncertain, or where an extreme is."""
+    planned = "" if g["plan_for"] == "goal" else " (planned for the map)"
+    if "areas_m2" in g:
+        a, names, unit = g["areas_m2"], g["regions"], g["units"]
+        return (
+            f"goal {g['goal']}{planned}: {names['in']} {unit}: {_m2(a['in'])} confident, "
+            f"{names['out']} {unit}: {_m2(a['out'])} confident, uncertain: "
+            f"{_m2(a['uncertain'])} (of {_m2(g['water_m2'])} of water)"
+        )
+    if "extreme" in g:
+        e, unit = g["extreme"], g["units"]
+        return (
+            f"goal {g['goal']}{planned}: estimated at {e['lat']:.7f}, {e['lon']:.7f} (cell "
+            f"{e['cell']}); {100 * e['mass']:.0f} % credible region {_m2(e['region_m2'])}; "
+            f"the {g['kind']} {e['value_low']:.4g} to {e['value_high']:.4g} {unit} "
+            f"({100 * e['mass']:.0f} % interval)"
+        )
+    return None
 
 
 def _budget_text(b: dict | None) -> str:

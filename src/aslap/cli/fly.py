@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from aslap.cli.base import cli, needs_live, signing_options
+from aslap.config import PLAN_FOR
 from aslap.errors import InputError
 
 
@@ -21,6 +22,27 @@ def _robots(text: str | None) -> list[int] | None:
     if not out or len(set(out)) != len(out):
         raise InputError(f"--robots {text!r}: expected distinct robot numbers such as 0,2")
     return out
+
+
+def _same_goal(session, goal: str | None, plan_for: str | None) -> None:
+    """``--goal`` and ``--plan-for`` on fly are checks, not settings: a flight plans for
+    the goal the session was made with, as it flies its planner and budgets; given, they
+    must be the session's (the crew flies the session it means), else an InputError."""
+    from aslap.planning.goals import Goal
+
+    have = session.goal.text
+    if goal is not None and Goal.parse(goal).text != have:
+        raise InputError(
+            f"--goal {goal}: this session plans for {have} (set by aslap session new "
+            "--goal; a flight keeps a session's goal, planner and budgets); start a new "
+            "session for another goal, or leave --goal out"
+        )
+    if plan_for is not None and plan_for != session.config.plan_for:
+        raise InputError(
+            f"--plan-for {plan_for}: this session plans for "
+            f"{'its goal' if session.config.plan_for == 'goal' else 'the map'} (set by aslap "
+            "session new --plan-for); start a new session to change it, or leave it out"
+        )
 
 
 @cli.command()
@@ -175,6 +197,20 @@ def _robots(text: str | None) -> list[int] | None:
     show_default=True,
     help="Seconds a boat is held for a latent sample at most.",
 )
+@click.option(
+    "--goal",
+    default=None,
+    metavar="map|below:VALUE|above:VALUE|max|min",
+    help="A check, not a setting: the flight plans for the goal the session was made with "
+    "(aslap session new --goal), as it keeps its planner and budgets; given, it must be "
+    "the session's, else fly stops before anything is sent or written.",
+)
+@click.option(
+    "--plan-for",
+    type=click.Choice(PLAN_FOR),
+    default=None,
+    help="A check like --goal: it must be the session's (aslap session new --plan-for).",
+)
 def fly(
     folder: Path,
     vehicles,
@@ -185,12 +221,14 @@ def fly(
     value_components,
     signing_key,
     signing_passphrase_file,
+    goal,
+    plan_for,
     **kw,
 ) -> None:
     """Fly the session in FOLDER: read each boat's readings and position over MAVLink,
     decide on arrival, send the next waypoint, commit every step. The crew stays in
     charge: only armed boats in GUIDED are commanded. Ctrl-C stops commanding and
-    commits."""
+    commits. The boats are planned for the session's goal (aslap session new --goal)."""
     needs_live("fly")
     from aslap.data.times import validate_timezone
     from aslap.field.folder import session_of
@@ -217,6 +255,7 @@ def fly(
     if not entries:
         raise InputError("no boats: give --vehicle ROBOT=CONNECTION (repeatable) or --fleet")
     session = session_of(Path(folder))
+    _same_goal(session, goal, plan_for)
     sensors = [session.robot_sensor(r) for r in range(session.team.n_robots)]
     boats = build_fleet(
         entries,
@@ -229,7 +268,8 @@ def fly(
     )
     table = Table() if sys.stdout.isatty() else None
     say = table.say if table is not None else (lambda line: click.echo(line))
-    summary = Flight(folder, boats, config, say=say, view=table).run()
+    flight = Flight(folder, boats, config, say=say, view=table)
+    summary = flight.run()
     if table is not None:
         for line in table.events:
             click.echo(line)
@@ -258,3 +298,8 @@ def fly(
     ]
     if dropped:
         click.echo(f"fly: dropped {'; '.join(dropped)}")
+    if not flight.session.goal.is_map:
+        from aslap.cli.field import goal_line
+        from aslap.field.goal import SessionGoal
+
+        click.echo(f"fly: {goal_line(SessionGoal(flight.session).status())}")

@@ -11,6 +11,11 @@ Under ``SESSION_DIR/maps/`` (formats in :mod:`aslap.gis`):
   fell behind (a step killed before its maps) is rewritten whole;
 - ``latent-samples.geojson`` (a session that models g's error δ): one Point per latent
   reading, rewritten whole every step (they are few);
+- a goal's maps other than the map's (``session new --goal``;
+  :func:`~aslap.gis.write_goal_outputs`), rewritten every step: a level set's
+  ``p-below-<VALUE>.tif`` (or ``p-above-…``) and ``regions.geojson``, an extreme's
+  ``extreme.geojson`` and ``p-extreme.tif`` (the probability that each cell holds it,
+  from the draws :class:`~aslap.field.goal.SessionGoal` makes);
 - ``belief.nc``: the belief each plan was made on, every step up to the latest multiple
   of :data:`NETCDF_EVERY` (every step while the session is younger than that); it is
   rewritten only when that changes, so its cost is spread over that many steps. What it
@@ -30,7 +35,15 @@ from pathlib import Path
 
 import numpy as np
 
-from aslap.gis import Layer, physical_history, write_geojson, write_netcdf, write_rasters
+from aslap.field.goal import SessionGoal
+from aslap.gis import (
+    Layer,
+    physical_history,
+    write_geojson,
+    write_goal_outputs,
+    write_netcdf,
+    write_rasters,
+)
 from aslap.io import atomic_write
 
 NETCDF_EVERY = 10
@@ -60,6 +73,9 @@ def write_session_maps(folder: Path, session, full: bool = False, since: int | N
         for s, name in enumerate(world.observables)
     ]
     write_rasters(folder, g, crs, layers)
+    if not session.goal.is_map:
+        now = SessionGoal(session)
+        write_goal_outputs(folder, world, now.goal, now.mean, now.var, now.extreme)
     log = session.log
     names = [session.robot_sensor(r) for r in range(session.team.n_robots)]
     feats = []

@@ -133,12 +133,15 @@ def replay(
     reserve: float | None = None,
     discrepancy: str = "survey",
     online_kernels: str = "off",
+    goal: str = "map",
+    plan_for: str = "goal",
 ) -> pd.DataFrame:
     """Run a rehearsal into a new session folder; returns (and writes ``replay.csv``)
     the MSE and calibration of φ̂ against the truth at steps 0..``steps``. The budget
     options are :meth:`Session.create`'s: the rehearsed boats come home; so is
     ``discrepancy`` (the rehearsal takes no latent readings: with δ, φ̂'s variance holds
-    δ's prior, and its mean is g's part's), and ``online_kernels``."""
+    δ's prior, and its mean is g's part's), ``online_kernels``, ``goal`` and
+    ``plan_for`` (the boats plan for the goal; the table scores the map all the same)."""
     if steps < 1:
         raise InputError(f"--steps must be at least 1, got {steps}")
     folder = Path(folder)
@@ -159,6 +162,8 @@ def replay(
         reserve=reserve,
         discrepancy=discrepancy,
         online_kernels=online_kernels,
+        goal=goal,
+        plan_for=plan_for,
     )
     model = session.model
     Z, phi, survey = _rehearsal_truth(model, truth)

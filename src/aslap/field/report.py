@@ -1,6 +1,8 @@
 """The report of a field session: its live belief (φ̂ as it is mapped: with g's error δ
 corrected by the latent readings, where the session models it), tracks, readings, latent
-readings and next waypoints."""
+readings and next waypoints; with a goal (``session new --goal``), its map: a level
+set's p and the areas confidently in, out and uncertain, or the probability that each
+cell holds the extreme, with its estimate, credible region and value interval."""
 
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from aslap.eval.report.figures import (
 )
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table, render
 from aslap.field.folder import open_session
+from aslap.field.goal_report import goal_section
 from aslap.gis import units_of
 from aslap.version import __version__
 
@@ -157,6 +160,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
     unit = units_of(world.latent)
     robots, readings = _robot_rows(status), _reading_rows(session)
     latent = [_latent_section(session, status)] if status["latent_sample"] is not None else []
+    goal = [] if session.goal.is_map else [goal_section(session, status["goal"])]
     latent_count = f", {status['latent_readings']} latent readings" if latent else ""
     return [
         Section(
@@ -200,6 +204,7 @@ def _sections(session, status: dict, fig) -> list[Section]:
                 else "<p class='note'>No readings yet.</p>"
             ],
         ),
+        *goal,
         *latent,
         *([_refit_section(session, status)] if status["online_kernels"] == "map" else []),
         Section(
@@ -213,6 +218,8 @@ def _sections(session, status: dict, fig) -> list[Section]:
                         ("grid (rows × cols)", f"{rows} × {cols}"),
                         ("water cells", g.n_cells),
                         ("planner", session.config.planner),
+                        ("goal", session.goal.text),
+                        ("planned for", session.config.plan_for),
                         ("g's error δ", session.config.discrepancy),
                         ("online kernels", session.config.online_kernels),
                         ("seed", session.seed),

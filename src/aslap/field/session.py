@@ -18,6 +18,10 @@ With a distance budget the planner chooses only waypoints after which the way ho
 in what the boat has left less its reserve, and a boat heading home is sent its way
 home (:mod:`aslap.field.budgets`).
 
+The planner plans for the session's goal (``session new --goal``, kept in its
+configuration: the map by default, and for sessions made before goals), and
+:meth:`Session.status` reports it (:mod:`aslap.field.goal`).
+
 Direct readings of the latent (:meth:`Session.tell_latent`, :mod:`aslap.field.latent`)
 correct g's error δ where the session models it (``discrepancy`` "survey"): what is
 mapped, scored and reported is then φ̂ = g(Ẑ) + δ (:meth:`TeamBelief.mapped`), while the
@@ -38,6 +42,7 @@ from aslap.belief.team import Team, TeamBelief
 from aslap.config import MissionConfig
 from aslap.errors import InputError
 from aslap.field.budgets import BoatBudgets, covered_metres
+from aslap.field.goal import SessionGoal
 from aslap.field.history import History
 from aslap.field.latent import LatentSample, latent_arrays, next_sample
 from aslap.field.log import LOG_COLUMNS, ReadingLog, place
@@ -46,6 +51,7 @@ from aslap.field.readings import to_arrays
 from aslap.field.team import TellReport, parse_team
 from aslap.models.discrepancy import DiscrepancyPrior
 from aslap.planning.gain import SiteSet, latent_slopes
+from aslap.planning.goals import Goal
 from aslap.planning.registry import make_planner
 from aslap.sim.streams import default_plan_rng, trial_rng
 
@@ -99,6 +105,8 @@ class Session:
             raise InputError(f"{N} robots but only {world.grid.n_cells} water cells")
         if config.propagation != "quadrature" or config.team_update != "simultaneous":
             raise InputError("a session plans with quadrature propagation and simultaneous moves")
+        self.goal = Goal.of(config)
+        self.goal.check(world)  # a level set's VALUE inside the survey's range
         self.timezone = timezone
         if discrepancy_prior is not None and config.discrepancy == "survey":
             model.use_discrepancy_prior(discrepancy_prior)
@@ -164,6 +172,8 @@ class Session:
         reserve: float | None = None,
         discrepancy: str = "survey",
         online_kernels: str = "off",
+        goal: str = "map",
+        plan_for: str = "goal",
     ) -> Session:
         """A new session: ``team`` such as ``{"temp_c": 1, "ph": 1}`` (robots numbered
         in that order), one ``(lat, lon)`` start per robot (snapped to its water cell),
@@ -175,7 +185,10 @@ class Session:
         g's error δ, which latent readings correct (δ's prior is fitted from the survey
         now, unless the world has it already), or ``"off"``. ``online_kernels``:
         ``"map"`` to re-estimate each field's mean and kernel from the boats' readings
-        (each refit in :attr:`refits`, and a line in :attr:`notes`)."""
+        (each refit in :attr:`refits`, and a line in :attr:`notes`). ``goal``, ``plan_for``:
+        what the team samples for and whom the planner plans for (``--goal``,
+        ``--plan-for``, :class:`~aslap.config.MissionConfig`); a level set's VALUE must
+        lie inside the survey's range of the latent."""
         pairs = parse_team(team, model.world.observables)
         N = sum(k for _, k in pairs)
         if len(starts) != N:
@@ -198,6 +211,8 @@ class Session:
             reserve=reserve,
             discrepancy=discrepancy,
             online_kernels=online_kernels,
+            goal=goal,
+            plan_for=plan_for,
         )
         return cls(model, pairs, cells, config, seed, rule, timezone)
 
@@ -484,7 +499,9 @@ class Session:
 
     def status(self) -> dict:
         """Readings per robot, current waypoints and positions, φ̂'s mean and max sd;
-        with δ, the latent readings and where the next would pay most."""
+        with δ, the latent readings and where the next would pay most; the goal
+        (:meth:`~aslap.field.goal.SessionGoal.status`: a level set's areas, an extreme's
+        place)."""
         mean, sd = self.latent()
         sample = self.latent_sample()
         counts = self.log["robot"].value_counts()
@@ -502,6 +519,7 @@ class Session:
             "latent_sample": None if sample is None else sample.to_dict(),
             "online_kernels": self.config.online_kernels,
             "refits": [r.to_dict() for r in self.refits],
+            "goal": SessionGoal(self).status(),
             "robots": [
                 {
                     "robot": r,

@@ -3,7 +3,8 @@
 ::
 
     SESSION_DIR/
-      session.json      what the session is (schema, team, starts, planner, seed, zone)
+      session.json      what the session is (schema, team, starts, planner and goal,
+                        seed, zone)
       model/            a copy of the model it plans on
       readings.csv      append-only log of the accepted readings
       latent.csv        append-only log of the accepted latent readings (a session
@@ -18,7 +19,7 @@
       next.geojson      each robot's next waypoint
       plans/robot-<i>.plan, plans/robot-<i>.waypoints
       maps/             rasters of the current belief, tracks and readings as GeoJSON,
-                        belief.nc over the steps (:mod:`aslap.field.maps`)
+                        a goal's maps, belief.nc over the steps (:mod:`aslap.field.maps`)
       .lock             the writers' lock (:mod:`aslap.field.lock`)
       journal.csv       a live flight's readings as they arrive, before any commit
                         (:mod:`aslap.field.journal`; taken in by the next flight or
