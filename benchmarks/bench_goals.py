@@ -1,0 +1,80 @@
+"""What planning for a goal costs per team decision (issue 27; target: ≤ 2× the map's).
+
+Each planner (``lookahead``, ``info-gain``, ``paper``) with the goals ``map``, the level
+set below the survey latent's 25th percentile and ``max``, on Lac Hertel and the synthetic
+lake: 25 missions of 75 steps from the experiment's starts, run as one lock-step batch
+(as an experiment runs them), one BLAS thread. A decision's time is
+``MissionResult.step_seconds`` (the batch's step wall time over the missions: every
+robot's move with the goal's scores, the readings, the belief update and φ̂; not the
+goal's metrics against the truth), its mean over the missions and steps. Each setting
+first runs one mission of 2 steps untimed (tables, caches).
+
+    python benchmarks/bench_goals.py [--missions 25] [--horizon 75] [--lakes …] [--planners …]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from aslap.config import MissionConfig, ScenarioConfig
+from aslap.sim.mission import run_missions, team_sensors
+from aslap.sim.streams import plan_rng, trial_rng, trial_starts
+from aslap.world.scenario import build_world
+
+LAKES = ("lac-hertel", "synthetic")
+PLANNERS = ("lookahead", "info-gain", "paper")
+
+
+def timed(world, cfg: MissionConfig, starts: np.ndarray) -> tuple[float, float, float]:
+    """Mean ms of a decision per mission (``step_seconds``), the whole run's CPU ms per
+    mission and step (scoring included; a check that needs no idle machine: CPU time
+    hardly moves with load), and the run's wall seconds."""
+    B = len(starts)
+    rngs, plans = [trial_rng(0, k) for k in range(B)], [plan_rng(0, k) for k in range(B)]
+    tic, cpu = time.perf_counter(), time.process_time()
+    res = run_missions(world, cfg, starts, rngs, plans)
+    cpu, wall = time.process_time() - cpu, time.perf_counter() - tic
+    step = float(np.mean([r.step_seconds for r in res]) * 1e3)
+    return step, cpu * 1e3 / (B * cfg.horizon), wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--missions", type=int, default=25)
+    ap.add_argument("--horizon", type=int, default=75)
+    ap.add_argument("--lakes", default=",".join(LAKES))
+    ap.add_argument("--planners", default=",".join(PLANNERS))
+    args = ap.parse_args()
+    print(
+        "| lake | planner | goal | decision, ms | × map | run CPU per mission-step, ms | × map "
+        "| wall s |"
+    )
+    print("|---|---|---|---:|---:|---:|---:|---:|")
+    with threadpool_limits(1):
+        for data in args.lakes.split(","):
+            world = build_world(ScenarioConfig(data=data))
+            q25 = np.percentile(world.survey.values[world.survey.latent], 25)
+            goals = ("map", f"below:{round(float(q25), 4)}", "max")
+            for planner in args.planners.split(","):
+                base = None
+                for goal in goals:
+                    cfg = MissionConfig(planner=planner, goal=goal, horizon=args.horizon)
+                    N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
+                    starts = trial_starts(world.grid.n_cells, N, args.missions, 0)
+                    timed(world, replace(cfg, horizon=2), starts[:1])  # warm: tables, caches
+                    step, cpu, wall = timed(world, cfg, starts)
+                    base = base or (step, cpu)
+                    print(
+                        f"| {data} | {planner} | {goal} | {step:.2f} | {step / base[0]:.2f} | "
+                        f"{cpu:.2f} | {cpu / base[1]:.2f} | {wall:.1f} |",
+                        flush=True,
+                    )
+
+
+if __name__ == "__main__":
+    main()
