@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from tqdm.auto import tqdm
 
 from aslap.config import to_dict
+from aslap.errors import InputError
 from aslap.io import prepare_out_dir, write_json
 from aslap.sim.mission import check_team, team_sensors
 from aslap.sim.streams import trial_starts
@@ -115,11 +116,14 @@ def run_sweep(
         caller can use them afterwards, e.g. for maps).
     """
     t0 = time.perf_counter()
-    out = prepare_out_dir(Path(out))
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
     worlds = worlds if worlds is not None else {}
     pending, done, skipped = _pending_units(settings, out)
     info = _worlds_and_info(settings, pending, out, worlds)
     # Every world is built (bad data or options have failed by now): only then write.
+    out = prepare_out_dir(out)
     write_json(out / "manifest.json", _manifest(settings))
     for s in settings:
         path = world_path(out, s)

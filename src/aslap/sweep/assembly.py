@@ -96,7 +96,7 @@ def goal_summary(df: pd.DataFrame, units: list[dict[str, Any]]) -> dict[str, Any
     """A goal's summary for one condition: each metric's quantiles over trials at every
     step (``median``, ``q25``, ``q75``), and for a level set p's reliability table at
     each step it was kept: per bin of p the cells, their mean p and the share of them
-    the event holds at (NaN for an empty bin), over all cells and trials."""
+    the event holds at (None for an empty bin), over all cells and trials."""
     names = list(units[0].get("goal", {})) if units else []
     out: dict[str, Any] = {
         name: next(iter(summarise(df.assign(condition="x"), name).values())) for name in names
@@ -106,12 +106,17 @@ def goal_summary(df: pd.DataFrame, units: list[dict[str, Any]]) -> dict[str, Any
         for step in units[0]["reliability"]:
             sums = np.sum([np.asarray(u["reliability"][step]) for u in units], axis=0)
             cells = sums[:, 0]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                table[step] = {
-                    "cells": cells.astype(int).tolist(),
-                    "mean_p": (sums[:, 1] / cells).tolist(),
-                    "observed": (sums[:, 2] / cells).tolist(),
-                }
+            some = cells > 0
+            share = np.divide(
+                sums[:, 1:], cells[:, None], out=np.zeros_like(sums[:, 1:]), where=some[:, None]
+            )
+            table[step] = {
+                "cells": cells.astype(int).tolist(),
+                "mean_p": [float(v) if k else None for v, k in zip(share[:, 0], some, strict=True)],
+                "observed": [
+                    float(v) if k else None for v, k in zip(share[:, 1], some, strict=True)
+                ],
+            }
         out["reliability"] = table
     return out
 
