@@ -254,7 +254,7 @@ def test_the_goal_section_carries_the_summarys_goal_curves_and_reliability(goal_
     assert "<section id='goal'>" in page
     assert {"fig-goal", "fig-reliability"} <= set(packed_figures(page))
     est = s.summary["maps"]["goal"]["correlation"]["regions"]["in"]
-    assert f"{est['region']}: {est['area_m2']:.0f} m²" in page
+    assert f"{est['region']} {est['area_m2']:.0f} m² ({est['cells']} cells)" in page
     cells = s.summary["correlation"]["goal"]["reliability"]["25"]["cells"]
     assert f"<td>0.9–1.0</td><td>{cells[-1]}</td>" in page
 

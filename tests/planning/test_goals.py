@@ -24,7 +24,6 @@ from aslap.planning.infogain import InfoGainPlanner
 from aslap.planning.planners import MyopicPlanner
 from aslap.planning.registry import make_planner
 from aslap.world.metrics import extreme_metrics, level_set_metrics, reliability_counts
-from tests.planning.test_contract import belief_after_readings
 from tests.planning.test_gain import conditioned
 
 
@@ -92,14 +91,6 @@ def test_a_value_outside_the_survey_is_refused(synthetic_world):
         Goal("below", s.high + 1.0).check(synthetic_world)
     with pytest.raises(InputError, match="the whole lake"):
         Goal("above", s.low).check(synthetic_world)
-
-
-@pytest.fixture(params=[True, False], ids=["correlation", "independent"])
-def state(request, synthetic_world):
-    cfg = MissionConfig(horizon=6, correlation=request.param, planner="info-gain")
-    starts = np.random.default_rng(2).integers(0, synthetic_world.grid.n_cells, size=(2, 2))
-    team, belief, pos = belief_after_readings(synthetic_world, cfg, starts)
-    return synthetic_world, team, belief, pos
 
 
 def median_goal(world) -> Goal:

@@ -156,32 +156,13 @@ def simulate(start: str, no_correlation: bool, animate: bool, out: Path, **kw: A
 
 def _goal_line(est: dict, result, horizon: int) -> str:
     """simulate's goal line: the final areas or estimate, and how far off it is."""
+    from aslap.gis import describe_estimate
+
     if "regions" in est:
         wrong = f"{result.goal['misclassified_share'][-1]:.1%} of cells misclassified"
     else:
         wrong = f"{result.goal['location_error_m'][-1]:.0f} m from the true place"
-    return f"goal {est['goal']} at step {horizon}: {_estimate_text(est)}; {wrong}"
-
-
-def _estimate_text(est: dict) -> str:
-    """A :func:`~aslap.gis.goal_estimate` in words: a level set's areas, or where an
-    extreme is (latitude, longitude) and its value's interval and credible region."""
-    if "regions" in est:
-        return ", ".join(
-            f"{r['region']} {r['area_m2']:.0f} m² ({r['cells']} cells)"
-            for r in est["regions"].values()
-        )
-    loc = est["location"]
-    lon, lat = loc["lon_lat"]
-    text = f"at cell {loc['cell']} ({lat:.6f}, {lon:.6f}), mean {loc['mean']:.4g}"
-    if "value" in est:
-        v, region = est["value"], est["credible_region"]
-        text += (
-            f"; {v['mass']:.0%} interval of the {est['goal']} {v['low']:.4g} to {v['high']:.4g}, "
-            f"{region['mass']:.0%} credible region {len(region['cells'])} cells "
-            f"({region['area_m2']:.0f} m²)"
-        )
-    return text
+    return f"goal {est['goal']} at step {horizon}: {describe_estimate(est)}; {wrong}"
 
 
 @cli.command()
@@ -273,7 +254,7 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
     from dataclasses import replace
 
     from aslap.eval.plots import plot_mse
-    from aslap.gis import write_experiment_maps
+    from aslap.gis import describe_estimate, write_experiment_maps
     from aslap.io import atomic_write, write_json
     from aslap.planning.goals import Goal
     from aslap.sim.experiment import representative_missions
@@ -349,7 +330,7 @@ def _write_sweep_outputs(result, out: Path, worlds: dict) -> None:
                     est = summary.get("maps", {}).get("goal", {}).get(cond)
                     if est is not None:
                         trial = summary["maps"]["trial"]
-                        click.echo(f"  {'':12s} maps of trial {trial}: {_estimate_text(est)}")
+                        click.echo(f"  {'':12s} maps of trial {trial}: {describe_estimate(est)}")
                 if "budget" in summary[cond]:
                     bud = summary[cond]["budget"]
                     click.echo(

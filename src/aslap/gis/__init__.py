@@ -18,6 +18,7 @@ from aslap.gis.formats import (
 )
 from aslap.gis.goals import (
     cells_polygon,
+    describe_estimate,
     extreme_geojson,
     goal_estimate,
     goal_raster_name,
@@ -34,6 +35,7 @@ from aslap.gis.missions import (
 )
 
 __all__ = [
+    "describe_estimate",
     "Layer",
     "UNITS",
     "cells_polygon",

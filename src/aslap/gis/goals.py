@@ -300,3 +300,28 @@ def write_goal_outputs(
         write_geotiff(path, g, crs, argmax, f"P(the {what} of {latent} is here)", "1", tags)
         out.append(path)
     return out
+
+
+def describe_estimate(est: dict) -> str:
+    """A :func:`goal_estimate` in words, one line: a level set's areas, or where an
+    extreme is (cell, latitude, longitude) with its value's interval and credible
+    region."""
+    if "regions" in est:
+        return ", ".join(
+            f"{r['region']} {float(r['area_m2']):.0f} m² ({r['cells']} cells)"
+            for r in est["regions"].values()
+        )
+    loc = est["location"]
+    lon, lat = loc["lon_lat"]
+    text = (
+        f"at cell {loc['cell']} ({float(lat):.6f}, {float(lon):.6f}), mean {float(loc['mean']):.4g}"
+    )
+    if "value" in est:
+        v, region = est["value"], est["credible_region"]
+        text += (
+            f"; {float(v['mass']):.0%} interval of the {est['goal']} {float(v['low']):.4g} to "
+            f"{float(v['high']):.4g} {v.get('units', '')}".rstrip()
+            + f", {float(region['mass']):.0%} credible region {len(region['cells'])} cells "
+            f"({float(region['area_m2']):.0f} m²)"
+        )
+    return text

@@ -21,7 +21,7 @@ from plotly.subplots import make_subplots
 from aslap.eval.report.figures import DASHES, PALETTE, TEMPLATE, as_text, rgba
 from aslap.eval.report.page import Section, figure_html, grid_table
 from aslap.eval.report.runs import Setting
-from aslap.gis import units_of
+from aslap.gis import describe_estimate, units_of
 from aslap.world.metrics import EXTREME_METRICS, LEVEL_METRICS
 
 #: What each metric is called on its axis; ``{units}``: the latent's.
@@ -207,21 +207,7 @@ def reliability_table(settings: list[Setting]) -> str:
 
 
 def _estimate_row(s: Setting, cond: str, est: dict, trial: Any) -> list[Any]:
-    if "regions" in est:
-        regions = list(est["regions"].values())
-        text = "; ".join(f"{r['region']}: {float(r['area_m2']):.0f} m²" for r in regions)
-    else:
-        loc = est["location"]
-        lon, lat = loc["lon_lat"]
-        text = f"cell {loc['cell']} ({float(lat):.6f}, {float(lon):.6f})"
-        if "value" in est:
-            v, region = est["value"], est["credible_region"]
-            text += (
-                f"; {float(v['mass']):.0%} interval {float(v['low']):.4g} to "
-                f"{float(v['high']):.4g} {v['units']}; credible region "
-                f"{len(region['cells'])} cells, {float(region['area_m2']):.0f} m²"
-            )
-    return [s.name, cond, trial, est["goal"], text]
+    return [s.name, cond, trial, est["goal"], describe_estimate(est)]
 
 
 def estimates_table(settings: list[Setting]) -> str:
