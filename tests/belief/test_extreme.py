@@ -89,6 +89,16 @@ def test_draws_match_phi_hat_as_mapped(synthetic_world, discrepancy):
     var = (dev**2).mean(axis=0)
     var_se = np.sqrt(((dev**4).mean(axis=0) - var**2) / D)
     assert (np.abs(var - now.var[0]) < 5 * var_se).all()
+    # The field without g's white noise: the same mean, the variance less g's noise
+    # (where the cell's variance holds that much beyond δ's and Ẑ's parts).
+    f = sample_latent(b, 0, D, np.random.default_rng(1), white=False)
+    assert (np.abs(f.mean(axis=0) - now.mean[0]) < 5 * mean_se).all()
+    fvar = f.var(axis=0)
+    fdev = f - f.mean(axis=0)
+    fvar_se = np.sqrt(((fdev**4).mean(axis=0) - fvar**2) / D)
+    assert (fvar < var).all()
+    if discrepancy == "off":  # with δ the white part outside δ is smaller than g's noise
+        assert (np.abs(fvar - (now.var[0] - w.latent_map.noise)) < 5 * fvar_se).all()
 
 
 def test_draws_of_the_fields_are_joint(synthetic_world):

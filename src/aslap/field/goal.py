@@ -53,7 +53,7 @@ class SessionGoal:
         if self._extreme is None:
             s = self.session
             rng = extreme_rng(s.seed, s.steps)
-            draws = sample_latent(s.belief, 0, EXTREME_DRAWS, rng)
+            draws = sample_latent(s.belief, 0, EXTREME_DRAWS, rng, white=False)
             self._extreme = extreme_summary(
                 self.world, draws, self.goal.upper, CREDIBLE_MASS, mean=self.mean
             )

@@ -56,14 +56,15 @@ def mission_extreme(world, config, result, goal: Goal, seed: int = 0) -> dict:
     """An extreme goal's summary (:func:`~aslap.belief.extreme.extreme_summary`, mass
     :data:`CREDIBLE_MASS`) of one recorded mission's final belief, from
     :data:`EXTREME_DRAWS` draws of φ (stream :func:`~aslap.sim.streams.extreme_rng` of
-    ``seed``), about φ̂'s mean as mapped (the estimate the metrics score), with
-    ``joint``: whether the draws were joint.
+    ``seed``) of the field without g's white noise (``white=False``: the lake's field,
+    not one reading of it), about φ̂'s mean as mapped (the estimate the metrics
+    score), with ``joint``: whether the draws were joint.
 
     Joint draws (:func:`~aslap.belief.extreme.sample_latent`) need the belief's
     covariances, which a result does not keep: they come from :func:`replayed_belief`
     where its fields match the recorded Ẑ (to 1e-8). Where they cannot (direct latent
     samples, refits), the draws are independent per cell from φ̂'s final mean and
-    variance, ``joint`` False: that ignores the spatial correlation, so the argmax
+    variance less g's white noise, ``joint`` False: that ignores the spatial correlation, so the argmax
     spreads over more cells and the extreme's value is biased (up for a max, down for a
     min) against the joint draws'."""
     h = result.history
@@ -75,8 +76,9 @@ def mission_extreme(world, config, result, goal: Goal, seed: int = 0) -> dict:
         for got, want in ((belief.zmean()[0], h["zmean"][-1]), (belief.zvar()[0], h["zvar"][-1]))
     )
     if joint:
-        samples = sample_latent(belief, 0, EXTREME_DRAWS, rng)
+        samples = sample_latent(belief, 0, EXTREME_DRAWS, rng, white=False)
     else:
-        samples = mean + np.sqrt(var) * rng.standard_normal((EXTREME_DRAWS, len(mean)))
+        field = np.maximum(var - world.latent_map.noise, 0.0)  # the field's, as the joint's
+        samples = mean + np.sqrt(field) * rng.standard_normal((EXTREME_DRAWS, len(mean)))
     summary = extreme_summary(world, samples, goal.upper, CREDIBLE_MASS, mean=mean)
     return summary | {"joint": bool(joint)}
