@@ -64,9 +64,9 @@ def mission_extreme(world, config, result, goal: Goal, seed: int = 0) -> dict:
     covariances, which a result does not keep: they come from :func:`replayed_belief`
     where its fields match the recorded Ẑ (to 1e-8). Where they cannot (direct latent
     samples, refits), the draws are independent per cell from φ̂'s final mean and
-    variance less g's white noise, ``joint`` False: that ignores the spatial correlation, so the argmax
-    spreads over more cells and the extreme's value is biased (up for a max, down for a
-    min) against the joint draws'."""
+    variance less g's white noise, ``joint`` False: that ignores the spatial
+    correlation, so the argmax spreads over more cells and the extreme's value is biased
+    (up for a max, down for a min) against the joint draws'."""
     h = result.history
     mean, var = h["mean"][-1], h["var"][-1]
     rng = extreme_rng(seed)
