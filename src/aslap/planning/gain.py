@@ -192,10 +192,7 @@ class SiteSet:
         out = np.zeros((*self.shape, width))
         for t, f in self.terms:
             rows = np.flatnonzero(f.rows >= 0)
-            if cols is None:
-                C, Dt = f.C, D[:, t]
-            else:
-                C, Dt = np.take_along_axis(f.C, cols[:, None, :], axis=2), D[bi, t, cols]
+            C, Dt = (f.C, D[:, t]) if cols is None else (_columns(f.C, cols), D[bi, t, cols])
             denom = np.einsum("bkk->bk", f.S) + f.R
             fall = (C * C) * (Dt[:, None, :] / denom[..., None])
             out[:, rows] += np.where(f.active[..., None], fall, 0.0)
@@ -245,8 +242,7 @@ class SiteSet:
         Dc = D[np.arange(B)[:, None, None], np.arange(D.shape[1])[None, :, None], cols[:, None, :]]
         for t, f in self.terms:
             pos, on = f.locate(block)  # (B, J, W)
-            Cb = f.C[bi[..., None], pos[..., None], cols[:, None, None, :]]  # (B, J, W, m)
-            Cb = np.where(on[..., None], Cb, 0.0)
+            Cb = np.where(on[..., None], _columns(f.C, cols)[bi, pos], 0.0)  # (B, J, W, m)
             S = f.S[bi[..., None], pos[..., :, None], pos[..., None, :]]
             S = np.where(on[..., :, None] & on[..., None, :], S, 0.0)
             R = np.take_along_axis(f.R, pos.reshape(B, -1), axis=1).reshape(pos.shape)
@@ -264,22 +260,24 @@ class SiteSet:
             total += Dc[:, t, None, None, :] * fall
         return total
 
-    def joint_fall(self, D: Array) -> Array:
+    def joint_fall(self, D: Array, cols: IntArray | None = None) -> Array:
         """A bound on the fall of φ̂'s reducible variance at every cell from any subset of
-        the readings: Σ_t max(D_t(x), 0) ΔV_t(x | all of them), (B, n). No subset, in
-        any order, lowers a field's variance more than all the readings together (a
-        GP's variance only falls with more readings), and a field whose slope is
-        negative only lessens the fall."""
+        the readings: Σ_t max(D_t(x), 0) ΔV_t(x | all of them), (B, n), or at each
+        mission's cells ``cols`` (B, m) only. No subset, in any order, lowers a field's
+        variance more than all the readings together (a GP's variance only falls with
+        more readings), and a field whose slope is negative only lessens the fall."""
         B = self.shape[0]
-        out = np.zeros((B, D.shape[-1]))
+        bi = np.arange(B)[:, None]
+        out = np.zeros((B, D.shape[-1] if cols is None else cols.shape[1]))
         for t, f in self.terms:
             on = f.active
             k = on.shape[1]
             S = np.where(on[:, :, None] & on[:, None, :], f.S, 0.0)
             S = S + np.where(on, f.R, 1.0)[:, :, None] * np.eye(k)
             L = np.linalg.cholesky(S)
-            W = _solve_lower(L, np.where(on[..., None], f.C, 0.0))
-            out += np.maximum(D[:, t], 0.0) * np.einsum("bkn,bkn->bn", W, W)
+            C, Dt = (f.C, D[:, t]) if cols is None else (_columns(f.C, cols), D[bi, t, cols])
+            W = _solve_lower(L, np.where(on[..., None], C, 0.0))
+            out += np.maximum(Dt, 0.0) * np.einsum("bkn,bkn->bn", W, W)
         return out
 
     def condition(self, picks: IntArray, D: Array | None = None) -> Array | None:
@@ -308,6 +306,11 @@ class SiteSet:
             f.C -= Ws.transpose(0, 2, 1) @ Wc
             f.S -= Ws.transpose(0, 2, 1) @ Ws
         return fallen
+
+
+def _columns(C: Array, cols: IntArray) -> Array:
+    """C (B, k, n) at each mission's cells ``cols`` (B, m): (B, k, m)."""
+    return np.take_along_axis(C, cols[:, None, :], axis=2)
 
 
 def _trace_solve(S: Array, G: Array) -> Array:

@@ -44,6 +44,7 @@ from aslap.world.scenario import World
 
 if TYPE_CHECKING:
     from aslap.belief.team import TeamBelief
+    from aslap.planning.gain import SiteSet
 
 Array = NDArray[np.float64]
 
@@ -76,17 +77,34 @@ def _fall_table() -> Array:
 def misclassification_fall(h: Array, share: Array) -> Array:
     """The expected fall of a cell's misclassification Φ(−h) when readings remove the
     ``share`` Δ/σ² (0..1) of φ̂'s variance there, h = |τ − μ|/σ ≥ 0 (same shapes, or
-    broadcasting): (ψ/π) K(h/ψ, ψ), ψ = arcsin √share, K bilinear in its table."""
+    broadcasting): (ψ/π) K(h/ψ, ψ), ψ = arcsin √share, K bilinear in its table. (In
+    place where it can: the planners call it on every path at every cell.)"""
     table = _fall_table()
-    psi = np.arcsin(np.sqrt(np.clip(share, 0.0, 1.0)))
+    shape = np.broadcast_shapes(np.shape(h), np.shape(share))
+    h = np.atleast_1d(np.asarray(h, dtype=np.float64))
+    psi = np.atleast_1d(np.clip(np.asarray(share, dtype=np.float64), 0.0, 1.0))
+    np.sqrt(psi, out=psi)
+    np.arcsin(psi, out=psi)
     # h/ψ, with 0/0 = 0 at the threshold and anything beyond Q_MAX clamped to its row of 0.
-    x = np.minimum(np.divide(h, np.maximum(psi, 1e-300)), Q_MAX) * (_Q_STEPS / Q_MAX)
+    x = np.divide(h, np.maximum(psi, 1e-300))
+    np.minimum(x, Q_MAX, out=x)
+    x *= _Q_STEPS / Q_MAX
     y = psi * (_PSI_STEPS / (np.pi / 2))
     i = np.minimum(x.astype(np.int64), _Q_STEPS - 1)
     j = np.minimum(y.astype(np.int64), _PSI_STEPS - 1)
-    u, v = x - i, y - j
-    c = table.take(i * _PSI_STEPS + j, axis=0)  # (…, 4)
-    return psi * (1.0 / np.pi) * (c[..., 0] + u * (c[..., 1] + v * c[..., 3]) + v * c[..., 2])
+    x -= i  # u
+    y -= j  # v
+    i *= _PSI_STEPS
+    i += j
+    c = table.take(i, axis=0)  # (…, 4)
+    out = c[..., 3] * y
+    out += c[..., 1]
+    out *= x
+    out += c[..., 0]
+    out += y * c[..., 2]
+    out *= psi
+    out *= 1.0 / np.pi
+    return out.reshape(shape)
 
 
 @dataclass(frozen=True)
@@ -216,17 +234,30 @@ class GoalScore:
         self._done = self.done[bi, self.cols]
         self._base_cols = self._base[bi, self.cols]
 
-    def restrict(self, bound: Array) -> None:
+    def restrict(self, bound: Array, at_cols: bool = False) -> None:
         """Sum only over the cells whose fall can exceed nothing: h < Q_MAX ψ, with ψ
         from ``bound`` (B, n), the most the decision's readings can lower φ̂'s variance
-        there (:meth:`~aslap.planning.gain.SiteSet.joint_fall`)."""
-        psi = np.arcsin(np.sqrt(np.clip((self.done + bound) / self.var, 0.0, 1.0)))
-        live = self.h < Q_MAX * psi
+        there (:meth:`~aslap.planning.gain.SiteSet.joint_fall`); ``at_cols``: ``bound``
+        is (B, m) at the current ``cols``, of which the cells kept are a part."""
+        cols = self.cols if at_cols else np.broadcast_to(np.arange(self.h.shape[1]), self.h.shape)
+        bi = np.arange(len(cols))[:, None]
+        share = (self.done[bi, cols] + bound) / self.var[bi, cols]
+        psi = np.arcsin(np.sqrt(np.clip(share, 0.0, 1.0)))
+        live = self.h[bi, cols] < Q_MAX * psi
+        if at_cols:
+            live &= ~self._pad
         m = int(live.sum(axis=1).max()) if live.size else 0
         order = np.argsort(~live, axis=1, kind="stable")[:, :m]  # live cells first
-        self.cols = order
+        self.cols = np.take_along_axis(cols, order, axis=1)
         self._pad = ~np.take_along_axis(live, order, axis=1)
         self._gather()
+
+    def prune(self, sites: SiteSet, D: Array, zvar: Array) -> None:
+        """Restrict the sums to the cells the readings of ``sites`` can move: first by
+        Σ_t max(D_t, 0) v_t (no reading removes more than a field's variance), then by
+        the readings' joint fall at the cells left (:meth:`SiteSet.joint_fall`)."""
+        self.restrict((np.maximum(D, 0.0) * zvar).sum(axis=1))
+        self.restrict(sites.joint_fall(D, self.cols), at_cols=True)
 
     def total(self, delta: Array) -> Array:
         """The fall summed over the lake for Δ (B, …, m) at ``cols``: (B, …)."""

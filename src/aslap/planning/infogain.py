@@ -109,7 +109,7 @@ class InfoGainPlanner:
         D = latent_slopes(belief)
         score = goal_score(self.goal, belief)
         if score is not None:
-            score.restrict(sites.joint_fall(D))
+            score.prune(sites, D, belief.zvar())
         gains = self._gains(sites, D, score).reshape(cand.shape)
         return np.where(valid, gains, -np.inf)
 
@@ -129,7 +129,7 @@ class InfoGainPlanner:
         D = latent_slopes(belief)
         score = goal_score(self.goal, belief)
         if score is not None:
-            score.restrict(sites.joint_fall(D))
+            score.prune(sites, D, belief.zvar())
         B, R, M = cand.shape
         bi = np.arange(B)
         out = positions.copy()

@@ -136,7 +136,7 @@ class LookaheadPlanner:
         D = latent_slopes(belief)
         score = goal_score(self.goal, belief)
         if score is not None:
-            score.restrict(sites.joint_fall(D))
+            score.prune(sites, D, belief.zvar())
         valid = inside[:, :, self._paths].all(axis=-1)  # (B, R, P): every move on water
         point = self._pointwise(belief, team, D, sensors)  # (B, R, n)
         if score is not None:
