@@ -40,6 +40,20 @@ PALETTE = (
 DASHES = ("solid", "dash", "dot", "dashdot")
 
 
+def reference_line(x: list[float], y: list[float], name: str, kind: str) -> go.Scatter:
+    """A dotted black line to read a figure against (a nominal level, the diagonal),
+    ``meta.kind`` = ``kind``."""
+    return go.Scatter(
+        x=x,
+        y=y,
+        mode="lines",
+        line={"color": "black", "dash": "dot", "width": 1.5},
+        name=name,
+        hoverinfo="skip",
+        meta={"kind": kind},
+    )
+
+
 def as_text(name) -> str:
     """A person's string as plotly text. plotly draws a subset of HTML (``<a href>``,
     ``<b>``, ``<br>``…) in trace names, titles, tick labels and hover labels, and reads
@@ -152,17 +166,7 @@ def coverage_figure(settings: list[Setting]):
             )
     lowest = min(min(t.y) for t in fig.data) if fig.data else 0.95
     low = max(0.0, math.floor(min(lowest, 0.9) * 20) / 20 - 0.05)
-    fig.add_trace(
-        go.Scatter(
-            x=[0, horizon],
-            y=[0.95, 0.95],
-            mode="lines",
-            line={"color": "black", "dash": "dot", "width": 1.5},
-            name="nominal 0.95",
-            hoverinfo="skip",
-            meta={"kind": "nominal"},
-        )
-    )
+    fig.add_trace(reference_line([0, horizon], [0.95, 0.95], "nominal 0.95", "nominal"))
     fig.update_layout(
         template=TEMPLATE,
         height=380,

@@ -18,7 +18,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from aslap.eval.report.figures import DASHES, PALETTE, TEMPLATE, as_text, rgba
+from aslap.eval.report.figures import DASHES, PALETTE, TEMPLATE, as_text, reference_line, rgba
 from aslap.eval.report.page import Section, figure_html, grid_table
 from aslap.eval.report.runs import Setting
 from aslap.gis import describe_estimate, units_of
@@ -155,17 +155,7 @@ def reliability_figure(settings: list[Setting]):
                     | {"step": int(step)},
                 )
             )
-    fig.add_trace(
-        go.Scatter(
-            x=[0, 1],
-            y=[0, 1],
-            mode="lines",
-            line={"color": "black", "dash": "dot", "width": 1.5},
-            name="reliable",
-            hoverinfo="skip",
-            meta={"kind": "diagonal"},
-        )
-    )
+    fig.add_trace(reference_line([0, 1], [0, 1], "reliable", "diagonal"))
     fig.update_layout(
         template=TEMPLATE,
         height=420,
