@@ -40,6 +40,22 @@ PALETTE = (
 DASHES = ("solid", "dash", "dot", "dashdot")
 
 
+def band(steps: np.ndarray, q25, q75, tint: str, group: str, label: str, meta: dict) -> go.Scatter:
+    """A curve's 25–75 % band over ``steps``, tinted ``tint``, in legend group ``group``."""
+    return go.Scatter(
+        x=np.r_[steps, steps[::-1]],
+        y=np.r_[q75, np.asarray(q25)[::-1]],
+        fill="toself",
+        fillcolor=rgba(tint, 0.15),
+        line={"width": 0},
+        hoverinfo="skip",
+        showlegend=False,
+        legendgroup=group,
+        name=f"{label} 25–75 %",
+        meta=meta,
+    )
+
+
 def reference_line(x: list[float], y: list[float], name: str, kind: str) -> go.Scatter:
     """A dotted black line to read a figure against (a nominal level, the diagonal),
     ``meta.kind`` = ``kind``."""
@@ -86,17 +102,14 @@ def mse_figure(settings: list[Setting]):
             group = f"{s.name}/{cond}"
             tint = PALETTE[(i if many else j) % len(PALETTE)]
             fig.add_trace(
-                go.Scatter(
-                    x=np.r_[steps, steps[::-1]],
-                    y=np.r_[c["q75"], c["q25"][::-1]],
-                    fill="toself",
-                    fillcolor=rgba(tint, 0.15),
-                    line={"width": 0},
-                    hoverinfo="skip",
-                    showlegend=False,
-                    legendgroup=group,
-                    name=f"{label} 25–75 %",
-                    meta={"kind": "band", "setting": s.name, "condition": cond},
+                band(
+                    steps,
+                    c["q25"],
+                    c["q75"],
+                    tint,
+                    group,
+                    label,
+                    {"kind": "band", "setting": s.name, "condition": cond},
                 )
             )
             fig.add_trace(

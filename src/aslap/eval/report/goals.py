@@ -18,7 +18,14 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from aslap.eval.report.figures import DASHES, PALETTE, TEMPLATE, as_text, reference_line, rgba
+from aslap.eval.report.figures import (
+    DASHES,
+    PALETTE,
+    TEMPLATE,
+    as_text,
+    band,
+    reference_line,
+)
 from aslap.eval.report.page import Section, figure_html, grid_table
 from aslap.eval.report.runs import Setting
 from aslap.gis import describe_estimate, units_of
@@ -69,18 +76,7 @@ def goal_figure(settings: list[Setting]):
                 meta = {"metric": metric, "setting": s.name, "condition": cond}
                 group = f"{s.name}/{cond}"
                 fig.add_trace(
-                    go.Scatter(
-                        x=np.r_[steps, steps[::-1]],
-                        y=np.r_[q75, q25[::-1]],
-                        fill="toself",
-                        fillcolor=rgba(tint, 0.15),
-                        line={"width": 0},
-                        hoverinfo="skip",
-                        showlegend=False,
-                        legendgroup=group,
-                        name=f"{label} 25–75 %",
-                        meta={"kind": "goal-band"} | meta,
-                    ),
+                    band(steps, q25, q75, tint, group, label, {"kind": "goal-band"} | meta),
                     1,
                     col,
                 )
