@@ -248,16 +248,15 @@ class SiteSet:
             R = np.take_along_axis(f.R, pos.reshape(B, -1), axis=1).reshape(pos.shape)
             R = np.where(on, R, 1.0)  # a reading that does not concern t: a unit pivot
             Spp = S[:, :, r, c] + R[:, :, subsets][..., None] * np.eye(K)  # (B, J, P, K, K)
-            Cp = Cb[:, :, subsets]  # (B, J, P, K, n)
             if K == 1:
-                fall = Cp[..., 0, :] ** 2 / Spp[..., 0, 0, None]
+                fall = Cb[:, :, subsets[:, 0]] ** 2 / Spp[..., 0, 0, None]
             elif K == 2:
-                a, b, d = (Spp[..., i, j, None] for i, j in ((0, 0), (0, 1), (1, 1)))
-                c0, c1 = Cp[..., 0, :], Cp[..., 1, :]
-                fall = (d * c0 * c0 - 2.0 * b * c0 * c1 + a * c1 * c1) / (a * d - b * b)
+                fall = _pair_falls(Cb[:, :, subsets[:, 0]], Cb[:, :, subsets[:, 1]], Spp)
             else:
+                Cp = Cb[:, :, subsets]  # (B, J, P, K, n)
                 fall = (Cp * np.linalg.solve(Spp, Cp)).sum(axis=-2)
-            total += Dc[:, t, None, None, :] * fall
+            fall *= Dc[:, t, None, None, :]
+            total += fall
         return total
 
     def joint_fall(self, D: Array, cols: IntArray | None = None) -> Array:
@@ -306,6 +305,23 @@ class SiteSet:
             f.C -= Ws.transpose(0, 2, 1) @ Wc
             f.S -= Ws.transpose(0, 2, 1) @ Ws
         return fallen
+
+
+def _pair_falls(c0: Array, c1: Array, S: Array) -> Array:
+    """c_Pᵀ S⁻¹ c_P for pairs of readings, (d c0² − 2b c0 c1 + a c1²)/(ad − b²) with
+    S = [[a, b], [b, d]] (…, 2, 2) and the readings' covariances with the cells c0, c1
+    (…, m); in place, in the order of that formula (the same bits as written out)."""
+    a, b, d = (S[..., i, j, None] for i, j in ((0, 0), (0, 1), (1, 1)))
+    out = d * c0
+    out *= c0
+    cross = (2.0 * b) * c0
+    cross *= c1
+    out -= cross
+    cross = a * c1
+    cross *= c1
+    out += cross
+    out /= a * d - b * b
+    return out
 
 
 def _columns(C: Array, cols: IntArray) -> Array:
