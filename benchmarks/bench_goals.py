@@ -7,9 +7,13 @@ lake: 25 missions of 75 steps from the experiment's starts, run as one lock-step
 ``MissionResult.step_seconds`` (the batch's step wall time over the missions: every
 robot's move with the goal's scores, the readings, the belief update and φ̂; not the
 goal's metrics against the truth), its mean over the missions and steps. Each setting
-first runs one mission of 2 steps untimed (tables, caches).
+first runs one mission of 2 steps untimed (tables, caches). A planner's goals run
+``--repeats`` times interleaved (map, level set, max, map, …) and each keeps its fastest
+run: this machine's speed drifts by up to 1.5× between runs a minute apart, and the
+fastest of interleaved runs is what the drift leaves alone.
 
-    python benchmarks/bench_goals.py [--missions 25] [--horizon 75] [--lakes …] [--planners …]
+    python benchmarks/bench_goals.py [--missions 25] [--horizon 75] [--repeats 3]
+        [--lakes …] [--planners …]
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ def main() -> None:
     ap.add_argument("--horizon", type=int, default=75)
     ap.add_argument("--lakes", default=",".join(LAKES))
     ap.add_argument("--planners", default=",".join(PLANNERS))
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     print(
         "| lake | planner | goal | decision, ms | × map | run CPU per mission-step, ms | × map "
@@ -61,14 +66,18 @@ def main() -> None:
             q25 = np.percentile(world.survey.values[world.survey.latent], 25)
             goals = ("map", f"below:{round(float(q25), 4)}", "max")
             for planner in args.planners.split(","):
-                base = None
-                for goal in goals:
-                    cfg = MissionConfig(planner=planner, goal=goal, horizon=args.horizon)
-                    N = len(team_sensors(world.n_sensors, cfg.robots_per_sensor))
-                    starts = trial_starts(world.grid.n_cells, N, args.missions, 0)
+                cfgs = [MissionConfig(planner=planner, goal=g, horizon=args.horizon) for g in goals]
+                N = len(team_sensors(world.n_sensors, cfgs[0].robots_per_sensor))
+                starts = trial_starts(world.grid.n_cells, N, args.missions, 0)
+                for cfg in cfgs:
                     timed(world, replace(cfg, horizon=2), starts[:1])  # warm: tables, caches
-                    step, cpu, wall = timed(world, cfg, starts)
-                    base = base or (step, cpu)
+                best = [(np.inf, np.inf, 0.0)] * len(cfgs)
+                for _ in range(args.repeats):
+                    for i, cfg in enumerate(cfgs):
+                        run = timed(world, cfg, starts)
+                        best[i] = min(best[i], run)
+                base = best[0]
+                for goal, (step, cpu, wall) in zip(goals, best, strict=True):
                     print(
                         f"| {data} | {planner} | {goal} | {step:.2f} | {step / base[0]:.2f} | "
                         f"{cpu:.2f} | {cpu / base[1]:.2f} | {wall:.1f} |",
