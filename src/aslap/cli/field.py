@@ -270,9 +270,7 @@ def session_step(
     click.echo(f"{took}; wrote {folder}/next.geojson and {folder}/plans/")
     _print_waypoints(sess)
     if not sess.goal.is_map:
-        from aslap.field.goal import SessionGoal
-
-        click.echo(goal_line(SessionGoal(sess).status()))
+        click.echo(goal_line(sess.goal_now().status()))
 
 
 @session.command("status")

@@ -300,6 +300,5 @@ def fly(
         click.echo(f"fly: dropped {'; '.join(dropped)}")
     if not flight.session.goal.is_map:
         from aslap.cli.field import goal_line
-        from aslap.field.goal import SessionGoal
 
-        click.echo(f"fly: {goal_line(SessionGoal(flight.session).status())}")
+        click.echo(f"fly: {goal_line(flight.session.goal_now().status())}")

@@ -12,7 +12,6 @@ import plotly.graph_objects as go
 
 from aslap.eval.report.figures import PALETTE, TEMPLATE, as_text, metric_axes, track_trace
 from aslap.eval.report.page import Section, figure_html, grid_table, kv_table
-from aslap.field.goal import SessionGoal
 
 
 def _area(m2: float) -> str:
@@ -24,7 +23,7 @@ def goal_section(session, st: dict) -> Section:
     extreme) with the robots' tracks, and what it says: a level set's areas, or an
     extreme's estimate, credible region and value interval (``st``: the status's
     ``goal``, :meth:`SessionGoal.status`)."""
-    now, latent = SessionGoal(session), session.model.world.latent
+    now, latent = session.goal_now(), session.model.world.latent
     planned = "" if st["plan_for"] == "goal" else " The boats are planned as for the map."
     if "areas_m2" in st:
         p, what = now.probability, f"P({latent} {st['kind']} {st['value']:g})"

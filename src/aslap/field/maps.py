@@ -35,7 +35,6 @@ from pathlib import Path
 
 import numpy as np
 
-from aslap.field.goal import SessionGoal
 from aslap.gis import (
     Layer,
     physical_history,
@@ -74,7 +73,7 @@ def write_session_maps(folder: Path, session, full: bool = False, since: int | N
     ]
     write_rasters(folder, g, crs, layers)
     if not session.goal.is_map:
-        now = SessionGoal(session)
+        now = session.goal_now()
         write_goal_outputs(folder, world, now.goal, now.mean, now.var, now.extreme)
     log = session.log
     names = [session.robot_sensor(r) for r in range(session.team.n_robots)]

@@ -115,6 +115,7 @@ class Session:
         # The planner's stream is the one `aslap simulate` gives a mission of this seed.
         self.plan_rng = default_plan_rng(trial_rng(seed, 0))
         self.steps = 0  # asks answered
+        self._goal_now: tuple | None = None  # (state, SessionGoal): see goal_now
         self.batches = 0  # tells that brought readings
         self.last_time = np.full(N, -np.inf)
         self.position = self.start_cells.copy()
@@ -497,6 +498,15 @@ class Session:
         sc = world.scalers[world.latent]
         return sc.inverse(now.mean[0]), np.sqrt(sc.inverse_variance(now.var[0]))
 
+    def goal_now(self) -> SessionGoal:
+        """The goal on the belief as it is now, made once per state (steps, readings,
+        latent readings): the maps, the step's line, status and the report all read it,
+        and an extreme's 1000 joint draws are its dear part."""
+        state = (self.steps, self.n_readings, self.n_latent)
+        if self._goal_now is None or self._goal_now[0] != state:
+            self._goal_now = (state, SessionGoal(self))
+        return self._goal_now[1]
+
     def status(self) -> dict:
         """Readings per robot, current waypoints and positions, φ̂'s mean and max sd;
         with δ, the latent readings and where the next would pay most; the goal
@@ -519,7 +529,7 @@ class Session:
             "latent_sample": None if sample is None else sample.to_dict(),
             "online_kernels": self.config.online_kernels,
             "refits": [r.to_dict() for r in self.refits],
-            "goal": SessionGoal(self).status(),
+            "goal": self.goal_now().status(),
             "robots": [
                 {
                     "robot": r,

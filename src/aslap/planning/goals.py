@@ -177,12 +177,15 @@ class Goal:
                 f"{'the whole lake' if whole else 'empty'}; give a value inside the range"
             )
 
+    def level(self, world: World) -> float:
+        """A level set's VALUE in the latent's normalised units."""
+        return float(world.scalers[world.latent].transform(self.value))
+
     def thresholds(self, world: World, mean: Array) -> Array:
         """τ of every mission, normalised: (B,) for φ̂'s means ``mean`` (B, n). A level
-        set's VALUE; an extreme's the current extreme of the mean."""
+        set's VALUE (:meth:`level`); an extreme's the current extreme of the mean."""
         if self.is_level:
-            tau = float(world.scalers[world.latent].transform(self.value))
-            return np.full(len(mean), tau)
+            return np.full(len(mean), self.level(world))
         if self.kind == "max":
             return mean.max(axis=1)
         if self.kind == "min":
@@ -220,7 +223,7 @@ class GoalScore:
         self.h = np.abs(tau - mean) / np.sqrt(var)  # (B, n)
         self.var = var
         self.done = np.zeros_like(var)  # Δ of the readings committed, per cell
-        self._base = misclassification_fall(self.h, self.done)
+        self._base = np.zeros_like(var)  # their fall: none yet
         B, n = var.shape
         self.cols = np.broadcast_to(np.arange(n), (B, n))
         self._pad = np.zeros((B, n), dtype=bool)
@@ -292,13 +295,20 @@ class GoalScore:
         return (1.96 * sd - self.h[bi, flat] * sd).reshape(cells.shape)
 
 
-def goal_score(goal: Goal | None, belief: TeamBelief) -> GoalScore | None:
+def goal_score(
+    goal: Goal | None, belief: TeamBelief, sites: SiteSet | None = None, D: Array | None = None
+) -> GoalScore | None:
     """The decision's :class:`GoalScore` from φ̂ as mapped; None for the map goal (the
-    planners then score as they always have, bit for bit)."""
+    planners then score as they always have, bit for bit). With the decision's readings
+    ``sites`` and the latent slopes ``D``, its sums run only over the cells those
+    readings can move (:meth:`GoalScore.prune`)."""
     if goal is None or goal.is_map:
         return None
     now = belief.mapped()
-    return GoalScore(goal, belief.world, now.mean, now.var)
+    score = GoalScore(goal, belief.world, now.mean, now.var)
+    if sites is not None:
+        score.prune(sites, D, belief.zvar())
+    return score
 
 
 #: The regions of a level set, by p (the probability of the goal's event at a cell):

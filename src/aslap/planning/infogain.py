@@ -107,9 +107,7 @@ class InfoGainPlanner:
         robots = movers(positions, robots)
         cand, valid, sites = self.candidates(belief, team, positions, robots, grid, budget)
         D = latent_slopes(belief)
-        score = goal_score(self.goal, belief)
-        if score is not None:
-            score.prune(sites, D, belief.zvar())
+        score = goal_score(self.goal, belief, sites, D)
         gains = self._gains(sites, D, score).reshape(cand.shape)
         return np.where(valid, gains, -np.inf)
 
@@ -127,9 +125,7 @@ class InfoGainPlanner:
         robots = movers(positions, robots)
         cand, valid, sites = self.candidates(belief, team, positions, robots, grid, budget)
         D = latent_slopes(belief)
-        score = goal_score(self.goal, belief)
-        if score is not None:
-            score.prune(sites, D, belief.zvar())
+        score = goal_score(self.goal, belief, sites, D)
         B, R, M = cand.shape
         bi = np.arange(B)
         out = positions.copy()

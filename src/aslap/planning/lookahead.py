@@ -134,9 +134,7 @@ class LookaheadPlanner:
         kinds = np.broadcast_to(np.repeat(sensors, W), (B, R * W))
         sites = SiteSet(belief, kinds, cells.reshape(B, -1))
         D = latent_slopes(belief)
-        score = goal_score(self.goal, belief)
-        if score is not None:
-            score.prune(sites, D, belief.zvar())
+        score = goal_score(self.goal, belief, sites, D)
         valid = inside[:, :, self._paths].all(axis=-1)  # (B, R, P): every move on water
         point = self._pointwise(belief, team, D, sensors)  # (B, R, n)
         if score is not None:

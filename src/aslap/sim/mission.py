@@ -372,11 +372,14 @@ class _Track:
         S, N, n = team.n_sensors, team.n_robots, world.grid.n_cells
         self.world = world
         self.goal = goal if goal is not None and not goal.is_map else None
-        names = () if self.goal is None else self.goal.is_level and LEVEL_METRICS
-        self.goal_names = names or (EXTREME_METRICS if self.goal is not None else ())
+        level = self.goal is not None and self.goal.is_level
+        self.goal_names = LEVEL_METRICS if level else () if self.goal is None else EXTREME_METRICS
         self.goal_scores = np.empty((len(self.goal_names), B, T + 1))
-        keep = self.goal is not None and self.goal.is_level
-        self.reliability = {t: np.empty((B, 0, 3)) for t in RELIABILITY_STEPS if keep and t <= T}
+        self.reliability: dict[int, Array] = {}
+        self.kept = [t for t in RELIABILITY_STEPS if level and t <= T]  # reliability's steps
+        if level:  # the true event at every cell: a level set's τ is the same at every step
+            tau, truth = self.goal.level(world), world.latent_truth
+            self.event = truth > tau if self.goal.upper else truth < tau
         self.paths = np.empty((T + 1, B, N), dtype=np.int64)
         self.readings = np.empty((T + 1, B, N))
         self.scores = np.empty((3, B, T + 1))  # MSE, coverage95, z2
@@ -408,8 +411,8 @@ class _Track:
             a[t] = a[t - 1]
         self.scores[:, :, t] = self.scores[:, :, t - 1]
         self.goal_scores[:, :, t] = self.goal_scores[:, :, t - 1]
-        if t in self.reliability:
-            self.reliability[t] = self._last_reliability
+        if t in self.kept:  # the belief of step t − 1, unchanged
+            self.reliability[t] = reliability_counts(self.event, self._last_p)
         self.step_seconds[t - 1] = 0.0
         if self.hist is not None:
             for v in self.hist.values():
@@ -430,19 +433,17 @@ class _Track:
 
     def _score_goal(self, t: int, mean: Array, var: Array) -> None:
         """The goal's metrics at step t (and, for a level set, its reliability sums)."""
-        goal, world, truth = self.goal, self.world, self.world.latent_truth
+        goal, world = self.goal, self.world
         if goal.is_extreme:
-            scores = extreme_metrics(world.grid.centres, truth, mean, goal.upper)
+            scores = extreme_metrics(world.grid.centres, world.latent_truth, mean, goal.upper)
             scores[1] *= world.scalers[world.latent].span  # the regret in the latent's units
             self.goal_scores[:, :, t] = scores
             return
         p = goal.probability(world, mean, var)
-        tau = goal.thresholds(world, mean[:1])[0]
-        event = truth > tau if goal.upper else truth < tau
-        self.goal_scores[:, :, t] = level_set_metrics(event, p)
-        self._last_reliability = reliability_counts(event, p)
-        if t in self.reliability:
-            self.reliability[t] = self._last_reliability
+        self.goal_scores[:, :, t] = level_set_metrics(self.event, p)
+        self._last_p = p  # for the steps nobody moves (still)
+        if t in self.kept:
+            self.reliability[t] = reliability_counts(self.event, p)
 
     def check_finite(self) -> None:
         for b in range(self.scores.shape[1]):
