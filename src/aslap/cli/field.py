@@ -251,6 +251,7 @@ def session_step(
 ) -> None:
     """Take in readings and latent readings, plan, and write next.geojson and
     plans/robot-<i>.plan|.waypoints."""
+    from aslap.field.goal import goal_line
     from aslap.field.store import step_session
 
     sess, report, notes = step_session(
@@ -283,6 +284,7 @@ def session_status(folder: Path, as_json: bool) -> None:
     step; writes nothing, waits for nobody)."""
     import json
 
+    from aslap.field.goal import goal_line
     from aslap.field.store import open_session
 
     sess, _ = open_session(folder)
@@ -306,33 +308,6 @@ def session_status(folder: Path, as_json: bool) -> None:
     line = goal_line(st["goal"])
     if line:
         click.echo(line)
-
-
-def _m2(area: float) -> str:
-    """An area in m², thousands apart (``12 300 m²``)."""
-    return f"{area:,.0f}".replace(",", " ") + " m²"
-
-
-def goal_line(g: dict) -> str | None:
-    """The goal's line of ``session status`` (None for the map): a level set's areas
-    confidently in, out and uncertain, or where an extreme is."""
-    planned = "" if g["plan_for"] == "goal" else " (planned for the map)"
-    if "areas_m2" in g:
-        a, names, unit = g["areas_m2"], g["regions"], g["units"]
-        return (
-            f"goal {g['goal']}{planned}: {names['in']} {unit}: {_m2(a['in'])} confident, "
-            f"{names['out']} {unit}: {_m2(a['out'])} confident, uncertain: "
-            f"{_m2(a['uncertain'])} (of {_m2(g['water_m2'])} of water)"
-        )
-    if "extreme" in g:
-        e, unit = g["extreme"], g["units"]
-        return (
-            f"goal {g['goal']}{planned}: estimated at {e['lat']:.7f}, {e['lon']:.7f} (cell "
-            f"{e['cell']}); {100 * e['mass']:.0f} % credible region {_m2(e['region_m2'])}; "
-            f"the {g['kind']} {e['value_low']:.4g} to {e['value_high']:.4g} {unit} "
-            f"({100 * e['mass']:.0f} % interval)"
-        )
-    return None
 
 
 def _budget_text(b: dict | None) -> str:

@@ -299,6 +299,6 @@ def fly(
     if dropped:
         click.echo(f"fly: dropped {'; '.join(dropped)}")
     if not flight.session.goal.is_map:
-        from aslap.cli.field import goal_line
+        from aslap.field.goal import goal_line
 
         click.echo(f"fly: {goal_line(flight.session.goal_now().status())}")

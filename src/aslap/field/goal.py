@@ -112,3 +112,31 @@ class SessionGoal:
                 "draws": e["draws"],
             }
         return out
+
+
+def _m2(area: float) -> str:
+    """An area in m², thousands apart (``12 300 m²``)."""
+    return f"{area:,.0f}".replace(",", " ") + " m²"
+
+
+def goal_line(g: dict) -> str | None:
+    """The goal's line of ``session step``, ``status`` and ``fly`` from
+    :meth:`SessionGoal.status` (None for the map): a level set's areas confidently in,
+    out and uncertain, or where an extreme is."""
+    planned = "" if g["plan_for"] == "goal" else " (planned for the map)"
+    if "areas_m2" in g:
+        a, names, unit = g["areas_m2"], g["regions"], g["units"]
+        return (
+            f"goal {g['goal']}{planned}: {names['in']} {unit}: {_m2(a['in'])} confident, "
+            f"{names['out']} {unit}: {_m2(a['out'])} confident, uncertain: "
+            f"{_m2(a['uncertain'])} (of {_m2(g['water_m2'])} of water)"
+        )
+    if "extreme" in g:
+        e, unit = g["extreme"], g["units"]
+        return (
+            f"goal {g['goal']}{planned}: estimated at {e['lat']:.7f}, {e['lon']:.7f} (cell "
+            f"{e['cell']}); {100 * e['mass']:.0f} % credible region {_m2(e['region_m2'])}; "
+            f"the {g['kind']} {e['value_low']:.4g} to {e['value_high']:.4g} {unit} "
+            f"({100 * e['mass']:.0f} % interval)"
+        )
+    return None
