@@ -13,7 +13,11 @@ run: this machine's speed drifts by up to 1.5× between runs a minute apart, and
 fastest of interleaved runs is what the drift leaves alone.
 
     python benchmarks/bench_goals.py [--missions 25] [--horizon 75] [--repeats 3]
-        [--lakes …] [--planners …]
+        [--lakes …] [--planners …] [--only-lookups]
+
+First it times the fall of the misclassification itself: scipy's Owen's T against the
+table that :func:`aslap.planning.goals.misclassification_fall` interpolates, per value,
+and the table's one-off build.
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ import time
 from dataclasses import replace
 
 import numpy as np
+from scipy.special import owens_t
 from threadpoolctl import threadpool_limits
 
 from aslap.config import MissionConfig, ScenarioConfig
+from aslap.planning import goals
 from aslap.sim.mission import run_missions, team_sensors
 from aslap.sim.streams import plan_rng, trial_rng, trial_starts
 from aslap.world.scenario import build_world
@@ -47,6 +53,24 @@ def timed(world, cfg: MissionConfig, starts: np.ndarray) -> tuple[float, float, 
     return step, cpu * 1e3 / (B * cfg.horizon), wall
 
 
+def lookups(values: int = 1_000_000) -> None:
+    """µs per value of Owen's T and of the table's lookup, and the table's build."""
+    rng = np.random.default_rng(0)
+    h, share = rng.uniform(0, 3, values), rng.uniform(1e-6, 1, values)
+    tic = time.perf_counter()
+    goals._fall_table.cache_clear()
+    goals._fall_table()
+    build = time.perf_counter() - tic
+    tic = time.perf_counter()
+    owens_t(h, 1.0 / np.tan(np.arcsin(np.sqrt(share))))
+    exact = (time.perf_counter() - tic) / values * 1e6
+    tic = time.perf_counter()
+    goals.misclassification_fall(h, share)
+    table = (time.perf_counter() - tic) / values * 1e6
+    print(f"Owen's T {exact:.3f} µs a value; the table {table:.3f} µs; its build {build:.2f} s")
+    print()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--missions", type=int, default=25)
@@ -54,7 +78,12 @@ def main() -> None:
     ap.add_argument("--lakes", default=",".join(LAKES))
     ap.add_argument("--planners", default=",".join(PLANNERS))
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--only-lookups", action="store_true")
     args = ap.parse_args()
+    with threadpool_limits(1):
+        lookups()
+    if args.only_lookups:
+        return
     print(
         "| lake | planner | goal | decision, ms | × map | run CPU per mission-step, ms | × map "
         "| wall s |"

@@ -20,8 +20,9 @@ which Owen's T reduces to 2 T(|a|, σ'/√Δ). Its fall from Φ(−|a|) is
     fall(h, ψ) = (1/π) ∫₀^ψ exp(−h² / (2 sin² w)) dw,   h = |a|,  ψ = arcsin(√(Δ/σ²)),
 
 from ψ/π at the threshold to nothing far from it. :func:`misclassification_fall`
-interpolates it in a table (exact Owen's T: 0.25 µs a value, too slow for the 8^K
-paths of every robot at every cell); a test checks it against scipy's ``owens_t``.
+interpolates it in a table (a third of the cost of scipy's exact Owen's T for the 8^K
+paths of every robot at every cell: ``benchmarks/bench_goals.py --only-lookups``); a
+test checks it against ``owens_t``.
 
 Written by hand: no library scores a fantasised reading's effect on a level set of a
 field seen through g.
