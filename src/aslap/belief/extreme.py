@@ -111,9 +111,8 @@ def latent_draws(
 
     ``white=False``: the field without g's white noise (a point reading's scatter, which
     the lake's field itself does not have): where the field's extreme is and its value,
-    rather than where one reading would read highest. The white noise raised the argmax
-    distribution's entropy by 0.3 nats on Lac Hertel at step 40 and biased the
-    extreme's value outwards."""
+    rather than where one reading would read highest. Independent noise per cell
+    spreads the argmax distribution and biases the extreme's value outwards."""
     zdraws = np.asarray(zdraws, dtype=np.float64)
     S, n = belief.team.n_sensors, belief.world.grid.n_cells
     if zdraws.ndim != 3 or zdraws.shape[1:] != (S, n):
