@@ -121,9 +121,13 @@ def acks(ground: Ground) -> list[tuple[int, int]]:
     return [(m.command, m.result) for m in ground.of("COMMAND_ACK")]
 
 
+#: Events that come with every message of a kind, left out by :func:`kinds`.
+ROUTINE = ("reading", "report")
+
+
 def kinds(events: list[dict]) -> list[str]:
-    """The events logged, readings left out."""
-    return [e["event"] for e in events if e.get("event", "reading") != "reading"]
+    """The events logged, readings and the reports of what went out left out."""
+    return [e["event"] for e in events if e.get("event", "reading") not in ROUTINE]
 
 
 # ---------------------------------------------------------------------- motion
@@ -402,7 +406,7 @@ def test_the_command_runs_for_its_duration_and_records(model_dir, model, tmp_pat
     assert out[1].startswith("boats: robot 1 (z2) sysid 2 → ")
     assert any("robot 1: mode HOLD" in line for line in out)
     lines = [json.loads(t) for t in record.read_text().splitlines()]
-    (mode,) = [d for d in lines if d.get("event") != "reading"]
+    (mode,) = [d for d in lines if d.get("event", "reading") not in ROUTINE]
     assert mode == {"robot": 1, "sim_time": mode["sim_time"], "event": "mode",
                     "mode": "HOLD", "reason": "switch"}  # fmt: skip
     assert 1.0 <= mode["sim_time"] < 2.0  # stepped every 10 ms wall at most: 0.2 s

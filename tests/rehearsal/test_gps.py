@@ -9,7 +9,7 @@ import pytest
 
 from aslap.live.link import CUSTOM, mavlink
 from aslap.rehearsal.boats import parse_crew_goto, parse_gps_loss, parse_sensor_stop
-from tests.rehearsal.test_boats import TICK, acks, command, fleet_of, kinds, target
+from tests.rehearsal.test_boats import ROUTINE, TICK, acks, command, fleet_of, kinds, target
 
 R = mavlink
 
@@ -50,7 +50,7 @@ def test_a_gps_loss_freezes_the_position_and_the_ekf_failsafe_holds(model):
     lat, lon = boat.to_latlon(0.0, 1.5 * (10.0 - TICK))  # the last fix, at 9.99 s
     assert frozen == {(e7(lat), e7(lon))}
     assert boat.y == pytest.approx(1.5 * (10.0 - TICK), abs=1e-6) and boat.mode == R.ROVER_MODE_HOLD
-    when = {e["event"]: e["sim_time"] for e in events if "event" in e and e["event"] != "reading"}
+    when = {e["event"]: e["sim_time"] for e in events if e.get("event", "reading") not in ROUTINE}
     assert when == {
         "target": 0.0,
         "gps-lost": 10.0,

@@ -192,6 +192,7 @@ class Boat:
         for mav in (self.mav, self.readings.companion, getattr(link, "mav", None)):
             self.guard.attach(mav)  # what it sends, what it parses
         self._homed = False  # HOME_POSITION sent once home is set
+        self.reported: dict[str, dict] = {}  # what went out last, per message (streams)
 
     # ------------------------------------------------------------------ frame, faults
     def to_xy(self, lat: float, lon: float) -> tuple[float, float]:
@@ -213,6 +214,11 @@ class Boat:
     def position_e7(self) -> tuple[int, int]:
         lat, lon = self.position
         return degrees_e7(lat), degrees_e7(lon)
+
+    @property
+    def sent_out(self) -> bool:
+        """Whether the last message the boat sent went out (not lost, not in an outage)."""
+        return self._gate.passed
 
     def hears_and_speaks(self, sim_now: float) -> bool:
         """False in an outage, and with probability ``loss`` otherwise (one draw)."""

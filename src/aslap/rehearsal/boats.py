@@ -25,7 +25,11 @@ latent noise (sd ``sqrt(latent_spatial.noise)`` in normalised units, as
 :mod:`aslap.sim.latent_samples` draws them), in the latent's physical units.
 
 **The loop** (:meth:`Fleet.run`) sleeps in ``select`` on the boats' sockets (10 ms at
-most), then hands each boat what it heard and steps it to the current time.
+most), then hands each boat what it heard and steps it to the current time. Simulated
+time follows the wall clock, so a busy machine that wakes the loop late would make the
+boats jump; a late tick steps them through the missed times at the loop's own pace
+first (:meth:`Fleet.tick`): a busy machine delays what the boats send, never their
+times or their tracks. What a boat received is stamped with the tick that handled it.
 """
 
 from __future__ import annotations
@@ -307,14 +311,28 @@ class Fleet:
     def __init__(self, boats: list[Boat], links: list, speedup: float, clock=time.monotonic):
         self.boats, self.links, self.speedup, self.clock = boats, links, speedup, clock
         self.t0 = clock()
+        self._stepped = 0.0  # the simulated time the boats were last stepped to
 
     def sim_time(self) -> float:
         """Simulated seconds since the fleet started."""
         return (self.clock() - self.t0) * self.speedup
 
     def tick(self) -> float:
-        """Hand each boat what its link holds and step it; returns the simulated time."""
+        """Hand each boat what its link holds and step it; returns the simulated time.
+
+        A tick that comes late (the machine was busy for more than two of the loop's
+        waits) first steps the boats through the times it missed, one wait
+        (``TICK_S``, simulated ``TICK_S * speedup``) at a time, so that their streams
+        keep their times and their tracks their shape whatever the machine's load; what
+        arrived meanwhile is handled at ``now``, the earliest time the boats can be sure
+        it had come (the module notes)."""
         now = self.sim_time()
+        pace = TICK_S * self.speedup
+        if now - self._stepped > 2 * pace:
+            for k in range(1, int((now - self._stepped) / pace)):
+                for boat in self.boats:
+                    boat.step(self._stepped + k * pace)
+        self._stepped = now
         for boat, link in zip(self.boats, self.links, strict=True):
             for msg in drain(link, bad_data=True):  # refused signed packets: BAD_DATA
                 boat.handle(msg, now)

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 def describe(entry: dict) -> str | None:
     """The line ``aslap boats`` prints for a log entry, or None (a message received, a
-    reading, a target sent again unchanged)."""
+    reading, a report of what went out, a target sent again unchanged)."""
     e, kind = entry, entry.get("event")
-    if kind is None or kind == "reading" or (kind == "target" and e.get("repeat")):
+    if kind in (None, "reading", "report") or (kind == "target" and e.get("repeat")):
         return None
     if kind == "mode":
         reasons = {"switch": "crew switch", "command": "commanded", "crew": "crew go-to"}

@@ -23,6 +23,9 @@
   the boat sends it itself when it is, ``AP_AHRS::set_home``), on request; q the
   identity.
 
+What went out that fly must act on (the mode in HEARTBEAT, GPS_RAW_INT's fix type, the
+reported target) is recorded as a ``report`` event when it changes (:func:`reported`).
+
 Default intervals (s; None: not streamed until asked) are :data:`STREAMS`'s; HEARTBEAT,
 SYSTEM_TIME and GLOBAL_POSITION_INT as before, GPS_RAW_INT, MISSION_CURRENT and
 POSITION_TARGET_GLOBAL_INT at 1 Hz (STREAM_EXTENDED_STATUS), ATTITUDE and HOME_POSITION
@@ -35,7 +38,7 @@ from __future__ import annotations
 
 import math
 
-from aslap.live.link import ARMED, CUSTOM, HOLD, degrees_e7, mavlink
+from aslap.live.link import ARMED, CUSTOM, HOLD, MODES, degrees_e7, mavlink
 from aslap.rehearsal.mission import MISSION_STATES
 
 HEARTBEAT, SYSTEM_TIME, GPS_RAW_INT, ATTITUDE, GLOBAL_POSITION_INT = 0, 2, 24, 30, 33
@@ -65,6 +68,7 @@ def send(boat, msg_id: int) -> None:
             status = mavlink.MAV_STATE_STANDBY if boat.mode == HOLD else mavlink.MAV_STATE_ACTIVE
         kind, ardupilot = mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
         mav.heartbeat_send(kind, ardupilot, base, boat.mode, status)
+        reported(boat, "HEARTBEAT", mode=MODES.get(boat.mode, str(boat.mode)))
     elif msg_id == SYSTEM_TIME:
         mav.system_time_send(int(round((boat.unix_start + boat.now) * 1e6)), ms)
     elif msg_id == GLOBAL_POSITION_INT:
@@ -80,6 +84,7 @@ def send(boat, msg_id: int) -> None:
         mav.gps_raw_int_send(
             usec, boat.gps.fix_type, lat, lon, 0, 65535, 65535, speed, 65535, boat.gps.satellites
         )
+        reported(boat, "GPS_RAW_INT", fix_type=boat.gps.fix_type)
     elif msg_id == ATTITUDE:
         mav.attitude_send(ms, 0.0, 0.0, boat.yaw, 0.0, 0.0, 0.0)
     elif msg_id == MISSION_CURRENT:
@@ -91,9 +96,20 @@ def send(boat, msg_id: int) -> None:
             mav.position_target_global_int_send(
                 ms, frame, TARGET_MASK, *target, 0.0, 0, 0, 0, 0, 0, 0, 0, 0
             )
+            reported(boat, "POSITION_TARGET_GLOBAL_INT", lat_int=target[0], lon_int=target[1])
     elif msg_id == HOME_POSITION and boat.gps.has_origin:  # home_is_set
         lat, lon = map(degrees_e7, boat.spec.start)
         mav.home_position_send(lat, lon, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, int(boat.now * 1e6))
+
+
+def reported(boat, message: str, **state) -> None:
+    """The boat's own record of what it told the link: an event ``report`` (``message``
+    and ``state``) the first time a ``message`` that went out (not lost, not in an
+    outage) says something new. Tests order fly's commands against these: fly cannot
+    act on what no packet has told it yet."""
+    if boat.sent_out and boat.reported.get(message) != state:
+        boat.reported[message] = state
+        boat._event("report", message=message, **state)
 
 
 def mission_current(boat, seq: int) -> None:
