@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 import re
+import socket
 from dataclasses import dataclass
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink loads its dialect (see the notes)
@@ -110,6 +111,14 @@ def parse_connection(text: str, what: str = "connection") -> Connection:
     )
 
 
+#: The receive buffer a UDP link asks of the system (bytes; Linux grants at most
+#: ``net.core.rmem_max``). What arrives while fly's one loop is busy (a decision, the
+#: maps) waits there: at the default 208 KiB a few hundred datagrams, a second of a
+#: fleet streaming positions at 5 Hz through one router, or of rehearsal boats at ×20;
+#: beyond it the system drops them unseen.
+UDP_RECEIVE_BUFFER = 4 << 20
+
+
 def open_link(conn: Connection, source_system: int, source_component: int):
     """A pymavlink connection (a ``mavfile``) speaking MAVLink 2; an InputError if the
     system refuses it (a port in use, no such device, a host that does not resolve)."""
@@ -127,6 +136,11 @@ def open_link(conn: Connection, source_system: int, source_component: int):
         raise InputError(f"cannot open {conn.text}: {reason}") from None
     except Exception as exc:  # pyserial's SerialException is not an OSError
         raise InputError(f"cannot open {conn.text}: {str(exc).splitlines()[0]}") from None
+    if isinstance(link, mavutil.mavudp):
+        try:
+            link.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER)
+        except OSError:  # the system keeps its own size
+            pass
     link.WIRE_PROTOCOL_VERSION = "2.0"
     link.mav = mavlink.MAVLink(link, srcSystem=source_system, srcComponent=source_component)
     link.mav.robust_parsing = True
