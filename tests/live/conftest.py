@@ -134,6 +134,41 @@ def interrupt(flight: subprocess.Popen, boats: Boats, until, timeout: float = 90
     return flight.returncode, out, err
 
 
+#: How many position targets may still reach a boat after it told fly something that
+#: stops fly commanding it (a mode, a lost fix, the crew's own target): those of fly's
+#: one loop pass under way when the news went out. A pass reads every packet waiting
+#: before it decides, and sends a boat at most one target (a decision's, or a resend
+#: ``--resend`` s after the last: ``aslap.live.fly``, ``Flight._turn``); a boat stamps a
+#: packet with the tick that handled it and its reports with the tick that sent them
+#: (``aslap.rehearsal.boats``). The bound depends on no clock, so the machine's load
+#: cannot break it: only a boat's tick late by a whole ``--resend`` could (3 s by
+#: default, 1 s in the flights that set it; a late tick under the suite's load is tens
+#: of milliseconds).
+IN_FLIGHT = 1
+
+
+def events(boats: Boats, robot: int, kind: str) -> list[dict]:
+    """``robot``'s boat's events of ``kind``, in its order."""
+    return [d for d in boats.lines() if d.get("robot") == robot and d.get("event") == kind]
+
+
+def targets_to(boats: Boats, robot: int) -> list[dict]:
+    """The position targets ``robot``'s boat received, in its order."""
+    kind = "SET_POSITION_TARGET_GLOBAL_INT"
+    return [d for d in boats.lines() if d.get("robot") == robot and d.get("type") == kind]
+
+
+def reported_between(boats: Boats, robot: int, message: str, condition) -> tuple[float, float]:
+    """The simulated times at which ``robot``'s boat first told the link a ``message``
+    for which ``condition(report)`` holds, and then the first one for which it does not
+    (inf if none): the boat's own record of what went out (``report`` events)."""
+    reports = [d for d in events(boats, robot, "report") if d["message"] == message]
+    start = next((i for i, d in enumerate(reports) if condition(d)), None)
+    assert start is not None, f"robot {robot}'s boat never reported such a {message}"
+    end = next((d["sim_time"] for d in reports[start:] if not condition(d)), float("inf"))
+    return reports[start]["sim_time"], end
+
+
 def log_of(folder: Path) -> pd.DataFrame:
     return pd.read_csv(folder / "readings.csv")
 

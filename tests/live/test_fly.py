@@ -22,7 +22,20 @@ from aslap.live.link import POSITION_ONLY, degrees_e7, mavlink
 from aslap.live.track import distance_m
 from tests.field.conftest import centre_start
 
-from .conftest import Boats, command, fly, free_ports, interrupt, log_of, wait_for
+from .conftest import (
+    IN_FLIGHT,
+    Boats,
+    command,
+    fly,
+    free_ports,
+    interrupt,
+    log_of,
+    reported_between,
+    wait_for,
+)
+
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
 
 STEP = re.compile(r"step (\d+): robot (\d) → \(([-\d.]+), ([-\d.]+)\) cell (\d+)")
 
@@ -162,8 +175,12 @@ def test_a_flight_under_loss_with_a_crew_takeover_an_outage_and_ctrl_c(
     t_guided = next(
         d["sim_time"] for d in modes if d["mode"] == "GUIDED" and d["sim_time"] > t_manual
     )
-    during = [d["sim_time"] for d in targets(lines, 0) if t_manual + 10 < d["sim_time"] < t_guided]
-    assert during == [], "aslap commanded a boat the crew had taken over"
+    # In the boat's own order: once a heartbeat saying MANUAL went out (not lost), at
+    # most the one target of fly's loop pass under way then reached it.
+    told, _ = reported_between(boats, 0, "HEARTBEAT", lambda r: r["mode"] == "MANUAL")
+    assert t_manual <= told < t_guided
+    during = [d["sim_time"] for d in targets(lines, 0) if told < d["sim_time"] < t_guided]
+    assert len(during) <= IN_FLIGHT, ("aslap commanded a boat the crew had taken over", during)
     assert any(d["sim_time"] > t_guided for d in targets(lines, 0)), "no resume"
     took = re.search(r"robot 0 \(.*\): MANUAL: aslap stopped commanding it", out)
     assert took, out

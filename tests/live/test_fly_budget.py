@@ -14,6 +14,9 @@ from tests.field.conftest import centre_start
 from .conftest import Boats, fly, free_ports
 from .test_fly_modes import received
 
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
+
 
 @pytest.mark.parametrize("mode", ["guided", "mission"])
 def test_boats_with_budgets_come_home_and_stop(tmp_path, model_dir, model, mode):

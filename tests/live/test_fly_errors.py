@@ -18,6 +18,9 @@ from tests.field.conftest import centre_start
 
 from .conftest import Boats, fly, free_ports, log_of
 
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
+
 
 def tree(root):
     return {

@@ -20,6 +20,9 @@ from tests.field.conftest import centre_start
 from .conftest import Boats, fly, free_ports
 from .test_fly_errors import refused
 
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
+
 GOAL = "below:-1.0"  # inside the synthetic survey's range of φ (−2.49 to 1.73)
 DECIDED = re.compile(r"step 1: robot (\d) → \([-\d.]+, [-\d.]+\) cell (\d+)")
 

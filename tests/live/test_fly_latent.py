@@ -28,6 +28,9 @@ from .test_fly import targets
 HOLD = re.compile(
     r"latent: hold boat (\d) at ([-\d.]+),([-\d.]+) for a latent sample \((\d+) left\)"
 )
+
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
 #: The boats at ×10: a latent reading 60 simulated seconds (6 s) after a boat stops, well
 #: after fly's first decision, which comes once the boats are heard.
 SLOW = ["--speedup", "10"]
@@ -108,18 +111,32 @@ def test_the_named_boat_is_held_for_its_latent_sample_and_flies_on(
 def test_without_a_latent_reading_the_dwell_releases_the_boat(
     tmp_path, model_dir, model, session_dir
 ):
-    """No latent reading comes: after --latent-dwell 2 s boat 0 is released, the sample
-    counted as not taken, and it flies on about 2 s (20 simulated s) after boat 1."""
+    """No latent reading comes: after --latent-dwell 3 s boat 0 is released, the sample
+    counted as not taken, and it flies on about 3 s (30 simulated s) after boat 1.
+
+    The dwell runs from the hold, decided before boat 1's plan, its commit and its
+    target; boat 0's first target comes after its release, a reading and a decision of
+    its own. So the gap is the dwell give or take a decision's latency (tenths of a
+    second on a loaded machine): it is checked within half the dwell below and 4 s
+    above, margins of 3× and more."""
+    dwell = 3.0
     port = free_ports(2)
     out, boats = fly_two_steps(
-        session_dir, port, ["--latent-dwell", "2"], tmp_path, model_dir, [], centre_start(model)
+        session_dir,
+        port,
+        ["--latent-dwell", f"{dwell:g}"],
+        tmp_path,
+        model_dir,
+        [],
+        centre_start(model),
     )
     assert len(HOLD.findall(out)) == 1
-    assert "latent: no latent reading from boat 0" in out and "in --latent-dwell 2 s" in out
+    assert "latent: no latent reading from boat 0" in out and "in --latent-dwell 3 s" in out
     lines = boats.lines()
     first0 = min(d["sim_time"] for d in targets(lines, 0))
     first1 = min(d["sim_time"] for d in targets(lines, 1))
-    assert 16.0 <= first0 - first1 <= 60.0, (first0, first1)
+    speedup = float(SLOW[1])
+    assert 0.5 * dwell * speedup <= first0 - first1 <= (dwell + 4.0) * speedup, (first0, first1)
     assert open_session(session_dir)[0].n_latent == 0
 
 

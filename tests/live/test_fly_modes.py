@@ -7,12 +7,17 @@ from __future__ import annotations
 import subprocess
 import time
 
+import pytest
+
 from aslap.live.link import GUIDED, mavlink
 from aslap.live.track import distance_m
 from tests.field.conftest import centre_start
 
 from .conftest import Boats, command, fly, free_ports, interrupt
 from .test_fly import decided
+
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
 
 
 def received(boats: Boats, kind: str, robot: int | None = None) -> list[dict]:

@@ -21,8 +21,23 @@ from aslap.live.link import degrees_e7, mavlink
 from aslap.live.signing import wall_stamp
 from tests.field.conftest import centre_start
 
-from .conftest import Boats, Flying, fly, free_ports, log_of, vehicles, wait_for
+from .conftest import (
+    IN_FLIGHT,
+    Boats,
+    Flying,
+    events,
+    fly,
+    free_ports,
+    log_of,
+    reported_between,
+    targets_to,
+    vehicles,
+    wait_for,
+)
 from .test_fly_errors import refused
+
+#: Each test flies: ``aslap boats`` and ``aslap fly`` processes (tests/conftest.py).
+pytestmark = pytest.mark.flight
 
 KEEP = ("--fence-policy", "keep")
 
@@ -34,10 +49,6 @@ def forger(tmp_path, port: int, sysid: int, seconds: float, key: bytes | None = 
     if key is not None:
         args.append(key.hex())
     return subprocess.Popen(args), out
-
-
-def events(boats: Boats, robot: int, kind: str) -> list[dict]:
-    return [d for d in boats.lines() if d.get("robot") == robot and d.get("event") == kind]
 
 
 def fly_until(session_dir, port: int, boats: Boats, until, timeout: float = 90) -> Flying:
@@ -213,14 +224,14 @@ def test_a_fix_lost_mid_mission_stops_commands_and_places_no_reading_then_resume
     during = {d["value"] for d in events(boats, 0, "reading") if 60.0 <= d["sim_time"] < 70.0}
     assert during and not set(log.loc[log["robot"] == 0, "value"]) & during
     assert (log["lat"] != 0).all()
-    # No target reached robot 0 from a second after the loss until the fix was back.
-    got = [
-        d["sim_time"]
-        for d in boats.lines()
-        if d.get("robot") == 0 and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
-    ]
-    assert not [t for t in got if 61.0 < t < 70.0]
-    assert [t for t in got if t > 70.0]
+    # In the boat's own order: once it had told fly of the loss (a GPS_RAW_INT without a
+    # fix went out), at most the one target of fly's loop pass under way then reached
+    # it, and none after, until it told fly the fix was back.
+    lost_at, back_at = reported_between(boats, 0, "GPS_RAW_INT", lambda r: r["fix_type"] < 3)
+    assert 60.0 <= lost_at < back_at
+    got = [d["sim_time"] for d in targets_to(boats, 0)]
+    assert len([t for t in got if lost_at < t < back_at]) <= IN_FLIGHT, (lost_at, back_at, got)
+    assert [t for t in got if t > back_at]
 
 
 def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model, session_dir):
@@ -234,14 +245,14 @@ def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model,
     assert "the crew gave it a target of their own" in flight.out
     crew = events(boats, 0, "crew-target")
     assert crew and crew[0]["sim_time"] >= 40
-    late = [
-        d["sim_time"]
-        for d in boats.lines()
-        if d.get("robot") == 0
-        and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
-        and d["sim_time"] > crew[0]["sim_time"] + 3.0
-    ]
-    assert late == [], "aslap overrode the crew's go-to"
+    # In the boat's own order: once it had reported the crew's target, at most the one
+    # target of fly's loop pass under way then reached it.
+    theirs = (degrees_e7(crew[0]["lat"]), degrees_e7(crew[0]["lon"]))
+    told, _ = reported_between(
+        boats, 0, "POSITION_TARGET_GLOBAL_INT", lambda r: (r["lat_int"], r["lon_int"]) == theirs
+    )
+    late = [d["sim_time"] for d in targets_to(boats, 0) if d["sim_time"] > told]
+    assert len(late) <= IN_FLIGHT, ("aslap overrode the crew's go-to", told, late)
     assert [
         d
         for d in boats.lines()
