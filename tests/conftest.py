@@ -46,6 +46,7 @@ def renamed_synthetic_log(path: Path, observables, latent: str):
 def pytest_configure(config):
     """The tests never read or write the user's cache (fits, downloads): a throwaway one
     unless ``ASLAP_CACHE_DIR`` names one (as ``.ci/run`` does)."""
+    config.stash[NICED] = False
     if not os.environ.get("ASLAP_CACHE_DIR"):
         os.environ["ASLAP_CACHE_DIR"] = tempfile.mkdtemp(prefix="aslap-test-cache-")
     if os.environ.get("PYTEST_XDIST_WORKER"):
@@ -55,6 +56,52 @@ def pytest_configure(config):
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
         threadpool_limits(1)
+
+
+#: The xdist group of the flights (pyproject.toml runs ``--dist loadgroup``).
+FLIGHTS = "flights"
+
+
+def pytest_collection_modifyitems(config, items):
+    """The suite's shape under pytest-xdist (``--dist loadgroup``, pyproject.toml): the
+    flights (tests marked ``flight``: an ``aslap boats`` and an ``aslap fly`` process
+    each, on the wall clock) are one group, run one after another on one worker and
+    first, so no two of them ever share the two cores with each other and a CPU-bound
+    test; every other test is grouped by its file, as ``--dist loadfile`` would (a
+    module's fixtures are built once)."""
+    root = config.rootpath
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            flight = item.get_closest_marker("flight") is not None
+            group = FLIGHTS if flight else item.path.relative_to(root).as_posix()
+            item.add_marker(pytest.mark.xdist_group(group))
+    items.sort(key=lambda item: item.get_closest_marker("flight") is None)
+
+
+#: How much nicer than the flights the other tests' workers run (``os.nice``).
+NICER = 10
+NICED = pytest.StashKey[bool]()
+
+
+@pytest.fixture(autouse=True)
+def _flights_first_on_the_cores(request):
+    """A worker gives way to the flights once it runs anything else: the flights run
+    first in their worker, at the priority they started with, and every other test
+    (and what it starts) runs ``NICER`` lower, so fly and the boats get a core when they
+    ask for one however busy the others keep the machine (Linux's scheduler weighs
+    nice 0 against nice 10 about 10 to 1). Only ever lowered: no privilege needed."""
+    flight = request.node.get_closest_marker("flight") is not None
+    if os.environ.get("PYTEST_XDIST_WORKER") and not flight and not request.config.stash[NICED]:
+        os.nice(NICER)
+        request.config.stash[NICED] = True
+    yield
+
+
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto`` (pyproject.toml): a worker per core for the tests that compute, and
+    one more for the flights, which mostly wait on the wall clock (and get the cores
+    first when they do not: :func:`_flights_first_on_the_cores`)."""
+    return len(os.sched_getaffinity(0)) + 1
 
 
 @pytest.fixture(scope="session")
