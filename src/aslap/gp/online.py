@@ -63,7 +63,7 @@ from numpy.typing import NDArray
 from scipy.linalg import cho_solve
 from scipy.linalg.lapack import dpotri
 from scipy.optimize import minimize
-from scipy.stats import chi2, norm
+from scipy.special import chdtr, chdtrc, ndtr
 
 from aslap.errors import NumericalError
 from aslap.gp.fit import SpatialModel
@@ -364,8 +364,10 @@ def calibration_pvalue(residuals: Array, variances: Array) -> float:
     k = len(r)
     z = r / np.sqrt(v)
     s = float(z @ z)
-    p_spread = 2.0 * min(float(chi2.cdf(s, k)), float(chi2.sf(s, k)))
-    p_mean = 2.0 * float(norm.sf(math.sqrt(k) * abs(float(z.mean()))))
+    # χ²_k's cdf and sf, and the normal's sf, as scipy.stats computes them (its chi2 and
+    # norm call these), without importing scipy.stats (0.3 s) into fly and sessions.
+    p_spread = 2.0 * min(float(chdtr(k, s)), float(chdtrc(k, s)))
+    p_mean = 2.0 * float(ndtr(-math.sqrt(k) * abs(float(z.mean()))))
     return min(1.0, 2.0 * min(p_spread, p_mean))
 
 
