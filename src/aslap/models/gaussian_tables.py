@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import sparse
 
+from aslap.gp import arrays
 from aslap.models.axis_tables import AxisTables, Located, bilinear_matrix, slope_weights
 from aslap.models.propagation import hat_expectations
 from aslap.models.table_cache import TableCache
@@ -72,6 +73,19 @@ def hosvd(values: Array, tol: float) -> tuple[Array, list[Array]]:
         if float(np.abs(approx - values).max()) <= tol or full:
             return core, factors
         tail_tol /= 2.0
+
+
+def cached_hosvd(values: Array, tol: float) -> tuple[Array, list[Array]]:
+    """:func:`hosvd`, kept in the user cache between runs (:mod:`aslap.gp.arrays`)."""
+    core, *factors = arrays.cached(
+        "tucker", [__file__], {"tol": float(tol)}, [values], lambda: _flat(hosvd(values, tol))
+    )
+    return core, factors
+
+
+def _flat(decomposition: tuple[Array, list[Array]]) -> list[Array]:
+    core, factors = decomposition
+    return [core, *factors]
 
 
 class GaussianTables(AxisTables):
@@ -126,7 +140,7 @@ class GaussianTables(AxisTables):
         self._plain_factors: list[list[tuple[Array, Array]]] = []
         for c, (values, _, tol) in enumerate(tables):
             if decompositions is None:
-                core, factors = hosvd(values, tol)
+                core, factors = cached_hosvd(values, tol)
             else:
                 core, factors = decompositions[c]
             self.decompositions_.append((core, factors))

@@ -23,6 +23,7 @@ from aslap.data.fetch import DATASETS, cached_path
 from aslap.data.survey import Survey, load_survey
 from aslap.data.synthetic import mission_day_fields, synthetic_survey
 from aslap.errors import InputError
+from aslap.gp import arrays, fit, kernels
 from aslap.gp.fit import SpatialModel, dense_posterior_mean, fit_gp, pool_samples
 from aslap.gp.incremental import KernelRows
 from aslap.gp.kernels import RBF
@@ -272,11 +273,18 @@ def _ground_truth(
     """Each quantity's posterior mean at the cell centres, from every sample."""
     # Ground truth from every sample, pooled in squares of 1/32 of each field's length
     # scale (pool_samples: exact for co-located samples, (size/ℓ)² otherwise).
+    # Kept in the user cache between runs (aslap.gp.arrays): the dense solves are most
+    # of a world's build once the fits are cached.
     truth_all = {}
     for k, model in spatial.items():
         pos, val, counts = pool_samples(xy, norm[k], float(model.kernel.length_scale) / 32)
-        truth_all[k] = dense_posterior_mean(
-            model, pos, val[:, 0], grid.centres, model.noise / counts
+        args = (model, pos, val[:, 0], grid.centres, model.noise / counts)
+        (truth_all[k],) = arrays.cached(
+            "truth",
+            [fit.__file__, kernels.__file__],
+            model.to_dict(),
+            args[1:],
+            lambda args=args: [dense_posterior_mean(*args)],
         )
     return truth_all
 
