@@ -78,6 +78,7 @@ class Flight:
         self.latent: LatentFeed | None = None
         self.holds = Holds(config.latent_samples, config.latent_dwell)
         self._noted: set = set()
+        self._handlers: dict = {}  # the signal handlers _catch_stops replaced
 
     # ------------------------------------------------------------------ the run
     def run(self) -> dict:
@@ -113,8 +114,12 @@ class Flight:
                 start.check_starts(self.radio, model)
                 fencing.prepare_fences(self.radio, model, cfg, self.folder, self.say)
                 start.take_control(self.radio, cfg, self.say)
-                self._resume()
-                self._loop()
+                self._catch_stops()  # from here a Ctrl-C is a stop, never an abort
+                try:
+                    self._resume()
+                    self._loop()
+                finally:
+                    self._release_stops()
             finally:
                 if self.journal is not None:
                     self.journal.close()
@@ -203,13 +208,23 @@ class Flight:
     def _on_signal(self, signum, frame) -> None:
         self.stop = True
 
-    def _loop(self) -> None:
-        handlers = {}
+    def _catch_stops(self) -> None:
+        """From now on SIGINT, SIGTERM and SIGHUP set :attr:`stop` (the loop ends at its
+        next pass and commits), until :meth:`_release_stops`."""
         for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             try:
-                handlers[s] = signal.signal(s, self._on_signal)
+                self._handlers[s] = signal.signal(s, self._on_signal)
             except ValueError:  # not the main thread (a library caller): no handlers
                 pass
+
+    def _release_stops(self) -> None:
+        """The handlers from before :meth:`_catch_stops` back (a second Ctrl-C during
+        the last commit aborts it, as before the loop)."""
+        while self._handlers:
+            s, h = self._handlers.popitem()
+            signal.signal(s, h)
+
+    def _loop(self) -> None:
         session = self.session
         # A reading is the boat's (robot, time, value): its place comes from the track,
         # so a sonde log read again by a resumed flight, placed anew, is still a repeat.
@@ -232,8 +247,7 @@ class Flight:
         finally:
             self.stats.loop_wall += time.perf_counter() - w0
             self.stats.loop_cpu += time.process_time() - c0
-            for s, h in handlers.items():
-                signal.signal(s, h)
+            self._release_stops()
             self._finish()
 
     def _place(self, c: Contact) -> None:
