@@ -42,6 +42,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aslap.errors import NumericalError
+from aslap.gp import arrays
+from aslap.models import axis_tables
 from aslap.models.axis_tables import AxisTables
 
 Array = NDArray[np.float64]
@@ -88,11 +90,22 @@ def mode_grams(bumps: list[Array], weights: Array) -> tuple[list[Array], float]:
     return out, float(w @ (np.prod(gram, axis=0) @ w))
 
 
+def cp_start(shape: tuple[int, ...], rank: int, rng: np.random.Generator) -> list[Array]:
+    """:func:`cp_als`'s random starting factors (r_s, Q) for a tensor of ``shape``."""
+    return [rng.standard_normal((r, rank)) for r in shape]
+
+
 def cp_als(X: Array, rank: int, rng: np.random.Generator, sweeps: int = 300) -> tuple:
     """A rank-``rank`` CP decomposition of the tensor X by alternating least squares:
     weights λ (Q,) and unit-norm factors A_s (r_s, Q); and its relative error."""
+    return cp_als_from(X, cp_start(X.shape, rank, rng), sweeps)
+
+
+def cp_als_from(X: Array, start: list[Array], sweeps: int = 300) -> tuple:
+    """:func:`cp_als` from the starting factors ``start`` (r_s, Q)."""
     S = X.ndim
-    A = [rng.standard_normal((r, rank)) for r in X.shape]
+    A = [np.array(a, dtype=np.float64) for a in start]
+    rank = A[0].shape[1]
     letters = "abcdefgh"[:S]
     norm = float(np.linalg.norm(X))
     err = np.inf
@@ -120,6 +133,11 @@ def cp_als(X: Array, rank: int, rng: np.random.Generator, sweeps: int = 300) -> 
             break
         err = new
     return lam, A, err
+
+
+def _cp_arrays(core: Array, start: list[Array]) -> list[Array]:
+    lam, factors, err = cp_als_from(core, start)
+    return [lam, np.array(err), *factors]
 
 
 class SeparableMoments:
@@ -201,8 +219,14 @@ class SeparableMoments:
         self.core = np.einsum(
             f"i,{','.join(f'{c}i' for c in letters)}->{letters}", w, *proj, optimize=True
         )
-        Q = min(CP_RANK, self.core.size)
-        self.cp_weights, self.cp_factors, self.cp_error = cp_als(self.core, Q, rng)
+        # The CP fit (most of the build) is kept in the user cache (aslap.gp.arrays),
+        # keyed by the core and its random start, which is drawn either way (so the
+        # generator moves on as it would).
+        start = cp_start(self.core.shape, min(CP_RANK, self.core.size), rng)
+        lam, error, *factors = arrays.cached(
+            "cp", [__file__], {}, [self.core, *start], lambda: _cp_arrays(self.core, start)
+        )
+        self.cp_weights, self.cp_factors, self.cp_error = lam, factors, float(error)
 
     def _check_size(self) -> None:
         rows = [self.axis.n_nodes * int(k) for k in self.axis.n_sd]
@@ -228,8 +252,17 @@ class SeparableMoments:
         self._cp_upper = np.triu_indices(Q)
         a, b = self._cp_upper
         self._pair_weights = self.cp_weights[a] * self.cp_weights[b] * np.where(a == b, 1.0, 2.0)
-        self._mean_tables = [self.axis.tabulate(s, U) for s, U in enumerate(self.bases)]
-        self._product_tables = [self.axis.tabulate(s, P) for s, P in enumerate(self._products)]
+        # Kept in the user cache (aslap.gp.arrays), keyed by the functions and the axes.
+        ax = self.axis
+        key = {"nodes": ax.n_nodes, "sds": ax.n_sd.tolist(), "log_step": ax.log_step}
+        tables = arrays.cached(
+            "separable-tables",
+            [__file__, axis_tables.__file__],
+            key,
+            [ax.low, ax.step, ax.sd_lo, *self.bases, *self._products],
+            lambda: [ax.tabulate(s % S, U) for s, U in enumerate(self.bases + self._products)],
+        )
+        self._mean_tables, self._product_tables = tables[:S], tables[S:]
         self._core_path = np.einsum_path(
             f"{letters},{','.join(f'n{c}' for c in letters)}->n",
             self.core,
