@@ -16,6 +16,7 @@ Usage::
 
     python scripts/flake_check.py --runs 20 [--out docs/flake-check.md] [--keep DIR]
         [-- PYTEST_ARGS…]   (e.g. -- -k fix_lost: only some flights)
+    python scripts/flake_check.py --tally DIR [DIR…]   (the table of runs kept before)
 """
 
 from __future__ import annotations
@@ -112,8 +113,15 @@ def main(argv=None) -> int:
     p.add_argument("--keep", type=Path, help="keep each run's JUnit XML and log here")
     cores = len(os.sched_getaffinity(0))
     p.add_argument("--cores", type=int, default=cores, help=f"load workers (default {cores})")
+    p.add_argument("--tally", type=Path, nargs="+", help="no run: the table of the runs kept here")
     p.add_argument("pytest_args", nargs="*", help="more pytest arguments for the flights")
     args = p.parse_args(argv)
+    if args.tally:
+        results = [outcomes(x) for d in args.tally for x in sorted(d.glob("flights-*.xml"))]
+        if not results:
+            p.error("--tally: no flights-*.xml in " + ", ".join(map(str, args.tally)))
+        print(table(results))
+        return 1 if any(o == "failed" for run in results for o in run.values()) else 0
     if args.runs < 1 or args.cores < 1:
         p.error("--runs and --cores must be at least 1")
     work = args.keep or Path(tempfile.mkdtemp(prefix="aslap-flake-"))
