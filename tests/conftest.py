@@ -23,6 +23,13 @@ DEFAULT_LAC_HERTEL = (
 )
 
 
+#: The xdist group of the flights (pyproject.toml runs ``--dist loadgroup``).
+FLIGHTS = "flights"
+#: How much nicer than the flights the other tests' workers run (``os.nice``).
+NICER = 10
+NICED = pytest.StashKey[bool]()  # whether this worker has given way to the flights
+
+
 def renamed_synthetic_log(path: Path, observables, latent: str):
     """The synthetic survey (every 4th sample) as a sonde log at ``path`` whose two
     observables and latent are named ``observables`` and ``latent``; returns the
@@ -50,25 +57,21 @@ def pytest_configure(config):
     if not os.environ.get("ASLAP_CACHE_DIR"):
         os.environ["ASLAP_CACHE_DIR"] = tempfile.mkdtemp(prefix="aslap-test-cache-")
     if os.environ.get("PYTEST_XDIST_WORKER"):
-        # The workers are the parallelism (pytest-xdist, one per core): one BLAS thread
-        # each, and for the commands they run, rather than two workers of two threads
-        # each on two cores.
+        # The workers are the parallelism (pytest-xdist, one per core and the flights'):
+        # one BLAS thread each, and for the commands they run, rather than two workers of
+        # two threads each on two cores.
         for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
             os.environ.setdefault(var, "1")
         threadpool_limits(1)
-
-
-#: The xdist group of the flights (pyproject.toml runs ``--dist loadgroup``).
-FLIGHTS = "flights"
 
 
 def pytest_collection_modifyitems(config, items):
     """The suite's shape under pytest-xdist (``--dist loadgroup``, pyproject.toml): the
     flights (tests marked ``flight``: an ``aslap boats`` and an ``aslap fly`` process
     each, on the wall clock) are one group, run one after another on one worker and
-    first, so no two of them ever share the two cores with each other and a CPU-bound
-    test; every other test is grouped by its file, as ``--dist loadfile`` would (a
-    module's fixtures are built once)."""
+    first, so two flights never compete with each other for the cores; every other
+    test is grouped by its file, as ``--dist loadfile`` would (a module's fixtures are
+    built once), and gives the flights the cores first (:func:`_flights_first_on_the_cores`)."""
     root = config.rootpath
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
@@ -76,11 +79,6 @@ def pytest_collection_modifyitems(config, items):
             group = FLIGHTS if flight else item.path.relative_to(root).as_posix()
             item.add_marker(pytest.mark.xdist_group(group))
     items.sort(key=lambda item: item.get_closest_marker("flight") is None)
-
-
-#: How much nicer than the flights the other tests' workers run (``os.nice``).
-NICER = 10
-NICED = pytest.StashKey[bool]()
 
 
 @pytest.fixture(autouse=True)
