@@ -4,6 +4,9 @@ computed again and replaced; the cache off or unwritable computes every time."""
 
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -91,3 +94,26 @@ def test_the_cache_off_or_unwritable_computes_every_time(cache, monkeypatch):
     got = arrays.cached("test", CODE, {}, [x], compute)
     arrays.cached("test", CODE, {}, [x], compute)
     assert len(calls) == 4 and got[1] == 3.0
+
+
+def test_two_at_once_compute_it_once(cache):
+    """Two threads (separate lock descriptions, as two processes) want one entry: one
+    computes, the other waits for it and reads it."""
+    x = np.arange(12.0).reshape(3, 4)
+    calls, got = [], []
+
+    def compute():
+        calls.append(1)
+        time.sleep(0.3)
+        return [x * 2]
+
+    def want():
+        got.append(arrays.cached("test", CODE, {}, [x], compute)[0])
+
+    threads = [threading.Thread(target=want) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(10)
+    assert len(calls) == 1 and len(got) == 2
+    assert all(g.tobytes() == (x * 2).tobytes() for g in got)

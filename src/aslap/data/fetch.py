@@ -6,11 +6,14 @@ the authors' public repository at a fixed commit and checks its hash.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import hashlib
 import os
 import tempfile
 import urllib.error
 import urllib.request
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +49,29 @@ def cache_dir() -> Path:
         return Path(os.environ["ASLAP_CACHE_DIR"])
     base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
     return Path(base) / "aslap"
+
+
+@contextlib.contextmanager
+def computing(entry: Path) -> Iterator[None]:
+    """While one process computes the cache ``entry`` (a fit, g's tables, an array of
+    :mod:`aslap.gp.arrays`), the others that want it wait, then find it written: a
+    sweep's workers, or a test suite's, building the same world compute it once. An
+    exclusive ``fcntl.flock`` on a file in ``locks/`` of :func:`cache_dir` (the kernel
+    drops it however its holder exits); one that cannot be taken (an unwritable cache)
+    is skipped, each process then computing its own."""
+    locks = cache_dir() / "locks"
+    try:
+        locks.mkdir(parents=True, exist_ok=True)
+        name = f"{entry.parent.name}-{entry.name}.lock"
+        fd = os.open(locks / name, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # and the lock with it
 
 
 def dataset(name: str) -> Dataset:

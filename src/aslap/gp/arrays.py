@@ -10,7 +10,8 @@ differently). A result read is therefore the one computing would give, to the bi
 saves a world's build most of its time once its fits are cached (issue 33: every test
 and every ``aslap simulate`` builds one). ``ASLAP_ARRAY_CACHE=0`` turns it off; an entry
 that cannot be read, or holds other arrays than asked for, is computed again and
-replaced; a cache that cannot be written is skipped.
+replaced; a cache that cannot be written is skipped. Processes that want an entry at the
+same time compute it once (:func:`aslap.data.fetch.computing`).
 
 Written by hand: numpy's ``.npy`` format and the project's atomic writes are the parts;
 what goes into a key is specific to each result.
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from aslap.data.fetch import cache_dir
+from aslap.data.fetch import cache_dir, computing
 from aslap.gp.fit import arithmetic
 from aslap.io import atomic_write, json_text, sha256_hex
 
@@ -69,14 +70,16 @@ def cached(
     """``compute()`` (float64 arrays), or what it gave before for the same key
     (:func:`entry`; the module notes)."""
     path = entry(kind, code, settings, inputs)
-    if path is not None:
-        got = _read(path)
-        if got is not None:
-            return got
-    arrays = [np.asarray(a, dtype=np.float64) for a in compute()]
-    if path is not None:
-        _write(path, arrays)
-    return arrays
+    if path is None:
+        return [np.asarray(a, dtype=np.float64) for a in compute()]
+    got = _read(path)
+    if got is None:
+        with computing(path):  # another process computing it: wait, then read it
+            got = _read(path)
+            if got is None:
+                got = [np.asarray(a, dtype=np.float64) for a in compute()]
+                _write(path, got)
+    return got
 
 
 def _read(path: Path) -> list[Array] | None:

@@ -14,7 +14,8 @@ Building the same world again (every ``aslap experiment`` on the same survey) th
 skips the fits, most of its build time, and gets the same hyperparameters to the bit
 (JSON floats round-trip).
 ``ASLAP_FIT_CACHE=0`` turns it off; an entry that cannot be read or holds no valid
-answer is fitted again and replaced.
+answer is fitted again and replaced. Processes fitting the same at once fit it once
+(:func:`aslap.data.fetch.computing`).
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ try:
 except ImportError:  # numpy < 2 kept it elsewhere: the key then goes without it
     _umath = None
 
-from aslap.data.fetch import cache_dir
+from aslap.data.fetch import cache_dir, computing
 from aslap.gp import kernels
 from aslap.gp.kernels import RBF
 from aslap.io import atomic_write, json_text, sha256_hex
@@ -116,8 +117,13 @@ def fit_gp(
     kept = _read_fit(entry)
     if kept is not None:
         return SpatialModel(kept[0], kept[1], mean)
-    model = _maximum_likelihood(X, y, length_scale, length_bounds, mean)
-    if entry is not None:
+    if entry is None:
+        return _maximum_likelihood(X, y, length_scale, length_bounds, mean)
+    with computing(entry):  # another process fitting the same: wait, then read it
+        kept = _read_fit(entry)
+        if kept is not None:
+            return SpatialModel(kept[0], kept[1], mean)
+        model = _maximum_likelihood(X, y, length_scale, length_bounds, mean)
         _write_fit(entry, model)
     return model
 

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from aslap.data.fetch import cache_dir
+from aslap.data.fetch import cache_dir, computing
 from aslap.gp.fit import arithmetic
 from aslap.io import atomic_write, json_text, sha256_hex
 from aslap.models import axis_tables, propagation
@@ -73,10 +73,15 @@ class TableCache:
     def read(self) -> tuple[list[Array], list[Array]]:
         """The built tables: from the cache, else built (and kept)."""
         flat = self._load()
-        if flat is None:
-            tables, plains = self.tables.built(self.steps)
-            self._write(tables + (plains if self.tables.folded else []))
-            return tables, plains
+        if flat is None and self.entry is not None:
+            with computing(self.entry):  # another process building them: wait, read
+                flat = self._load()
+                if flat is None:
+                    tables, plains = self.tables.built(self.steps)
+                    self._write(tables + (plains if self.tables.folded else []))
+                    return tables, plains
+        elif flat is None:
+            return self.tables.built(self.steps)
         arrays, at = [], 0
         for rows, cols in self.shapes:
             arrays.append(flat[at : at + rows * cols].reshape(rows, cols))
