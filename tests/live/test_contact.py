@@ -10,7 +10,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from aslap.live.contact import Contact
+from aslap.live.contact import Contact, reached_within
 from aslap.live.fleet import Vehicle
 from aslap.live.hold import Holds
 from aslap.live.link import ARMED, GUIDED, mavlink, parse_connection
@@ -77,6 +77,28 @@ def test_arrival_within_the_radius_and_a_late_reached_for_the_target_before():
     assert c.arrived_at is None
     c.position(fix(100, 45.00096, -73.0), 0.0)  # 4.4 m short: within 5 m
     assert c.arrived_at is not None
+
+
+def test_a_late_reached_for_the_neighbouring_target_before_is_no_arrival():
+    """Every move is to a neighbouring cell (41 m here): the boat stopped where it
+    reached the target before (1.5 m short of it, within WP_RADIUS, on the side of the
+    next one), and its MISSION_ITEM_REACHED is handled only after the next target is set
+    (a decision that took long): no arrival, 39.5 m away. (With a reach of a whole cell
+    it was one: fly sent the next target while the boat had not yet been sent this one;
+    seen by scripts/flake_check.py, issue 33.) Near the new target, a REACHED counts."""
+    cell, north = (41.0, 41.0), 1 / 111_195.0  # degrees of latitude per metre
+    spec = Vehicle(0, parse_connection("udpin:127.0.0.1:14551"), 1, "temp_c")
+    c = Contact(spec, None, False, (-10.0, 40.0), 20.5, reached_within(20.5, cell))
+    c.gps(gps_raw(10**6, 3), 0.0)
+    c.position(fix(0, 45.0 + 1.5 * north, -73.0), 0.0)
+    c.set_target(45.0 + 41 * north, -73.0, 8)
+    c.reached()
+    assert c.arrived_at is None
+    c.position(fix(8000, 45.0 + 39 * north, -73.0), 0.0)
+    c.arrived_at = None  # as if the fix had not come: the REACHED alone
+    c.reached()
+    assert c.arrived_at is not None
+    assert reached_within(1.0, (3.0, 4.0)) == 1.5 and reached_within(30.0, cell) == 30.0
 
 
 def beat(mode, armed=True, kind=11, autopilot=3):

@@ -44,6 +44,17 @@ BOOT_TIME_MAX = 1e8
 SENT_KEPT = 64
 
 
+def reached_within(radius: float, cell: tuple[float, float]) -> float:
+    """How near its target a boat may be for its MISSION_ITEM_REACHED to count as
+    arrival (m): the acceptance ``radius``, or half the smaller side of a ``cell`` (m)
+    if that is more (a boat may stop outside a small ``--radius``, within its own
+    WP_RADIUS). Never near a whole cell: a move is to a neighbouring cell, so the boat
+    that sent the REACHED of the target before stands about a cell from the new one, and
+    that REACHED can still wait in the socket when the new target is set (a decision
+    that took long); it must not count for the new one."""
+    return max(float(radius), 0.5 * float(min(cell)))
+
+
 class Contact:
     """A boat of the fleet (:class:`~aslap.live.fleet.Vehicle`) on its ``link``."""
 

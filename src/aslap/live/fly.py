@@ -44,7 +44,7 @@ from aslap.field.lock import writer_lock
 from aslap.field.store import commit, take_journal, write_outputs
 from aslap.live import commands, fencing, start
 from aslap.live.check import check_fleet
-from aslap.live.contact import Contact
+from aslap.live.contact import Contact, reached_within
 from aslap.live.fleet import Vehicle
 from aslap.live.health import Health
 from aslap.live.hold import Holds
@@ -149,7 +149,7 @@ class Flight:
         cfg = self.config
         w = self.session.model.world
         radius = cfg.radius or 0.5 * float(min(w.grid.cell))
-        reach = max(radius, float(max(w.grid.cell)))
+        reach = reached_within(radius, w.grid.cell)
         for spec in self.fleet:
             link = self.radio.link_for(spec.connection)
             col = np.asarray(w.survey.column(self.session.robot_sensor(spec.robot)), float)
