@@ -60,7 +60,9 @@ def test_another_input_setting_kind_or_source_is_another_entry(cache, tmp_path):
     assert len(calls) == 6
 
 
-@pytest.mark.parametrize("damage", ["empty", "cut", "text", "wrong count"])
+@pytest.mark.parametrize(
+    "damage", ["empty", "cut", "text", "wrong count", "negative count", "negative ndim"]
+)
 def test_a_damaged_entry_is_computed_again_and_replaced(cache, damage):
     x = np.random.default_rng(3).standard_normal((8, 2))
     compute, calls = counted(x)
@@ -74,7 +76,12 @@ def test_a_damaged_entry_is_computed_again_and_replaced(cache, damage):
         path.write_text("not an array")
     else:
         flat = np.load(path)
-        flat[0] = 7.0  # seven arrays announced, three kept
+        if damage == "wrong count":
+            flat[0] = 7.0  # seven arrays announced, three kept
+        elif damage == "negative count":
+            flat[0] = -1.0
+        else:
+            flat[1] = -1.0  # the first array's number of dimensions
         np.save(path, flat)
     got = arrays.cached("test", CODE, {}, [x], compute)
     assert len(calls) == 2

@@ -90,9 +90,14 @@ def _read(path: Path) -> list[Array] | None:
         if flat.dtype != np.float64 or flat.ndim != 1:
             return None
         count, at, shapes = int(flat[0]), 1, []
+        if not 0 <= count <= len(flat):
+            return None
         for _ in range(count):
             ndim = int(flat[at])
-            shapes.append(tuple(int(v) for v in flat[at + 1 : at + 1 + ndim]))
+            shape = tuple(int(v) for v in flat[at + 1 : at + 1 + ndim])
+            if not 0 <= ndim <= 32 or len(shape) != ndim or min(shape, default=0) < 0:
+                return None
+            shapes.append(shape)
             at += 1 + ndim
         out = []
         for shape in shapes:
