@@ -4,6 +4,9 @@ import numpy as np
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
+from aslap.config import ScenarioConfig
+from aslap.world.scenario import build_world
+
 
 def fixed_gp(model, noise):
     k = model.kernel
@@ -31,3 +34,19 @@ def test_oracle_floor_is_g_of_the_true_observables(synthetic_world):
     gp = fixed_gp(g.model_, g.model_.noise).fit(g.X_, g.y_ - g.model_.mean)
     direct = np.mean((g.model_.mean + gp.predict(w.truth) - w.latent_truth) ** 2)
     assert abs(direct - w.oracle_floor()) < 1e-9
+
+
+def test_a_world_read_from_the_cache_is_the_computed_one_to_the_bit(monkeypatch):
+    """The ground truth's dense solves and g's table decompositions read back from the
+    user cache (aslap.gp.arrays) are those a build with that cache off computes."""
+    cfg = ScenarioConfig(data="synthetic", seed=3, grid=(14, 16))
+    build_world(cfg)  # fills the cache (or finds it filled)
+    cached = build_world(cfg)
+    monkeypatch.setenv("ASLAP_ARRAY_CACHE", "0")
+    fresh = build_world(cfg)
+    assert cached.truth.tobytes() == fresh.truth.tobytes()
+    assert cached.latent_truth.tobytes() == fresh.latent_truth.tobytes()
+    a, b = cached.latent_map.expectations_, fresh.latent_map.expectations_
+    for (core_a, fa), (core_b, fb) in zip(a.decompositions_, b.decompositions_, strict=True):
+        assert core_a.tobytes() == core_b.tobytes()
+        assert all(x.tobytes() == y.tobytes() for x, y in zip(fa, fb, strict=True))
