@@ -152,10 +152,15 @@ def events(boats: Boats, robot: int, kind: str) -> list[dict]:
     return [d for d in boats.lines() if d.get("robot") == robot and d.get("event") == kind]
 
 
-def targets_to(boats: Boats, robot: int) -> list[dict]:
-    """The position targets ``robot``'s boat received, in its order."""
+def targets(lines: list[dict], robot: int) -> list[dict]:
+    """The position targets ``robot``'s boat received (of its record ``lines``), in order."""
     kind = "SET_POSITION_TARGET_GLOBAL_INT"
-    return [d for d in boats.lines() if d.get("robot") == robot and d.get("type") == kind]
+    return [d for d in lines if d.get("robot") == robot and d.get("type") == kind]
+
+
+def targets_to(boats: Boats, robot: int) -> list[dict]:
+    """:func:`targets` of the boats' record as it is now."""
+    return targets(boats.lines(), robot)
 
 
 def reported_between(boats: Boats, robot: int, message: str, condition) -> tuple[float, float]:

@@ -31,6 +31,7 @@ from .conftest import (
     interrupt,
     log_of,
     reported_between,
+    targets,
     wait_for,
 )
 
@@ -46,14 +47,6 @@ def decided(out: str) -> dict[int, list[tuple[int, int]]]:
     for m in STEP.finditer(out):
         got[int(m.group(2))].append(int(m.group(5)))
     return got
-
-
-def targets(lines: list[dict], robot: int) -> list[dict]:
-    return [
-        d
-        for d in lines
-        if d.get("robot") == robot and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
-    ]
 
 
 def distinct(seq: list) -> list:

@@ -22,8 +22,7 @@ from aslap.field.latent import LATENT_JOURNAL
 from aslap.field.store import new_session
 from tests.field.conftest import centre_start
 
-from .conftest import Boats, Flying, fly, free_ports, vehicles, wait_for
-from .test_fly import targets
+from .conftest import Boats, Flying, fly, free_ports, targets, vehicles, wait_for
 
 HOLD = re.compile(
     r"latent: hold boat (\d) at ([-\d.]+),([-\d.]+) for a latent sample \((\d+) left\)"
