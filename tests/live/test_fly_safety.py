@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -284,6 +285,57 @@ def test_kill_9_while_every_boat_is_in_manual_loses_no_reading(
     logged = {tuple(r) for r in log[["robot", "time", "lat", "lon", "value"]].to_numpy()}
     assert rows <= logged and len(rows) >= 10
     assert journal.read_text().splitlines() == ["robot,time,lat,lon,value"]  # taken in
+
+
+#: How long before a kill a reading the boats sent must be in the session: its way to
+#: fly (loopback), the next fix that places it (5 Hz simulated, 10 ms of wall time at
+#: ×20) and fly's loop pass, with room for a loaded machine (issue 34).
+KILL_MARGIN_S = 0.5
+
+
+def test_kill_9_at_random_moments_loses_no_reading_the_boats_sent(
+    tmp_path, model_dir, model, session_dir
+):
+    """Boats commanded, readings at 100 a second (5 Hz simulated × 20, two boats): fly
+    killed with SIGKILL at three random moments (seeded), each followed by ``session
+    recover``. Every reading the boats' own record says went out more than
+    :data:`KILL_MARGIN_S` before a kill, from that flight's first placed reading of the
+    boat on, is in the session's log: judged against what the boats sent, not against
+    the journal."""
+    rng = np.random.default_rng(3400)
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--rate", "5", start=centre_start(model))
+    journal = session_dir / "journal.csv"
+    kills = []
+    try:
+        for _ in range(3):
+            rows = len(journal.read_text().splitlines()) if journal.exists() else 0
+            flight = Flying(session_dir, vehicles(port), *KEEP)
+            wait_for(
+                lambda r=rows: journal.exists() and len(journal.read_text().splitlines()) > r + 5,
+                60,
+            )
+            time.sleep(rng.uniform(1.0, 3.0))
+            kills.append(time.time())
+            assert flight.stop(signal.SIGKILL) == -signal.SIGKILL
+            assert main(["session", "recover", str(session_dir)]) == 0
+    finally:
+        boats.stop()
+    logged = {(int(r), float(v)) for r, v in log_of(session_dir)[["robot", "value"]].to_numpy()}
+    sent = [d for d in boats.lines() if d.get("event") == "reading" and not d["lost"]]
+    starts = [0.0, *kills[:-1]]
+    for k, (start, kill) in enumerate(zip(starts, kills, strict=True)):
+        for robot in (0, 1):
+            mine = [
+                d for d in sent if d["robot"] == robot and start < d["wall"] <= kill - KILL_MARGIN_S
+            ]
+            # A reading older than the boat's first fix fly heard cannot be placed
+            # (aslap.live.track): the count starts at the flight's first placed one.
+            heard = [d["wall"] for d in mine if (robot, d["value"]) in logged]
+            assert heard, f"flight {k} placed no reading of robot {robot}"
+            due = [d for d in mine if d["wall"] >= min(heard)]
+            missing = [d for d in due if (robot, d["value"]) not in logged]
+            assert len(due) >= 20 and not missing, (k, robot, len(due), missing[:5])
 
 
 def test_a_boat_that_ignores_aslap_and_a_sensor_that_stops_are_said(

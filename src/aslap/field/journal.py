@@ -3,12 +3,14 @@ decision needs it, so that a flight killed between two decisions (``kill -9``, a
 up, a power cut) loses nothing it had received.
 
 ``SESSION_DIR/journal.csv`` holds ``robot,time,lat,lon,value`` (the session's reading
-columns, floats written to round-trip exactly), appended as readings are placed and
-synced at least once a second and before every decision. A commit of the session
-makes its rows redundant (the session takes a whole reading once: a journal row already
-in the log is a repeat), so a resumed flight or ``aslap session recover`` takes in what
-the log lacks, commits it, and starts the journal afresh. A line cut by a crash, or one
-that does not parse, is skipped.
+columns, floats written to round-trip exactly). Each append goes to the operating
+system at once (``os.write`` on the file, no buffer of Python's in between), so a
+``kill -9`` of fly loses no reading it placed; the file is fsynced at least once a
+second and before every decision, so a power cut loses at most the last second. A
+commit of the session makes its rows redundant (the session takes a whole reading once:
+a journal row already in the log is a repeat), so a resumed flight or ``aslap session
+recover`` takes in what the log lacks, commits it, and starts the journal afresh. A line
+cut by a crash, or one that does not parse, is skipped.
 """
 
 from __future__ import annotations
@@ -34,13 +36,20 @@ class Journal:
     def __init__(self, folder: str | Path):
         self.path = Path(folder) / JOURNAL
         new = not self.path.exists()
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
-        self.file = os.fdopen(fd, "ab")
-        if new or self.path.stat().st_size == 0:
-            self.file.write(HEADER)
-        self._dirty = new
+        # O_APPEND: every write lands whole at the end, after what is there.
+        self.fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        self._dirty = False
+        if new or os.fstat(self.fd).st_size == 0:
+            self._write(HEADER)
         self._synced = -math.inf
         self.rows = 0
+
+    def _write(self, data: bytes) -> None:
+        """All of ``data`` to the operating system now (a write may take only part)."""
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self.fd, view) :]
+        self._dirty = True
 
     def append(self, rows) -> None:
         """Rows (robot, utc, lat, lon, value, …) as :class:`~aslap.live.contact.Contact`
@@ -51,9 +60,8 @@ class Journal:
             f"{int(r[0])},{float(r[1])!r},{float(r[2])!r},{float(r[3])!r},{float(r[4])!r}\n"
             for r in rows
         ]
-        self.file.write("".join(lines).encode())
+        self._write("".join(lines).encode())
         self.rows += len(lines)
-        self._dirty = True
 
     def sync(self, force: bool = False) -> None:
         """Sync what was appended, if a second has passed since the last sync (or
@@ -61,14 +69,14 @@ class Journal:
         now = time.monotonic()
         if not self._dirty or (not force and now - self._synced < SYNC_EVERY):
             return
-        self.file.flush()
-        os.fsync(self.file.fileno())
+        os.fsync(self.fd)
         self._dirty, self._synced = False, now
 
     def close(self) -> None:
-        if not self.file.closed:
+        if self.fd is not None:
             self.sync(force=True)
-            self.file.close()
+            os.close(self.fd)
+            self.fd = None
 
 
 def read_journal(folder: str | Path) -> pd.DataFrame:

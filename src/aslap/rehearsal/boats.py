@@ -396,12 +396,16 @@ def open_fleet(
 
 
 class Recorder:
-    """``--record``: one JSON line per dict, flushed at once (others read it live)."""
+    """``--record``: one JSON line per dict, flushed at once (others read it live), with
+    the wall clock's UTC seconds when it was recorded (``wall``): a message sent is
+    recorded as it goes out, so a test can tell what went out before a moment of its
+    own (a kill of fly)."""
 
     def __init__(self, path):
         self.file = open(path, "a", encoding="utf-8")  # closed by close()
 
     def __call__(self, entry: dict) -> None:
+        entry = {"wall": round(time.time(), 6)} | entry
         self.file.write(json.dumps(entry, default=_plain) + "\n")
         self.file.flush()
 
