@@ -273,7 +273,8 @@ def test_kill_9_while_every_boat_is_in_manual_loses_no_reading(
     journal = session_dir / "journal.csv"
     try:
         flight = Flying(session_dir, vehicles(port), *KEEP)
-        wait_for(lambda: journal.exists() and len(journal.read_text().splitlines()) > 10, 60)
+        wait_for(lambda: journal.exists() and len(journal.read_text().splitlines()) > 100, 60)
+        kill = time.time()
         flight.stop(signal.SIGKILL)
         kept = journal.read_text().splitlines()[1:]
         assert open_session(session_dir)[0].n_readings == 0  # nothing was committed
@@ -283,14 +284,46 @@ def test_kill_9_while_every_boat_is_in_manual_loses_no_reading(
     log = log_of(session_dir)
     rows = {tuple(float(v) for v in line.split(",")) for line in kept}
     logged = {tuple(r) for r in log[["robot", "time", "lat", "lon", "value"]].to_numpy()}
-    assert rows <= logged and len(rows) >= 10
+    assert rows <= logged and len(rows) >= 100
     assert journal.read_text().splitlines() == ["robot,time,lat,lon,value"]  # taken in
+    assert_sent_are_logged(boats, session_dir, [kill])  # what the boats sent, too
 
 
 #: How long before a kill a reading the boats sent must be in the session: its way to
 #: fly (loopback), the next fix that places it (5 Hz simulated, 10 ms of wall time at
 #: ×20) and fly's loop pass, with room for a loaded machine (issue 34).
 KILL_MARGIN_S = 0.5
+
+
+def assert_sent_are_logged(boats: Boats, session_dir, kills: list[float]) -> None:
+    """Every reading the boats' record says went out more than :data:`KILL_MARGIN_S`
+    before each kill (wall clock), from that flight's first placed reading of the boat
+    on (the flight between the kill before and this one), is in the session's log."""
+    log = log_of(session_dir)
+    times: dict[tuple[int, float], list[float]] = {}
+    for r, t, v in log[["robot", "time", "value"]].to_numpy():
+        times.setdefault((int(r), float(v)), []).append(float(t))
+
+    def logged(d: dict) -> bool:
+        # The boat's value, and its time (the boats' UTC, to the millisecond fly reads):
+        # a boat holding still sends one value again and again.
+        return any(abs(t - d["utc"]) < 0.005 for t in times.get((d["robot"], d["value"]), ()))
+
+    sent = [d for d in boats.lines() if d.get("event") == "reading" and not d["lost"]]
+    starts = [0.0, *kills[:-1]]
+    for k, (start, kill) in enumerate(zip(starts, kills, strict=True)):
+        for robot in (0, 1):
+            mine = [
+                d for d in sent if d["robot"] == robot and start < d["wall"] <= kill - KILL_MARGIN_S
+            ]
+            # A reading older than the boat's first fix fly heard cannot be placed
+            # (aslap.live.track): the count starts at the flight's first placed one.
+            heard = [d["wall"] for d in mine if logged(d)]
+            assert heard, f"flight {k} placed no reading of robot {robot}"
+            due = [d for d in mine if d["wall"] >= min(heard)]
+            missing = [d for d in due if not logged(d)]
+            gaps = [(round(d["wall"] - kill, 3), d["sim_time"]) for d in missing]
+            assert len(due) >= 20 and not missing, (k, robot, len(due), len(missing), gaps[:8])
 
 
 def test_kill_9_at_random_moments_loses_no_reading_the_boats_sent(
@@ -321,21 +354,7 @@ def test_kill_9_at_random_moments_loses_no_reading_the_boats_sent(
             assert main(["session", "recover", str(session_dir)]) == 0
     finally:
         boats.stop()
-    logged = {(int(r), float(v)) for r, v in log_of(session_dir)[["robot", "value"]].to_numpy()}
-    sent = [d for d in boats.lines() if d.get("event") == "reading" and not d["lost"]]
-    starts = [0.0, *kills[:-1]]
-    for k, (start, kill) in enumerate(zip(starts, kills, strict=True)):
-        for robot in (0, 1):
-            mine = [
-                d for d in sent if d["robot"] == robot and start < d["wall"] <= kill - KILL_MARGIN_S
-            ]
-            # A reading older than the boat's first fix fly heard cannot be placed
-            # (aslap.live.track): the count starts at the flight's first placed one.
-            heard = [d["wall"] for d in mine if (robot, d["value"]) in logged]
-            assert heard, f"flight {k} placed no reading of robot {robot}"
-            due = [d for d in mine if d["wall"] >= min(heard)]
-            missing = [d for d in due if (robot, d["value"]) not in logged]
-            assert len(due) >= 20 and not missing, (k, robot, len(due), missing[:5])
+    assert_sent_are_logged(boats, session_dir, kills)
 
 
 def test_a_boat_that_ignores_aslap_and_a_sensor_that_stops_are_said(
@@ -453,7 +472,8 @@ def test_check_says_whether_a_flight_would_work_and_changes_nothing(
         label = f"robot {r} (udpin:127.0.0.1:{port + r})"
         assert f"{label}: link 127.0.0.1:" in out and f"system {r + 1} component 1" in out
         assert f"{label}: armed, GUIDED" in out and f"{label}: GPS fix type 3, 12 satellites" in out
-        assert f"{label}: SYSID_MYGCS 255, SYSID_ENFORCE 0" in out
+        gcs = "GCS parameters (names before ArduPilot 4.7): SYSID_MYGCS 255, SYSID_ENFORCE 0"
+        assert f"{label}: {gcs}" in out
         assert f"{label}: FENCE_ENABLE 0, FENCE_TYPE 6, FENCE_ACTION 1, FENCE_RADIUS 1000" in out
         assert f"{label}: readings flowing" in out and "s from this computer's" in out
     assert "check: a flight would work" in out and "problem:" not in out
@@ -475,3 +495,40 @@ def test_check_says_whether_a_flight_would_work_and_changes_nothing(
         assert any(f"robot {r}" in p and "SYSID_ENFORCE 1" in p for p in problems), res.stdout
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: --check: a flight would not work")
+
+
+def test_check_reads_ardupilot_47s_names_and_warns_when_aslap_counts_as_the_gcs(
+    tmp_path, model_dir, model, session_dir
+):
+    """Boats of ArduPilot 4.7's parameter names: --check says the names the boat has;
+    a GCS range MAV_GCS_SYSID..MAV_GCS_SYSID_HI that includes aslap's system 250 is a
+    warning (exit 0); MAV_OPTIONS bit 0 with the GCS 255 only shuts aslap out (exit 2)."""
+    port = free_ports(2)
+    names = ("--param-names", "4.7")
+    wide = ("--param", "MAV_GCS_SYSID=200", "--param", "MAV_GCS_SYSID_HI=255")
+    boats = Boats(tmp_path, model_dir, port, *names, *wide, start=centre_start(model))
+    try:
+        res = fly(session_dir, vehicles(port), "--check", timeout=60)
+    finally:
+        boats.stop()
+    assert res.returncode == 0, res.stdout + res.stderr
+    for r in (0, 1):
+        label = f"robot {r} (udpin:127.0.0.1:{port + r})"
+        gcs = "GCS parameters (ArduPilot 4.7+ names): MAV_GCS_SYSID 200, MAV_GCS_SYSID_HI 255"
+        assert f"{label}: {gcs}, MAV_OPTIONS 0" in res.stdout, res.stdout
+        warning = f"warning: {label}: MAV_GCS_SYSID..MAV_GCS_SYSID_HI 200..255 includes aslap's"
+        assert warning in res.stdout
+    port = free_ports(2)
+    shut = Boats(
+        tmp_path, model_dir, port, *names, "--param", "MAV_OPTIONS=1", start=centre_start(model)
+    )
+    try:
+        res = fly(session_dir, vehicles(port), "--check", timeout=60)
+    finally:
+        shut.stop()
+    assert res.returncode == 2, res.stdout + res.stderr
+    problems = [line for line in res.stdout.splitlines() if line.startswith("problem:")]
+    for r in (0, 1):
+        assert any(
+            f"robot {r}" in p and "answered none" in p and "MAV_OPTIONS" in p for p in problems
+        )

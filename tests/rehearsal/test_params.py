@@ -154,3 +154,51 @@ def test_param_option_values_reach_the_boats(model):
     """--param FENCE_RADIUS=30 (as parsed) is every boat's FENCE_RADIUS."""
     boats, _, _ = fleet_of(model, team="z1:1,z2:1", params=(parse_param("fence_radius=30"),))
     assert [b.params["FENCE_RADIUS"] for b in boats] == [30.0, 30.0]
+
+
+def test_ardupilot_47s_names_replace_the_sysid_ones(model):
+    """--param-names 4.7: MAV_SYSID, MAV_GCS_SYSID (255), MAV_GCS_SYSID_HI (0) and
+    MAV_OPTIONS (0) answered; SYSID_MYGCS and SYSID_ENFORCE unanswered, as unknown
+    names are; the boat's system id lands in MAV_SYSID."""
+    (boat,), (g,), _ = fleet_of(model, sysid_base=3, param_names="4.7")
+    for name in (b"MAV_SYSID", b"MAV_GCS_SYSID", b"MAV_GCS_SYSID_HI", b"MAV_OPTIONS"):
+        g.mav.param_request_read_send(3, 1, name, -1)
+    for name in (b"SYSID_MYGCS", b"SYSID_ENFORCE", b"SYSID_THISMAV"):
+        g.mav.param_request_read_send(3, 1, name, -1)
+    g.run(0.0, 0.5)
+    got = {v[0]: v[1] for v in values(g)}
+    assert got == {"MAV_SYSID": 3, "MAV_GCS_SYSID": 255, "MAV_GCS_SYSID_HI": 0, "MAV_OPTIONS": 0}
+
+
+@pytest.mark.parametrize(
+    ("params", "heard"),
+    [
+        ((("MAV_OPTIONS", 1),), {255}),  # bit 0: the GCS (255) and the boat itself only
+        ((("MAV_OPTIONS", 2),), {200, 250, 255}),  # another bit: no enforcement
+        ((("MAV_OPTIONS", 1), ("MAV_GCS_SYSID", 200), ("MAV_GCS_SYSID_HI", 250)), {200, 250}),
+        ((("MAV_OPTIONS", 1), ("MAV_GCS_SYSID", 250), ("MAV_GCS_SYSID_HI", 200)), {250}),
+        ((("SYSID_ENFORCE", 1), ("SYSID_MYGCS", 200)), {200}),  # old names, stored anew
+    ],
+)
+def test_mav_options_bit_0_and_the_gcs_range_decide_who_is_heard(model, params, heard):
+    """Under 4.7's names: a packet from 200, 250 or 255 is handled where MAV_OPTIONS
+    bit 0 is clear, or its sender lies in MAV_GCS_SYSID..MAV_GCS_SYSID_HI (HI below the
+    id: the id alone)."""
+    (boat,), (g,), _ = fleet_of(model, param_names="4.7", params=params)
+    got = set()
+    for sysid in (200, 250, 255):
+        sender = mavlink.MAVLink(g.out, srcSystem=sysid, srcComponent=190)
+        sender.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        if boat.guard.accepts(g.out.take()[0]):
+            got.add(sysid)
+    assert got == heard
+
+
+def test_a_name_of_the_other_generation_is_one_error(model_dir, model):
+    """MAV_OPTIONS on 4.6's names (and SYSID_* is stored anew on 4.7's): one error line,
+    exit 2, naming the parameter and the option that has it."""
+    lat, lon = centre_start(model)
+    code, _, err = run(["boats", "--model", str(model_dir), "--team", "z1:1", "--start",
+                        f"{lat},{lon}", "--param", "MAV_OPTIONS=1", "--duration", "0"])  # fmt: skip
+    assert code == 2 and len(err) == 1
+    assert "MAV_OPTIONS" in err[0] and "--param-names 4.7" in err[0]

@@ -141,6 +141,15 @@ from aslap.cli.base import cli, needs_live, parse_start, signing_options
     "SYSID_ENFORCE=1). Repeatable.",
 )
 @click.option(
+    "--param-names",
+    type=click.Choice(["4.6", "4.7"]),
+    default="4.6",
+    show_default=True,
+    help="The ArduPilot firmware whose parameter names the boats answer to: 4.7 renamed "
+    "SYSID_THISMAV, SYSID_MYGCS and SYSID_ENFORCE to MAV_SYSID, MAV_GCS_SYSID (with "
+    "MAV_GCS_SYSID_HI) and MAV_OPTIONS bit 0.",
+)
+@click.option(
     "--crew-fence-circle",
     "crew_circles",
     multiple=True,

@@ -2,10 +2,21 @@
 nothing on any boat: it asks for parameters (PARAM_REQUEST_READ) and the home position
 (MAV_CMD_REQUEST_MESSAGE), and sends no other command, no stream rate, no fence, no
 target. For each boat it prints the link's source and signing, arming and mode, the GPS
-fix and satellites, home, ``SYSID_MYGCS`` and ``SYSID_ENFORCE``, the fence parameters
-(and whether ``--fence-policy check`` would enable the area), whether readings flow, and
-the boat's clock against this computer's. Every reason a flight would not work is a
-``problem:`` line; the command then exits 2.
+fix and satellites, home, the GCS parameters, the fence parameters (and whether
+``--fence-policy check`` would enable the area), whether readings flow, and the boat's
+clock against this computer's. Every reason a flight would not work is a ``problem:``
+line; the command then exits 2.
+
+**The GCS parameters, under both names.** Before ArduPilot 4.7 they are SYSID_MYGCS
+(the GCS's system id) and SYSID_ENFORCE (1: take packets only from it and the vehicle
+itself: ``GCS_Common.cpp``, ``accept_packet``); 4.7 renamed them MAV_GCS_SYSID and
+bit 0 of MAV_OPTIONS, and added MAV_GCS_SYSID_HI, which makes the GCS the range
+MAV_GCS_SYSID..MAV_GCS_SYSID_HI where it is not below MAV_GCS_SYSID
+(``libraries/GCS_MAVLink/GCS.cpp``, ``var_info``). Both sets are read; a boat answers
+the set its firmware has, and the line says which. Enforcement that shuts out aslap's
+``--source-system`` is a problem; a GCS id or range that *includes* it is a warning:
+the boat then takes aslap's heartbeat for its ground station's, and a crew station
+that falls silent would not trigger the GCS failsafe while aslap runs.
 """
 
 from __future__ import annotations
@@ -20,7 +31,10 @@ from aslap.live.link import mavlink
 
 #: Seconds to listen for the streams once every boat is heard.
 LISTEN_S = 3.0
-GCS_PARAMS = ("SYSID_MYGCS", "SYSID_ENFORCE")
+#: The GCS parameters before ArduPilot 4.7, and under 4.7's names (module notes).
+GCS_OLD = ("SYSID_MYGCS", "SYSID_ENFORCE")
+GCS_NEW = ("MAV_GCS_SYSID", "MAV_GCS_SYSID_HI", "MAV_OPTIONS")
+GCS_PARAMS = (*GCS_OLD, *GCS_NEW)
 
 
 def check_fleet(radio, model, config, say) -> list[str]:
@@ -84,17 +98,11 @@ def _parameters(c, missing, fence, latest, config, say) -> list[str]:
     if len(missing) == len(GCS_PARAMS) + len(FENCE_PARAMS):
         out.append(
             f"it answered none of aslap's parameter reads: it may take packets only from its "
-            f"GCS (SYSID_ENFORCE 1 with SYSID_MYGCS other than aslap's system "
-            f"{config.source_system}; GCS_Common.cpp, accept_packet), and would ignore "
-            "every command"
+            f"GCS (SYSID_ENFORCE 1, or MAV_OPTIONS bit 0 on ArduPilot 4.7+, with a GCS id "
+            f"other than aslap's system {config.source_system}; GCS_Common.cpp, "
+            "accept_packet), and would ignore every command"
         )
-    say(f"{label}: {_values(p, GCS_PARAMS, missing)}")
-    gcs = {n: p[n] for n in GCS_PARAMS if n in p and n not in missing}
-    if gcs.get("SYSID_ENFORCE", 0) == 1 and gcs.get("SYSID_MYGCS") != config.source_system:
-        out.append(
-            f"SYSID_ENFORCE 1 and SYSID_MYGCS {gcs.get('SYSID_MYGCS', 0):g}: the boat ignores "
-            f"aslap's system {config.source_system} (GCS_Common.cpp, accept_packet)"
-        )
+    out += _gcs(label, {n: p[n] for n in GCS_PARAMS if n in p and n not in missing}, config, say)
     say(f"{label}: {_values(p, FENCE_PARAMS, missing)}")
     if config.fence_policy != "keep":
         if not all(n in p and n not in missing for n in FENCE_PARAMS):
@@ -104,6 +112,57 @@ def _parameters(c, missing, fence, latest, config, say) -> list[str]:
             if lines and config.fence_policy == "check":
                 out.append(lines[0])
     return out
+
+
+def gcs_ids(gcs: dict) -> tuple[str, bool | None, range | None]:
+    """Which names a boat answered (``"4.7"``, ``"4.6"`` or ``""``), whether it takes
+    packets only from its GCS (None: unknown) and the system ids it takes for its GCS
+    (None: unknown), from its answered GCS parameters (module notes)."""
+    if any(n in gcs for n in GCS_NEW):
+        options, lo = gcs.get("MAV_OPTIONS"), gcs.get("MAV_GCS_SYSID")
+        enforced = None if options is None else bool(int(options) & 1)
+        if lo is None:
+            return "4.7", enforced, None
+        hi = gcs.get("MAV_GCS_SYSID_HI", lo)
+        return "4.7", enforced, range(int(lo), max(int(lo), int(hi)) + 1)
+    if any(n in gcs for n in GCS_OLD):
+        enforce, lo = gcs.get("SYSID_ENFORCE"), gcs.get("SYSID_MYGCS")
+        ids = None if lo is None else range(int(lo), int(lo) + 1)
+        return "4.6", None if enforce is None else int(enforce) == 1, ids
+    return "", None, None
+
+
+def _gcs(label: str, gcs: dict, config, say) -> list[str]:
+    """The GCS parameters said under the names the boat has; a lockout is a problem,
+    aslap counted as the GCS a warning."""
+    names, enforced, ids = gcs_ids(gcs)
+    me = config.source_system
+    if names == "4.7":
+        say(f"{label}: GCS parameters (ArduPilot 4.7+ names): {_answered(gcs, GCS_NEW)}")
+        switch, who = "MAV_OPTIONS bit 0", "MAV_GCS_SYSID..MAV_GCS_SYSID_HI"
+    elif names == "4.6":
+        say(f"{label}: GCS parameters (names before ArduPilot 4.7): {_answered(gcs, GCS_OLD)}")
+        switch, who = "SYSID_ENFORCE 1", "SYSID_MYGCS"
+    else:
+        say(f"{label}: GCS parameters: none answered ({', '.join(GCS_PARAMS)})")
+        return []
+    shown = "?" if ids is None else f"{ids.start}" + (f"..{ids.stop - 1}" if len(ids) > 1 else "")
+    if enforced and ids is not None and me not in ids:
+        return [
+            f"{switch} and {who} {shown}: the boat ignores aslap's system {me} "
+            "(GCS_Common.cpp, accept_packet)"
+        ]
+    if ids is not None and me in ids:
+        say(
+            f"warning: {label}: {who} {shown} includes aslap's system {me}: the boat takes "
+            "aslap's heartbeat for its ground station's, so a crew station that falls silent "
+            "would not trigger the GCS failsafe while aslap runs"
+        )
+    return []
+
+
+def _answered(gcs: dict, names) -> str:
+    return ", ".join(f"{n} {gcs[n]:g}" if n in gcs else f"{n} ?" for n in names)
 
 
 def _readings(c, say) -> list[str]:

@@ -5,8 +5,9 @@ loop and said at most once a minute per boat and kind while it lasts.
   logger stopped, or ``--value-name`` / ``--value-component`` name the wrong sender).
 - **Not closing on its target**: a commanded boat that got no closer than
   :data:`CLOSER_M` in :data:`CLOSING_S` seconds: it may not take aslap's commands
-  (``SYSID_ENFORCE`` 1 with ``SYSID_MYGCS`` not aslap's ``--source-system``:
-  ``GCS_Common.cpp``, ``accept_packet``), or something holds it (a fence edge, a
+  (``SYSID_ENFORCE`` 1 with ``SYSID_MYGCS`` not aslap's ``--source-system``, on
+  ArduPilot 4.7+ MAV_OPTIONS bit 0 and MAV_GCS_SYSID: ``GCS_Common.cpp``,
+  ``accept_packet``), or something holds it (a fence edge, a
   shore, the crew's RC).
 - **Readings waiting on a later fix**: the oldest reading waiting is more than
   :data:`AHEAD_S` seconds newer than the latest fix: the fix is lost, or (a sonde log,
@@ -98,7 +99,7 @@ class Health:
                 (
                     f"not closing on its target ({d:.0f} m away, no closer in "
                     f"{wall - since:.0f} s): does it take commands from aslap's system id? "
-                    "(SYSID_ENFORCE, SYSID_MYGCS), "
+                    "(SYSID_ENFORCE, SYSID_MYGCS; on ArduPilot 4.7+ MAV_OPTIONS, MAV_GCS_SYSID), "
                     "or is something holding it?"
                 ),
             )

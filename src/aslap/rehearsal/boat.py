@@ -95,8 +95,9 @@ class BoatSpec:
     inclusion circles (lat, lon, radius m), the MAVLink 2 signing key (32 bytes, None:
     no signing), the first fix (s), GPS losses and sensor stops as (start, end) (s), the
     readings' component id (None: the autopilot's), the companion's boot (s after the
-    autopilot's), the crew's go-tos as (time, lat, lon) (s, degrees) and the stop (s)
-    after which it sends a latent reading (None: never; :mod:`.readings`)."""
+    autopilot's), the crew's go-tos as (time, lat, lon) (s, degrees), the stop (s)
+    after which it sends a latent reading (None: never; :mod:`.readings`) and the
+    firmware generation whose parameter names it answers to (:mod:`.params`)."""
 
     robot: int
     sysid: int
@@ -123,6 +124,7 @@ class BoatSpec:
     companion_boot_offset: float = 7.3
     crew_gotos: tuple[tuple[float, float, float], ...] = ()
     latent_after: float | None = None
+    param_names: str = "4.6"
 
 
 class _Gate:
@@ -165,7 +167,7 @@ class Boat:
         self.unix_start, self.log = unix_start, log
         boot = [("SYSID_THISMAV", spec.sysid), ("WP_RADIUS", spec.wp_radius)]
         boot.append(("FENCE_OPTIONS", 2 if spec.fence_union else 0))
-        self.params = Params(*boot, *spec.params)
+        self.params = Params(*boot, *spec.params, names=spec.param_names)
         self._gate = _Gate(self, link)
         self.mav = mavlink.MAVLink(self._gate, spec.sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True

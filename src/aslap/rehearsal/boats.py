@@ -58,6 +58,7 @@ from aslap.rehearsal.options import (
     parse_sensor_stop,
     parse_window,
 )
+from aslap.rehearsal.params import GENERATIONS, Params
 from aslap.rehearsal.params import check as check_param
 from aslap.rehearsal.probes import LatentProbe, TruthProbe, team_of
 
@@ -135,7 +136,8 @@ class BoatsConfig:
     ``fix_after``: every boat's first fix (simulated s); ``gps_losses``,
     ``sensor_stops``, ``crew_gotos``: per robot; ``value_component``: the readings'
     component id (None: the autopilot's), its boot ``companion_boot_offset`` s after
-    the autopilot's."""
+    the autopilot's; ``param_names``: ``"4.6"`` or ``"4.7"``, the firmware whose
+    parameter names the boats answer to (``--param-names``, :mod:`.params`)."""
 
     host: str = "127.0.0.1"
     port: int = 14551
@@ -164,6 +166,7 @@ class BoatsConfig:
     companion_boot_offset: float = 7.3
     crew_gotos: tuple[CrewGoto, ...] = ()
     latent_after: float | None = None
+    param_names: str = "4.6"
 
     def __post_init__(self):
         positive = {"--speed": self.speed, "--rate": self.rate, "--speedup": self.speedup}
@@ -187,6 +190,9 @@ class BoatsConfig:
             raise InputError(f"--port must be 1..65535, got {self.port}")
         object.__setattr__(self, "mode", check_mode(self.mode, "--mode"))
         object.__setattr__(self, "params", tuple(check_param(n, v) for n, v in self.params))
+        if self.param_names not in GENERATIONS:
+            raise InputError(f"--param-names must be one of {', '.join(GENERATIONS)}")
+        Params(*self.params, names=self.param_names)  # a name of the other generation: error
         object.__setattr__(self, "crew_fence", tuple(check_circle(*c) for c in self.crew_fence))
         if self.signing_key is not None and len(self.signing_key) != 32:
             raise InputError(f"--signing-key: a key has 32 bytes, got {len(self.signing_key)}")
@@ -236,6 +242,7 @@ class BoatsConfig:
             companion_boot_offset=self.companion_boot_offset,
             crew_gotos=tuple((g.time, g.lat, g.lon) for g in self.crew_gotos if g.robot == robot),
             latent_after=self.latent_after,
+            param_names=self.param_names,
         )
 
 

@@ -6,7 +6,9 @@ ArduPilot's.
 ``GCS_MAVLINK::accept_packet``; before it ``Rover/GCS_Mavlink.cpp``,
 ``GCS_MAVLINK_Rover::accept_packet``): with SYSID_ENFORCE 1 a packet is handled only
 if it comes from the vehicle's own system, from SYSID_MYGCS (default 255), or is RADIO
-or RADIO_STATUS (which radios inject); anything else is dropped without a word.
+or RADIO_STATUS (which radios inject); anything else is dropped without a word. Under
+ArduPilot 4.7's names the switch is bit 0 of MAV_OPTIONS and the GCS is the range
+MAV_GCS_SYSID..MAV_GCS_SYSID_HI (:mod:`.params`).
 
 **Signing** (``libraries/GCS_MAVLink/GCS_Signing.cpp``): with a key, a packet is taken
 only if its signature is genuine and its timestamp new for its stream, or, unsigned,
@@ -61,9 +63,10 @@ class Guard:
             if "signature" in str(getattr(msg, "reason", "")):
                 self._refuse(bytes(msg.data))
             return False
-        if not int(self.params["SYSID_ENFORCE"]) or kind in UNSIGNED_OK:
+        if not self.params.gcs_enforced() or kind in UNSIGNED_OK:
             return True
-        return msg.get_srcSystem() in (self.sysid, int(self.params["SYSID_MYGCS"]))
+        src = msg.get_srcSystem()
+        return src == self.sysid or src in self.params.gcs_ids()
 
     def _refuse(self, packet: bytes) -> None:
         if len(packet) < 12:

@@ -20,6 +20,15 @@ Rover's defaults and types, and the vehicle side of the MAVLink parameter protoc
   (``GSCALAR(fs_ekf_action, …, FS_EKF_HOLD)``), acted on by ``Rover/ekf_check.cpp``
   (``failsafe_ekf_event``, :mod:`.gps`).
 
+**Renamed** (``--param-names 4.7``): ArduPilot 4.7 moved the GCS parameters into
+``libraries/GCS_MAVLink/GCS.cpp`` (``var_info``): SYSID_THISMAV became MAV_SYSID,
+SYSID_MYGCS became MAV_GCS_SYSID, SYSID_ENFORCE became bit 0 of MAV_OPTIONS, and
+MAV_GCS_SYSID_HI (default 0) makes the GCS a range of system ids, MAV_GCS_SYSID to
+MAV_GCS_SYSID_HI, where it is not below MAV_GCS_SYSID. A boat of those names has no
+SYSID_* parameter at all (a read of one goes unanswered); a setting given under an old
+name is stored under the new one. (The ArduPilot copy this project can read predates
+the rename: the names and the range follow issue 34's reading of it.)
+
 A boat's store starts from these, then its spec's own settings (system id, arrival
 radius, the union option), then ``BoatSpec.params``. Changing SYSID_THISMAV is kept but
 takes effect, as on a vehicle, only after a reboot (never, here).
@@ -80,13 +89,28 @@ DEFAULTS: dict[str, Param] = {
     "WP_RADIUS": Param(2.0, REAL32),
 }
 NAMES = sorted(DEFAULTS)
+#: The old names that ArduPilot 4.7 renamed, and what they became (module notes).
+RENAMED = {"SYSID_THISMAV": "MAV_SYSID", "SYSID_MYGCS": "MAV_GCS_SYSID"}
+#: The parameters of a boat of ArduPilot 4.7's names.
+DEFAULTS_47: dict[str, Param] = {
+    n: p for n, p in DEFAULTS.items() if n not in (*RENAMED, "SYSID_ENFORCE")
+} | {
+    "MAV_GCS_SYSID": Param(255, INT16),
+    "MAV_GCS_SYSID_HI": Param(0, INT16),
+    "MAV_OPTIONS": Param(0, INT16),
+    "MAV_SYSID": Param(1, INT16),
+}
+#: Every name a boat of either generation keeps (``--param`` takes any of them).
+KNOWN = DEFAULTS | DEFAULTS_47
+#: ``--param-names``: the firmware generation whose names the boats answer to.
+GENERATIONS = {"4.6": DEFAULTS, "4.7": DEFAULTS_47}
 
 
 def stored(name: str, value: float) -> float | None:
     """What ``AP_Param::set_float`` keeps of ``value`` for ``name`` (None: ignored)."""
     if not math.isfinite(value):
         return None
-    kind = DEFAULTS[name].type
+    kind = KNOWN[name].type
     if kind == REAL32:
         return float(np.float32(value))
     lo, hi = RANGES[kind]
@@ -98,13 +122,15 @@ def check(name: str, value, option: str = "--param") -> tuple[str, float]:
     integer within its type's range for an integer parameter; an InputError names
     ``option`` and what would be valid."""
     key = str(name).strip().upper()
-    if key not in DEFAULTS:
-        raise InputError(f"{option}: unknown parameter {name!r}; the boats keep {', '.join(NAMES)}")
+    if key not in KNOWN:
+        raise InputError(
+            f"{option}: unknown parameter {name!r}; the boats keep {', '.join(sorted(KNOWN))}"
+        )
     try:
         number = float(value)
     except (TypeError, ValueError):
         raise InputError(f"{option} {key}: the value must be a number, got {value!r}") from None
-    kind = DEFAULTS[key].type
+    kind = KNOWN[key].type
     if not math.isfinite(number):
         raise InputError(f"{option} {key}: the value must be finite, got {value!r}")
     if kind != REAL32:
@@ -126,14 +152,47 @@ def parse_param(text: str) -> tuple[str, float]:
 
 class Params(dict):
     """A boat's parameters, name → value (float), defaults first (see the module notes);
-    ``on_set(name, value)`` is told of each value a PARAM_SET keeps."""
+    ``names`` the generation (:data:`GENERATIONS`); ``on_set(name, value)`` is told of
+    each value a PARAM_SET keeps."""
 
-    def __init__(self, *settings: tuple[str, float], on_set=None):
-        super().__init__({n: float(DEFAULTS[n].default) for n in NAMES})
+    def __init__(self, *settings: tuple[str, float], names: str = "4.6", on_set=None):
+        self.generation, self.table = names, GENERATIONS[names]
+        self.names = sorted(self.table)
+        super().__init__({n: float(self.table[n].default) for n in self.names})
         for name, value in settings:
             key, kept = check(name, value, "params")
-            self[key] = kept
+            self._boot(key, kept)
         self.on_set = on_set
+
+    def _boot(self, key: str, value: float) -> None:
+        """A setting at boot, under this generation's name for it."""
+        if key in self.table:
+            self[key] = value
+        elif key in RENAMED and RENAMED[key] in self.table:
+            self[RENAMED[key]] = value
+        elif key == "SYSID_ENFORCE" and "MAV_OPTIONS" in self.table:
+            options = int(self["MAV_OPTIONS"])
+            self["MAV_OPTIONS"] = float(options | 1 if value else options & ~1)
+        else:
+            raise InputError(
+                f"params: {key} is not a parameter of ArduPilot {self.generation}'s names "
+                f"(--param-names {'4.6' if self.generation == '4.7' else '4.7'} has it)"
+            )
+
+    def gcs_enforced(self) -> bool:
+        """Whether only the GCS (and the vehicle's own system) is heard: SYSID_ENFORCE 1,
+        or bit 0 of MAV_OPTIONS."""
+        if "MAV_OPTIONS" in self:
+            return bool(int(self["MAV_OPTIONS"]) & 1)
+        return bool(int(self["SYSID_ENFORCE"]))
+
+    def gcs_ids(self) -> range:
+        """The system ids the boat takes for its GCS (module notes)."""
+        if "MAV_GCS_SYSID" in self:
+            lo, hi = int(self["MAV_GCS_SYSID"]), int(self["MAV_GCS_SYSID_HI"])
+            return range(lo, max(lo, hi) + 1)
+        lo = int(self["SYSID_MYGCS"])
+        return range(lo, lo + 1)
 
     def set(self, name: str, value: float) -> bool:
         """Set ``name`` as a PARAM_SET does; False if the value is ignored."""
@@ -149,15 +208,15 @@ class Params(dict):
         """Answer a PARAM_REQUEST_READ, PARAM_REQUEST_LIST or PARAM_SET through ``mav``."""
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST":
-            for i, name in enumerate(NAMES):
+            for i, name in enumerate(self.names):
                 self._send(mav, name, i)
             return
         name = _name(msg.param_id)
         if kind == "PARAM_REQUEST_READ":
             if msg.param_index != -1:
-                if not 0 <= msg.param_index < len(NAMES):
+                if not 0 <= msg.param_index < len(self.names):
                     return
-                name = NAMES[msg.param_index]
+                name = self.names[msg.param_index]
             if name in self:
                 self._send(mav, name, msg.param_index)
         elif kind == "PARAM_SET" and name in self:
@@ -165,8 +224,8 @@ class Params(dict):
             self._send(mav, name, -1)
 
     def _send(self, mav, name: str, index: int) -> None:
-        kind = DEFAULTS[name].type  # param_index is a uint16 here: ArduPilot's −1 is 65535
-        mav.param_value_send(name.encode(), self[name], kind, len(NAMES), index & 0xFFFF)
+        kind = self.table[name].type  # param_index is a uint16 here: ArduPilot's −1 is 65535
+        mav.param_value_send(name.encode(), self[name], kind, len(self.names), index & 0xFFFF)
 
 
 def _name(param_id) -> str:

@@ -88,7 +88,9 @@ class Readings:
         value = float(np.float32(value))  # as it goes on the wire
         sender.named_value_float_send(ms, value_name(boat.probe.name).encode(), value)
         lost = not boat._gate.passed
-        boat._event("reading", value=value, lat=lat, lon=lon, lost=lost)
+        # utc: when the reading was taken, on the clock the boat's SYSTEM_TIME tells.
+        utc = round(boat.unix_start + now, 3)
+        boat._event("reading", value=value, lat=lat, lon=lon, utc=utc, lost=lost)
 
 
 class LatentSampler:
