@@ -133,23 +133,35 @@ def kinds(events: list[dict]) -> list[str]:
 # ---------------------------------------------------------------------- motion
 @pytest.mark.parametrize("speed,radius,d", [(1.5, 2.0, 60.0), (3.0, 0.5, 45.0)])
 def test_a_boat_reaches_a_target_d_metres_away_after_d_over_v(model, speed, radius, d):
+    """At ``speed`` v until it can just stop at the target (ATC_ACCEL_MAX a = 1 m/s²:
+    from d_s = v² / 2a out), then no faster than √(2 a x) at x metres: so within
+    WP_RADIUS r after (d − max(d_s, r)) / v + (v − √(2 a r)) / a where d_s > r.
+    MISSION_ITEM_REACHED once, then the boat loiters at its stopping point, 0.5 u² / a
+    on from where it was at its speed u then, and reports that point as its target
+    (ModeGuided::update → start_loiter → ModeLoiter::_enter)."""
+    a = 1.0
     (boat,), (g,), events = fleet_of(model, speed=speed, wp_radius=radius)
     lat, lon = boat.to_latlon(0.0, d)  # d metres north
     target(g, lat, lon)
-    at_point = None
-    t = 0.0
+    t, y_reached = 0.0, None
     while t < 2 * d / speed:
         g.run(t, t)
         t = round(t + TICK, 9)
-        if at_point is None and math.hypot(boat.x - 0.0, boat.y - d) < 0.02:
-            at_point = t - TICK
+        if y_reached is None and g.of("MISSION_ITEM_REACHED"):
+            y_reached = boat.y
     reached = g.of("MISSION_ITEM_REACHED")
     assert [m.seq for m in reached] == [0]  # once, seq 0
     when = [t for t, m in g.heard if m.get_type() == "MISSION_ITEM_REACHED"][0]
-    assert abs(when - (d - radius) / speed) <= TICK + 1e-9
-    assert abs(at_point - d / speed) <= TICK + 1e-9
+    d_s = speed**2 / (2 * a)
+    due = (d - max(d_s, radius)) / speed + max(speed - math.sqrt(2 * a * radius), 0.0) / a
+    assert abs(when - due) <= 3 * TICK
+    assert d - radius - 1e-9 <= y_reached <= d - radius + speed * TICK
+    u = min(speed, math.sqrt(2 * a * (d - y_reached)))
+    stop_lat, stop_lon = boat.to_latlon(0.0, y_reached + 0.5 * u**2 / a)
     fix = g.of("GLOBAL_POSITION_INT")[-1]
-    assert abs(fix.lat - round(lat * 1e7)) <= 1 and abs(fix.lon - round(lon * 1e7)) <= 1
+    assert abs(fix.lat - round(stop_lat * 1e7)) <= 1 and abs(fix.lon - round(stop_lon * 1e7)) <= 1
+    told = g.of("POSITION_TARGET_GLOBAL_INT")[-1]
+    assert abs(told.lat_int - round(stop_lat * 1e7)) <= 1 and told.lon_int == round(stop_lon * 1e7)
     assert kinds(events) == ["target", "reached"]
 
 

@@ -14,7 +14,7 @@ from aslap.live.link import CUSTOM, fence_items, mavlink
 from aslap.live.protocol import Download, Upload
 from aslap.rehearsal.fencing import CIRCLE, POLYGON
 from tests.field.conftest import centre_start
-from tests.rehearsal.test_boats import command, fleet_of, square, target
+from tests.rehearsal.test_boats import TICK, command, fleet_of, square, target
 
 FENCE_ENABLE = mavlink.MAV_CMD_DO_FENCE_ENABLE
 SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
@@ -27,11 +27,18 @@ def params(**values) -> tuple:
 
 
 def out_to(g, boat, north: float, t0: float = 0.0) -> float:
-    """Drive ``north`` metres north in GUIDED and wait there; the time after."""
-    target(g, *boat.to_latlon(0.0, north))
-    t1 = t0 + abs(north - boat.y) / boat.spec.speed + 2.0
+    """Drive to ``north`` metres north in GUIDED and wait there; the time after. A boat
+    at cruise speed v stops 0.5 v² / ATC_ACCEL_MAX on from where it came within
+    WP_RADIUS (it loiters at its stopping point: ModeGuided::update → start_loiter), so
+    the target is set that much farther on, for the boat to stop at ``north``."""
+    v, r = boat.spec.speed, boat.params["WP_RADIUS"]
+    on = max(r - 0.5 * v * v / boat.params["ATC_ACCEL_MAX"], 0.0)
+    way = 1.0 if north >= boat.y else -1.0
+    target(g, *boat.to_latlon(0.0, north + way * on))
+    t1 = t0 + abs(north - boat.y) / v + v / boat.params["ATC_ACCEL_MAX"] + 2.0  # + slowing
     g.run(t0, t1)
-    assert boat.y == pytest.approx(north, abs=0.01)  # the target in 1e-7 degrees
+    # within a step (v × TICK) of where it came within WP_RADIUS, and 1e-7 degrees
+    assert boat.y == pytest.approx(north, abs=v * TICK + 0.01)
     return t1
 
 

@@ -104,7 +104,9 @@ def test_a_companion_sends_the_readings_on_its_own_component_and_clock(model):
 
 
 def test_the_crew_goto_switches_to_guided_and_drives_there(model):
-    """--crew-goto: GUIDED (if not), the crew's target as from system 255."""
+    """--crew-goto: GUIDED (if not), the crew's target as from system 255 (a
+    DO_REPOSITION). The boat reports the crew's point until it is within WP_RADIUS
+    (2 m, at 1.5 m/s), then its stopping point 0.5 × 1.5² / 1 m on, where it stays."""
     (boat,), _, _ = fleet_of(model, mode="HOLD")
     lat, lon = boat.to_latlon(0.0, 20.0)
     gotos = (parse_crew_goto(f"0:5:{lat!r},{lon!r}"),)
@@ -114,9 +116,16 @@ def test_the_crew_goto_switches_to_guided_and_drives_there(model):
     assert modes == [("GUIDED", "crew")] and "crew-target" in kinds(events)
     (when,) = [t for t, m in g.heard if m.get_type() == "MISSION_ITEM_REACHED"]
     assert abs(when - (5.0 + 18.0 / 1.5)) <= 2 * TICK
-    assert boat.y == pytest.approx(20.0, abs=0.02)
-    sent = {(m.lat_int, m.lon_int) for m in g.of("POSITION_TARGET_GLOBAL_INT", 6.0)}
-    assert sent == {(e7(lat), e7(lon))}
+    stop = 18.0 + 0.5 * 1.5**2
+    assert boat.y == pytest.approx(stop, abs=1.5 * TICK + 0.01)
+    told = [
+        (t, (m.lat_int, m.lon_int))
+        for t, m in g.heard
+        if m.get_type() == "POSITION_TARGET_GLOBAL_INT"
+    ]
+    assert {p for t, p in told if 6.0 <= t < when} == {(e7(lat), e7(lon))}
+    after = {p for t, p in told if t > when}
+    assert after == {tuple(e7(v) for v in boat.to_latlon(boat.x, boat.y))}
 
 
 def test_fs_ekf_action_report_only_keeps_the_mode(model):

@@ -62,7 +62,8 @@ def test_a_boat_that_moves_and_stops_again_sends_another_and_readings_are_unchan
         target(ground, lat, lon)
         ground.run(25.0, 90.0)
     got = latent_packets(g, value_name(model.world.latent))
-    assert [round(t, 1) for t, _ in got] == [20.0, 65.0]  # stopped at 25 + 40/2 = 45 s
+    # stopped at 25 + 38/2 + 2/1 = 46 s: at 2 m/s to 2 m out, then slowing at 1 m/s²
+    assert [round(t, 1) for t, _ in got] == [20.0, 66.0]
     assert not latent_packets(gp, value_name(model.world.latent))
     readings = [e["value"] for e in events if e.get("event") == "reading"]
     assert readings == [e["value"] for e in plain_events if e.get("event") == "reading"]

@@ -25,9 +25,12 @@ def values(g) -> list[tuple]:
 
 
 def test_the_defaults_are_rovers():
-    """FENCE_TYPE 6, FENCE_ACTION 1, FENCE_RADIUS 300, FENCE_MARGIN 2, WP_RADIUS 2 …"""
+    """FENCE_TYPE 6, FENCE_ACTION 1, FENCE_RADIUS 300, FENCE_MARGIN 2, WP_RADIUS 2,
+    ATC_ACCEL_MAX 1 …"""
     p = Params()
     assert {n: (p[n], DEFAULTS[n].type) for n in NAMES} == {
+        "ATC_ACCEL_MAX": (1.0, REAL32),
+        "ATC_DECEL_MAX": (0.0, REAL32),
         "AVOID_ENABLE": (3, INT8),
         "FENCE_ACTION": (1, INT8),
         "FENCE_ENABLE": (0, INT8),
@@ -38,6 +41,7 @@ def test_the_defaults_are_rovers():
         "FS_EKF_ACTION": (1, INT8),
         "MIS_DONE_BEHAVE": (0, INT8),
         "MIS_RESTART": (0, INT8),
+        "OA_TYPE": (0, INT8),
         "SYSID_ENFORCE": (0, INT8),
         "SYSID_MYGCS": (255, INT16),
         "SYSID_THISMAV": (1, INT16),

@@ -2,8 +2,10 @@
 mission in AUTO (``--command mission``), and how it keeps sending until the boat has it.
 
 **GUIDED.** SET_POSITION_TARGET_GLOBAL_INT (position only), re-sent every ``--resend``
-seconds until arrival (a target never times out on Rover, and a lost packet has no
-answer: ``Rover/GCS_MAVLink_Rover.cpp``, ``handle_set_position_target_global_int``).
+seconds until the boat reports it back in POSITION_TARGET_GLOBAL_INT (a lost packet has
+no answer: ``Rover/GCS_MAVLink_Rover.cpp``, ``handle_set_position_target_global_int``),
+and never after: a target never times out on Rover, and a re-send could replace a
+crew's go-to that the boat's next report would only then show.
 
 **AUTO: a mission that never completes.** On ArduPilot a mission that has run to its
 end is COMPLETE, and ``AP_Mission::set_current_cmd`` on a mission that is not RUNNING
@@ -73,7 +75,9 @@ def keep_sending(flight, c: Contact, now: float) -> None:
     every half second until its COMMAND_ACK."""
     config = flight.config
     if config.command == "guided" or config.dry_run:
-        if now - c.sent >= config.resend:
+        # Until the boat reports it back: a re-send after that could land on a crew's
+        # go-to the next report would only then show (Rover's targets never time out).
+        if not c.target_reported and now - c.sent >= config.resend:
             send(flight, c)
         return
     state = c.mission_state

@@ -10,7 +10,16 @@ when the boat leaves that mode, is disarmed, loses its link (no heartbeat for
 the boat reports where it is going (POSITION_TARGET_GLOBAL_INT, ``GCS_Common.cpp``
 ``send_position_target_global_int``, from the mode's ``get_desired_location``), and a
 target aslap did not send means a person sent it. A crew target holds until the boat
-leaves the mode and is handed over again.
+leaves the mode and is handed over again. A switch into GUIDED during the flight is a
+handover only if the boat's first reported target after it is its own holding point
+(near where it is): QGroundControl's "Go to location" (``MAV_CMD_DO_REPOSITION``)
+switches a boat into GUIDED *and* sets the crew's target in one command
+(``Rover/GCS_MAVLink_Rover.cpp``, ``handle_command_int_do_reposition``), and that boat
+is the crew's. What the boat may report for a target of aslap's (the target, its
+stopping point on arrival, an avoidance point) is :mod:`.reports`'. A target the boat
+has reported back is not sent again: Rover's position targets do not time out
+(``Rover/mode_guided.cpp``), and a re-send could land on a crew's go-to that the next
+report would only then show.
 
 **GPS** (``AP_GPS::send_mavlink_gps_raw``; ``GCS_Common.cpp``
 ``send_global_position_int``, which sends its last location whether or not the EKF has
@@ -28,6 +37,7 @@ from collections import Counter, deque
 
 import numpy as np
 
+from aslap.live import reports
 from aslap.live.fleet import Vehicle
 from aslap.live.link import ARMED, AUTO, GUIDED, MODES, NOT_VEHICLES, mavlink
 from aslap.live.track import Clock, Track, distance_m, place_pending
@@ -42,6 +52,9 @@ JITTER_M = 3.0
 BOOT_TIME_MAX = 1e8
 #: Targets aslap sent in one handover remembered (a report may lag a new target).
 SENT_KEPT = 64
+#: The speeds of the last this many seconds count for a stopping point (:mod:`.reports`):
+#: a boat reports the stopping point of its arrival up to a report period later.
+SPEED_KEPT_S = 5.0
 
 
 def reached_within(radius: float, cell: tuple[float, float]) -> float:
@@ -109,6 +122,16 @@ class Contact:
         self.crew_target: tuple[int, int] | None = None
         self.sent_targets: deque = deque(maxlen=SENT_KEPT)
         self.confirmed = False  # the boat reported one of aslap's targets since the handover
+        # A switch into GUIDED waiting for the boat's first reported target (wall time of
+        # the switch; module notes); the target aslap sent now reported back (no resend).
+        self.handing: float | None = None
+        self.target_reported = False
+        # aslap's targets when the crew's was seen: one reported after it landed after
+        # the crew's go-to, which then is sent back (fly's crew_restore).
+        self.before_crew: list[tuple[int, int]] = []
+        self.restore_crew = False
+        self.speeds: deque = deque()  # (wall, ground speed m/s) of the last SPEED_KEPT_S
+        self.news: list[str] = []  # lines for fly to say
         self.commanding = False
         self.decisions = 0
         self.readings = 0
@@ -181,9 +204,15 @@ class Contact:
         self.mode = int(msg.custom_mode)
         self.armed = bool(msg.base_mode & ARMED)
         if self.mode != self.wanted:
-            self.handed, self.crew_target = False, None
+            self.handed, self.crew_target, self.handing = False, None, None
+            self.before_crew, self.restore_crew = [], False
         elif was is not None and was != self.wanted:
-            self.handed = True  # the crew switched it into the mode aslap commands in
+            # The crew switched it into the mode aslap commands in: in GUIDED, a handover
+            # once its first reported target is its own holding point (module notes).
+            if self.wanted == GUIDED:
+                self.handing = wall
+            else:
+                self.handed = True
 
     def gps(self, msg, wall: float) -> None:
         """GPS_RAW_INT: the fix; losing it cuts and breaks the track (module notes).
@@ -210,6 +239,9 @@ class Contact:
             return
         self.clock.heard(msg.time_boot_ms, wall)
         lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        self.speeds.append((wall, math.hypot(msg.vx, msg.vy) / 100.0))
+        while self.speeds and self.speeds[0][0] < wall - SPEED_KEPT_S:
+            self.speeds.popleft()
         if not self.track.add(msg.time_boot_ms / 1e3, lat, lon):
             self.clock.reset()  # a reboot: its clock starts again
             self.clock.heard(msg.time_boot_ms, wall)
@@ -242,20 +274,56 @@ class Contact:
         """A target aslap sent (so that the boat's report of it is not the crew's)."""
         self.sent_targets.append((_e7(lat), _e7(lon)))
 
+    @property
+    def speed(self) -> float:
+        """The fastest ground speed of the last :data:`SPEED_KEPT_S` seconds (m/s)."""
+        return max((v for _, v in self.speeds), default=0.0)
+
     def reported_target(self, msg, wall: float) -> None:
-        """POSITION_TARGET_GLOBAL_INT: where the boat is going. Once the boat has
-        reported a target aslap sent it since the handover (before that it may still
-        report where it was holding: ``ModeGuided::_enter`` loiters where it is), a
-        target farther than the acceptance radius from every target aslap sent is the
-        crew's (module notes)."""
+        """POSITION_TARGET_GLOBAL_INT: where the boat is going. The first after a switch
+        into GUIDED hands the boat over if it is its holding point, else it is the
+        crew's go-to; while aslap commands, a target that cannot be the boat's report of
+        one aslap sent (:func:`.reports.ours`) is the crew's once the boat has reported
+        one of aslap's (before that it may still report where it was going or holding:
+        ``ModeGuided::_enter`` loiters where it is, and a resumed flight's boat still
+        reports the killed flight's target). A target of aslap's reported after the
+        crew's landed after their go-to: fly sends theirs back (module notes)."""
+        at = (int(msg.lat_int), int(msg.lon_int))
+        place = (at[0] / 1e7, at[1] / 1e7)
+        latest = self.track.latest
+        here = None if latest is None else (latest[1], latest[2])
+        if self.handing is not None:
+            self.handing = None
+            if here is not None and reports.holding(
+                place, here, self.speed, self.params, self.radius
+            ):
+                self.handed = True
+            else:
+                self.crew_target = at
+                self.news.append(
+                    f"{self.spec.label}: switched to {self.mode_name} with a target of the "
+                    f"crew's ({place[0]:.7f}, {place[1]:.7f}; a go-to, MAV_CMD_DO_REPOSITION): "
+                    f"aslap leaves it to them until it leaves {self.mode_name} and is handed "
+                    "over again"
+                )
+            return
+        if self.crew_target is not None and self.before_crew:
+            if any(_near(at, s, 0.5) for s in self.before_crew) and self.mode == GUIDED:
+                self.restore_crew, self.before_crew = True, []
+            return
         if not self.commanding or not self.sent_targets:
             return
-        at = (int(msg.lat_int), int(msg.lon_int))
-        ours = any(_near(at, s, self.radius) for s in self.sent_targets)
-        if ours:
+        sent = [(a / 1e7, b / 1e7) for a, b in self.sent_targets]
+        target = None if self.target is None else self.target[:2]
+        if reports.ours(place, sent, here, target, self.speed, self.params, self.radius):
             self.confirmed = True
+            if target is not None and reports.ours(
+                place, [target], here, target, self.speed, self.params, self.radius
+            ):
+                self.target_reported = True
         elif self.confirmed:
             self.crew_target = at
+            self.before_crew = list(self.sent_targets)
 
     def param_value(self, msg) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
@@ -360,6 +428,7 @@ class Contact:
         self.arrived_at = None
         self.need_boot = None
         self.sent = -math.inf
+        self.target_reported = False
 
     def read_since(self, boot: float, cell: int | None = None) -> bool:
         """Whether a reading ready to be told was taken at or after ``boot`` (and, with

@@ -49,6 +49,7 @@ from aslap.live.fleet import Vehicle
 from aslap.live.health import Health
 from aslap.live.hold import Holds
 from aslap.live.latent import LatentFeed
+from aslap.live.link import position_target
 from aslap.live.radio import Radio
 from aslap.live.settings import FlyConfig, Stats
 from aslap.live.signing import Signing
@@ -58,6 +59,9 @@ from aslap.live.tail import ReadingsTail
 SIGNING_STAMP = "signing.json"
 #: The run's log in the session folder: every line fly said, UTC-stamped.
 RUN_LOG = "fly.log"
+#: How long a switch into GUIDED waits for the boat's first reported target (s: three
+#: periods of the 1 Hz POSITION_TARGET_GLOBAL_INT asked for) before it is said.
+HANDOVER_WAIT_S = 3.0
 
 
 class Flight:
@@ -113,6 +117,7 @@ class Flight:
                 start.connect(self.radio, cfg, self.say)
                 start.check_starts(self.radio, model)
                 fencing.prepare_fences(self.radio, model, cfg, self.folder, self.say)
+                start.read_navigation(self.radio, cfg, self.say)
                 start.take_control(self.radio, cfg, self.say)
                 self._catch_stops()  # from here a Ctrl-C is a stop, never an abort
                 try:
@@ -306,6 +311,18 @@ class Flight:
             elif not silent and c.lost:
                 c.lost = False
                 self.say(f"{c.spec.label}: link back ({c.mode_name})")
+        for line in c.news:
+            self.say(line)
+        c.news.clear()
+        if c.handing is not None and wall - c.handing > HANDOVER_WAIT_S:
+            c.handing = None
+            self.say(
+                f"{c.spec.label}: switched to {c.mode_name}, but no POSITION_TARGET_GLOBAL_INT "
+                f"in {HANDOVER_WAIT_S:g} s: aslap cannot tell the crew's go-to from a plain "
+                "switch, so it does not command it until it is handed over again"
+            )
+        if c.restore_crew:
+            self._restore_crew(c)
         ok = c.commandable
         if ok and not c.commanding:
             c.commanding, c.confirmed = True, False
@@ -319,6 +336,19 @@ class Flight:
             c.sent_targets.clear()
             self.say(f"{c.spec.label}: {c.why_not()}: aslap stopped commanding it")
             self.holds.drop(self, c)
+
+    def _restore_crew(self, c: Contact) -> None:
+        """A target of aslap's landed after the crew's go-to and replaced it: the crew's
+        target goes back, once (aslap puts back what it changed)."""
+        c.restore_crew = False
+        lat, lon = c.crew_target[0] / 1e7, c.crew_target[1] / 1e7
+        if not self.config.dry_run:
+            boot = int(c.track.latest[0] * 1e3) if c.track.latest else 0
+            position_target(c.mav, c.sysid, c.compid, lat, lon, boot)
+        self.say(
+            f"{c.spec.label}: a target of aslap's reached it after the crew's go-to and "
+            f"replaced it; the crew's target ({lat:.7f}, {lon:.7f}) sent back"
+        )
 
     def _ready(self, c: Contact) -> bool:
         if not c.commanding or c.finished:

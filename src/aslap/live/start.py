@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from aslap.errors import InputError
-from aslap.live.exchange import command_until, upload_all
+from aslap.live.exchange import command_until, read_params, upload_all
 from aslap.live.link import (
     AUTO,
     CUSTOM,
@@ -21,6 +21,7 @@ from aslap.live.link import (
     mavlink,
     waypoint_items,
 )
+from aslap.live.reports import NAV_DEFAULTS
 
 #: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
 POSITION_HZ = 5.0
@@ -90,7 +91,7 @@ def connect(radio, config, say, positions: bool = True) -> None:
             f"{'armed' if c.armed else 'disarmed'}, GPS fix type {c.fix_type} with "
             f"{c.satellites} satellites; link {link}"
         )
-        c.handed = c.armed and c.mode == c.wanted
+        c.handed, c.handing = c.armed and c.mode == c.wanted, None
         if c.mode == c.wanted and not c.armed:
             say(
                 f"note: {c.spec.label} is in {c.mode_name} but disarmed: once armed, switch it "
@@ -173,7 +174,23 @@ def take_control(radio, config, say) -> None:
     )
     for c, was in switch:
         if c.mode == wanted:
-            c.handed = True
+            c.handed, c.handing = True, None  # aslap switched it: no go-to of the crew's
             say(f"{c.spec.label}: switched from {was} to {MODES[wanted]} (--take-control)")
         else:
             say(f"note: {c.spec.label} stays in {c.mode_name}: it did not take {MODES[wanted]}")
+
+
+def read_navigation(radio, config, say) -> None:
+    """Each boat's WP_RADIUS, ATC_ACCEL_MAX, ATC_DECEL_MAX and OA_TYPE, which say what it
+    may report for a target of aslap's (:mod:`.reports`); Rover's defaults stand in for
+    those it does not answer, said once. Not with ``--command mission``."""
+    if config.command != "guided":
+        return
+    missing = read_params(radio, radio.contacts, tuple(NAV_DEFAULTS))
+    for c in radio.contacts:
+        if missing[c.robot]:
+            names = ", ".join(f"{n} {NAV_DEFAULTS[n]:g}" for n in missing[c.robot])
+            say(
+                f"note: {c.spec.label}: Rover's defaults assumed for what it did not answer "
+                f"({names})"
+            )

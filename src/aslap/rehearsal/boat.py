@@ -66,7 +66,7 @@ from aslap.rehearsal.commands import command, set_mode_common
 from aslap.rehearsal.fencing import Fencing, circle_items
 from aslap.rehearsal.gps import GPS, NEEDS_POSITION, ekf_failsafe_holds
 from aslap.rehearsal.guard import Guard
-from aslap.rehearsal.guided import crew_goto, position_target
+from aslap.rehearsal.guided import crew_goto, decel_limit, position_target, stopping_point
 from aslap.rehearsal.mission import Auto
 from aslap.rehearsal.params import Params
 from aslap.rehearsal.readings import Readings, _next_due
@@ -292,9 +292,9 @@ class Boat:
             self.auto.exit()
         self.mode = mode
         self.fencing.recovery_start(self.now)  # Rover::set_mode
-        if mode in (GUIDED, LOITER):
+        if mode in (GUIDED, LOITER):  # ModeGuided::_enter, ModeLoiter::_enter
             self.target, self._notify = None, False
-            self._loiter = (self.x, self.y) if self.gps.position_ok() else None
+            self._loiter = stopping_point(self) if self.gps.position_ok() else None
         elif mode == RTL:
             self._notify = True
         self._event("mode", mode=MODES[mode], reason=reason)
@@ -393,20 +393,37 @@ class Boat:
         dx, dy = goal[0] - self.x, goal[1] - self.y
         d = math.hypot(dx, dy)
         if d > 0:
-            f = min(self.spec.speed * dt / d, 1.0)
+            f = min(self._speed_to(d) * dt / d, 1.0)
             here, end = (self.x, self.y), (self.x + f * dx, self.y + f * dy)
             x, y = self.fencing.clip(here, end, goal, self.mode)
-            self.vx, self.vy = (x - self.x) / dt, (y - self.y) / dt
+            moved = math.hypot(x - self.x, y - self.y)
+            if moved > 0:
+                # The speed at the new place (what GLOBAL_POSITION_INT reports, and what
+                # a stopping point starts from), slowing for a goal it stops at.
+                left = math.hypot(goal[0] - x, goal[1] - y)
+                v = min(moved / dt, self._speed_to(left))
+                self.vx, self.vy = (x - self.x) / moved * v, (y - self.y) / moved * v
+                self.yaw = math.atan2(x - self.x, y - self.y)
             self.x, self.y = x, y
-            if self.vx or self.vy:
-                self.yaw = math.atan2(self.vx, self.vy)
         if self._notify and self.mode in (GUIDED, RTL) and self.reached(goal):
             self._notify = False
             if self.mode == GUIDED:
                 self.on_reached(0)
+                # reached_destination → start_loiter: at the stopping point (guided.py)
+                self.target, self._loiter = None, stopping_point(self)
             else:
                 lat, lon = self.position
                 self._event("reached", seq=0, mode=MODES[self.mode], lat=lat, lon=lon)
+
+    def _speed_to(self, d: float) -> float:
+        """The speed towards a goal ``d`` m away: ``speed``, and where the boat stops at
+        the goal (GUIDED, LOITER, RTL) no more than it can stop from in ``d`` at the
+        deceleration limit, √(2 a d) (the position controller's approach,
+        ``AR_WPNav``/``AR_PosControl``; AUTO drives through its waypoints here)."""
+        if self.mode not in (GUIDED, LOITER, RTL):
+            return self.spec.speed
+        decel = decel_limit(self.params)
+        return self.spec.speed if decel <= 0 else min(self.spec.speed, math.sqrt(2 * decel * d))
 
     def boot_ms(self) -> int:
         """The autopilot's ``time_boot_ms``."""

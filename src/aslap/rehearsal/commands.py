@@ -17,6 +17,7 @@ unless named otherwise; COMMAND_INT carries the same commands as COMMAND_LONG).
 - DO_FENCE_ENABLE (``GCS_Fence.cpp``, ``handle_command_do_fence_enable``): the fence
   types param2 names enabled (1) or disabled (0, 2: ALT_MIN only), as
   :meth:`.fencing.Fencing.command` says.
+- DO_REPOSITION (COMMAND_INT only: its x, y are the place): :mod:`.guided`.
 - The parameter protocol (PARAM_*) is messages, not commands: :mod:`.params`.
 - Anything else: UNSUPPORTED.
 """
@@ -24,6 +25,7 @@ unless named otherwise; COMMAND_INT carries the same commands as COMMAND_LONG).
 from __future__ import annotations
 
 from aslap.live.link import CUSTOM, mavlink
+from aslap.rehearsal.guided import reposition
 from aslap.rehearsal.streams import MISSION_CURRENT, STREAMS, send
 
 
@@ -53,6 +55,8 @@ def command(boat, msg) -> int:
         return set_mission_current(boat, int(p1), p2 == 1.0)
     if c == mavlink.MAV_CMD_DO_FENCE_ENABLE:
         return boat.fencing.command(p1, p2)
+    if c == mavlink.MAV_CMD_DO_REPOSITION and msg.get_type() == "COMMAND_INT":
+        return reposition(boat, msg.x, msg.y, int(p2), "command")
     return mavlink.MAV_RESULT_UNSUPPORTED
 
 

@@ -12,6 +12,11 @@ Rover's defaults and types, and the vehicle side of the MAVLink parameter protoc
   (``AC_AVOID_DEFAULT``).
 - WP_RADIUS 2 m, REAL32 — ``libraries/AR_WPNav/AR_WPNav.cpp``
   (``AR_WPNAV_RADIUS_DEFAULT``).
+- ATC_ACCEL_MAX 1 m/s² and ATC_DECEL_MAX 0 (0: the acceleration limit), REAL32 —
+  ``libraries/APM_Control/AR_AttitudeControl.cpp`` (``AR_ATTCONTROL_THR_ACCEL_MAX``);
+  they set the stopping distance of the stopping point (:mod:`.guided`).
+- OA_TYPE 0 (no object avoidance), INT8 —
+  ``libraries/AC_Avoidance/AP_OAPathPlanner.cpp`` (``var_info``).
 - SYSID_THISMAV 1 (the boat's system id here), SYSID_MYGCS 255, INT16 —
   ``Rover/Parameters.cpp``, ``Parameters.h``; SYSID_ENFORCE 0 and MIS_DONE_BEHAVE 0
   (Hold), INT8 — ``Rover/Parameters.cpp`` (``ParametersG2``); MIS_RESTART 0 (resume),
@@ -73,6 +78,8 @@ class Param:
 
 #: The parameters a rehearsal boat keeps (see the module notes).
 DEFAULTS: dict[str, Param] = {
+    "ATC_ACCEL_MAX": Param(1.0, REAL32),
+    "ATC_DECEL_MAX": Param(0.0, REAL32),
     "AVOID_ENABLE": Param(3, INT8),
     "FENCE_ACTION": Param(1, INT8),
     "FENCE_ENABLE": Param(0, INT8),
@@ -83,6 +90,7 @@ DEFAULTS: dict[str, Param] = {
     "FS_EKF_ACTION": Param(1, INT8),
     "MIS_DONE_BEHAVE": Param(0, INT8),
     "MIS_RESTART": Param(0, INT8),
+    "OA_TYPE": Param(0, INT8),
     "SYSID_ENFORCE": Param(0, INT8),
     "SYSID_MYGCS": Param(255, INT16),
     "SYSID_THISMAV": Param(1, INT16),
