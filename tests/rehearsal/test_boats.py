@@ -400,6 +400,7 @@ def test_the_command_runs_for_its_duration_and_records(model_dir, model, tmp_pat
     args = ["boats", "--model", str(model_dir), "--team", "z1:1,z2:1", "--start", f"{lat},{lon}"]
     args += ["--port", str(free_ports(1)), "--speedup", "20", "--duration", "3", "--record"]
     args += [str(record), "--mode-switch", "1:1:HOLD"]
+    started = time.time()
     code, out, err = run(args)
     assert code == 0, err
     assert out[0].startswith("boats: robot 0 (z1) sysid 1 → udpout:127.0.0.1:")
@@ -407,8 +408,11 @@ def test_the_command_runs_for_its_duration_and_records(model_dir, model, tmp_pat
     assert any("robot 1: mode HOLD" in line for line in out)
     lines = [json.loads(t) for t in record.read_text().splitlines()]
     (mode,) = [d for d in lines if d.get("event", "reading") not in ROUTINE]
-    assert mode == {"robot": 1, "sim_time": mode["sim_time"], "event": "mode",
-                    "mode": "HOLD", "reason": "switch"}  # fmt: skip
+    assert mode == {"wall": mode["wall"], "robot": 1, "sim_time": mode["sim_time"],
+                    "event": "mode", "mode": "HOLD", "reason": "switch"}  # fmt: skip
+    # the wall clock at the record: inside the run, in order
+    walls = [d["wall"] for d in lines]
+    assert walls == sorted(walls) and started <= walls[0] and walls[-1] <= time.time()
     assert 1.0 <= mode["sim_time"] < 2.0  # stepped every 10 ms wall at most: 0.2 s
     assert {d["robot"] for d in lines if d.get("event") == "reading"} == {0, 1}
 
