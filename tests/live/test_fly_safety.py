@@ -23,6 +23,7 @@ from aslap.live.signing import wall_stamp
 from tests.field.conftest import centre_start
 
 from .conftest import (
+    FAST,
     IN_FLIGHT,
     Boats,
     Flying,
@@ -293,6 +294,8 @@ def test_kill_9_while_every_boat_is_in_manual_loses_no_reading(
 #: fly (loopback), the next fix that places it (5 Hz simulated, 10 ms of wall time at
 #: ×20) and fly's loop pass, with room for a loaded machine (issue 34).
 KILL_MARGIN_S = 0.5
+#: The boats' speed-up (tests/live/conftest.py, FAST).
+SPEEDUP = float(FAST[FAST.index("--speedup") + 1])
 
 
 def assert_sent_are_logged(boats: Boats, session_dir, kills: list[float]) -> None:
@@ -326,6 +329,16 @@ def assert_sent_are_logged(boats: Boats, session_dir, kills: list[float]) -> Non
             assert len(due) >= 20 and not missing, (k, robot, len(due), len(missing), gaps[:8])
 
 
+def keeping_up(boats: Boats, journal) -> bool:
+    """Whether the journal's newest reading was taken within :data:`KILL_MARGIN_S` (wall
+    seconds; × the boats' speed-up on their clock) of the newest the boats sent."""
+    sent = [d["utc"] for d in boats.lines() if d.get("event") == "reading" and not d["lost"]]
+    text = journal.read_text() if journal.exists() else ""
+    rows = text[: text.rfind("\n") + 1].splitlines()[1:]  # whole lines only
+    times = [float(r.split(",")[1]) for r in rows]
+    return bool(sent and times) and max(times) >= max(sent) - KILL_MARGIN_S * SPEEDUP
+
+
 def test_kill_9_at_random_moments_loses_no_reading_the_boats_sent(
     tmp_path, model_dir, model, session_dir
 ):
@@ -348,6 +361,9 @@ def test_kill_9_at_random_moments_loses_no_reading_the_boats_sent(
                 lambda r=rows: journal.exists() and len(journal.read_text().splitlines()) > r + 5,
                 60,
             )
+            # The claim is for a fly that keeps up with its socket (what the kernel holds
+            # unread dies with the process): its journal within KILL_MARGIN_S of the boats.
+            wait_for(lambda: keeping_up(boats, journal), 60)
             time.sleep(rng.uniform(1.0, 3.0))
             kills.append(time.time())
             assert flight.stop(signal.SIGKILL) == -signal.SIGKILL
