@@ -6,6 +6,7 @@ lost to ``kill -9``; readings that stop, and a boat that ignores aslap, said."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -253,8 +254,14 @@ def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model,
     told, _ = reported_between(
         boats, 0, "POSITION_TARGET_GLOBAL_INT", lambda r: (r["lat_int"], r["lon_int"]) == theirs
     )
-    late = [d["sim_time"] for d in targets_to(boats, 0) if d["sim_time"] > told]
-    assert len(late) <= IN_FLIGHT, ("aslap overrode the crew's go-to", told, late)
+    # No re-send after the boat reported a target back: aslap's own after the crew's
+    # report are at most the one in flight, and the crew's point sent back if it landed.
+    late = [d for d in targets_to(boats, 0) if d["sim_time"] > told]
+    mine = [d["sim_time"] for d in late if placed(d) != theirs]
+    assert len(mine) <= IN_FLIGHT, ("aslap overrode the crew's go-to", told, mine)
+    assert all(placed(d) == theirs for d in late[len(mine) :])
+    if mine:
+        assert "the crew's target" in flight.out and "sent back" in flight.out
     assert [
         d
         for d in boats.lines()
@@ -262,6 +269,80 @@ def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model,
         and d.get("sim_time", 0) > 60
         and d.get("type") == "SET_POSITION_TARGET_GLOBAL_INT"
     ], "boat 1 stopped"
+    # The boat went where the crew sent it (its stopping point there: no GPS noise).
+    where = [d for d in events(boats, 0, "reading")][-1]
+    assert metres(where["lat"], where["lon"], glat[0], glon[0]) < 1.0
+
+
+def metres(lat1: float, lon1: float, lat2: float, lon2: float) -> float:
+    """The distance between two places a few hundred metres apart (m): a flat Earth of
+    radius 6 371 km, accurate to far better than a metre here (not aslap's geometry)."""
+    north = math.radians(lat2 - lat1) * 6_371_000.0
+    east = math.radians(lon2 - lon1) * 6_371_000.0 * math.cos(math.radians((lat1 + lat2) / 2))
+    return math.hypot(north, east)
+
+
+def placed(d: dict) -> tuple[int, int]:
+    """A SET_POSITION_TARGET_GLOBAL_INT's place as the boat recorded it (int32 × 1e7)."""
+    return (d["fields"]["lat_int"], d["fields"]["lon_int"])
+
+
+def test_a_crews_go_to_from_manual_is_theirs_and_the_other_boat_goes_on(
+    tmp_path, model_dir, model, session_dir
+):
+    """Both boats in MANUAL; the crew switches robot 1 to GUIDED (a handover: its first
+    reported target is its own holding point) and sends robot 0 a go-to from MANUAL
+    (DO_REPOSITION with CHANGE_MODE: GUIDED and the crew's target in one command). aslap
+    commands robot 1 and never robot 0: no target at all reaches robot 0, fly says whose
+    it is, and robot 0 goes to the crew's point."""
+    glat, glon = model.cell_degrees([0])
+    port = free_ports(2)
+    boats = Boats(
+        tmp_path, model_dir, port, "--mode", "MANUAL", "--mode-switch", "1:10:GUIDED",
+        "--crew-goto", f"0:20:{glat[0]:.7f},{glon[0]:.7f}", start=centre_start(model),
+    )  # fmt: skip
+    flight = fly_until(session_dir, port, boats, past(boats, 90))
+    assert targets_to(boats, 0) == [], "aslap commanded the crew's boat"
+    assert targets_to(boats, 1), "robot 1 was never commanded"
+    assert "robot 1 (udpin" in flight.out and "GUIDED: commanding it" in flight.out
+    said = [line for line in flight.lines if line.startswith("robot 0") and "crew's" in line]
+    assert said and "MAV_CMD_DO_REPOSITION" in said[0], flight.out
+    where = events(boats, 0, "reading")[-1]
+    assert metres(where["lat"], where["lon"], glat[0], glon[0]) < 1.0
+
+
+def test_boats_that_stop_off_a_small_cells_target_are_still_aslaps(
+    tmp_path, model_dir, model, session_dir
+):
+    """The acceptance radius of a 2 m cell (--radius 1) and boats whose stopping point on
+    arrival lies off the target by their GPS error (1 m sd): the point each reports
+    after arriving is its own stopping point, not a crew's target (aslap.live.reports),
+    so aslap keeps commanding both boats, decision after decision."""
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--gps-noise", "1.0", start=centre_start(model))
+    flight = Flying(session_dir, vehicles(port), *KEEP, "--radius", "1")
+    try:
+
+        def sixth(r: int) -> bool:
+            return any(f"robot {r} →" in ln and "decision 6" in ln for ln in flight.lines)
+
+        wait_for(lambda: (sixth(0) and sixth(1)) or flight.proc.poll() is not None, 90)
+    finally:
+        code = flight.stop()
+        boats.stop()
+    assert code == 0, flight.out
+    assert "target of their own" not in flight.out and "stopped commanding" not in flight.out
+    stops = [d for r in (0, 1) for d in events(boats, r, "reached")]
+    assert len(stops) >= 10
+    # the boats did report stopping points off their targets (the case under test)
+    off = 0
+    for r in (0, 1):
+        sent = {placed(d) for d in targets_to(boats, r)}
+        told = [
+            d for d in events(boats, r, "report") if d["message"] == "POSITION_TARGET_GLOBAL_INT"
+        ]
+        off += sum((d["lat_int"], d["lon_int"]) not in sent for d in told)
+    assert off >= 5
 
 
 def test_kill_9_while_every_boat_is_in_manual_loses_no_reading(
