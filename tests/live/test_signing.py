@@ -126,3 +126,40 @@ def test_the_stamp_file_follows_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "signing.json").stat().st_mode & 0o777 == 0o640
+
+
+def test_a_restarted_signer_hears_boats_on_the_wall_clock(tmp_path):
+    """A Signing restarted from its stamp file signs from the reserve, minutes ahead of
+    the clock; a boat's new stream stamped by the wall clock is still taken (judged by
+    the clock and what was heard, not by aslap's own stamp), and one more than a minute
+    behind the clock is still refused."""
+    stamp = tmp_path / "signing.json"
+    Signing(KEY, stamp)
+    restarted = Signing(KEY, stamp)
+    assert restarted.state.timestamp > wall_stamp() + 5 * 60 * UNITS_PER_S  # the reserve
+    p = mavlink.MAVLink(None)
+    p.robust_parsing = True
+    restarted.attach(p)
+    now = signed_packet(KEY, stamp=wall_stamp())
+    assert [m.get_type() for m in p.parse_buffer(now)] == ["HEARTBEAT"]
+    q = mavlink.MAVLink(None)
+    q.robust_parsing = True
+    restarted.attach(q)
+    old = signed_packet(KEY, stamp=wall_stamp() - 120 * UNITS_PER_S)
+    assert [m.get_type() for m in q.parse_buffer(old)] == ["BAD_DATA"]
+
+
+def test_a_replayer_from_another_source_cannot_make_the_boats_packets_replays():
+    """Each source has its own parser and so its own streams: genuine packets re-sent
+    first from another address are taken there (and dropped by the pin), and the boat's
+    own packets, with the same timestamps, are still taken from the boat's address."""
+    signing = Signing(KEY)
+    boat, replayer = mavlink.MAVLink(None), mavlink.MAVLink(None)
+    for p in (boat, replayer):
+        p.robust_parsing = True
+        signing.attach(p)
+    packets = [signed_packet(KEY, stamp=wall_stamp() + i) for i in range(3)]
+    assert [m.get_type() for m in replayer.parse_buffer(b"".join(packets))] == ["HEARTBEAT"] * 3
+    assert [m.get_type() for m in boat.parse_buffer(b"".join(packets))] == ["HEARTBEAT"] * 3
+    # and on one source a repeat is a replay
+    assert [m.get_type() for m in boat.parse_buffer(packets[-1])] == ["BAD_DATA"]

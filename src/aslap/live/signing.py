@@ -15,7 +15,14 @@ packet that passes it moves the stream's timestamp. :func:`check_signature` does
 same and replaces the method on each ``MAVLink`` object it is attached to (the one
 place aslap reaches into pymavlink): the signature over the packet (SHA-256 of the key
 and the packet, first 6 bytes), then a known stream's timestamp must grow, and a new
-stream's may be at most one minute behind ours. Unsigned packets are taken only where
+stream's may be at most one minute behind the wall clock and the highest timestamp
+accepted so far, never behind the one aslap signs with: that one restarts ahead of the
+clock (the reserve below), and a boat learns it only from aslap's packets, so judging
+boats by it would turn a resumed flight deaf for minutes. The streams are kept per
+parser, that is per source (fly parses each UDP sender with its own parser; a serial
+or TCP link has one peer): whoever re-sends a boat's genuine packets from another
+address only advances its own streams, never the boat's, and the pin
+(:mod:`.radio`) then drops what it sends. Unsigned packets are taken only where
 ArduPilot takes them unsigned (``libraries/GCS_MAVLink/GCS_Signing.cpp``,
 ``accept_unsigned_callback``: RADIO_STATUS and RADIO, which radios inject).
 
@@ -116,13 +123,15 @@ def check_signature(mav, msgbuf: bytearray, src_system: int, src_component: int)
     low, high = _STAMP.unpack(bytes(msgbuf[-12:-6]))
     stamp = low + (high << 32)
     stream = (msgbuf[-13], src_system, src_component)
-    last = state.stream_timestamps.get(stream)
+    streams = mav.aslap_streams  # this parser's, i.e. this source's (module notes)
+    last = streams.get(stream)
     if last is not None and stamp <= last:
         return False  # a replay, or an older packet
-    if last is None and stamp + NEW_STREAM_SLACK < state.timestamp:
-        return False  # a new stream more than a minute behind us
-    state.stream_timestamps[stream] = stamp
-    state.timestamp = max(state.timestamp, stamp)
+    if last is None and stamp + NEW_STREAM_SLACK < max(wall_stamp(), state.aslap_accepted):
+        return False  # a new stream more than a minute behind the clock and what was heard
+    streams[stream] = stamp
+    state.aslap_accepted = max(state.aslap_accepted, stamp)
+    state.timestamp = max(state.timestamp, stamp)  # ours stays ahead of all it heard
     return True
 
 
@@ -140,6 +149,7 @@ class Signing:
         self.state.secret_key = self.key
         self.state.sign_outgoing = True
         self.state.allow_unsigned_callback = lambda mav, msg_id: msg_id in UNSIGNED_OK
+        self.state.aslap_accepted = 0  # the highest timestamp accepted from any source
         self.state.timestamp = max(wall_stamp() if start is None else start, self._stored())
         self._reserved = -1
         self._reserve()
@@ -170,6 +180,7 @@ class Signing:
     def attach(self, mav) -> None:
         """Sign what ``mav`` (a pymavlink ``MAVLink``) sends and check what it parses."""
         mav.signing = self.state
+        mav.aslap_streams = {}  # (link id, system, component) → the last timestamp taken
         mav.check_signature = lambda msgbuf, s, c: check_signature(mav, msgbuf, s, c)
 
     def tick(self, wall: float | None = None) -> None:
