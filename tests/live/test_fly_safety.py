@@ -178,6 +178,38 @@ def test_signed_boats_at_20_percent_loss_take_only_signed_packets(
     assert stamp > wall_stamp()
 
 
+def test_a_resumed_signed_fly_on_udpin_hears_its_boats_and_restores_after_kill_9(
+    tmp_path, model_dir, model, session_dir
+):
+    """Signed boats: a flight killed with SIGKILL leaves its stamp file reserved minutes
+    ahead of the clock; the same command resumed, and --restore-fence after the kill,
+    still hear the boats, whose streams follow the wall clock (judged by aslap's own
+    stamp, as before issue 34, they were refused: no heartbeat within
+    --connect-timeout)."""
+    keyfile = tmp_path / "fleet.key"
+    keyfile.write_bytes(os.urandom(32).hex().encode())
+    signing = ("--signing-key", keyfile)
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, *signing, start=centre_start(model))
+    try:
+        first = Flying(session_dir, vehicles(port), *signing)
+        first.wait_said("GUIDED: commanding it")
+        assert first.stop(signal.SIGKILL) == -signal.SIGKILL
+        ahead = json.loads((session_dir / "signing.json").read_text())["timestamp"]
+        assert ahead > wall_stamp() + 60 * 100_000  # more than a minute ahead of the clock
+        restore = fly(session_dir, vehicles(port), *signing, "--restore-fence", timeout=60)
+        assert restore.returncode == 0, restore.stdout + restore.stderr
+        resumed = fly(session_dir, vehicles(port), *signing, "--steps", "2", timeout=90)
+        assert resumed.returncode == 0, resumed.stdout + resumed.stderr
+    finally:
+        boats.stop()
+    assert "every boat made 2 decision(s)" in resumed.stdout
+    for r in (0, 1):
+        assert f"robot {r} (udpin:127.0.0.1:{port + r}): system {r + 1} component 1" in (
+            resumed.stdout
+        )
+
+
 def test_a_boat_without_a_3d_fix_at_the_start_is_an_error(tmp_path, model_dir, model, session_dir):
     port = free_ports(2)
     boats = Boats(tmp_path, model_dir, port, "--fix-after", "100000", start=centre_start(model))
