@@ -40,6 +40,7 @@ import numpy as np
 from aslap.live import reports
 from aslap.live.fleet import Vehicle
 from aslap.live.link import ARMED, AUTO, GUIDED, MODES, NOT_VEHICLES, mavlink
+from aslap.live.streams import POSITION_STREAMS, Watch
 from aslap.live.track import Clock, Track, distance_m, place_pending
 
 #: Readings remembered for dropping repeats of a packet (a few minutes at 10 Hz).
@@ -132,6 +133,9 @@ class Contact:
         self.restore_crew = False
         self.speeds: deque = deque()  # (wall, ground speed m/s) of the last SPEED_KEPT_S
         self.news: list[str] = []  # lines for fly to say
+        self.last: dict[str, float] = {}  # message name → wall time it was last heard
+        self.watch = Watch()  # its streams (:mod:`.streams`)
+        self.rebooted = False  # its boot time went back: ask for every stream again
         self.commanding = False
         self.decisions = 0
         self.readings = 0
@@ -179,6 +183,7 @@ class Contact:
             and self.armed
             and self.mode == self.wanted
             and self.has_fix
+            and self.watch.positions_fresh
             and self.track.latest is not None
         )
 
@@ -186,6 +191,9 @@ class Contact:
         """Why a boat that was commanded no longer is (for the line that says so)."""
         if self.lost:
             return "link lost"
+        if not self.watch.positions_fresh:
+            stopped = " and ".join(sorted(n for n in self.watch.stale if n in POSITION_STREAMS))
+            return f"its {stopped} stopped coming"
         if not self.has_fix:
             return f"GPS fix lost (fix type {self.fix_type}, {self.satellites} satellites)"
         if self.crew_target is not None:
@@ -230,6 +238,15 @@ class Contact:
             if latest is not None:
                 self.track.cut(min(last, latest[0]) if boot_time else latest[0])
 
+    def fix_stale(self) -> None:
+        """GPS_RAW_INT stopped coming (:mod:`.streams`): the fix counts as lost until it
+        is back, and the track is cut at the last fix it confirmed, so no reading is
+        placed on what GLOBAL_POSITION_INT sent meanwhile (it may be a frozen place)."""
+        latest = self.track.latest
+        if latest is not None and self.has_fix:
+            self.track.cut(min(self.fix_until, latest[0]))
+        self.fix_type = None
+
     def position(self, msg, wall: float) -> None:
         if msg.lat == 0 and msg.lon == 0:
             self.positions_dropped["zero"] += 1  # sent before any fix
@@ -245,6 +262,7 @@ class Contact:
         if not self.track.add(msg.time_boot_ms / 1e3, lat, lon):
             self.clock.reset()  # a reboot: its clock starts again
             self.clock.heard(msg.time_boot_ms, wall)
+            self.rebooted = True  # its intervals are forgotten (:mod:`.streams`)
         self._move(lat, lon)
         if self.target is not None and self.arrived_at is None:
             d = self.distance()

@@ -49,10 +49,11 @@ from aslap.live.fleet import Vehicle
 from aslap.live.health import Health
 from aslap.live.hold import Holds
 from aslap.live.latent import LatentFeed
-from aslap.live.link import position_target
+from aslap.live.link import mavlink, position_target
 from aslap.live.radio import Radio
 from aslap.live.settings import FlyConfig, Stats
 from aslap.live.signing import Signing
+from aslap.live.streams import ask_all
 from aslap.live.tail import ReadingsTail
 
 #: The session folder's file of the last MAVLink signing timestamp (:mod:`.signing`).
@@ -314,6 +315,16 @@ class Flight:
         for line in c.news:
             self.say(line)
         c.news.clear()
+        if not cfg.dry_run:
+            for line in c.watch.check(c, wall, self._ask):
+                self.say(line)
+            if c.rebooted:
+                c.rebooted = False
+                self.say(
+                    f"{c.spec.label}: rebooted (its boot time went back): every stream asked "
+                    "for again"
+                )
+                ask_all(self.radio, c)
         if c.handing is not None and wall - c.handing > HANDOVER_WAIT_S:
             c.handing = None
             self.say(
@@ -336,6 +347,9 @@ class Flight:
             c.sent_targets.clear()
             self.say(f"{c.spec.label}: {c.why_not()}: aslap stopped commanding it")
             self.holds.drop(self, c)
+
+    def _ask(self, c: Contact, msg_id: int, hz: float) -> None:
+        self.radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz)
 
     def _restore_crew(self, c: Contact) -> None:
         """A target of aslap's landed after the crew's go-to and replaced it: the crew's

@@ -297,6 +297,7 @@ class Radio:
         )
 
     def _hear(self, c: Contact, kind: str, msg, wall: float) -> None:
+        c.last[kind] = wall
         if kind == "HEARTBEAT":
             c.heartbeat(msg, wall)
         elif kind == "GLOBAL_POSITION_INT":

@@ -22,17 +22,7 @@ from aslap.live.link import (
     waypoint_items,
 )
 from aslap.live.reports import NAV_DEFAULTS
-
-#: GLOBAL_POSITION_INT's rate asked for (Hz); SYSTEM_TIME's is 1 Hz.
-POSITION_HZ = 5.0
-#: The streams asked for at 1 Hz besides: SYSTEM_TIME, POSITION_TARGET_GLOBAL_INT (where
-#: the boat is going) and MISSION_CURRENT; GPS_RAW_INT (the fix) at POSITION_HZ, since a
-#: reading is placed only once a fix at its time is confirmed (:mod:`.contact`).
-ONCE_A_SECOND = (
-    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME,
-    mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT,
-    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
-)
+from aslap.live.streams import POSITION_HZ, ask_all
 
 
 def connect(radio, config, say, positions: bool = True) -> None:
@@ -61,12 +51,7 @@ def connect(radio, config, say, positions: bool = True) -> None:
                 c.track.latest is not None and c.clock.system is not None and c.fix_type is not None
             )
             if (not flowing or c.robot not in asked) and now - asked.get(c.robot, -np.inf) > 1:
-                for msg_id in (33, mavlink.MAVLINK_MSG_ID_GPS_RAW_INT):
-                    radio.command(
-                        c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / POSITION_HZ
-                    )
-                for msg_id in ONCE_A_SECOND:
-                    radio.command(c, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6)
+                ask_all(radio, c)
                 radio.command(
                     c, mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION
                 )
