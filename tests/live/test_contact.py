@@ -131,7 +131,45 @@ def test_the_crew_in_charge_follows_the_heartbeat():
     c.heartbeat(beat(0, kind=mavlink.MAV_TYPE_ONBOARD_CONTROLLER, autopilot=8), 3.0)
     assert c.mode == mavlink.ROVER_MODE_MANUAL and c.heard == 2.0  # a companion's: ignored
     c.heartbeat(beat(GUIDED), 4.0)
-    assert c.handed and c.commandable  # the crew switched it into GUIDED
+    assert not c.handed  # the crew switched it into GUIDED: a go-to, or a plain switch?
+    c.reported_target(target_report(450000000, -730000000), 4.5)  # its own holding point
+    assert c.handed and c.commandable  # a plain switch: handed over
+
+
+def test_a_switch_into_guided_with_the_crews_target_is_theirs():
+    """DO_REPOSITION from MANUAL: GUIDED and the crew's target at once; the first report
+    after the switch is 22 m away, not the boat's holding point: never handed over."""
+    c = contact()
+    c.position(fix(0, 45.0, -73.0), 0.0)
+    c.heartbeat(beat(mavlink.ROVER_MODE_MANUAL), 0.0)
+    c.heartbeat(beat(GUIDED), 1.0)
+    c.reported_target(target_report(450002000, -730000000), 1.2)
+    assert not c.handed and not c.commandable and c.crew_target == (450002000, -730000000)
+    assert "MAV_CMD_DO_REPOSITION" in c.news[0]
+    c.reported_target(target_report(450000000, -730000000), 2.0)  # later reports: theirs
+    assert not c.handed
+
+
+def test_a_stopping_point_off_a_small_cells_target_is_aslaps():
+    """Acceptance radius 1 m (a 2 m cell): a report 1.8 m off aslap's target is within
+    WP_RADIUS (2 m) of it, aslap's; 12 m off it is aslap's only after the boat went
+    5 m/s (stopping distance 0.5 × 25 / 1 = 12.5 m), else the crew's."""
+    spec = Vehicle(0, parse_connection("udpin:127.0.0.1:14551"), 1, "temp_c")
+    for speed, off_m, crews in [(0.0, 1.8, False), (0.0, 12.0, True), (5.0, 12.0, False)]:
+        c = Contact(spec, None, False, (-10.0, 40.0), 1.0, 40.0)
+        c.gps(gps_raw(10**6, 3), 0.0)
+        c.heartbeat(beat(GUIDED), 0.0)
+        north_cms = int(speed * 100)
+        c.position(mavlink.MAVLink_global_position_int_message(
+            0, 450000000, -730000000, 0, 0, north_cms, 0, 0, 0), 0.0)  # fmt: skip
+        c.handed, c.commanding = True, True
+        c.set_target(45.001, -73.0, 7)
+        c.remember_sent(45.001, -73.0)
+        c.reported_target(target_report(450010000, -730000000), 0.5)  # the target itself
+        assert c.confirmed and c.target_reported
+        dlat = off_m / 111_195.0  # metres of latitude at Earth radius 6 371 km
+        c.reported_target(target_report(round((45.001 + dlat) * 1e7), -730000000), 1.0)
+        assert (c.crew_target is not None) == crews, (speed, off_m)
 
 
 def test_a_target_the_crew_gave_ends_aslaps_command_until_guided_again():
@@ -148,6 +186,7 @@ def test_a_target_the_crew_gave_ends_aslaps_command_until_guided_again():
     assert not c.commandable  # still theirs while it stays in GUIDED
     c.heartbeat(beat(mavlink.ROVER_MODE_HOLD), 4.0)
     c.heartbeat(beat(GUIDED), 5.0)
+    c.reported_target(target_report(450000000, -730000000), 5.5)  # its holding point
     assert c.crew_target is None and c.commandable  # handed over again
 
 
@@ -288,3 +327,43 @@ def test_the_stream_is_charged_its_distance_and_gps_jitter_is_not():
     for i in range(1001):
         clean.position(fix(200 * i, 45.0 + 0.4 * i / m_per_deg, -73.0), 0.0)
     assert abs(clean.moved_m - 400.0) < 0.05
+
+
+def test_a_stream_that_stops_is_asked_again_said_once_and_blocks_commands():
+    """GPS_RAW_INT silent past 5 periods (2 s at 5 Hz) while heartbeats come: one line,
+    asked for again at once and every 2 s, the fix taken as lost (the track cut at the
+    last confirmed fix: a reading after it is never placed on the frozen positions),
+    not commandable; back: one line, commandable again."""
+    c = contact(last_fix_ms=1000)
+    c.clock.system_time(1_700_000_000_000_000, 0)
+    c.heartbeat(beat(GUIDED), 0.0)
+    c.handed = True
+    c.last["GPS_RAW_INT"] = 0.0
+    c.position(fix(1000, 45.0, -73.0), 0.0)
+    assert c.commandable
+    asked = []
+
+    def ask(contact, msg_id, hz):
+        asked.append((msg_id, hz))
+
+    assert c.watch.check(c, 1.9, ask) == [] and not asked
+    for wall in (2.5, 3.0, 4.0):
+        c.heartbeat(beat(GUIDED), wall)
+        c.position(fix(int(wall * 1000), 45.0, -73.0), wall)  # frozen, while it moves
+    c.heartbeat(beat(GUIDED), 2.5)
+    lines = c.watch.check(c, 2.5, ask)
+    assert len(lines) == 1 and "no GPS_RAW_INT for 2.5 s" in lines[0]
+    assert asked == [(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT, 5.0)] and not c.commandable
+    c.value(value(2200, 20.0), 2.5)  # after the last confirmed fix (1 s)
+    c.heartbeat(beat(GUIDED), 3.0)
+    assert c.watch.check(c, 3.0, ask) == [] and len(asked) == 1  # said once
+    c.heartbeat(beat(GUIDED), 4.6)
+    assert c.watch.check(c, 4.6, ask) == [] and len(asked) == 2  # asked again after 2 s
+    c.gps(gps_raw(5000, 3), 5.0)
+    c.last["GPS_RAW_INT"] = 5.0
+    c.position(fix(5000, 45.001, -73.0), 5.0)
+    c.heartbeat(beat(GUIDED), 5.0)
+    assert c.watch.check(c, 5.0, ask) == [f"{c.spec.label}: GPS_RAW_INT flowing again"]
+    assert c.commandable
+    c.place()
+    assert c.ready == []  # the reading at 2.2 s sat on the frozen stretch: never placed
