@@ -31,6 +31,7 @@ answering never holds up another (qgroundcontrol #3471).
 from __future__ import annotations
 
 import signal
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,6 +42,7 @@ from aslap.errors import InputError
 from aslap.field.folder import open_session
 from aslap.field.journal import Journal
 from aslap.field.lock import writer_lock
+from aslap.field.maps import write_session_maps
 from aslap.field.store import commit, take_journal, write_outputs
 from aslap.live import commands, fencing, start
 from aslap.live.check import check_fleet
@@ -95,6 +97,8 @@ class Flight:
             if cfg.latent_samples:
                 self.session.require_discrepancy(f"--latent-samples {cfg.latent_samples}")
             self.latent = LatentFeed(self, cfg.latent_logs)
+            if not (cfg.check or cfg.restore_fence):
+                _warm_writers(self.session)
             signing = None
             if cfg.signing_key is not None:
                 signing = Signing(cfg.signing_key, self.folder / SIGNING_STAMP)
@@ -490,3 +494,13 @@ class Flight:
             f"stopped: {kept} readings kept, step {self.session.steps}; decisions "
             + ", ".join(f"robot {c.robot}: {c.decisions}" for c in self.contacts)
         )
+
+
+def _warm_writers(session) -> None:
+    """Write the session's maps once into a scratch folder, before any link is open: the
+    first maps write imports its writers (xarray's netCDF backend looks up dask's
+    scheduler, which imports dask.distributed where it is installed: seconds on a loaded
+    machine). Paid in the loop, that stall overflowed the boats' sockets and a crew's
+    switch out of GUIDED and back in that moment went unheard."""
+    with tempfile.TemporaryDirectory() as scratch:
+        write_session_maps(Path(scratch), session, full=True)
