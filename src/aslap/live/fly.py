@@ -97,8 +97,6 @@ class Flight:
             if cfg.latent_samples:
                 self.session.require_discrepancy(f"--latent-samples {cfg.latent_samples}")
             self.latent = LatentFeed(self, cfg.latent_logs)
-            if not (cfg.check or cfg.restore_fence):
-                _warm_writers(self.session)
             signing = None
             if cfg.signing_key is not None:
                 signing = Signing(cfg.signing_key, self.folder / SIGNING_STAMP)
@@ -127,6 +125,7 @@ class Flight:
                 self._catch_stops()  # from here a Ctrl-C is a stop, never an abort
                 try:
                     self._resume()
+                    _warm_writers(self.session)
                     self._loop()
                 finally:
                     self._release_stops()
@@ -497,10 +496,12 @@ class Flight:
 
 
 def _warm_writers(session) -> None:
-    """Write the session's maps once into a scratch folder, before any link is open: the
-    first maps write imports its writers (xarray's netCDF backend looks up dask's
-    scheduler, which imports dask.distributed where it is installed: seconds on a loaded
-    machine). Paid in the loop, that stall overflowed the boats' sockets and a crew's
-    switch out of GUIDED and back in that moment went unheard."""
+    """Write the session's maps once into a scratch folder, after the handover and before
+    the loop: the first maps write imports its writers (xarray's netCDF backend looks up
+    dask's scheduler, which imports dask.distributed where it is installed: seconds on a
+    loaded machine). Paid at a map write of the loop, on top of the write itself, that
+    stall overflowed the boats' sockets, and a crew's switch out of GUIDED and back in
+    that moment went unheard; here the sockets hold what comes meanwhile, and the loop
+    reads it in order."""
     with tempfile.TemporaryDirectory() as scratch:
         write_session_maps(Path(scratch), session, full=True)
