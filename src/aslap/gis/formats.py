@@ -189,6 +189,25 @@ def write_geojson(path: Path, doc: dict) -> None:
     write_json(path, doc, indent=None)
 
 
+def load_writers() -> None:
+    """Load what the first GeoTIFF and netCDF writes load, by writing a one-cell file of
+    each into a scratch folder: rasterio and GDAL's driver, and xarray, whose netCDF
+    writer looks up dask's scheduler and so imports dask.distributed where it is
+    installed (seconds on a loaded machine). For a caller that must not stall at its
+    first write (``aslap fly`` runs it in a thread beside its loop)."""
+    import tempfile
+
+    import rasterio
+    import xarray as xr
+
+    with tempfile.TemporaryDirectory() as scratch:
+        xr.Dataset({"v": ("x", np.zeros(1))}).to_netcdf(Path(scratch) / "w.nc")
+        profile = {"driver": "GTiff", "height": 1, "width": 1, "count": 1, "dtype": "float64"}
+        profile |= {"crs": "EPSG:4326", "transform": rasterio.transform.from_origin(0, 1, 1, 1)}
+        with rasterio.open(Path(scratch) / "w.tif", "w", **profile) as dst:
+            dst.write(np.zeros((1, 1)), 1)
+
+
 def write_netcdf(
     path: Path,
     grid: Grid,

@@ -31,7 +31,7 @@ answering never holds up another (qgroundcontrol #3471).
 from __future__ import annotations
 
 import signal
-import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -42,8 +42,8 @@ from aslap.errors import InputError
 from aslap.field.folder import open_session
 from aslap.field.journal import Journal
 from aslap.field.lock import writer_lock
-from aslap.field.maps import write_session_maps
 from aslap.field.store import commit, take_journal, write_outputs
+from aslap.gis.formats import load_writers
 from aslap.live import commands, fencing, start
 from aslap.live.check import check_fleet
 from aslap.live.contact import Contact, reached_within
@@ -125,7 +125,10 @@ class Flight:
                 self._catch_stops()  # from here a Ctrl-C is a stop, never an abort
                 try:
                     self._resume()
-                    _warm_writers(self.session)
+                    # The maps' writers load beside the loop, not at its first map write,
+                    # where seconds of imports stalled it and overflowed the sockets (a
+                    # crew's switch out of GUIDED and back in that moment went unheard).
+                    threading.Thread(target=load_writers, daemon=True).start()
                     self._loop()
                 finally:
                     self._release_stops()
@@ -494,14 +497,3 @@ class Flight:
             + ", ".join(f"robot {c.robot}: {c.decisions}" for c in self.contacts)
         )
 
-
-def _warm_writers(session) -> None:
-    """Write the session's maps once into a scratch folder, after the handover and before
-    the loop: the first maps write imports its writers (xarray's netCDF backend looks up
-    dask's scheduler, which imports dask.distributed where it is installed: seconds on a
-    loaded machine). Paid at a map write of the loop, on top of the write itself, that
-    stall overflowed the boats' sockets, and a crew's switch out of GUIDED and back in
-    that moment went unheard; here the sockets hold what comes meanwhile, and the loop
-    reads it in order."""
-    with tempfile.TemporaryDirectory() as scratch:
-        write_session_maps(Path(scratch), session, full=True)
