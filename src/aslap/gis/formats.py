@@ -203,7 +203,7 @@ def load_writers() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         xr.Dataset({"v": ("x", np.zeros(1))}).to_netcdf(Path(scratch) / "w.nc")
         profile = {"driver": "GTiff", "height": 1, "width": 1, "count": 1, "dtype": "float64"}
-        profile |= {"crs": "EPSG:4326", "transform": rasterio.transform.from_origin(0, 1, 1, 1)}
+        profile |= {"crs": "EPSG:4326", "transform": rasterio.Affine(1.0, 0.0, 0.0, 0.0, -1.0, 1.0)}
         with rasterio.open(Path(scratch) / "w.tif", "w", **profile) as dst:
             dst.write(np.zeros((1, 1)), 1)
 
