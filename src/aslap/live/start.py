@@ -168,9 +168,10 @@ def take_control(radio, config, say) -> None:
 def read_navigation(radio, config, say) -> None:
     """Each boat's WP_RADIUS, ATC_ACCEL_MAX, ATC_DECEL_MAX and OA_TYPE, which say what it
     may report for a target of aslap's (:mod:`.reports`); Rover's defaults stand in for
-    those it does not answer, said once. Not with ``--command mission``."""
-    if config.command != "guided":
-        return
+    those it does not answer, said once. Not with ``--command mission``, nor in a dry
+    run."""
+    if config.command != "guided" or config.dry_run:
+        return  # a dry run sends nothing but heartbeats; Rover's defaults stand in
     missing = read_params(radio, radio.contacts, tuple(NAV_DEFAULTS))
     for c in radio.contacts:
         if missing[c.robot]:
