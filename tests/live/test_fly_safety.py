@@ -273,9 +273,10 @@ def test_the_crews_go_to_in_guided_is_not_overridden(tmp_path, model_dir, model,
     glat, glon = model.cell_degrees([0])  # a water cell away from the centre
     goal = f"{glat[0]:.7f},{glon[0]:.7f}"
     port = free_ports(2)
-    boats = Boats(
-        tmp_path, model_dir, port, "--crew-goto", f"0:40:{goal}", start=centre_start(model)
-    )
+    # Twice, as a crew would: a go-to that a target of aslap's in flight replaces before
+    # the boat ever reports it is one aslap cannot see (the boat never says so).
+    goto = ("--crew-goto", f"0:40:{goal}", "--crew-goto", f"0:47:{goal}")
+    boats = Boats(tmp_path, model_dir, port, *goto, start=centre_start(model))
     flight = fly_until(session_dir, port, boats, past(boats, 100))
     assert "the crew gave it a target of their own" in flight.out
     crew = events(boats, 0, "crew-target")
