@@ -53,6 +53,9 @@ JITTER_M = 3.0
 BOOT_TIME_MAX = 1e8
 #: Targets aslap sent in one handover remembered (a report may lag a new target).
 SENT_KEPT = 64
+#: How long a switch into GUIDED waits for the boat's first reported target (s of the
+#: boat's clock: three periods of the 1 Hz POSITION_TARGET_GLOBAL_INT asked for).
+HANDOVER_WAIT_S = 3.0
 #: The speeds of the last this many seconds count for a stopping point (:mod:`.reports`):
 #: a boat reports the stopping point of its arrival up to a report period later.
 SPEED_KEPT_S = 5.0
@@ -123,9 +126,11 @@ class Contact:
         self.crew_target: tuple[int, int] | None = None
         self.sent_targets: deque = deque(maxlen=SENT_KEPT)
         self.confirmed = False  # the boat reported one of aslap's targets since the handover
-        # A switch into GUIDED waiting for the boat's first reported target (wall time of
-        # the switch; module notes); the target aslap sent now reported back (no resend).
+        # A switch into GUIDED waiting for the boat's first reported target (the boat's
+        # boot time at the switch, -inf before its first fix; module notes); the target
+        # aslap sent now reported back (no resend).
         self.handing: float | None = None
+        self.known: list[tuple[float, float]] = []  # aslap's targets of earlier flights
         self.target_reported = False
         # aslap's targets when the crew's was seen: one reported after it landed after
         # the crew's go-to, which then is sent back (fly's crew_restore).
@@ -218,7 +223,7 @@ class Contact:
             # The crew switched it into the mode aslap commands in: in GUIDED, a handover
             # once its first reported target is its own holding point (module notes).
             if self.wanted == GUIDED:
-                self.handing = wall
+                self.start_handing()
             else:
                 self.handed = True
 
@@ -237,6 +242,22 @@ class Contact:
             latest = self.track.latest
             if latest is not None:
                 self.track.cut(min(last, latest[0]) if boot_time else latest[0])
+
+    def start_handing(self) -> None:
+        """Wait for the first reported target after a switch into GUIDED (module notes)."""
+        self.handing = self.track.latest[0] if self.track.latest is not None else -math.inf
+
+    @property
+    def handing_expired(self) -> bool:
+        """Whether :data:`HANDOVER_WAIT_S` of the boat's own clock (its fixes) passed
+        since the switch with no reported target: on the boat's clock, so neither the
+        speed of a rehearsal nor a backlog in fly's sockets moves it."""
+        latest = self.track.latest
+        if self.handing is None or latest is None:
+            return False
+        if self.handing == -math.inf:
+            self.handing = latest[0]
+        return latest[0] - self.handing > HANDOVER_WAIT_S
 
     def fix_stale(self) -> None:
         """GPS_RAW_INT stopped coming (:mod:`.streams`): the fix counts as lost until it
@@ -312,8 +333,9 @@ class Contact:
         here = None if latest is None else (latest[1], latest[2])
         if self.handing is not None:
             self.handing = None
-            if here is not None and reports.holding(
-                place, here, self.speed, self.params, self.radius
+            if here is not None and (
+                reports.holding(place, here, self.speed, self.params, self.radius)
+                or reports.ours(place, self.known, here, None, self.speed, self.params, self.radius)
             ):
                 self.handed = True
             else:

@@ -46,7 +46,7 @@ from aslap.field.store import commit, take_journal, write_outputs
 from aslap.gis.formats import load_writers
 from aslap.live import commands, fencing, start
 from aslap.live.check import check_fleet
-from aslap.live.contact import Contact, reached_within
+from aslap.live.contact import HANDOVER_WAIT_S, Contact, reached_within
 from aslap.live.fleet import Vehicle
 from aslap.live.health import Health
 from aslap.live.hold import Holds
@@ -62,9 +62,6 @@ from aslap.live.tail import ReadingsTail
 SIGNING_STAMP = "signing.json"
 #: The run's log in the session folder: every line fly said, UTC-stamped.
 RUN_LOG = "fly.log"
-#: How long a switch into GUIDED waits for the boat's first reported target (s: three
-#: periods of the 1 Hz POSITION_TARGET_GLOBAL_INT asked for) before it is said.
-HANDOVER_WAIT_S = 3.0
 
 
 class Flight:
@@ -171,6 +168,9 @@ class Flight:
             if spec.readings_log is not None:
                 c.tail = ReadingsTail(spec.readings_log, cfg.timezone or self.session.timezone)
             c.latent = self.latent.intake()
+            # the session's last waypoint: a boat still heading there is aslap's
+            wlat, wlon = self.session.model.cell_degrees([self.session.waypoints[spec.robot]])
+            c.known = [(float(wlat[0]), float(wlon[0]))]
             self.contacts.append(c)
 
     def _resume(self) -> None:
@@ -331,7 +331,7 @@ class Flight:
                     "for again"
                 )
                 ask_all(self.radio, c)
-        if c.handing is not None and wall - c.handing > HANDOVER_WAIT_S:
+        if c.handing_expired:
             c.handing = None
             self.say(
                 f"{c.spec.label}: switched to {c.mode_name}, but no POSITION_TARGET_GLOBAL_INT "
@@ -496,4 +496,3 @@ class Flight:
             f"stopped: {kept} readings kept, step {self.session.steps}; decisions "
             + ", ".join(f"robot {c.robot}: {c.decisions}" for c in self.contacts)
         )
-

@@ -76,7 +76,13 @@ def connect(radio, config, say, positions: bool = True) -> None:
             f"{'armed' if c.armed else 'disarmed'}, GPS fix type {c.fix_type} with "
             f"{c.satellites} satellites; link {link}"
         )
-        c.handed, c.handing = c.armed and c.mode == c.wanted, None
+        # In GUIDED at the start: handed over once its first reported target is its own
+        # holding point or the session's last waypoint for it (an earlier flight's), not
+        # a place the crew sent it (contact.py, module notes).
+        ready = c.armed and c.mode == c.wanted
+        c.handed, c.handing = ready and c.wanted != GUIDED, None
+        if ready and c.wanted == GUIDED:
+            c.start_handing()
         if c.mode == c.wanted and not c.armed:
             say(
                 f"note: {c.spec.label} is in {c.mode_name} but disarmed: once armed, switch it "
