@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -153,18 +154,27 @@ def test_signed_boats_at_20_percent_loss_take_only_signed_packets(
         "0.2",
         start=centre_start(model),
     )
-    flight = Flying(session_dir, vehicles(port), *KEEP, "--signing-key", keyfile, "--steps", "3")
+    flight = Flying(session_dir, vehicles(port), *KEEP, "--signing-key", keyfile)
     forgers = []
     try:
         flight.wait_said("link signed (MAVLink 2)")
         forgers = [forger(tmp_path, port + r, r + 1, 5.0, key=os.urandom(32)) for r in (0, 1)]
-        assert flight.proc.wait(120) == 0, flight.out
+        # The flight runs until the forgers have sent all they send (a flight that ended
+        # first, before a forger's start under load, could not refuse them) and both
+        # boats made three decisions.
+        for p, _ in forgers:
+            p.wait(60)
+        flight.wait_said("a packet without a valid signature was refused")
+        third = [re.compile(rf"robot {r} → .*decision ([3-9]|\d\d+)$") for r in (0, 1)]
+        wait_for(lambda: all(any(t.search(ln) for ln in flight.lines) for t in third), 90)
     finally:
         for p, _ in forgers:
             p.wait(30)
+        code = flight.stop()
         boats.stop()
-        flight.stop()
-    assert "every boat made 3 decision(s)" in flight.out
+    assert code == 0, flight.out
+    made = re.search(r"decisions robot 0: (\d+), robot 1: (\d+)", flight.out)
+    assert made and min(int(made.group(1)), int(made.group(2))) >= 3, flight.out
     for _, heard in forgers:
         assert json.loads(heard.read_text()) == []
     assert "a packet without a valid signature was refused" in flight.out
