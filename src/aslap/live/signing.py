@@ -15,10 +15,13 @@ packet that passes it moves the stream's timestamp. :func:`check_signature` does
 same and replaces the method on each ``MAVLink`` object it is attached to (the one
 place aslap reaches into pymavlink): the signature over the packet (SHA-256 of the key
 and the packet, first 6 bytes), then a known stream's timestamp must grow, and a new
-stream's may be at most one minute behind the wall clock and the highest timestamp
-accepted so far, never behind the one aslap signs with: that one restarts ahead of the
-clock (the reserve below), and a boat learns it only from aslap's packets, so judging
-boats by it would turn a resumed flight deaf for minutes. The streams are kept per
+stream's may be at most one minute behind the wall clock, which a vehicle's timestamp
+follows (GPS time). Not behind the timestamp aslap signs with: that one restarts ahead
+of the clock (the reserve below) and a boat learns it only from aslap's packets, so
+judging boats by it turned a resumed flight deaf for minutes; nor behind the highest
+timestamp heard, since a boat aslap has spoken to echoes aslap's own (a vehicle's
+timestamp rises to what it accepts), and a second boat, not yet spoken to, would then
+look minutes behind. The streams are kept per
 parser, that is per source (fly parses each UDP sender with its own parser; a serial
 or TCP link has one peer): whoever re-sends a boat's genuine packets from another
 address only advances its own streams, never the boat's, and the pin
@@ -127,10 +130,9 @@ def check_signature(mav, msgbuf: bytearray, src_system: int, src_component: int)
     last = streams.get(stream)
     if last is not None and stamp <= last:
         return False  # a replay, or an older packet
-    if last is None and stamp + NEW_STREAM_SLACK < max(wall_stamp(), state.aslap_accepted):
-        return False  # a new stream more than a minute behind the clock and what was heard
+    if last is None and stamp + NEW_STREAM_SLACK < wall_stamp():
+        return False  # a new stream more than a minute behind the clock
     streams[stream] = stamp
-    state.aslap_accepted = max(state.aslap_accepted, stamp)
     state.timestamp = max(state.timestamp, stamp)  # ours stays ahead of all it heard
     return True
 
@@ -149,7 +151,6 @@ class Signing:
         self.state.secret_key = self.key
         self.state.sign_outgoing = True
         self.state.allow_unsigned_callback = lambda mav, msg_id: msg_id in UNSIGNED_OK
-        self.state.aslap_accepted = 0  # the highest timestamp accepted from any source
         self.state.timestamp = max(wall_stamp() if start is None else start, self._stored())
         self._reserved = -1
         self._reserve()
