@@ -53,9 +53,10 @@ JITTER_M = 3.0
 BOOT_TIME_MAX = 1e8
 #: Targets aslap sent in one handover remembered (a report may lag a new target).
 SENT_KEPT = 64
-#: How long a switch into GUIDED waits for the boat's first reported target (s of the
-#: boat's clock: three periods of the 1 Hz POSITION_TARGET_GLOBAL_INT asked for).
-HANDOVER_WAIT_S = 3.0
+#: How long a switch into GUIDED waits for the boat's first reported target before fly
+#: says so (s of the boat's clock: five periods of the 1 Hz POSITION_TARGET_GLOBAL_INT
+#: asked for); it goes on waiting, since under loss a report can be late.
+HANDOVER_WAIT_S = 5.0
 #: The speeds of the last this many seconds count for a stopping point (:mod:`.reports`):
 #: a boat reports the stopping point of its arrival up to a report period later.
 SPEED_KEPT_S = 5.0
@@ -130,6 +131,7 @@ class Contact:
         # boot time at the switch, -inf before its first fix; module notes); the target
         # aslap sent now reported back (no resend).
         self.handing: float | None = None
+        self.handing_said = False  # the wait was said (once per switch)
         self.known: list[tuple[float, float]] = []  # aslap's targets of earlier flights
         self.target_reported = False
         # aslap's targets when the crew's was seen: one reported after it landed after
@@ -246,18 +248,20 @@ class Contact:
     def start_handing(self) -> None:
         """Wait for the first reported target after a switch into GUIDED (module notes)."""
         self.handing = self.track.latest[0] if self.track.latest is not None else -math.inf
+        self.handing_said = False
 
-    @property
-    def handing_expired(self) -> bool:
-        """Whether :data:`HANDOVER_WAIT_S` of the boat's own clock (its fixes) passed
-        since the switch with no reported target: on the boat's clock, so neither the
-        speed of a rehearsal nor a backlog in fly's sockets moves it."""
+    def handing_overdue(self) -> bool:
+        """True once per switch, when :data:`HANDOVER_WAIT_S` of the boat's own clock (its
+        fixes) passed since it with no reported target: on the boat's clock, so neither
+        the speed of a rehearsal nor a backlog in fly's sockets moves it."""
         latest = self.track.latest
-        if self.handing is None or latest is None:
+        if self.handing is None or latest is None or self.handing_said:
             return False
         if self.handing == -math.inf:
             self.handing = latest[0]
-        return latest[0] - self.handing > HANDOVER_WAIT_S
+        if latest[0] - self.handing > HANDOVER_WAIT_S:
+            self.handing_said = True
+        return self.handing_said
 
     def fix_stale(self) -> None:
         """GPS_RAW_INT stopped coming (:mod:`.streams`): the fix counts as lost until it

@@ -317,6 +317,7 @@ class Flight:
                 self.say(f"{c.spec.label}: link lost (no heartbeat for {cfg.link_timeout:g} s)")
             elif not silent and c.lost:
                 c.lost = False
+                c.watch.since = wall  # its streams get their time again (streams.py)
                 self.say(f"{c.spec.label}: link back ({c.mode_name})")
         for line in c.news:
             self.say(line)
@@ -331,12 +332,12 @@ class Flight:
                     "for again"
                 )
                 ask_all(self.radio, c)
-        if c.handing_expired:
-            c.handing = None
+        if c.handing_overdue():
             self.say(
                 f"{c.spec.label}: switched to {c.mode_name}, but no POSITION_TARGET_GLOBAL_INT "
-                f"in {HANDOVER_WAIT_S:g} s: aslap cannot tell the crew's go-to from a plain "
-                "switch, so it does not command it until it is handed over again"
+                f"in {HANDOVER_WAIT_S:g} s of its clock: aslap cannot tell the crew's go-to "
+                "from a plain switch, so it does not command it until the boat reports where "
+                "it is going"
             )
         if c.restore_crew:
             self._restore_crew(c)

@@ -12,13 +12,14 @@ last location whether or not it is current, "we send stale data") would go unsee
 
 **The watch** (:class:`Watch`, each pass of fly's loop): a stream is *stale* once
 nothing of it has come for :func:`timeout` (five of its periods, at least 2 s) while
-the boat's heartbeats still come (a silent link is the link timeout's). A stale stream
-is asked for again every :data:`REASK_S` seconds, said once when it goes stale and once
-when it is back. POSITION_TARGET_GLOBAL_INT is watched only in the mode aslap commands
-in (Rover sends it only where the mode has a target). When GPS_RAW_INT goes stale the
-fix is taken as lost (:meth:`~.contact.Contact.fix_stale`): the track is cut at the
-last fix it confirmed, so no reading is placed on what it sent meanwhile. After a
-reboot (the boot time goes back, :mod:`.track`) every stream is asked for again.
+the boat's heartbeats still come (a silent link is the link timeout's; after a lost
+link comes back its streams are timed from then). A stale stream is asked for again
+every :data:`REASK_S` seconds, said once when it goes stale and once when it is back.
+POSITION_TARGET_GLOBAL_INT is watched only in the mode aslap commands in (Rover sends
+it only where the mode has a target). When GPS_RAW_INT goes stale the fix is taken as
+lost (:meth:`~.contact.Contact.fix_stale`): the track is cut at the last fix it
+confirmed, so no reading is placed on what it sent meanwhile. After a reboot (the boot
+time goes back, :mod:`.track`) every stream is asked for again.
 """
 
 from __future__ import annotations
@@ -64,6 +65,7 @@ class Watch:
 
     def __init__(self) -> None:
         self.stale: dict[str, float] = {}  # name → wall time it was last asked for
+        self.since = -float("inf")  # the link came back then: streams timed from there
 
     @property
     def positions_fresh(self) -> bool:
@@ -78,6 +80,7 @@ class Watch:
             last = c.last.get(name)
             if last is None or (name == "POSITION_TARGET_GLOBAL_INT" and c.mode != c.wanted):
                 continue
+            last = max(last, self.since)
             if wall - last > timeout(hz):
                 if name not in self.stale:
                     out.append(
