@@ -46,7 +46,13 @@ def check_fleet(radio, model, config, say) -> list[str]:
     while time.monotonic() < end:
         radio.poll(0.05)
     heard = [c for c in radio.contacts if c.mav is not None]
-    read = read_params(radio, heard, (*GCS_PARAMS, *FENCE_PARAMS)) if heard else {}
+
+    # A boat has one generation's GCS names: once the other set is all that is left
+    # unanswered, it is not waited for (the set it has answers at once).
+    def enough(unanswered) -> bool:
+        return set(unanswered) <= set(GCS_OLD) or set(unanswered) <= set(GCS_NEW)
+
+    read = read_params(radio, heard, (*GCS_PARAMS, *FENCE_PARAMS), enough=enough) if heard else {}
     request = (mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
     command_until(radio, [c for c in heard if c.home is None], request, lambda c: c.home)
     problems = list(radio.conflicts)

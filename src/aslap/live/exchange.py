@@ -71,15 +71,20 @@ def command_until(radio, contacts, command: tuple, done, seconds: float = 3.0) -
         pending = [c for c in pending if not done(c)]
 
 
-def read_params(radio, contacts, names, seconds: float = 3.0) -> dict[int, list[str]]:
+def read_params(radio, contacts, names, seconds: float = 3.0, enough=None) -> dict[int, list[str]]:
     """Ask each boat for ``names`` (PARAM_REQUEST_READ every half second until each has
-    answered); returns each robot's names still unanswered."""
+    answered, or ``enough(unanswered)`` says the rest need no wait: a firmware that has
+    only one of two sets of names); returns each robot's names still unanswered."""
     deadline, sent = time.monotonic() + seconds, -np.inf
     for c in contacts:
         for n in names:
             c.params.pop(n, None)
     missing = {c.robot: list(names) for c in contacts}
-    while any(missing.values()) and time.monotonic() < deadline:
+
+    def waiting() -> bool:
+        return any(m and not (enough is not None and enough(m)) for m in missing.values())
+
+    while waiting() and time.monotonic() < deadline:
         if time.monotonic() - sent > 0.5:
             for c in contacts:
                 for n in missing[c.robot]:
