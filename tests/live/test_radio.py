@@ -174,3 +174,66 @@ def test_with_a_key_nothing_unsigned_or_wrongly_signed_is_taken(port, tmp_path):
         for s in (boat, unsigned, wrong):
             s.close()
         radio.close()
+
+
+def test_a_boat_back_from_a_new_port_is_pinned_anew_only_after_the_old_one_fell_silent(port):
+    """Unsigned: the same autopilot from another port (a reboot, a NAT rebinding) is
+    dropped while the old source still speaks, and pinned anew, with one line, once the
+    old one has been silent for the link timeout; commands then go to the new port."""
+    radio, c, said = radio_with_a_boat(port)
+    radio.link_timeout = 0.4
+    boat, rebooted = Sender(port), Sender(port)
+    try:
+        boat.heartbeat()
+        settle(radio)
+        radio.started = True
+        rebooted.heartbeat()  # the old source spoke 0.3 s ago: not taken
+        settle(radio)
+        assert c.pin[0][1] == boat.sock.getsockname() and sum(c.foreign.values()) == 1
+        time.sleep(0.5)  # the old source silent past the link timeout
+        rebooted.heartbeat(mode=mavlink.ROVER_MODE_MANUAL)
+        settle(radio)
+        assert c.pin[0][1] == rebooted.sock.getsockname() and c.mode == mavlink.ROVER_MODE_MANUAL
+        anew = [s for s in said if "pinned to it anew" in s]
+        assert len(anew) == 1 and "unauthenticated" in anew[0]
+        radio.command(c, mavlink.MAV_CMD_REQUEST_MESSAGE, 242)
+        time.sleep(0.1)
+        assert [m.get_type() for m in rebooted.heard()] == ["COMMAND_LONG"]
+        assert boat.heard() == []
+    finally:
+        for s in (boat, rebooted):
+            s.close()
+        radio.close()
+
+
+def test_with_a_key_a_newer_signed_heartbeat_repins_and_a_replayed_one_does_not(port, tmp_path):
+    """Signed: a genuine heartbeat of the boat re-sent from another address (its
+    timestamp no newer than what the pinned source sent) is dropped; the rebooted boat's
+    own, newer, heartbeat from a new port pins the boat anew at once."""
+    key = os.urandom(32)
+    radio, c, said = radio_with_a_boat(port, Signing(key, tmp_path / "signing.json"))
+    boat = Sender(port, key=key)
+    replayer = Sender(port)
+    try:
+        boat.heartbeat()
+        settle(radio)
+        radio.started = True
+        captured = bytearray()
+        boat.mav.file = type("Tap", (), {"write": lambda self, b: captured.extend(b)})()
+        boat.heartbeat()  # captured, never sent by the boat itself
+        boat.mav.file = boat
+        boat.heartbeat()  # a newer one from the boat's own port
+        settle(radio)
+        replayer.sock.sendto(bytes(captured), ("127.0.0.1", port))
+        settle(radio)
+        assert c.pin[0][1] == boat.sock.getsockname()
+        rebooted = Sender(port, key=key)
+        rebooted.heartbeat()
+        settle(radio)
+        assert c.pin[0][1] == rebooted.sock.getsockname()
+        assert any("pinned to it anew (signed)" in s for s in said)
+        rebooted.close()
+    finally:
+        for s in (boat, replayer):
+            s.close()
+        radio.close()

@@ -95,6 +95,7 @@ class Contact:
         # compid), the sender that writes to it alone, what else claimed the boat, and
         # the address of the companion component (--value-component).
         self.pin: tuple | None = None
+        self.pin_stamp = 0  # the newest signing timestamp its pinned autopilot sent
         self.mav = None
         self.foreign: Counter = Counter()
         self.companion = None

@@ -97,7 +97,7 @@ class Flight:
             signing = None
             if cfg.signing_key is not None:
                 signing = Signing(cfg.signing_key, self.folder / SIGNING_STAMP)
-            self.radio = Radio(cfg.source_system, self.note, signing)
+            self.radio = Radio(cfg.source_system, self.note, signing, cfg.link_timeout)
             self.contacts = self.radio.contacts
             try:
                 self._open()

@@ -15,6 +15,13 @@ warned about once: a second process on the network cannot stop aslap commanding 
 with a forged HEARTBEAT, place readings, wipe a track or fake an acknowledgement.
 Before the flight starts, two sources claiming one boat's autopilot are an error.
 
+**A boat that comes back from a new source** (a reboot, a router restart, a NAT that
+rebinds: the same autopilot from another UDP port) is pinned anew, with one line: with
+signing, on a validly signed autopilot heartbeat whose signing timestamp is newer than
+the last one the boat's pinned source sent (a replay of its genuine packets is older);
+without signing, only once the old source has been silent for ``--link-timeout`` (never
+while it still speaks: a second sender cannot take a boat that is talking).
+
 **Signing** (:mod:`.signing`, ``--signing-key``): every link's parser checks MAVLink 2
 signatures, so an unsigned or badly signed packet never reaches a boat (RADIO_STATUS and
 RADIO excepted, as ArduPilot excepts them); the pinning above applies as well.
@@ -85,8 +92,9 @@ class Radio:
     """The fleet's links (``source_system``: aslap's system id); ``note`` prints a line
     (``note(line, once=key)``); ``signing``: a :class:`~.signing.Signing` or None."""
 
-    def __init__(self, source_system: int, note, signing=None):
+    def __init__(self, source_system: int, note, signing=None, link_timeout: float = 5.0):
         self.source_system, self.note, self.signing = source_system, note, signing
+        self.link_timeout = link_timeout  # silence after which a boat may be re-pinned
         self.links: dict[str, object] = {}
         self.contacts: list[Contact] = []
         self.started = False  # the flight is under way (before: a conflict is an error)
@@ -246,6 +254,11 @@ class Radio:
             if src != c.sysid:
                 continue
             if source == c.pin:
+                if kind == "HEARTBEAT" and _autopilot_heartbeat(msg):
+                    c.pin_stamp = max(c.pin_stamp, _stamp(msg))
+                self._hear(c, kind, msg, wall)
+            elif self.started and _autopilot_heartbeat(msg) and self._comes_back(c, msg, wall):
+                self._repin(c, source, msg, wall)
                 self._hear(c, kind, msg, wall)
             elif comp == c.spec.value_component and comp != c.pin[2] and kind in COMPANION_KINDS:
                 if c.companion is None:
@@ -264,6 +277,26 @@ class Radio:
         c.pin, c.sysid, c.compid = source, src, comp
         c.mav = self.sender(c.link, address if _answers_many(c.link) else None)
         self._beat = -float("inf")  # a udpin link could not answer it before
+
+    def _comes_back(self, c: Contact, msg, wall: float) -> bool:
+        """Whether an autopilot heartbeat of ``c``'s system from another source may pin
+        the boat anew (module notes)."""
+        if self.signing is not None:
+            return msg.get_signed() and _stamp(msg) > c.pin_stamp
+        return c.heard is not None and wall - c.heard > self.link_timeout
+
+    def _repin(self, c: Contact, source: tuple, msg, wall: float) -> None:
+        (key, before), _, _ = c.pin
+        silent = wall - c.heard if c.heard is not None else float("inf")
+        self._pin(c, source)
+        c.pin_stamp = _stamp(msg)
+        c.foreign.pop(source, None)
+        how = "signed" if self.signing is not None else "unauthenticated: only signing proves it"
+        self.note(
+            f"{c.spec.label}: its autopilot now speaks from {_where(*source[0])} (the old "
+            f"source, {_where(key, before)}, silent for {silent:.1f} s: a reboot, a "
+            f"router restart or a NAT rebinding): pinned to it anew ({how})"
+        )
 
     def _dropped(self, c: Contact, why: tuple[str, str] | None) -> None:
         """A reading ``c`` did not keep (:meth:`Contact.take`'s reason and line): said
@@ -321,6 +354,14 @@ class Radio:
             c.home = (msg.latitude / 1e7, msg.longitude / 1e7)
         if c.exchange is not None and kind in MISSION_REPLIES:
             c.exchange.on_message(msg, time.monotonic())
+
+
+def _stamp(msg) -> int:
+    """A signed message's signing timestamp (10 µs since 2015), 0 if unsigned."""
+    if not msg.get_signed():
+        return 0
+    buf = bytes(msg.get_msgbuf())
+    return int.from_bytes(buf[-12:-6], "little")
 
 
 def _autopilot_heartbeat(msg) -> bool:
