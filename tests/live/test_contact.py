@@ -367,3 +367,28 @@ def test_a_stream_that_stops_is_asked_again_said_once_and_blocks_commands():
     assert c.commandable
     c.place()
     assert c.ready == []  # the reading at 2.2 s sat on the frozen stretch: never placed
+
+
+def test_a_holding_report_before_the_first_target_lands_neither_confirms_nor_stops_resends():
+    """Under loss aslap's first target after a handover can be lost: the boat goes on
+    reporting its holding point, 30 m from the target, for as long as that takes. That
+    report confirms nothing (only an echo of a target aslap sent does), so the target is
+    still re-sent and the report is never the crew's, however slow the boat gets. (With
+    half a 41 m cell for acceptance radius and 5 m/s just before, the holding point lies
+    within the stopping slack of the target: judged by the slack, it confirmed the
+    target, which was then never re-sent.)"""
+    spec = Vehicle(0, parse_connection("udpin:127.0.0.1:14551"), 1, "temp_c")
+    c = Contact(spec, None, False, (-10.0, 40.0), 20.6, 40.0)
+    c.gps(gps_raw(10**6, 3), 0.0)
+    c.heartbeat(beat(GUIDED), 0.0)
+    c.position(mavlink.MAVLink_global_position_int_message(
+        0, 450000000, -730000000, 0, 0, 500, 0, 0, 0), 0.0)  # fmt: skip
+    c.handed, c.commanding = True, True
+    c.set_target(45.00027, -73.0, 5)  # 30 m north
+    c.remember_sent(45.00027, -73.0)
+    for boot_ms in (1000, 4000, 9000, 20000):  # its speed long gone: a small slack
+        c.position(fix(boot_ms, 45.0, -73.0), 0.0)
+        c.reported_target(target_report(450000000, -730000000), 0.0)
+    assert not c.confirmed and not c.target_reported and c.crew_target is None
+    c.reported_target(target_report(450002700, -730000000), 0.0)  # the echo
+    assert c.confirmed and c.target_reported

@@ -220,6 +220,55 @@ def test_a_resumed_signed_fly_on_udpin_hears_its_boats_and_restores_after_kill_9
         )
 
 
+def test_a_boat_that_reboots_mid_flight_from_a_new_port_is_taken_back(
+    tmp_path, model_dir, model, session_dir
+):
+    """Robot 0's autopilot reboots at 60 s (simulated): silent 40 s, then back from a new
+    UDP port, its boot time from 0, only its default streams. fly says so in one line,
+    pins it anew once the old port was silent for --link-timeout, asks for every stream
+    again, and commands it: targets reach it after the reboot, and the readings it sent
+    after it are placed (the boats' own record, matched by value and time)."""
+    port = free_ports(2)
+    boats = Boats(tmp_path, model_dir, port, "--reboot", "0:60:40", start=centre_start(model))
+    flight = Flying(session_dir, vehicles(port), *KEEP, "--link-timeout", "1")
+    try:
+        wait_for(
+            lambda: (
+                any(d.get("sim_time", 0) > 100 for d in targets_to(boats, 0))
+                and any(d.get("sim_time", 0) > 160 for d in boats.lines())
+            ),
+            90,
+        )
+    finally:
+        code = flight.stop()
+        boats.stop()
+    assert code == 0, flight.out
+    anew = [ln for ln in flight.lines if "robot 0 " in ln and "pinned to it anew" in ln]
+    assert len(anew) == 1, flight.out
+    assert any(ln.startswith("robot 0") and "rebooted" in ln for ln in flight.lines)
+    back = events(boats, 0, "reboot")[0]["sim_time"]
+    asked = [
+        d
+        for d in boats.lines()
+        if d.get("robot") == 0
+        and d.get("type") == "COMMAND_LONG"
+        and d["fields"]["command"] == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+        and d["sim_time"] > back
+    ]
+    assert {d["fields"]["param1"] for d in asked} >= {33.0, 24.0, 2.0, 87.0}
+    assert [d for d in targets_to(boats, 0) if d["sim_time"] > back]
+    log = log_of(session_dir)
+    times: dict[float, list[float]] = {}
+    for r, t, v in log[["robot", "time", "value"]].to_numpy():
+        if r == 0:
+            times.setdefault(float(v), []).append(float(t))
+    after = [d for d in events(boats, 0, "reading") if d["sim_time"] > back + 10 and not d["lost"]]
+    placed_after = [
+        d for d in after if any(abs(t - d["utc"]) < 0.005 for t in times.get(d["value"], ()))
+    ]
+    assert len(placed_after) >= 10, (len(after), len(placed_after))
+
+
 def test_a_boat_without_a_3d_fix_at_the_start_is_an_error(tmp_path, model_dir, model, session_dir):
     port = free_ports(2)
     boats = Boats(tmp_path, model_dir, port, "--fix-after", "100000", start=centre_start(model))

@@ -36,7 +36,9 @@ from aslap.rehearsal.boats import (
     open_fleet,
     parse_mode_switch,
     parse_outage,
+    parse_reboot,
 )
+from aslap.rehearsal.streams import STREAMS
 from tests.field.conftest import centre_start
 from tests.live.conftest import free_ports
 
@@ -435,3 +437,23 @@ def test_options_are_checked_where_they_are_parsed():
     with pytest.raises(InputError, match="--loss"):
         BoatsConfig(loss=-0.1)
     assert parse_mode_switch("1:20:manual").mode == "MANUAL"
+
+
+def test_a_reboot_is_silence_then_a_new_boot_with_the_default_streams(model):
+    """--reboot 0:5:2: nothing heard from 5 s to 7 s; then time_boot_ms counts from the
+    reboot, every interval set before is forgotten (the defaults again), the boat is in
+    its spec's mode, and what it stored (its parameters) stays."""
+    (boat,), (g,), events = fleet_of(
+        model, reboots=(parse_reboot("0:5:2"),), params=(("FENCE_RADIUS", 77.0),)
+    )
+    command(g, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 200_000)
+    g.run(0.0, 4.0)
+    assert boat.intervals[33] == 0.2
+    command(g, mavlink.MAV_CMD_DO_SET_MODE, CUSTOM, mavlink.ROVER_MODE_HOLD)
+    g.run(4.0, 9.0)
+    heard = [t for t, _ in g.heard]
+    assert not [t for t in heard if 5.0 <= t < 7.0] and [t for t in heard if t >= 7.0]
+    fixes = [(t, m) for t, m in g.heard if m.get_type() == "GLOBAL_POSITION_INT" and t >= 7.0]
+    assert all(abs(m.time_boot_ms - (t - 7.0) * 1000) <= 1 for t, m in fixes)
+    assert boat.intervals == dict(STREAMS) and boat.mode == mavlink.ROVER_MODE_GUIDED
+    assert boat.params["FENCE_RADIUS"] == 77.0 and "reboot" in kinds(events)

@@ -126,6 +126,14 @@ from aslap.cli.base import cli, needs_live, parse_start, signing_options
     "heartbeat and boot clock), not from the autopilot.",
 )
 @click.option(
+    "--reboot",
+    "reboots",
+    multiple=True,
+    metavar="ROBOT:START:SECONDS",
+    help="A robot's autopilot reboots: silent for SECONDS (simulated), then back from a "
+    "new UDP port with its boot time from 0 and only its default streams. Repeatable.",
+)
+@click.option(
     "--crew-goto",
     "crew_gotos",
     multiple=True,
@@ -186,6 +194,7 @@ def boats(
     gps_losses: tuple[str, ...],
     sensor_stops: tuple[str, ...],
     crew_gotos: tuple[str, ...],
+    reboots: tuple[str, ...],
     truth: Path | None,
     disarmed: bool,
     record: Path | None,
@@ -211,6 +220,7 @@ def boats(
         gps_losses=tuple(fleet_boats.parse_gps_loss(t) for t in gps_losses),
         sensor_stops=tuple(fleet_boats.parse_sensor_stop(t) for t in sensor_stops),
         crew_gotos=tuple(fleet_boats.parse_crew_goto(t) for t in crew_gotos),
+        reboots=tuple(fleet_boats.parse_reboot(t) for t in reboots),
         armed=not disarmed,
         params=tuple(parse_param(t) for t in params),
         crew_fence=tuple(fleet_boats.parse_circle(t) for t in crew_circles),

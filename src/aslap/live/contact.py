@@ -57,6 +57,9 @@ SENT_KEPT = 64
 #: says so (s of the boat's clock: five periods of the 1 Hz POSITION_TARGET_GLOBAL_INT
 #: asked for); it goes on waiting, since under loss a report can be late.
 HANDOVER_WAIT_S = 5.0
+#: A report this close to a target aslap sent is its echo (m: int32 × 1e7 rounding is
+#: about a centimetre).
+ECHO_M = 0.5
 #: The speeds of the last this many seconds count for a stopping point (:mod:`.reports`):
 #: a boat reports the stopping point of its arrival up to a report period later.
 SPEED_KEPT_S = 5.0
@@ -139,7 +142,7 @@ class Contact:
         # the crew's go-to, which then is sent back (fly's crew_restore).
         self.before_crew: list[tuple[int, int]] = []
         self.restore_crew = False
-        self.speeds: deque = deque()  # (wall, ground speed m/s) of the last SPEED_KEPT_S
+        self.speeds: deque = deque()  # (boot s, ground speed m/s) of the last SPEED_KEPT_S
         self.news: list[str] = []  # lines for fly to say
         self.last: dict[str, float] = {}  # message name → wall time it was last heard
         self.watch = Watch()  # its streams (:mod:`.streams`)
@@ -282,13 +285,17 @@ class Contact:
             return
         self.clock.heard(msg.time_boot_ms, wall)
         lat, lon = msg.lat / 1e7, msg.lon / 1e7
-        self.speeds.append((wall, math.hypot(msg.vx, msg.vy) / 100.0))
-        while self.speeds and self.speeds[0][0] < wall - SPEED_KEPT_S:
+        boot = msg.time_boot_ms / 1e3  # the speeds kept by the boat's own clock
+        if self.speeds and boot < self.speeds[-1][0] - 1.0:
+            self.speeds.clear()  # a reboot
+        self.speeds.append((boot, math.hypot(msg.vx, msg.vy) / 100.0))
+        while self.speeds and self.speeds[0][0] < boot - SPEED_KEPT_S:
             self.speeds.popleft()
         if not self.track.add(msg.time_boot_ms / 1e3, lat, lon):
             self.clock.reset()  # a reboot: its clock starts again
             self.clock.heard(msg.time_boot_ms, wall)
             self.rebooted = True  # its intervals are forgotten (:mod:`.streams`)
+            self.fix_until = -math.inf  # its fixes' boot times start again too
         self._move(lat, lon)
         if self.target is not None and self.arrived_at is None:
             d = self.distance()
@@ -320,7 +327,8 @@ class Contact:
 
     @property
     def speed(self) -> float:
-        """The fastest ground speed of the last :data:`SPEED_KEPT_S` seconds (m/s)."""
+        """The fastest ground speed of the last :data:`SPEED_KEPT_S` seconds of the boat's
+        clock (m/s)."""
         return max((v for _, v in self.speeds), default=0.0)
 
     def reported_target(self, msg, wall: float) -> None:
@@ -358,15 +366,20 @@ class Contact:
             return
         if not self.commanding or not self.sent_targets:
             return
+        # The boat echoes a target it took to the int32 (while it drives there); only an
+        # echo confirms a target and stops its re-sends. The other reports of aslap's
+        # targets (a stopping point, an avoidance point) keep it aslap's.
+        if any(_near(at, s, ECHO_M) for s in self.sent_targets):
+            self.confirmed = True
+            current = self.target
+            if current is not None and _near(at, (_e7(current[0]), _e7(current[1])), ECHO_M):
+                self.target_reported = True
+            return
         sent = [(a / 1e7, b / 1e7) for a, b in self.sent_targets]
         target = None if self.target is None else self.target[:2]
         if reports.ours(place, sent, here, target, self.speed, self.params, self.radius):
-            self.confirmed = True
-            if target is not None and reports.ours(
-                place, [target], here, target, self.speed, self.params, self.radius
-            ):
-                self.target_reported = True
-        elif self.confirmed:
+            return
+        if self.confirmed:
             self.crew_target = at
             self.before_crew = list(self.sent_targets)
 

@@ -53,6 +53,7 @@ are the link's.
 from __future__ import annotations
 
 import math
+import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -96,8 +97,9 @@ class BoatSpec:
     no signing), the first fix (s), GPS losses and sensor stops as (start, end) (s), the
     readings' component id (None: the autopilot's), the companion's boot (s after the
     autopilot's), the crew's go-tos as (time, lat, lon) (s, degrees), the stop (s)
-    after which it sends a latent reading (None: never; :mod:`.readings`) and the
-    firmware generation whose parameter names it answers to (:mod:`.params`)."""
+    after which it sends a latent reading (None: never; :mod:`.readings`), the
+    firmware generation whose parameter names it answers to (:mod:`.params`) and its
+    reboots as (start, end) (s; :meth:`Boat.reboot`)."""
 
     robot: int
     sysid: int
@@ -125,6 +127,17 @@ class BoatSpec:
     crew_gotos: tuple[tuple[float, float, float], ...] = ()
     latent_after: float | None = None
     param_names: str = "4.6"
+    reboots: tuple[tuple[float, float], ...] = ()
+
+
+def new_port(link) -> None:
+    """Give a UDP link a new socket, so a new source port (a reboot)."""
+    if not hasattr(link, "port"):
+        return
+    link.port.close()
+    link.port = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    link.port.setblocking(False)
+    link.fd = link.port.fileno()
 
 
 class _Gate:
@@ -194,6 +207,8 @@ class Boat:
         for mav in (self.mav, self.readings.companion, getattr(link, "mav", None)):
             self.guard.attach(mav)  # what it sends, what it parses
         self._homed = False  # HOME_POSITION sent once home is set
+        self.boot_at = 0.0  # the simulated time it last booted (reboot)
+        self._reboots = sorted(spec.reboots)
         self.reported: dict[str, dict] = {}  # what went out last, per message (streams)
 
     # ------------------------------------------------------------------ frame, faults
@@ -223,8 +238,9 @@ class Boat:
         return self._gate.passed
 
     def hears_and_speaks(self, sim_now: float) -> bool:
-        """False in an outage, and with probability ``loss`` otherwise (one draw)."""
-        if any(a <= sim_now < b for a, b in self.spec.outages):
+        """False in an outage or a reboot, and with probability ``loss`` otherwise (one
+        draw)."""
+        if any(a <= sim_now < b for a, b in (*self.spec.outages, *self.spec.reboots)):
             return False
         return not (self.spec.loss > 0 and self.rng.random() < self.spec.loss)
 
@@ -322,6 +338,8 @@ class Boat:
         motion, the fence, AUTO, the upload's timeouts, and whatever streams are due."""
         self.now = sim_now
         dt, self._last = max(sim_now - self._last, 0.0), sim_now
+        while self._reboots and self._reboots[0][1] <= sim_now:
+            self.reboot(self._reboots.pop(0)[1])
         while self._switches and self._switches[0][0] <= sim_now:
             self.set_mode(self._switches.pop(0)[1], "switch")
         while self._gotos and self._gotos[0][0] <= sim_now:
@@ -425,6 +443,27 @@ class Boat:
         decel = decel_limit(self.params)
         return self.spec.speed if decel <= 0 else min(self.spec.speed, math.sqrt(2 * decel * d))
 
+    def reboot(self, at: float) -> None:
+        """Boot again at simulated time ``at`` (silent since the reboot's start, as in an
+        outage): ``time_boot_ms`` starts from 0; every SET_MESSAGE_INTERVAL is forgotten
+        (``GCS_MAVLINK::set_message_interval`` keeps them in RAM) and only the default
+        streams flow; its link speaks from a new UDP port (a new socket, as a rebooted
+        companion or router would); parameters, the mission and the fence stay (they
+        are stored). It comes back in its spec's mode and arming (a real Rover boots in
+        INITIAL_MODE, disarmed: as if the crew set both again at once), holding where
+        it is; the GPS keeps its fix."""
+        self.boot_at = at
+        self.intervals = dict(streams.STREAMS)
+        self._due = dict.fromkeys(streams.STREAMS, at)
+        if self.mode == AUTO:
+            self.auto.exit()
+        self.vx = self.vy = 0.0
+        self.mode, self.armed = self.spec.mode, self.spec.armed
+        self.target, self._notify = None, False
+        self._loiter = (self.x, self.y) if self.gps.position_ok() else None
+        new_port(self._gate.link)  # before it sends anything of its new boot
+        self._event("reboot")
+
     def boot_ms(self) -> int:
-        """The autopilot's ``time_boot_ms``."""
-        return int(self.now * 1000) & 0xFFFFFFFF
+        """The autopilot's ``time_boot_ms``: since its last boot."""
+        return int((self.now - self.boot_at) * 1000) & 0xFFFFFFFF

@@ -77,6 +77,12 @@ class ModeSwitch:
     mode: str
 
 
+def parse_reboot(text: str) -> Window:
+    """``--reboot ROBOT:START:SECONDS`` (simulated seconds): silent for SECONDS, then
+    the boat boots again (:meth:`~.boat.Boat.reboot`)."""
+    return parse_window(text, "--reboot")
+
+
 def parse_outage(text: str) -> Window:
     """``--outage ROBOT:START:SECONDS`` (simulated seconds): the boat sends and hears
     nothing."""
@@ -167,6 +173,7 @@ class BoatsConfig:
     crew_gotos: tuple[CrewGoto, ...] = ()
     latent_after: float | None = None
     param_names: str = "4.6"
+    reboots: tuple[Window, ...] = ()
 
     def __post_init__(self):
         positive = {"--speed": self.speed, "--rate": self.rate, "--speedup": self.speedup}
@@ -243,6 +250,7 @@ class BoatsConfig:
             crew_gotos=tuple((g.time, g.lat, g.lon) for g in self.crew_gotos if g.robot == robot),
             latent_after=self.latent_after,
             param_names=self.param_names,
+            reboots=_windows(self.reboots, robot),
         )
 
 
@@ -348,10 +356,10 @@ class Fleet:
 
     def run(self, duration: float | None = None, stop: Callable[[], bool] = lambda: False) -> None:
         """Until ``stop()`` or ``duration`` simulated seconds."""
-        socks = [link.port for link in self.links if hasattr(link, "port")]
         while not stop():
             if self.tick() >= (math.inf if duration is None else duration):
                 return
+            socks = [link.port for link in self.links if hasattr(link, "port")]
             if socks:
                 select.select(socks, [], [], TICK_S)
             else:

@@ -80,7 +80,7 @@ def send(boat, msg_id: int) -> None:
         speed = int(round(math.hypot(boat.vx, boat.vy) * 100)) if boat.gps.fix else 0
         # AP_GPS::send_mavlink_gps_raw: time_usec is the last fix's time since boot
         # (last_fix_time_ms * 1000), which stops while the fix is lost.
-        usec = int(round(boat.gps.last_time * 1e6))
+        usec = int(round(max(boat.gps.last_time - boat.boot_at, 0.0) * 1e6))
         mav.gps_raw_int_send(
             usec, boat.gps.fix_type, lat, lon, 0, 65535, 65535, speed, 65535, boat.gps.satellites
         )
