@@ -361,7 +361,7 @@ class Contact:
                 )
             return
         if self.crew_target is not None and self.before_crew:
-            if any(_near(at, s, 0.5) for s in self.before_crew) and self.mode == GUIDED:
+            if any(_near(at, s, ECHO_M) for s in self.before_crew) and self.mode == GUIDED:
                 self.restore_crew, self.before_crew = True, []
             return
         if not self.commanding or not self.sent_targets:
